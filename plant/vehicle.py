@@ -1,0 +1,303 @@
+"""Vehicle parameters (Table A.1 of Santos 2018) loaded from a YAML file and validated.
+
+A `Vehicle` is a frozen dataclass of plain numbers and read-only numpy arrays, in SI units. It is
+the only place the plant's physical parameters come from; `plant.model.Model` is built from it.
+
+Bad files are refused with `VehicleFileError`, whose message is one line naming the file, the field
+and the problem (the command line turns it into exit code 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+DEFAULT_VEHICLE = "provant2_load"
+
+
+class VehicleFileError(ValueError):
+    """A vehicle file that cannot be used; the message is `file: field: problem`."""
+
+
+class ThrustMoments(enum.Enum):
+    """How the thrust forces produce moments on the main body.
+
+    PRINTED: the torque vectors tau_R, tau_L of (A.27) exactly as printed in the thesis (they drop
+        the x lever arms of the rotor centres and the d^z c(alpha) s(beta) roll term, and the drag
+        vectors are not parallel to the rotor axes). This is the model the thesis's numbers, e.g.
+        the equilibrium (4.86), come from, so it is the default.
+    EXACT: each thrust applied at its rotor centre d_Ci^B with the full lever arm, and each rotor's
+        drag torque lambda_i (k_tau / b) f_i along its own rotor axis (counter-rotating rotors).
+    """
+
+    PRINTED = "printed"
+    EXACT = "exact"
+
+
+@dataclasses.dataclass(frozen=True)
+class RigidBody:
+    """One rigid body of the mechanism.
+
+    mass: m_i [kg]; d_B: centre of mass in the body frame B, d_Ci^B [m] (unused for the load, whose
+    position follows from the rope); inertia: I_i about the centre of mass in the body's own axes
+    [kg m^2], symmetric positive definite.
+    """
+
+    mass: float
+    d_B: np.ndarray
+    inertia: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """Actuator ranges [lower, upper]: thrusts [N], servo torques [N m]."""
+
+    f_R: tuple[float, float]
+    f_L: tuple[float, float]
+    tau_alpha_R: tuple[float, float]
+    tau_alpha_L: tuple[float, float]
+
+    @property
+    def u_min(self) -> np.ndarray:
+        """Lower bounds of u = [f_R, f_L, tau_alpha_R, tau_alpha_L]."""
+        return np.array([self.f_R[0], self.f_L[0], self.tau_alpha_R[0], self.tau_alpha_L[0]])
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """Upper bounds of u = [f_R, f_L, tau_alpha_R, tau_alpha_L]."""
+        return np.array([self.f_R[1], self.f_L[1], self.tau_alpha_R[1], self.tau_alpha_L[1]])
+
+
+@dataclasses.dataclass(frozen=True)
+class Ground:
+    """Ground contact of the aircraft (not in the thesis; used by take-off and landing).
+
+    clearance: height of B above the ground when the aircraft rests on its gear [m];
+    max_touchdown_speed: a faster vertical touchdown is a ground impact [m/s];
+    max_touchdown_tilt: a larger |phi| or |theta| at touchdown is a ground impact [rad].
+    """
+
+    clearance: float
+    max_touchdown_speed: float
+    max_touchdown_tilt: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Vehicle:
+    """Parameters of the tilt-rotor UAV with suspended load (Table A.1), SI units."""
+
+    name: str
+    g: float  # gravitational acceleration magnitude [m/s^2]
+    main_body: RigidBody  # C_1
+    right_thruster: RigidBody  # C_2
+    left_thruster: RigidBody  # C_3
+    load: RigidBody  # C_4 = L
+    l: float  # rope length [m]
+    mu_gamma: float  # hinge friction [N m / (rad/s)]
+    k_tau: float  # drag-torque coefficient [N m s^2]
+    b: float  # thrust coefficient [N s^2]
+    beta: float  # cant of the thruster groups [rad]
+    spin_R: int  # lambda_R [-]
+    spin_L: int  # lambda_L [-]
+    thrust_moments: ThrustMoments
+    limits: Limits
+    ground: Ground
+    source: str = ""  # the file it came from
+
+    @property
+    def m_uav(self) -> float:
+        """Mass of the aircraft without the load, m = m_1 + m_2 + m_3 [kg]."""
+        return self.main_body.mass + self.right_thruster.mass + self.left_thruster.mass
+
+    @property
+    def m_total(self) -> float:
+        """Mass of aircraft and load [kg]."""
+        return self.m_uav + self.load.mass
+
+    def with_rope_length(self, l: float) -> "Vehicle":
+        """The same vehicle with another rope length l [m]."""
+        if not (math.isfinite(l) and l > 0):
+            raise ValueError(f"rope length must be a positive finite number, got {l}")
+        return dataclasses.replace(self, l=float(l))
+
+    def with_thrust_moments(self, moments: ThrustMoments) -> "Vehicle":
+        """The same vehicle with the other thrust-moment model."""
+        return dataclasses.replace(self, thrust_moments=moments)
+
+    def fingerprint(self) -> str:
+        """A stable text of every parameter, used to key caches of compiled code and offline sets."""
+        parts = []
+        for field in dataclasses.fields(self):
+            if field.name == "source":
+                continue
+            parts.append(f"{field.name}={_canonical(getattr(self, field.name))}")
+        return ";".join(parts)
+
+
+def _canonical(value: Any) -> str:
+    if dataclasses.is_dataclass(value):
+        return "{" + ",".join(f"{f.name}:{_canonical(getattr(value, f.name))}" for f in dataclasses.fields(value)) + "}"
+    if isinstance(value, np.ndarray):
+        return "[" + ",".join(repr(float(v)) for v in value.ravel()) + "]"
+    if isinstance(value, (tuple, list)):
+        return "[" + ",".join(_canonical(v) for v in value) + "]"
+    if isinstance(value, enum.Enum):
+        return str(value.value)
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def default_vehicle_path() -> Path:
+    """Path of the shipped default vehicle file, plant/vehicles/provant2_load.yaml."""
+    return Path(str(resources.files("plant") / "vehicles" / f"{DEFAULT_VEHICLE}.yaml"))
+
+
+def load_vehicle(path: str | Path | None = None) -> Vehicle:
+    """Load and validate a vehicle file (default: the shipped PROVANT-2 with load).
+
+    Raises VehicleFileError with `file: field: problem` for a missing, unreadable or invalid file.
+    """
+    path = Path(path) if path is not None else default_vehicle_path()
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise VehicleFileError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise VehicleFileError(f"{path}: not valid YAML{where}") from None
+    return vehicle_from_dict(data, source=str(path))
+
+
+def vehicle_from_dict(data: Any, source: str = "<dict>") -> Vehicle:
+    """Build a validated Vehicle from the parsed YAML mapping."""
+    reader = _Reader(source, data)
+    vehicle = Vehicle(
+        name=reader.text("name"),
+        g=reader.positive("gravity"),
+        main_body=reader.body("main_body"),
+        right_thruster=reader.body("right_thruster"),
+        left_thruster=reader.body("left_thruster"),
+        load=reader.body("load", needs_position=False),
+        l=reader.positive("rope.length"),
+        mu_gamma=reader.non_negative("rope.friction"),
+        k_tau=reader.non_negative("rotors.k_tau"),
+        b=reader.positive("rotors.b"),
+        beta=math.radians(reader.number("rotors.beta_deg")),
+        spin_R=reader.spin("rotors.spin_R"),
+        spin_L=reader.spin("rotors.spin_L"),
+        thrust_moments=reader.choice("rotors.thrust_moments", ThrustMoments),
+        limits=Limits(
+            f_R=reader.interval("limits.f_R"),
+            f_L=reader.interval("limits.f_L"),
+            tau_alpha_R=reader.interval("limits.tau_alpha_R"),
+            tau_alpha_L=reader.interval("limits.tau_alpha_L"),
+        ),
+        ground=Ground(
+            clearance=reader.positive("ground.clearance"),
+            max_touchdown_speed=reader.positive("ground.max_touchdown_speed"),
+            max_touchdown_tilt=reader.positive("ground.max_touchdown_tilt"),
+        ),
+        source=source,
+    )
+    return vehicle
+
+
+class _Reader:
+    """Reads dotted fields from the parsed YAML, raising one-line errors that name the field."""
+
+    def __init__(self, source: str, data: Any):
+        self.source = source
+        if not isinstance(data, dict):
+            self.fail("(top level)", "expected a mapping of fields")
+        self.data = data
+
+    def fail(self, field: str, problem: str):
+        raise VehicleFileError(f"{self.source}: {field}: {problem}")
+
+    def raw(self, field: str) -> Any:
+        node: Any = self.data
+        for part in field.split("."):
+            if not isinstance(node, dict) or part not in node:
+                self.fail(field, "missing")
+            node = node[part]
+        return node
+
+    def text(self, field: str) -> str:
+        value = self.raw(field)
+        if not isinstance(value, str) or not value:
+            self.fail(field, "expected a non-empty text")
+        return value
+
+    def number(self, field: str) -> float:
+        value = self.raw(field)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(field, f"expected a number, got {value!r}")
+        if not math.isfinite(value):
+            self.fail(field, f"expected a finite number, got {value!r}")
+        return float(value)
+
+    def positive(self, field: str) -> float:
+        value = self.number(field)
+        if value <= 0:
+            self.fail(field, f"must be positive, got {value!r}")
+        return value
+
+    def non_negative(self, field: str) -> float:
+        value = self.number(field)
+        if value < 0:
+            self.fail(field, f"must not be negative, got {value!r}")
+        return value
+
+    def spin(self, field: str) -> int:
+        value = self.number(field)
+        if value not in (1.0, -1.0):
+            self.fail(field, f"must be +1 or -1, got {value!r}")
+        return int(value)
+
+    def choice(self, field: str, kind: type[enum.Enum]) -> Any:
+        value = self.raw(field)
+        try:
+            return kind(value)
+        except ValueError:
+            allowed = ", ".join(str(k.value) for k in kind)
+            self.fail(field, f"must be one of {allowed}, got {value!r}")
+
+    def array(self, field: str, shape: tuple[int, ...]) -> np.ndarray:
+        value = self.raw(field)
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            self.fail(field, f"expected numbers of shape {shape}")
+        if arr.shape != shape:
+            self.fail(field, f"expected shape {shape}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            self.fail(field, "expected finite numbers")
+        arr.setflags(write=False)
+        return arr
+
+    def interval(self, field: str) -> tuple[float, float]:
+        arr = self.array(field, (2,))
+        if arr[0] >= arr[1]:
+            self.fail(field, f"lower bound {arr[0]} must be below upper bound {arr[1]}")
+        return float(arr[0]), float(arr[1])
+
+    def body(self, field: str, needs_position: bool = True) -> RigidBody:
+        mass = self.positive(f"{field}.mass")
+        d_B = self.array(f"{field}.d_B", (3,)) if needs_position else np.zeros(3)
+        inertia = self.array(f"{field}.inertia", (3, 3))
+        if not np.allclose(inertia, inertia.T, rtol=1e-9, atol=1e-15):
+            self.fail(f"{field}.inertia", "must be symmetric")
+        if np.min(np.linalg.eigvalsh(inertia)) <= 0:
+            self.fail(f"{field}.inertia", "must be positive definite")
+        return RigidBody(mass=mass, d_B=d_B, inertia=inertia)
