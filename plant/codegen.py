@@ -4,8 +4,13 @@ The Python -> CasADi call overhead (~25 us) and the CasADi virtual machine are t
 integration, so the simulator's multi-step integrators are generated as C, compiled with the
 system C compiler and loaded with `casadi.external`. The cache key is the SHA-256 of the generated
 source and the compiler flags, so a changed model or vehicle gives a new file and an unchanged one
-is never compiled twice. Without a C compiler the original (interpreted) function is returned and a
-warning is logged: everything still works, only slower.
+is never compiled twice.
+
+The compiled code is called through `ctypes` with preallocated numpy buffers (`NativeFunction`):
+CasADi's own Python call converts every numpy argument to a DM (~50 us each), which would cost more
+than the integration itself. Without a C compiler the CasADi function is wrapped in
+`InterpretedFunction` with the same call signature and a warning is logged: everything still works,
+only slower.
 """
 
 from __future__ import annotations
@@ -18,7 +23,10 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+import ctypes
+
 import casadi as ca
+import numpy as np
 
 LOG = logging.getLogger(__name__)
 CFLAGS = ("-O1", "-fPIC", "-shared")
@@ -40,12 +48,83 @@ def compiler() -> str | None:
     return None
 
 
-def compile_function(function: ca.Function, cache_dir: Path | None = None) -> ca.Function:
-    """The same function as a compiled shared object (cached), or itself if compiling fails."""
+class InterpretedFunction:
+    """A CasADi function called with numpy arrays, returning a tuple of dense numpy arrays."""
+
+    def __init__(self, function: ca.Function):
+        self.function = function
+        self.name = function.name()
+
+    def __call__(self, *args) -> tuple[np.ndarray, ...]:
+        out = self.function.call([ca.DM(np.asarray(a, dtype=float)) for a in args])
+        result = []
+        for o in out:
+            buffer = _dense_buffer(o.shape)
+            buffer[...] = np.asarray(o.full()).reshape(buffer.shape, order="F")
+            result.append(buffer)
+        return tuple(result)
+
+
+def _dense_buffer(shape: tuple[int, int]) -> np.ndarray:
+    """Column-major storage of a CasADi dense matrix: () for a scalar, (n,) for a row or column."""
+    rows, cols = shape
+    if rows == 1 and cols == 1:
+        return np.zeros(())
+    if rows == 1 or cols == 1:
+        return np.zeros(rows * cols)
+    return np.zeros((rows, cols), order="F")
+
+
+class NativeFunction:
+    """A compiled CasADi function called through ctypes with preallocated dense buffers.
+
+    Arguments may be numpy arrays or floats of the function's input shapes; outputs are fresh
+    dense numpy arrays of the output shapes. Not thread-safe (one set of buffers per instance).
+    """
+
+    def __init__(self, library: Path, function: ca.Function):
+        self.name = function.name()
+        self._lib = ctypes.CDLL(str(library))
+        self._eval = getattr(self._lib, self.name)
+        self._eval.restype = ctypes.c_int
+        self._eval.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        work = getattr(self._lib, f"{self.name}_work")
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        work.restype = ctypes.c_int
+        if work(*[ctypes.byref(s) for s in sizes]) != 0:
+            raise RuntimeError(f"{self.name}: work-size query failed")
+        sz_arg, sz_res, sz_iw, sz_w = (s.value for s in sizes)
+        for i in range(function.n_in()):
+            if not function.sparsity_in(i).is_dense():
+                raise ValueError(f"{self.name}: input {i} is not dense")
+        for i in range(function.n_out()):
+            if not function.sparsity_out(i).is_dense():
+                raise ValueError(f"{self.name}: output {i} is not dense")
+        self._inputs = [_dense_buffer(function.size_in(i)) for i in range(function.n_in())]
+        self._outputs = [_dense_buffer(function.size_out(i)) for i in range(function.n_out())]
+        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(sz_w, 1))
+        self._arg = (ctypes.c_void_p * max(sz_arg, 1))(*[a.ctypes.data for a in self._inputs])
+        self._res = (ctypes.c_void_p * max(sz_res, 1))(*[o.ctypes.data for o in self._outputs])
+        self._arg_p = ctypes.cast(self._arg, ctypes.c_void_p)
+        self._res_p = ctypes.cast(self._res, ctypes.c_void_p)
+        self._iw_p = self._iw.ctypes.data
+        self._w_p = self._w.ctypes.data
+
+    def __call__(self, *args) -> tuple[np.ndarray, ...]:
+        for buffer, value in zip(self._inputs, args):
+            buffer[...] = value
+        if self._eval(self._arg_p, self._res_p, self._iw_p, self._w_p, 0) != 0:
+            raise RuntimeError(f"{self.name}: evaluation failed")
+        return tuple(o.copy() for o in self._outputs)
+
+
+def compile_function(function: ca.Function, cache_dir: Path | None = None) -> NativeFunction | InterpretedFunction:
+    """The function compiled to C (cached on disk) and called natively; interpreted if that fails."""
     cc = compiler()
     if cc is None:
         LOG.warning("no C compiler found: %s runs interpreted (slower)", function.name())
-        return function
+        return InterpretedFunction(function)
     cache_dir = cache_dir or default_cache_dir()
     name = function.name()
     with tempfile.TemporaryDirectory() as tmp:
@@ -69,7 +148,7 @@ def compile_function(function: ca.Function, cache_dir: Path | None = None) -> ca
                                     capture_output=True, text=True)
             if result.returncode != 0:
                 LOG.warning("compiling %s failed, running interpreted: %s", name, result.stderr.strip()[:300])
-                return function
+                return InterpretedFunction(function)
             shutil.move(str(partial), str(target.with_suffix(".tmp")))
             os.replace(target.with_suffix(".tmp"), target)
-    return ca.external(name, str(target))
+    return NativeFunction(target, function)

@@ -224,6 +224,13 @@ class Model:
                            ["x", "u", "d", "l"], ["A", "B", "B_d"])
 
     @functools.cached_property
+    def load_point_jacobian(self) -> ca.Function:
+        """(q, l) -> J_L = d xi_L / d q (3 x n_q), the load's translational Jacobian."""
+        if "load" not in self.lag.J_p:
+            raise ValueError(f"the {self.coords.name} model has no load")
+        return ca.Function("J_load", [self.q, self.l], [self.lag.J_p["load"]], ["q", "l"], ["J_L"])
+
+    @functools.cached_property
     def input_matrix(self) -> ca.Function:
         """(q, l) -> B(q): the actuator part of theta is B(q) u (A.27), at zero rates and disturbance."""
         zero_qd = ca.SX.zeros(self.coords.n_q)

@@ -1,0 +1,144 @@
+"""Compiled fixed-step RK4 integrators for the three contact modes of the simulator.
+
+Each integrator advances N sub-steps of length h inside one compiled call (CasADi `mapaccum`,
+generated as C by `plant.codegen`), with the input u held and the disturbance d given per sub-step:
+
+    advance(x0, u, D, l, h) -> (X, S)
+      x0: state at the start; u: input (4); D: disturbances d = [d_B, d_L] per sub-step (6 x N) [N];
+      l: rope length [m]; h: sub-step [s];
+      X: state after each sub-step (n_x x N); S: signals at the start of each sub-step (n_s x N).
+
+Modes and their signals (see `plant.simulator` for the switching logic):
+- carried  (UAV coordinates, 20 states): S = [T, z_L, z_L_dot], the rope tension [N] and the height
+           [m] and vertical speed [m/s] of the load
+- tethered (load coordinates with the load's position held on the ground, 20 states):
+           S = [lambda_z, T], the ground's vertical reaction on the load [N] and the rope tension [N]
+- free     (the aircraft alone, 8 coordinates, 16 states): S = [z_ddot] of B [m/s^2]
+
+Rope tension: with the load's acceleration xi_L_ddot and the unit vector e from the load to B,
+T = (m_L (xi_L_ddot - g^I) - d_L) . e, the pull of the rope on the load (positive when taut).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import casadi as ca
+
+from plant.codegen import compile_function
+from plant.coordinates import FREE_UAV, LOAD, N_U, UAV
+from plant.lagrangian import spd_solve
+from plant.model import N_DIST, Model
+
+
+@dataclasses.dataclass(frozen=True)
+class Integrators:
+    """The compiled N-step integrators of one vehicle."""
+
+    substeps: int
+    carried: ca.Function
+    tethered: ca.Function
+    free: ca.Function
+
+
+def _rk4_step(name: str, rhs: ca.Function, n_x: int) -> ca.Function:
+    """One RK4 step x -> x_next with the signals of the first stage, from rhs(x,u,d,l) -> (x_dot, s)."""
+    x = ca.SX.sym("x", n_x)
+    u = ca.SX.sym("u", N_U)
+    d = ca.SX.sym("d", N_DIST)
+    l = ca.SX.sym("l")
+    h = ca.SX.sym("h")
+    k1, s = rhs(x, u, d, l)
+    k2, _ = rhs(x + h / 2 * k1, u, d, l)
+    k3, _ = rhs(x + h / 2 * k2, u, d, l)
+    k4, _ = rhs(x + h * k3, u, d, l)
+    x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function(name, [x, u, d, l, h], [x_next, s], ["x", "u", "d", "l", "h"], ["x_next", "s"])
+
+
+def _multi_step(name: str, step: ca.Function, n_x: int, substeps: int) -> ca.Function:
+    """`substeps` RK4 steps in one function: (x0, u, D, l, h) -> (X, S)."""
+    acc = step.mapaccum(f"{name}_acc", substeps, [0], [0])
+    x0 = ca.MX.sym("x0", n_x)
+    u = ca.MX.sym("u", N_U)
+    D = ca.MX.sym("D", N_DIST, substeps)
+    l = ca.MX.sym("l")
+    h = ca.MX.sym("h")
+    X, S = acc(x0, ca.repmat(u, 1, substeps), D, ca.repmat(l, 1, substeps), ca.repmat(h, 1, substeps))
+    return ca.Function(name, [x0, u, D, l, h], [X, S], ["x0", "u", "D", "l", "h"], ["X", "S"])
+
+
+def rope_tension_expr(model: Model, xi_L_ddot: ca.SX, e: ca.SX) -> ca.SX:
+    """T = (m_L (xi_L_ddot - g^I) - d_L) . e [N] (see module docstring)."""
+    v = model.vehicle
+    g_vec = ca.vertcat(0, 0, -v.g)
+    return ca.dot(v.load.mass * (xi_L_ddot - g_vec) - model.d[3:6], e)
+
+
+def carried_rhs(model: Model) -> ca.Function:
+    """UAV-coordinate dynamics (the cheapest of the two sets) with [T, z_L, z_L_dot] as signals."""
+    n = UAV.n_q
+    q_ddot = model.phi_expr[n:]
+    J_L = model.lag.J_p["load"]
+    xi_L_dot = J_L @ model.qdot
+    xi_L_ddot = J_L @ q_ddot + ca.jtimes(xi_L_dot, model.q, model.qdot)
+    e = model.kin.R_L @ ca.DM([0, 0, 1])
+    T = rope_tension_expr(model, xi_L_ddot, e)
+    signals = ca.vertcat(T, model.kin.xi_L[2], xi_L_dot[2])
+    return ca.Function("carried_rhs", [model.x, model.u, model.d, model.l], [model.phi_expr, signals])
+
+
+def tethered_rhs(model: Model) -> ca.Function:
+    """Load-coordinate dynamics with xi_L held (load resting, rope taut) and [lambda_z, T] signals.
+
+    With S = [I_3 0] selecting xi_L, M q_ddot + C q_dot + G = theta + S^T lambda and xi_L_ddot = 0:
+    the free coordinates r obey M_rr q_ddot_r = (theta - C q_dot - G)_r and the ground reaction is
+    lambda = M_xi,r q_ddot_r - (theta - C q_dot - G)_xi.
+    """
+    n = LOAD.n_q
+    xi = LOAD.qs("x_L", "y_L", "z_L")
+    free = [i for i in range(n) if i not in xi]
+    lag = model.lag
+    rhs = model.theta_expr - lag.C_qdot - lag.G
+    M = lag.M
+    q_ddot_r = spd_solve(M[free, free], rhs[free])
+    lam = M[xi, free] @ q_ddot_r - rhs[xi]
+    q_ddot = ca.SX.zeros(n)
+    q_ddot[free] = q_ddot_r
+    qdot = model.qdot
+    qdot_held = ca.SX(qdot)
+    for i in xi:
+        qdot_held[i] = 0
+    # the load is at rest: the gravity, ground reaction and disturbance on it balance the rope's pull
+    v = model.vehicle
+    e = model.kin.R_L @ ca.DM([0, 0, 1])
+    T = -ca.dot(lam + ca.vertcat(0, 0, -v.load.mass * v.g) + model.d[3:6], e)
+    x_dot = ca.cse(ca.vertcat(qdot_held, q_ddot))
+    return ca.Function("tethered_rhs", [model.x, model.u, model.d, model.l],
+                       [x_dot, ca.vertcat(lam[2], T)])
+
+
+def free_rhs(model: Model) -> ca.Function:
+    """Dynamics of the aircraft alone, with the vertical acceleration of B as signal."""
+    n = FREE_UAV.n_q
+    z_ddot = model.phi_expr[n + FREE_UAV.q("z")]
+    return ca.Function("free_rhs", [model.x, model.u, model.d, model.l], [model.phi_expr, z_ddot])
+
+
+def build_integrators(uav_model: Model, load_model: Model, free_model: Model, substeps: int,
+                      compiled: bool = True, cache_dir: Path | None = None) -> Integrators:
+    """The three N-step integrators of a vehicle, compiled to C and cached unless `compiled` is False."""
+    if uav_model.coords is not UAV or load_model.coords is not LOAD or free_model.coords is not FREE_UAV:
+        raise ValueError("build_integrators needs the UAV-coordinate, load-coordinate and free-aircraft models")
+    parts = {
+        "carried": (carried_rhs(uav_model), UAV.n_x),
+        "tethered": (tethered_rhs(load_model), LOAD.n_x),
+        "free": (free_rhs(free_model), FREE_UAV.n_x),
+    }
+    functions = {}
+    for name, (rhs, n_x) in parts.items():
+        f = _multi_step(f"tiltrotor_{name}_{substeps}", _rk4_step(f"{name}_rk4", rhs, n_x), n_x, substeps)
+        functions[name] = compile_function(f, cache_dir) if compiled else f
+    return Integrators(substeps=substeps, **functions)
+

@@ -1,0 +1,568 @@
+"""The nonlinear plant simulator: one control period per call, many compiled RK4 sub-steps inside.
+
+`Simulator.step(u, until_t)` holds the (saturated) input u and integrates the Euler-Lagrange model
+of Appendix A with fixed-step RK4 (default 1 kHz) until `until_t`, with the disturbance forces
+d(t) = [d_B, d_L] (inertial, N) sampled at every sub-step, and returns the new `State`.
+
+Contact with the ground (take-off and landing with the load on the ground, chapter 3 scenario 2)
+is a hybrid system of three modes (`ContactMode`), all derived from the same Lagrangian:
+
+- CARRIED: rope taut, load in the air — the 10-DOF model (integrated in UAV coordinates, whose
+  expression graph is the smallest).
+- TETHERED: rope taut, load resting on the ground — the same model with the load's position held
+  (the ground's reaction lambda is the constraint force); the load lifts off when lambda_z < 0,
+  the rope goes slack when its tension T < 0.
+- SLACK: rope slack — the aircraft alone (8-DOF model) and the load as a point that rests on the
+  ground or falls ballistically. The rope becomes taut when |B - load| reaches l: a perfectly
+  inelastic jerk along the rope (generalized momentum of aircraft and load conserved, kinetic
+  energy lost), after which the load is CARRIED, or TETHERED if the jerk does not lift it.
+  A load that touches the ground while carried stops (inelastic, sticking), by the impulsive
+  projection q_dot+ = q_dot - M^-1 S^T (S M^-1 S^T)^-1 S q_dot with S selecting xi_L.
+- The aircraft itself rests on the ground (`uav_on_ground`) at the height `ground.clearance` of B;
+  it lands when it touches down slower than `max_touchdown_speed` and more level than
+  `max_touchdown_tilt` (it is then levelled and stopped), else the run ends with GROUND_IMPACT;
+  it lifts off when its free vertical acceleration becomes positive. While it rests, its tilt
+  servos are held.
+
+The rope is rigid while taut; in the air it goes slack only if its tension drops below
+-`slack_tension` (checked once per sub-step): the aircraft would have to push the load down.
+Events are located to the sub-step (1 ms) in which they occur.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import logging
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from plant.codegen import compile_function
+from plant.coordinates import FREE_UAV, LOAD, N_U, UAV, Perspective
+from plant.integrator import build_integrators
+from plant.model import N_DIST, Model
+from plant.outcome import RunOutcome
+from plant.perspectives import PerspectiveMap
+from plant.rotations import rot_zyx
+from plant.trim import Trim, hover_trim
+from plant.vehicle import Vehicle
+
+LOG = logging.getLogger(__name__)
+
+Disturbance = Callable[[float], np.ndarray]
+
+
+class ContactMode(enum.Enum):
+    """Which model is integrated (see module docstring)."""
+
+    CARRIED = "carried"
+    TETHERED = "tethered"
+    SLACK = "slack"
+
+
+@dataclasses.dataclass(frozen=True)
+class StateBounds:
+    """Physical bounds; leaving them ends the run with STATE_BOUND."""
+
+    max_tilt: float = 1.4  # |phi|, |theta| of the aircraft and of the load [rad]
+    max_rope_angle: float = 1.45  # |gamma_1|, |gamma_2| [rad]
+    max_speed: float = 50.0  # any linear speed [m/s]
+    max_rate: float = 60.0  # any angular rate [rad/s]
+    max_distance: float = 1.0e4  # distance from the origin [m]
+
+
+@dataclasses.dataclass(frozen=True)
+class State:
+    """The plant at time t, in both perspectives, with its contact mode and rope signals."""
+
+    t: float  # [s]
+    x_uav: np.ndarray  # UAV-perspective state (A.11): [q_B, q_dot_B], 20
+    x_load: np.ndarray  # load-perspective state (A.31): [q_L, q_dot_L], 20
+    mode: ContactMode
+    uav_on_ground: bool
+    load_on_ground: bool
+    rope_length: float  # rope length in use l_k: l when taut, |B - load| when slack [m]
+    rope_tension: float  # pull of the rope on the load [N] (0 when slack)
+    u: np.ndarray  # input applied over the last period, after saturation
+    d: np.ndarray  # disturbance [d_B, d_L] at t [N]
+    outcome: RunOutcome | None = None  # set when the run ended (ground impact, NaN, bound)
+    detail: str = ""  # what happened, for people
+
+    @property
+    def xi_B(self) -> np.ndarray:
+        """Position of B [m]."""
+        return self.x_uav[UAV.qs("x", "y", "z")]
+
+    @property
+    def xi_L(self) -> np.ndarray:
+        """Position of the load's centre of mass [m]."""
+        return self.x_load[LOAD.qs("x_L", "y_L", "z_L")]
+
+
+class Simulator:
+    """The tilt-rotor with its load, integrated one control period per `step`."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        *,
+        period: float = 0.012,
+        dt: float = 0.001,
+        disturbance: Disturbance | None = None,
+        ground_height: float = 0.0,
+        bounds: StateBounds = StateBounds(),
+        slack_tension: float = 0.05,
+        compiled: bool = True,
+        cache_dir: Path | None = None,
+    ):
+        substeps = round(period / dt)
+        if substeps < 1 or not math.isclose(substeps * dt, period, rel_tol=1e-9):
+            raise ValueError(f"period {period} s must be a whole number of integration steps dt = {dt} s")
+        self.vehicle = vehicle
+        self.period = period
+        self.dt = dt
+        self.disturbance = disturbance
+        self.ground_height = float(ground_height)
+        self.bounds = bounds
+        self.slack_tension = slack_tension
+        self.model_uav = Model(vehicle, Perspective.UAV)
+        self.model_load = Model(vehicle, Perspective.LOAD)
+        self.model_free = Model(vehicle, FREE_UAV)
+        self.integrators = build_integrators(self.model_uav, self.model_load, self.model_free, substeps,
+                                             compiled, cache_dir)
+        maps = PerspectiveMap()
+        self._maps = maps
+        if compiled:
+            self._to_uav = compile_function(maps.load_to_uav, cache_dir)
+            self._to_load = compile_function(maps.uav_to_load, cache_dir)
+        else:
+            from plant.codegen import InterpretedFunction
+
+            self._to_uav = InterpretedFunction(maps.load_to_uav)
+            self._to_load = InterpretedFunction(maps.uav_to_load)
+        self._bound_rows = {c.name: self._bound_vector(c) for c in (UAV, LOAD, FREE_UAV)}
+        self._u_min = vehicle.limits.u_min
+        self._u_max = vehicle.limits.u_max
+        self._state: State | None = None
+        # internal hybrid state
+        self._t = 0.0
+        self._mode = ContactMode.CARRIED
+        self._x = np.zeros(UAV.n_x)  # UAV coords (CARRIED), load coords (TETHERED), free aircraft (SLACK)
+        self._load_p = np.zeros(3)  # SLACK: load position [m]
+        self._load_v = np.zeros(3)  # SLACK: load velocity [m/s]
+        self._load_resting = False
+        self._uav_landed = False
+        self._tension = 0.0
+        self._u = np.zeros(N_U)
+        self._outcome: RunOutcome | None = None
+        self._detail = ""
+
+    # ------------------------------------------------------------------ set-up
+    def trim(self, position=(0.0, 0.0, 2.0), psi: float = 0.0, perspective: Perspective = Perspective.UAV) -> Trim:
+        """Hover equilibrium with B (UAV) or the load (LOAD) at `position` [m] and yaw `psi` [rad]."""
+        model = self.model_uav if perspective is Perspective.UAV else self.model_load
+        return hover_trim(model, position, psi)
+
+    def reset_hover(self, position=(0.0, 0.0, 2.0), psi: float = 0.0,
+                    perspective: Perspective = Perspective.UAV, t0: float = 0.0) -> State:
+        """Start hovering in equilibrium (`trim`), the input set to the trim input."""
+        trim = self.trim(position, psi, perspective)
+        x = trim.x if perspective is Perspective.UAV else self._to_uav(trim.x, self.vehicle.l)[0]
+        self.reset_state(x, t0=t0)
+        self._u = trim.u.copy()
+        self._state = self._make_state()
+        return self._state
+
+    def reset_state(self, x_uav, t0: float = 0.0) -> State:
+        """Start from a UAV-perspective state with the rope taut and the load in the air."""
+        x_uav = np.asarray(x_uav, dtype=float)
+        if x_uav.shape != (UAV.n_x,):
+            raise ValueError(f"x_uav must have {UAV.n_x} entries, got shape {x_uav.shape}")
+        self._clear(t0)
+        self._mode = ContactMode.CARRIED
+        self._x = x_uav.copy()
+        self._tension = self.vehicle.load.mass * self.vehicle.g
+        self._state = self._make_state()
+        return self._state
+
+    def reset_on_ground(self, x: float = 0.0, y: float = 0.0, psi: float = 0.0, t0: float = 0.0) -> State:
+        """Start landed at (x, y) with yaw psi, the load resting on the ground right below B."""
+        self._clear(t0)
+        self._mode = ContactMode.SLACK
+        q8 = np.zeros(FREE_UAV.n_q)
+        q8[FREE_UAV.qs("x", "y", "z", "psi")] = [x, y, self.ground_height + self.vehicle.ground.clearance, psi]
+        self._x = np.concatenate([q8, np.zeros(FREE_UAV.n_q)])
+        self._load_p = np.array([x, y, self.ground_height])
+        self._load_v = np.zeros(3)
+        self._load_resting = True
+        self._uav_landed = True
+        self._state = self._make_state()
+        return self._state
+
+    def _clear(self, t0: float):
+        self._t = float(t0)
+        self._u = np.zeros(N_U)
+        self._outcome = None
+        self._detail = ""
+        self._load_resting = False
+        self._uav_landed = False
+        self._tension = 0.0
+
+    @property
+    def state(self) -> State:
+        """The current state (after the last reset or step)."""
+        if self._state is None:
+            raise RuntimeError("call reset_hover, reset_state or reset_on_ground first")
+        return self._state
+
+    # ------------------------------------------------------------------ stepping
+    def saturate(self, u) -> np.ndarray:
+        """u clipped to the actuator limits of the vehicle."""
+        return np.clip(np.asarray(u, dtype=float), self._u_min, self._u_max)
+
+    def step(self, u, until_t: float | None = None) -> State:
+        """Hold the saturated input u until `until_t` (default: one period later) and return the state.
+
+        u must be 4 finite numbers [f_R, f_L, tau_alpha_R, tau_alpha_L] (N, N, N m, N m). After the
+        run ended (state.outcome set) the state no longer changes.
+        """
+        if self._state is None:
+            raise RuntimeError("call reset_hover, reset_state or reset_on_ground first")
+        u = np.asarray(u, dtype=float).ravel()
+        if u.shape != (N_U,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u must be {N_U} finite numbers [f_R, f_L, tau_alpha_R, tau_alpha_L], got {u}")
+        until_t = self._t + self.period if until_t is None else float(until_t)
+        self._u = self.saturate(u)
+        if self._outcome is not None or until_t <= self._t:
+            self._state = self._make_state()
+            return self._state
+        n = max(1, math.ceil((until_t - self._t) / self.dt - 1e-9))
+        h = (until_t - self._t) / n
+        done = 0
+        while done < n and self._outcome is None:
+            chunk = min(self.integrators.substeps, n - done)
+            done += self._advance(chunk, h)
+        if self._outcome is None:
+            self._t = until_t  # remove rounding drift of the sub-step sum
+        self._state = self._make_state()
+        return self._state
+
+    def _disturbances(self, chunk: int, h: float) -> np.ndarray:
+        D = np.zeros((N_DIST, self.integrators.substeps))
+        if self.disturbance is None:
+            return D
+        times = self._t + h * np.arange(chunk)
+        sample = getattr(self.disturbance, "sample", None)
+        if sample is not None:
+            D[:, :chunk] = np.asarray(sample(times), dtype=float).reshape(chunk, N_DIST).T
+        else:
+            for j, t in enumerate(times):
+                D[:, j] = np.asarray(self.disturbance(t), dtype=float).ravel()
+        return D
+
+    def _advance(self, chunk: int, h: float) -> int:
+        """Advance up to `chunk` sub-steps in the current mode; stop early at an event. Returns sub-steps done."""
+        D = self._disturbances(chunk, h)
+        if self._mode is ContactMode.CARRIED:
+            return self._advance_carried(chunk, h, D)
+        if self._mode is ContactMode.TETHERED:
+            return self._advance_tethered(chunk, h, D)
+        return self._advance_slack(chunk, h, D)
+
+    def _accept(self, x: np.ndarray, steps: int, h: float) -> int:
+        self._x = x
+        self._t += steps * h
+        return steps
+
+    def _advance_carried(self, chunk: int, h: float, D: np.ndarray) -> int:
+        X, S = self.integrators.carried(self._x, self._u, D, self.vehicle.l, h)
+        X, S = X[:, :chunk], S[:, :chunk]
+        T, z_L, zd_L = S  # at the start of each sub-step
+        bad = self._first_bad(X, UAV)
+        impact = np.flatnonzero(X[UAV.q("z")] <= self.ground_height + self.vehicle.ground.clearance)
+        touchdown = np.flatnonzero((z_L <= self.ground_height) & (zd_L < 0))
+        slack = np.flatnonzero(T < -self.slack_tension)
+        # signal events at sub-step j happened in the state before it: j - 1 sub-steps completed
+        events = {"bad": bad, "impact": _first(impact),
+                  "touchdown": None if len(touchdown) == 0 else touchdown[0] - 1,
+                  "slack": None if len(slack) == 0 else slack[0] - 1}
+        kind, j = _earliest(events)
+        if kind is None:
+            self._tension = float(T[-1])
+            return self._accept(X[:, -1], chunk, h)
+        x = X[:, j] if j >= 0 else self._x
+        self._accept(x, j + 1, h)
+        if kind == "bad":
+            self._end_bad(x)
+        elif kind == "impact":
+            self._end(RunOutcome.GROUND_IMPACT, "the aircraft hit the ground while carrying the load")
+        elif kind == "touchdown":
+            self._load_touchdown()
+        else:
+            self._carried_to_slack(resting=False)
+        return j + 1
+
+    def _advance_tethered(self, chunk: int, h: float, D: np.ndarray) -> int:
+        X, S = self.integrators.tethered(self._x, self._u, D, self.vehicle.l, h)
+        X, lam_z, T = X[:, :chunk], S[0, :chunk], S[1, :chunk]
+        bad = self._first_bad(X, LOAD)
+        impact = np.flatnonzero(self._z_B_load_coords(X) <= self.ground_height + self.vehicle.ground.clearance)
+        lift = np.flatnonzero(lam_z < 0)
+        slack = np.flatnonzero(T < 0)
+        events = {"bad": bad, "impact": _first(impact),
+                  "lift": None if len(lift) == 0 else lift[0] - 1,
+                  "slack": None if len(slack) == 0 else slack[0] - 1}
+        kind, j = _earliest(events)
+        if kind is None:
+            self._tension = float(T[-1])
+            return self._accept(X[:, -1], chunk, h)
+        x = X[:, j] if j >= 0 else self._x
+        self._accept(x, j + 1, h)
+        if kind == "bad":
+            self._end_bad(x)
+        elif kind == "impact":
+            self._end(RunOutcome.GROUND_IMPACT, "the aircraft hit the ground with the rope taut")
+        elif kind == "lift":
+            self._x = self._to_uav(self._x, self.vehicle.l)[0]
+            self._mode = ContactMode.CARRIED
+            LOG.debug("t=%.3f load lifted off", self._t)
+        else:
+            self._carried_to_slack(resting=True)
+        return j + 1
+
+    def _advance_slack(self, chunk: int, h: float, D: np.ndarray) -> int:
+        X, S = self.integrators.free(self._x, self._u, D, self.vehicle.l, h)
+        if self._uav_landed:
+            if S[0] <= 0:  # thrust does not lift the aircraft: it stays on its gear
+                self._fly_load(chunk, h, D)
+                self._t += chunk * h
+                return chunk
+            self._uav_landed = False
+            LOG.debug("t=%.3f aircraft lifted off", self._t)
+        X = X[:, :chunk]
+        P, V = self._fly_load(chunk, h, D, commit=False)
+        bad = self._first_bad(X, FREE_UAV)
+        z_B, zd_B = X[FREE_UAV.q("z")], X[FREE_UAV.qdot("z")]
+        touchdown = np.flatnonzero((z_B <= self.ground_height + self.vehicle.ground.clearance) & (zd_B < 0))
+        r = np.linalg.norm(X[FREE_UAV.qs("x", "y", "z")] - P, axis=0)
+        r_before = np.concatenate([[np.linalg.norm(self._x[FREE_UAV.qs("x", "y", "z")] - self._load_p)], r[:-1]])
+        taut = np.flatnonzero((r >= self.vehicle.l) & (r > r_before))  # reaching l while separating
+        kind, j = _earliest({"bad": bad, "touchdown": _first(touchdown), "taut": _first(taut)})
+        last = chunk - 1 if kind is None else j
+        self._load_p, self._load_v = P[:, last].copy(), V[:, last].copy()
+        self._load_resting = bool(self._load_p[2] <= self.ground_height and np.all(self._load_v == 0))
+        self._accept(X[:, last], last + 1, h)
+        if kind == "bad":
+            self._end_bad(X[:, last])
+        elif kind == "touchdown":
+            self._uav_touchdown()
+        elif kind == "taut":
+            self._rope_jerk()
+        return last + 1
+
+    # ------------------------------------------------------------------ events
+    def _fly_load(self, chunk: int, h: float, D: np.ndarray, commit: bool = True):
+        """Positions and velocities of the slack load after each sub-step (ballistic or resting)."""
+        P = np.empty((3, chunk))
+        V = np.empty((3, chunk))
+        p, v = self._load_p.copy(), self._load_v.copy()
+        m_L, g = self.vehicle.load.mass, self.vehicle.g
+        resting = self._load_resting
+        for j in range(chunk):
+            if not resting:
+                a = np.array([0.0, 0.0, -g]) + D[3:6, j] / m_L
+                p = p + h * v + 0.5 * h * h * a
+                v = v + h * a
+                if p[2] <= self.ground_height:
+                    p[2], v = self.ground_height, np.zeros(3)
+                    resting = True
+            P[:, j], V[:, j] = p, v
+        if commit:
+            self._load_p, self._load_v, self._load_resting = p, v, resting
+        return P, V
+
+    def _load_touchdown(self):
+        """CARRIED -> TETHERED: the load stops on the ground (inelastic, sticking).
+
+        In UAV coordinates the impulse acts through the load's Jacobian J_L:
+        q_dot+ = q_dot - M^-1 J_L^T (J_L M^-1 J_L^T)^-1 J_L q_dot, so that J_L q_dot+ = 0.
+        """
+        l = self.vehicle.l
+        q, qd = self._x[: UAV.n_q], self._x[UAV.n_q:]
+        M = np.asarray(self.model_uav.M(q, l))
+        J_L = np.asarray(self.model_uav.load_point_jacobian(q, l))
+        Minv_Jt = np.linalg.solve(M, J_L.T)
+        qd = qd - Minv_Jt @ np.linalg.solve(J_L @ Minv_Jt, J_L @ qd)
+        x_load = self._to_load(np.concatenate([q, qd]), l)[0]
+        x_load[LOAD.q("z_L")] = self.ground_height  # remove the sub-millimetre penetration
+        x_load[LOAD.qdots("x_L", "y_L", "z_L")] = 0.0
+        self._x = x_load
+        self._mode = ContactMode.TETHERED
+        LOG.debug("t=%.3f load touched down", self._t)
+
+    def _carried_to_slack(self, resting: bool):
+        """CARRIED/TETHERED -> SLACK: the aircraft flies on alone, the load rests or falls."""
+        l = self.vehicle.l
+        if self._mode is ContactMode.CARRIED:
+            x_uav, x_load = self._x, self._to_load(self._x, l)[0]
+        else:
+            x_uav, x_load = self._to_uav(self._x, l)[0], self._x
+        q8 = x_uav[: FREE_UAV.n_q]
+        qd8 = x_uav[UAV.n_q: UAV.n_q + FREE_UAV.n_q]
+        self._load_p = x_load[LOAD.qs("x_L", "y_L", "z_L")].copy()
+        self._load_v = np.zeros(3) if resting else x_load[LOAD.qdots("x_L", "y_L", "z_L")].copy()
+        self._load_resting = resting
+        self._x = np.concatenate([q8, qd8])
+        self._mode = ContactMode.SLACK
+        self._tension = 0.0
+        LOG.debug("t=%.3f rope went slack", self._t)
+
+    def _rope_jerk(self):
+        """SLACK -> CARRIED/TETHERED: the rope snaps taut; inelastic impulse along the rope.
+
+        Post-impact rates q_dot+ = M10^-1 (S8^T M8 q_dot8 + m_L J_L^T v_L): the generalized momentum
+        of aircraft and load is kept, so kinetic energy can only be lost.
+        """
+        l = self.vehicle.l
+        q8, qd8 = self._x[: FREE_UAV.n_q], self._x[FREE_UAV.n_q:]
+        xi_B = q8[FREE_UAV.qs("x", "y", "z")]
+        R_B = rot_zyx(*q8[FREE_UAV.qs("phi", "theta", "psi")])
+        d = R_B.T @ (self._load_p - xi_B)
+        d = d / np.linalg.norm(d)  # load direction in B; the rope is exactly l long from now on
+        gamma_1 = math.asin(np.clip(d[1], -1.0, 1.0))
+        gamma_2 = math.atan2(-d[0], -d[2])
+        q10 = np.concatenate([q8, [gamma_1, gamma_2]])
+        M10 = np.asarray(self.model_uav.M(q10, l))
+        M8 = np.asarray(self.model_free.M(q8, l))
+        J_L = np.asarray(self._load_jacobian(q10, l))
+        p = np.zeros(UAV.n_q)
+        p[: FREE_UAV.n_q] = M8 @ qd8
+        p += self.vehicle.load.mass * J_L.T @ self._load_v
+        qd10 = np.linalg.solve(M10, p)
+        was_resting = self._load_resting
+        self._x = np.concatenate([q10, qd10])
+        self._mode = ContactMode.CARRIED
+        self._load_resting = False
+        LOG.debug("t=%.3f rope taut", self._t)
+        if was_resting and (J_L @ qd10)[2] <= 0:  # the jerk does not lift the load off the ground
+            self._load_touchdown()
+
+    def _load_jacobian(self, q10, l):
+        return self.model_uav.load_point_jacobian(q10, l)
+
+    def _uav_touchdown(self):
+        """The aircraft reaches its gear height: it lands if slow and level enough, else it crashes."""
+        g = self.vehicle.ground
+        x = self._x.copy()
+        speed = -x[FREE_UAV.qdot("z")]
+        tilt = max(abs(x[FREE_UAV.q("phi")]), abs(x[FREE_UAV.q("theta")]))
+        if speed > g.max_touchdown_speed or tilt > g.max_touchdown_tilt:
+            self._end(RunOutcome.GROUND_IMPACT,
+                      f"the aircraft touched down at {speed:.2f} m/s with {tilt:.2f} rad of tilt "
+                      f"(limits {g.max_touchdown_speed} m/s, {g.max_touchdown_tilt} rad)")
+            return
+        x[FREE_UAV.qs("z", "phi", "theta")] = [self.ground_height + g.clearance, 0.0, 0.0]
+        x[FREE_UAV.n_q:] = 0.0
+        self._x = x
+        self._uav_landed = True
+        LOG.debug("t=%.3f aircraft landed", self._t)
+
+    def _bound_vector(self, coords) -> np.ndarray:
+        """Per-entry bound on |x| for a coordinate set (inf where unbounded)."""
+        b = self.bounds
+        positions = {"x", "y", "z", "x_L", "y_L", "z_L"}
+        tilts = {"phi", "theta", "phi_L", "theta_L"}
+        rope = {"gamma_1", "gamma_2"}
+        q_bound = [b.max_distance if n in positions else b.max_tilt if n in tilts
+                   else b.max_rope_angle if n in rope else np.inf for n in coords.q_names]
+        qd_bound = [b.max_speed if n in positions else b.max_rate for n in coords.q_names]
+        return np.array(q_bound + qd_bound)[:, None]
+
+    def _first_bad(self, X: np.ndarray, coords) -> int | None:
+        """Index of the first column that is not finite or leaves the state bounds."""
+        with np.errstate(invalid="ignore"):
+            ok = np.all(np.abs(X) <= self._bound_rows[coords.name], axis=0)
+        return _first(np.flatnonzero(~ok))
+
+    def _end_bad(self, x: np.ndarray):
+        if not np.all(np.isfinite(x)):
+            self._end(RunOutcome.NAN, "the integrated state is not finite")
+        else:
+            self._end(RunOutcome.STATE_BOUND, "the state left its bounds (see StateBounds)")
+
+    def _end(self, outcome: RunOutcome, detail: str):
+        self._outcome = outcome
+        self._detail = detail
+        LOG.info("t=%.3f run ended: %s (%s)", self._t, outcome.message, detail)
+
+    def _z_B_load_coords(self, X: np.ndarray) -> np.ndarray:
+        """Height of B from load-coordinate states: z_L + l cos(theta_L) cos(phi_L)."""
+        return X[LOAD.q("z_L")] + self.vehicle.l * np.cos(X[LOAD.q("theta_L")]) * np.cos(X[LOAD.q("phi_L")])
+
+    # ------------------------------------------------------------------ output
+    def _make_state(self) -> State:
+        l = self.vehicle.l
+        if self._mode is ContactMode.SLACK:
+            x_uav, rope_length = self._slack_uav_state()
+            x_load = self._slack_load_state(x_uav)
+            tension = 0.0
+        elif self._mode is ContactMode.CARRIED:
+            x_uav = self._x.copy()
+            x_load = self._to_load(x_uav, l)[0]
+            rope_length, tension = l, self._tension
+        else:
+            x_load = self._x.copy()
+            x_uav = self._to_uav(x_load, l)[0]
+            rope_length, tension = l, self._tension
+        d = np.zeros(N_DIST) if self.disturbance is None else np.asarray(self.disturbance(self._t), dtype=float).ravel()
+        return State(
+            t=self._t, x_uav=x_uav, x_load=x_load, mode=self._mode,
+            uav_on_ground=self._mode is ContactMode.SLACK and self._uav_landed,
+            load_on_ground=self._mode is ContactMode.TETHERED or (self._mode is ContactMode.SLACK and self._load_resting),
+            rope_length=rope_length, rope_tension=tension, u=self._u.copy(), d=d,
+            outcome=self._outcome, detail=self._detail,
+        )
+
+    def _slack_gamma(self, q8, p_L):
+        xi_B = q8[FREE_UAV.qs("x", "y", "z")]
+        R_B = rot_zyx(*q8[FREE_UAV.qs("phi", "theta", "psi")])
+        d = R_B.T @ (p_L - xi_B)
+        r = float(np.linalg.norm(d))
+        if r < 1e-9:
+            return np.zeros(2), r
+        return np.array([math.asin(np.clip(d[1] / r, -1, 1)), math.atan2(-d[0], -d[2])]), r
+
+    def _slack_uav_state(self):
+        """UAV-perspective state while slack: gamma points the (straight) rope at the load."""
+        q8, qd8 = self._x[: FREE_UAV.n_q], self._x[FREE_UAV.n_q:]
+        gamma, r = self._slack_gamma(q8, self._load_p)
+        eps = 1e-4
+        g_plus, _ = self._slack_gamma(q8 + eps * qd8, self._load_p + eps * self._load_v)
+        g_minus, _ = self._slack_gamma(q8 - eps * qd8, self._load_p - eps * self._load_v)
+        gamma_dot = (g_plus - g_minus) / (2 * eps)
+        x_uav = np.concatenate([q8, gamma, qd8, gamma_dot])
+        return x_uav, min(r, self.vehicle.l)
+
+    def _slack_load_state(self, x_uav: np.ndarray) -> np.ndarray:
+        """Load-perspective state while slack: the load's true position and velocity, the attitude of the
+        straight rope, the aircraft's tilt and rope angles."""
+        x_load = self._to_load(x_uav, self.vehicle.l)[0]
+        x_load[LOAD.qs("x_L", "y_L", "z_L")] = self._load_p
+        x_load[LOAD.qdots("x_L", "y_L", "z_L")] = self._load_v
+        return x_load
+
+
+def _first(indices: np.ndarray) -> int | None:
+    return int(indices[0]) if len(indices) else None
+
+
+def _earliest(events: dict[str, int | None]) -> tuple[str | None, int]:
+    """The event with the smallest index (ties: the order of the dict)."""
+    best, best_j = None, None
+    for kind, j in events.items():
+        if j is not None and (best_j is None or j < best_j):
+            best, best_j = kind, j
+    return best, (best_j if best_j is not None else -1)
