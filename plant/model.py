@@ -126,6 +126,7 @@ class Model:
       energy(q, q_dot, l)          [K, U]: kinetic and potential energy [J]
       phi(x, u, d, l)              state-space map x_dot (A.30) / (A.49)
       points(q, l)                 [xi_B, xi_L, p_R, p_L_rotor] inertial positions [m] (3 x 4)
+      centre_of_mass(q, l)         (p_com [m], J_com = d p_com / d q) of all bodies
     with u = [f_R, f_L, tau_alpha_R, tau_alpha_L] and d = [d_B, d_L] (inertial forces, N).
     """
 
@@ -170,6 +171,10 @@ class Model:
         p_Lr = kin.xi_B + kin.R_B @ v.left_thruster.d_B
         xi_L = kin.xi_L if kin.xi_L is not None else kin.xi_B
         self.points = ca.Function("points", [q, l], [ca.horzcat(kin.xi_B, xi_L, p_R, p_Lr)], ["q", "l"], ["P"])
+        mass = sum(b.mass for b in bodies)
+        com = sum(b.mass * b.position for b in bodies) / mass
+        self.centre_of_mass = ca.Function("centre_of_mass", [q, l], [com, ca.jacobian(com, q)],
+                                          ["q", "l"], ["p_com", "J_com"])
 
     # ---------------------------------------------------------------- generalized forces
     def _generalized_forces(self, lag: Lagrangian, kin: Kinematics, u: ca.SX, d: ca.SX) -> ca.SX:

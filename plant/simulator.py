@@ -16,8 +16,9 @@ is a hybrid system of three modes (`ContactMode`), all derived from the same Lag
   ground or falls ballistically. The rope becomes taut when |B - load| reaches l: a perfectly
   inelastic jerk along the rope (generalized momentum of aircraft and load conserved, kinetic
   energy lost), after which the load is CARRIED, or TETHERED if the jerk does not lift it.
-  A load that touches the ground while carried stops (inelastic, sticking), by the impulsive
-  projection q_dot+ = q_dot - M^-1 S^T (S M^-1 S^T)^-1 S q_dot with S selecting xi_L.
+  A load that touches the ground while carried stops (inelastic, sticking); the rope goes slack
+  unless the aircraft is moving away from it, in which case the impulse is shared through the taut
+  rope (projection of the rates onto J_L q_dot = 0 in the metric of M).
 - The aircraft itself rests on the ground (`uav_on_ground`) at the height `ground.clearance` of B;
   it lands when it touches down slower than `max_touchdown_speed` and more level than
   `max_touchdown_tilt` (it is then levelled and stopped), else the run ends with GROUND_IMPACT;
@@ -385,13 +386,22 @@ class Simulator:
         return P, V
 
     def _load_touchdown(self):
-        """CARRIED -> TETHERED: the load stops on the ground (inelastic, sticking).
+        """CARRIED -> TETHERED or SLACK: the load stops on the ground (inelastic, sticking).
 
-        In UAV coordinates the impulse acts through the load's Jacobian J_L:
+        A rope cannot push: if B is not moving away from the stopped load (e . v_B <= 0, e the unit
+        vector from the load to B), the rope goes slack and the aircraft flies on untouched.
+        Otherwise the rope stays taut and the impulse acts through the load's Jacobian J_L:
         q_dot+ = q_dot - M^-1 J_L^T (J_L M^-1 J_L^T)^-1 J_L q_dot, so that J_L q_dot+ = 0.
         """
         l = self.vehicle.l
         q, qd = self._x[: UAV.n_q], self._x[UAV.n_q:]
+        P = np.asarray(self.model_uav.points(q, l))
+        e = (P[:, 0] - P[:, 1]) / l
+        if e @ qd[UAV.qs("x", "y", "z")] <= 0:
+            self._carried_to_slack(resting=True)
+            self._load_p[2] = self.ground_height
+            LOG.debug("t=%.3f load touched down, rope slack", self._t)
+            return
         M = np.asarray(self.model_uav.M(q, l))
         J_L = np.asarray(self.model_uav.load_point_jacobian(q, l))
         Minv_Jt = np.linalg.solve(M, J_L.T)
@@ -401,7 +411,7 @@ class Simulator:
         x_load[LOAD.qdots("x_L", "y_L", "z_L")] = 0.0
         self._x = x_load
         self._mode = ContactMode.TETHERED
-        LOG.debug("t=%.3f load touched down", self._t)
+        LOG.debug("t=%.3f load touched down, rope taut", self._t)
 
     def _carried_to_slack(self, resting: bool):
         """CARRIED/TETHERED -> SLACK: the aircraft flies on alone, the load rests or falls."""

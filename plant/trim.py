@@ -48,10 +48,14 @@ class Trim:
     def as_dict(self) -> dict:
         """{"perspective", "q": {name: value}, "u": {name: value}} with the free coordinates of q."""
         fixed = FIXED_COORDINATES[self.coords.name]
+
+        def clean(v: float) -> float:  # round-off below 1e-14 printed as 0
+            return 0.0 if abs(v) < 1e-14 else float(v)
+
         return {
             "perspective": self.coords.name,
-            "q": {n: float(v) for n, v in zip(self.coords.q_names, self.q) if n not in fixed},
-            "u": {n: float(v) for n, v in zip(INPUT_NAMES, self.u)},
+            "q": {n: clean(v) for n, v in zip(self.coords.q_names, self.q) if n not in fixed},
+            "u": {n: clean(v) for n, v in zip(INPUT_NAMES, self.u)},
         }
 
 

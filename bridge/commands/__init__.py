@@ -1,0 +1,1 @@
+"""Sub-commands of the `tiltrotor` command line, one module each."""
