@@ -278,61 +278,59 @@ class Simulator:
         self._t += steps * h
         return steps
 
-    def _advance_carried(self, chunk: int, h: float, D: np.ndarray) -> int:
-        X, S = self.integrators.carried(self._x, self._u, D, self.vehicle.l, h)
-        X, S = X[:, :chunk], S[:, :chunk]
-        T, z_L, zd_L = S  # at the start of each sub-step
-        bad = self._first_bad(X, UAV)
-        impact = np.flatnonzero(X[UAV.q("z")] <= self.ground_height + self.vehicle.ground.clearance)
-        touchdown = np.flatnonzero((z_L <= self.ground_height) & (zd_L < 0))
-        slack = np.flatnonzero(T < -self.slack_tension)
-        # signal events at sub-step j happened in the state before it: j - 1 sub-steps completed
-        events = {"bad": bad, "impact": _first(impact),
-                  "touchdown": None if len(touchdown) == 0 else touchdown[0] - 1,
-                  "slack": None if len(slack) == 0 else slack[0] - 1}
+    def _settle(self, X: np.ndarray, coords, chunk: int, h: float, tension: np.ndarray,
+                state_events: dict[str, np.ndarray], signal_events: dict[str, np.ndarray]) -> tuple[str | None, int]:
+        """Accept the sub-steps up to the earliest event and return (event kind or None, sub-steps done).
+
+        state_events flag the state after each sub-step; signal_events flag the signals at the start of
+        each sub-step, i.e. the state before it. A non-finite or out-of-bounds state ends the run.
+        """
+        events: dict[str, int | None] = {"bad": self._first_bad(X, coords)}
+        events.update({k: _first(np.flatnonzero(flags)) for k, flags in state_events.items()})
+        events.update({k: (None if not flags.any() else int(np.flatnonzero(flags)[0]) - 1)
+                       for k, flags in signal_events.items()})
         kind, j = _earliest(events)
         if kind is None:
-            self._tension = float(T[-1])
-            return self._accept(X[:, -1], chunk, h)
+            self._tension = float(tension[-1])
+            return None, self._accept(X[:, -1], chunk, h)
         x = X[:, j] if j >= 0 else self._x
         self._accept(x, j + 1, h)
         if kind == "bad":
             self._end_bad(x)
-        elif kind == "impact":
+        return kind, j + 1
+
+    def _advance_carried(self, chunk: int, h: float, D: np.ndarray) -> int:
+        X, S = self.integrators.carried(self._x, self._u, D, self.vehicle.l, h)
+        X, (T, z_L, zd_L) = X[:, :chunk], S[:, :chunk]
+        kind, done = self._settle(
+            X, UAV, chunk, h, T,
+            state_events={"impact": X[UAV.q("z")] <= self.ground_height + self.vehicle.ground.clearance},
+            signal_events={"touchdown": (z_L <= self.ground_height) & (zd_L < 0),
+                           "slack": T < -self.slack_tension})
+        if kind == "impact":
             self._end(RunOutcome.GROUND_IMPACT, "the aircraft hit the ground while carrying the load")
         elif kind == "touchdown":
             self._load_touchdown()
-        else:
+        elif kind == "slack":
             self._carried_to_slack(resting=False)
-        return j + 1
+        return done
 
     def _advance_tethered(self, chunk: int, h: float, D: np.ndarray) -> int:
         X, S = self.integrators.tethered(self._x, self._u, D, self.vehicle.l, h)
-        X, lam_z, T = X[:, :chunk], S[0, :chunk], S[1, :chunk]
-        bad = self._first_bad(X, LOAD)
-        impact = np.flatnonzero(self._z_B_load_coords(X) <= self.ground_height + self.vehicle.ground.clearance)
-        lift = np.flatnonzero(lam_z < 0)
-        slack = np.flatnonzero(T < 0)
-        events = {"bad": bad, "impact": _first(impact),
-                  "lift": None if len(lift) == 0 else lift[0] - 1,
-                  "slack": None if len(slack) == 0 else slack[0] - 1}
-        kind, j = _earliest(events)
-        if kind is None:
-            self._tension = float(T[-1])
-            return self._accept(X[:, -1], chunk, h)
-        x = X[:, j] if j >= 0 else self._x
-        self._accept(x, j + 1, h)
-        if kind == "bad":
-            self._end_bad(x)
-        elif kind == "impact":
+        X, (lam_z, T) = X[:, :chunk], S[:, :chunk]
+        kind, done = self._settle(
+            X, LOAD, chunk, h, T,
+            state_events={"impact": self._z_B_load_coords(X) <= self.ground_height + self.vehicle.ground.clearance},
+            signal_events={"lift": lam_z < 0, "slack": T < 0})
+        if kind == "impact":
             self._end(RunOutcome.GROUND_IMPACT, "the aircraft hit the ground with the rope taut")
         elif kind == "lift":
             self._x = self._to_uav(self._x, self.vehicle.l)[0]
             self._mode = ContactMode.CARRIED
             LOG.debug("t=%.3f load lifted off", self._t)
-        else:
+        elif kind == "slack":
             self._carried_to_slack(resting=True)
-        return j + 1
+        return done
 
     def _advance_slack(self, chunk: int, h: float, D: np.ndarray) -> int:
         X, S = self.integrators.free(self._x, self._u, D, self.vehicle.l, h)
