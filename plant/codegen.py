@@ -119,8 +119,21 @@ class NativeFunction:
         return tuple(o.copy() for o in self._outputs)
 
 
+def densified(function: ca.Function) -> ca.Function:
+    """The same function with dense inputs and outputs (structural zeros stored as zeros)."""
+    dense_in = all(function.sparsity_in(i).is_dense() for i in range(function.n_in()))
+    dense_out = all(function.sparsity_out(i).is_dense() for i in range(function.n_out()))
+    if dense_in and dense_out:
+        return function
+    args = [ca.MX.sym(function.name_in(i), *function.size_in(i)) for i in range(function.n_in())]
+    outs = function.call(args)
+    return ca.Function(function.name(), args, [ca.densify(o) for o in outs],
+                       function.name_in(), function.name_out())
+
+
 def compile_function(function: ca.Function, cache_dir: Path | None = None) -> NativeFunction | InterpretedFunction:
     """The function compiled to C (cached on disk) and called natively; interpreted if that fails."""
+    function = densified(function)
     cc = compiler()
     if cc is None:
         LOG.warning("no C compiler found: %s runs interpreted (slower)", function.name())

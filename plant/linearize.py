@@ -44,17 +44,22 @@ def linearize(model: Model, x0, u0, d0=None, l: float | None = None) -> LinearMo
     return LinearModel(model.coords, A, B, Bd, x0, u0, d0, l)
 
 
+def zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A_d, B_d) = (e^(A Ts), int_0^Ts e^(A s) ds B) by one matrix exponential (Van Loan)."""
+    n, m = B.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n] = A
+    block[:n, n:] = B
+    E = expm(block * Ts)
+    return E[:n, :n], E[:n, n:]
+
+
 def discretize_zoh(lin: LinearModel, Ts: float) -> LinearModel:
     """Zero-order-hold discretisation of a continuous LinearModel at sampling time Ts [s]."""
     if lin.Ts is not None:
         raise ValueError("the model is already discrete")
     if not Ts > 0:
         raise ValueError(f"sampling time must be positive, got {Ts}")
-    n, m = lin.B.shape
-    md = lin.B_d.shape[1]
-    block = np.zeros((n + m + md, n + m + md))
-    block[:n, :n] = lin.A
-    block[:n, n:n + m] = lin.B
-    block[:n, n + m:] = lin.B_d
-    E = expm(block * Ts)
-    return dataclasses.replace(lin, A=E[:n, :n], B=E[:n, n:n + m], B_d=E[:n, n + m:], Ts=float(Ts))
+    m = lin.B.shape[1]
+    A_d, B_all = zoh(lin.A, np.hstack([lin.B, lin.B_d]), Ts)
+    return dataclasses.replace(lin, A=A_d, B=B_all[:, :m], B_d=B_all[:, m:], Ts=float(Ts))

@@ -120,6 +120,24 @@ def feedforward_input(model: Model, q, q_dot, q_ddot, l: float | None = None) ->
     return u
 
 
+def feedforward_function(model: Model) -> ca.Function:
+    """CasADi function (q, q_dot, q_ddot, l) -> u_tr of (3.58) / (4.93), for compiling into loops.
+
+    Same formula as `feedforward_input`, with pinv(B) = (B^T B)^-1 B^T formed symbolically.
+    """
+    lag = model.lag
+    zero_u = ca.SX.zeros(N_U)
+    zero_d = ca.SX.zeros(N_DIST)
+    theta_0 = ca.substitute(model.theta_expr, ca.vertcat(model.u, model.d), ca.vertcat(zero_u, zero_d))
+    theta_u = ca.substitute(model.theta_expr, model.d, zero_d)
+    B = ca.jacobian(theta_u, model.u)
+    q_ddot = ca.SX.sym("q_ddot", model.coords.n_q)
+    rhs = lag.M @ q_ddot + lag.C_qdot + lag.G - theta_0
+    u = ca.solve(B.T @ B, B.T @ rhs)
+    return ca.Function(f"feedforward_{model.coords.name}", [model.q, model.qdot, q_ddot, model.l], [u],
+                       ["q", "q_dot", "q_ddot", "l"], ["u_tr"])
+
+
 def feedforward_window(model: Model, Q, Q_dot, Q_ddot, l: float | None = None) -> np.ndarray:
     """u_tr along n samples: rows of Q, Q_dot, Q_ddot (n x n_q) -> (n x 4)."""
     return np.array([feedforward_input(model, q, qd, qdd, l) for q, qd, qdd in zip(Q, Q_dot, Q_ddot)])

@@ -1,0 +1,244 @@
+"""The chapter 3 MPCs: LTI-MPC (3.1, 3.3.2, Algorithm 3.1) and LTV-MPC (3.2, 3.3.3, Algorithm 3.2).
+
+Both track the load's position and yaw from the load perspective (A.31) with the incremental,
+integral-augmented model (`controllers.augmented`) and the condensed QP (`controllers.condensed`):
+
+    x_bar_k = [x_k - x_tr_k, int (xi_L - xi_tr, psi_L - psi_tr), du_{k-1}]          (3.53), (3.8)
+    minimise (3.12) subject to (3.30) / (3.45)
+    u_k = u_tr_k + du_{k-1} + delta_u_k,   du_k = du_{k-1} + delta_u_k             (3.19)
+
+with u_tr from the model by the left pseudo-inverse (3.58). The reference state x_tr follows (3.57):
+the position and yaw from the mission, the other coordinates at their hover values.
+
+LTI-MPC: one linearisation at our model's load-perspective hover (the printed (3.47) is not an
+equilibrium of Table A.1, see README), terminal cost P = the discrete Riccati solution (the
+minimum-trace solution of the LMI (3.16)-(3.17) for one LTI model) and, optionally, a terminal set.
+LTV-MPC: linearised along the reference with zeta = reference state, feed-forward input and the
+rope length in use; a FIFO holds the N_p step models and only the newest one is computed per step
+(Remark of 3.3.4); no terminal ingredients.
+
+If the QP fails, the shifted previous plan is applied (its first increment after dropping the one
+already used) and the failure is counted in the diagnostics; the flight goes on.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from controllers.augmented import REGULATED, IncrementalLayout, incremental_model
+from controllers.base import Command, Controller, Diagnostics
+from controllers.ch3_tuning import Chapter3Tuning
+from controllers.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
+from controllers.qp import make_backend
+from controllers.reference import load_reference_states
+from plant.codegen import compile_function
+from plant.coordinates import LOAD, Perspective
+from plant.linearize import linearize
+from plant.model import N_DIST, Model
+from plant.trim import feedforward_function, hover_trim
+from plant.vehicle import Vehicle
+
+BIG = 1e20  # stands for an infinite bound in the QP back-ends
+
+
+def _wrap(angle):
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def riccati_terminal(A_bar: np.ndarray, B_bar: np.ndarray, Q: np.ndarray, R: np.ndarray):
+    """(P, K): the discrete Riccati solution and the LQR gain with delta_u = K x_bar (3.14)-(3.17)."""
+    P = solve_discrete_are(A_bar, B_bar, Q, R)
+    K = -np.linalg.solve(R + B_bar.T @ P @ B_bar, B_bar.T @ P @ A_bar)
+    return 0.5 * (P + P.T), K
+
+
+class Chapter3Mpc(Controller):
+    """What the LTI-MPC and the LTV-MPC share: error state, integrals, feed-forward, QP, fallback."""
+
+    perspective = Perspective.LOAD
+
+    def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), cache_dir: Path | None = None):
+        self.vehicle = vehicle
+        self.tuning = tuning
+        self.period_s = tuning.Ts
+        self.model = Model(vehicle, Perspective.LOAD)
+        self.layout = IncrementalLayout(LOAD, REGULATED["load"])
+        self.trim = hover_trim(self.model)
+        self.Q, self.R = tuning.weights(self.trim.u, self.layout)
+        self.x_min, self.x_max = tuning.state_bounds(self.layout)
+        self._feedforward = compile_function(feedforward_function(self.model), cache_dir)
+        self._m = 4
+        self._integral = np.zeros(self.layout.n_i)
+        self._du_prev = np.zeros(self._m)
+        self._plan = np.zeros(tuning.N_c * self._m)
+        self._failures = 0
+        self._backend = None
+
+    # -------------------------------------------------------------- reference
+    def _reference(self, reference, t: float, n: int, l: float):
+        window = reference.window(t, self.period_s, n)
+        Q, Qd, Qdd = load_reference_states(window, self.trim.q, reference.tracks, l)
+        return Q, Qd, Qdd
+
+    def _u_tr(self, Q, Qd, Qdd, l: float) -> np.ndarray:
+        return np.array([self._feedforward(q, qd, qdd, l)[0] for q, qd, qdd in zip(Q, Qd, Qdd)])
+
+    def _x_bar(self, x_meas: np.ndarray, q_tr: np.ndarray, qd_tr: np.ndarray) -> np.ndarray:
+        dx = x_meas - np.concatenate([q_tr, qd_tr])
+        i_psi = LOAD.q("psi_L")
+        dx[i_psi] = _wrap(dx[i_psi])
+        return np.concatenate([dx, self._integral, self._du_prev]), dx
+
+    # -------------------------------------------------------------- the loop
+    def reset(self, measurement, reference) -> None:
+        self._integral = np.zeros(self.layout.n_i)
+        self._du_prev = np.zeros(self._m)
+        self._plan = np.zeros(self.tuning.N_c * self._m)
+        self._failures = 0
+        self._prepare(measurement, reference)
+
+    def _prepare(self, measurement, reference) -> None:
+        """Set up what the controller needs before its first step."""
+
+    def _solve(self, t: float, x_bar: np.ndarray, u_tr: np.ndarray, measurement, reference):
+        """(QPResult, predicted x_bar deviations (N_p x n_bar) or None)."""
+        raise NotImplementedError
+
+    def _first_increment(self, x_bar: np.ndarray) -> np.ndarray:
+        """delta_u_k = P_u[0] x_bar + H_u[0] z (K x_bar + z_0 in the closed-loop parametrisation)."""
+        return self.prediction.P_u[0] @ x_bar + self.prediction.H_u[0] @ self._plan
+
+    def _predicted(self, x_bar: np.ndarray, result) -> np.ndarray | None:
+        """Predicted x_bar_{k+1..k+N_p} (deviations from the reference), N_p x n_bar."""
+        if not result.ok:
+            return None
+        return self.prediction.P @ x_bar + self.prediction.H @ result.z
+
+    def update(self, t: float, measurement, reference) -> Command:
+        t0 = time.perf_counter()
+        l = float(measurement.rope_length)
+        N_c = self.tuning.N_c
+        Q, Qd, Qdd = self._reference(reference, t, N_c, l)
+        u_tr = self._u_tr(Q, Qd, Qdd, l)
+        x_bar, dx = self._x_bar(np.asarray(measurement.x_load, dtype=float), Q[0], Qd[0])
+        result, predicted = self._solve(t, x_bar, u_tr, measurement, reference)
+        if result.ok:
+            self._plan = result.z
+            status = "optimal"
+        else:
+            self._failures += 1
+            self._plan = np.concatenate([self._plan[self._m:], np.zeros(self._m)])
+            status = f"fallback ({result.status})"
+        delta_u = self._first_increment(x_bar)
+        self._du_prev = self._du_prev + delta_u
+        u = u_tr[0] + self._du_prev
+        self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
+        diagnostics = Diagnostics(status=status, iterations=result.iterations,
+                                  step_time_s=time.perf_counter() - t0, solver_failures=self._failures,
+                                  predicted=predicted, extra={"qp_time_s": result.solve_time_s})
+        return Command(u=u, diagnostics=diagnostics)
+
+
+class LtiMpc(Chapter3Mpc):
+    """LTI-MPC: one hover linearisation, Riccati terminal cost, optional terminal set (H_Omega, b)."""
+
+    def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), terminal_set=None,
+                 name: str = "lti-mpc", cache_dir: Path | None = None):
+        super().__init__(vehicle, tuning, cache_dir)
+        self.name = name
+        lin = linearize(self.model, self.trim.x, self.trim.u)
+        self.A_bar, self.B_bar = incremental_model(lin.A, lin.B, tuning.Ts, self.layout)
+        self.P_terminal, self.K = riccati_terminal(self.A_bar, self.B_bar, self.Q, self.R)
+        self.terminal_set = terminal_set
+        N_p = tuning.N_p
+        A_seq = np.broadcast_to(self.A_bar, (N_p, *self.A_bar.shape))
+        B_seq = np.broadcast_to(self.B_bar, (N_p, *self.B_bar.shape))
+        self.prediction = prediction_matrices(A_seq, B_seq, tuning.N_c, self.K if tuning.prestabilize else None)
+        self.Lambda, self.F = condensed_cost(self.prediction, self.Q, self.R, self.P_terminal)
+        spec = ConstraintSpec(u_min=vehicle.limits.u_min, u_max=vehicle.limits.u_max, x_min=self.x_min,
+                              x_max=self.x_max, du_index=self.layout.du_slice, terminal=terminal_set)
+        self.constraints = condensed_constraints(self.prediction, spec)
+
+    def _prepare(self, measurement, reference) -> None:
+        self._backend = make_backend(self.tuning.backend)
+        c = self.constraints
+        self._backend.setup(self.Lambda, c.A, np.maximum(c.lower0, -BIG), np.minimum(c.upper0, BIG))
+
+    def _solve(self, t, x_bar, u_tr, measurement, reference):
+        lower, upper = self.constraints.bounds(x_bar, u_tr)
+        result = self._backend.solve(self.F @ x_bar, np.maximum(lower, -BIG), np.minimum(upper, BIG))
+        return result, self._predicted(x_bar, result)
+
+
+class LtvMpc(Chapter3Mpc):
+    """LTV-MPC: linearised along the reference each step with a FIFO of step models."""
+
+    def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), name: str = "ltv-mpc",
+                 cache_dir: Path | None = None):
+        super().__init__(vehicle, tuning, cache_dir)
+        self.name = name
+        import casadi as ca
+
+        AB = ca.horzcat(ca.jacobian(self.model.phi_expr, self.model.x), ca.jacobian(self.model.phi_expr, self.model.u))
+        self._jacobian = compile_function(
+            ca.Function("ltv_load_jacobian", [self.model.x, self.model.u, self.model.d, self.model.l], [ca.cse(AB)]),
+            cache_dir)
+        self.spec = ConstraintSpec(u_min=vehicle.limits.u_min, u_max=vehicle.limits.u_max, x_min=self.x_min,
+                                   x_max=self.x_max, du_index=self.layout.du_slice)
+        lin = linearize(self.model, self.trim.x, self.trim.u)
+        A_bar, B_bar = incremental_model(lin.A, lin.B, tuning.Ts, self.layout)
+        _, K = riccati_terminal(A_bar, B_bar, self.Q, self.R)
+        self.K = K if tuning.prestabilize else None  # prestabilising gain of the predictions
+        self._fifo: collections.deque = collections.deque(maxlen=tuning.N_p)
+        self._fifo_t = 0.0  # time of the newest model in the FIFO [s]
+
+    def step_model(self, q_tr, qd_tr, qdd_tr, l: float):
+        """(A_bar, B_bar) at the reference point zeta = (x_tr, u_tr, l)."""
+        u_tr = self._feedforward(q_tr, qd_tr, qdd_tr, l)[0]
+        AB = self._jacobian(np.concatenate([q_tr, qd_tr]), u_tr, np.zeros(N_DIST), l)[0]
+        n = LOAD.n_x
+        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.Ts, self.layout)
+
+    def _prepare(self, measurement, reference) -> None:
+        l = float(measurement.rope_length)
+        t0 = measurement.t
+        N_p = self.tuning.N_p
+        Q, Qd, Qdd = self._reference(reference, t0, N_p, l)
+        self._fifo.clear()
+        for q, qd, qdd in zip(Q, Qd, Qdd):
+            self._fifo.append(self.step_model(q, qd, qdd, l))
+        self._fifo_t = t0 + (N_p - 1) * self.period_s
+        self._backend = make_backend(self.tuning.backend)
+        self._build(first=True)
+
+    def _advance_fifo(self, t: float, reference, l: float) -> None:
+        """Slide the horizon to start at t: one new step model per elapsed period."""
+        target = t + (self.tuning.N_p - 1) * self.period_s
+        while self._fifo_t < target - 1e-9:
+            self._fifo_t += self.period_s
+            Q, Qd, Qdd = self._reference(reference, self._fifo_t, 1, l)
+            self._fifo.append(self.step_model(Q[0], Qd[0], Qdd[0], l))
+
+    def _build(self, first: bool = False) -> None:
+        A_seq = np.array([a for a, _ in self._fifo])
+        B_seq = np.array([b for _, b in self._fifo])
+        self.prediction = prediction_matrices(A_seq, B_seq, self.tuning.N_c, self.K)
+        Lambda, self.F = condensed_cost(self.prediction, self.Q, self.R, self.Q)
+        self.constraints = condensed_constraints(self.prediction, self.spec)
+        c = self.constraints
+        if first:
+            self._backend.setup(Lambda, c.A, np.maximum(c.lower0, -BIG), np.minimum(c.upper0, BIG))
+        else:
+            self._backend.update_matrices(H=Lambda, A=c.A)
+
+    def _solve(self, t, x_bar, u_tr, measurement, reference):
+        self._advance_fifo(t, reference, float(measurement.rope_length))
+        self._build()
+        lower, upper = self.constraints.bounds(x_bar, u_tr)
+        result = self._backend.solve(self.F @ x_bar, np.maximum(lower, -BIG), np.minimum(upper, BIG))
+        return result, self._predicted(x_bar, result)

@@ -1,0 +1,58 @@
+"""Tuning of the chapter 3 MPCs (3.48)-(3.50), shared by the LTI-MPC and the LTV-MPC.
+
+Weights by Bryson's rule. The thesis's (3.49) is cut off in the text after 13 of its 28 diagonal
+entries; the visible ones are used as printed for the coordinates (x, y, z: 40, 40, 20 over 2^2;
+phi, theta: 5, psi: 10, gamma: 10, alpha: 0.1 over (pi/2)^2), and the rest is our choice after the
+same rule with chapter 4's complete (4.108) as pattern: rates 10/2^2 (linear), 1/(pi/2)^2 (angular,
+psi_dot 10, alpha_dot 0.1), integrals 10, 10, 10, 5, previous input deviations R/10.
+R is (3.50) as printed, with the equilibrium inputs of our model.
+State-error bounds (3.48): position errors +-1 m, angle errors +-0.8 rad; rates free.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from controllers.augmented import IncrementalLayout
+from plant.coordinates import LOAD
+
+HALF_PI_SQ = (np.pi / 2) ** 2
+
+
+@dataclasses.dataclass(frozen=True)
+class Chapter3Tuning:
+    """Horizons, sampling time, weights and bounds of a chapter 3 MPC."""
+
+    N_p: int = 100  # prediction horizon [steps]
+    N_c: int = 10  # control horizon [steps]
+    Ts: float = 0.012  # sampling time [s]
+    backend: str = "daqp"  # QP back-end
+    prestabilize: bool = True  # closed-loop parametrisation of the increments (see controllers.condensed)
+    position_error: float = 1.0  # |x_L - x_tr| etc. bound (3.48) [m]
+    angle_error: float = 0.8  # |phi - phi_eq| etc. bound (3.48) [rad]
+    delta_u_max: tuple[float, float, float, float] = (1.0, 1.0, 0.2, 0.2)  # V for the terminal set [N, N m]
+
+    def weights(self, u_eq: np.ndarray, layout: IncrementalLayout) -> tuple[np.ndarray, np.ndarray]:
+        """(Q, R): Q (n_bar x n_bar) of (3.49) completed as documented, R of (3.50)."""
+        q_pos = {"x_L": 40 / 4, "y_L": 40 / 4, "z_L": 20 / 4}
+        q_ang = {"phi_L": 5, "theta_L": 5, "psi_L": 10, "gamma_1": 10, "gamma_2": 10, "alpha_R": 0.1, "alpha_L": 0.1}
+        qd_ang = {"phi_L": 1, "theta_L": 1, "psi_L": 10, "gamma_1": 1, "gamma_2": 1, "alpha_R": 0.1, "alpha_L": 0.1}
+        q = [q_pos[n] if n in q_pos else q_ang[n] / HALF_PI_SQ for n in LOAD.q_names]
+        qd = [10 / 4 if n in q_pos else qd_ang[n] / HALF_PI_SQ for n in LOAD.q_names]
+        integrals = [10.0, 10.0, 10.0, 5.0]
+        f_range = 15.0 - np.asarray(u_eq[:2])
+        tau_range = 2.0 - np.asarray(u_eq[2:])
+        r = np.concatenate([200.0 / f_range**2, 1000.0 / tau_range**2])
+        Q = np.diag(np.concatenate([q, qd, integrals, r / 10.0]))
+        if Q.shape[0] != layout.n_bar:
+            raise ValueError("weights do not match the incremental layout")
+        return Q, np.diag(r)
+
+    def state_bounds(self, layout: IncrementalLayout) -> tuple[np.ndarray, np.ndarray]:
+        """(x_min, x_max) on x_bar: (3.48) on the coordinates, free elsewhere."""
+        x_max = np.full(layout.n_bar, np.inf)
+        for name in LOAD.q_names:
+            x_max[LOAD.q(name)] = self.position_error if name in ("x_L", "y_L", "z_L") else self.angle_error
+        return -x_max, x_max

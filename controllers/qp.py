@@ -1,0 +1,142 @@
+"""Quadratic-program back-ends for the condensed MPCs, behind one small interface.
+
+    minimize 1/2 z^T H z + f^T z   subject to   lower <= A z <= upper
+
+`setup(H, A, lower, upper)` once, then `solve(f, lower, upper)` every step (and `update_matrices(H, A)`
+when the prediction model changes, as in the LTV-MPC). Back-ends:
+
+- `daqp` (default): DAQP, a dual active-set solver for dense QPs, kept as a workspace
+  (`daqp.Model`) so that every step starts from the previous active set. On the condensed chapter 3
+  problems (40 variables, ~1000 two-sided rows) it is one to two orders of magnitude faster than
+  OSQP (see `tiltrotor bench` and README).
+- `osqp`: OSQP (ADMM; the design card's solver), warm-started; kept for comparison and for large
+  sparse problems, where it is the better tool.
+
+A failed solve never raises: the result has `ok = False` and a status text; controllers fall back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class QPResult:
+    """Solution z (None when failed), status text, iterations and solve time [s]."""
+
+    z: np.ndarray | None
+    status: str
+    iterations: int
+    solve_time_s: float
+
+    @property
+    def ok(self) -> bool:
+        """True when z is an optimal solution."""
+        return self.z is not None and self.status == "optimal"
+
+
+class DaqpBackend:
+    """DAQP with a persistent workspace (warm-started from the previous active set)."""
+
+    name = "daqp"
+    _STATUS = {1: "optimal", 2: "optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
+               -4: "iteration_limit", -5: "nonconvex", -6: "initial_point_infeasible"}
+
+    def __init__(self, iter_limit: int = 2000):
+        import daqp
+
+        self._daqp = daqp
+        self._iter_limit = iter_limit
+        self._model = None
+        self._H = self._A = None
+
+    def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+        self._H = np.ascontiguousarray(H, dtype=float)
+        self._A = np.ascontiguousarray(A, dtype=float)
+        self._model = self._daqp.Model()
+        f = np.zeros(self._H.shape[0])
+        self._model.setup(self._H, f, self._A, np.ascontiguousarray(upper, dtype=float),
+                          np.ascontiguousarray(lower, dtype=float))
+        self._model.settings = {"iter_limit": self._iter_limit}
+
+    def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
+        kwargs = {}
+        if H is not None:
+            kwargs["H"] = np.ascontiguousarray(H, dtype=float)
+        if A is not None:
+            kwargs["A"] = np.ascontiguousarray(A, dtype=float)
+        self._model.update(**kwargs)
+
+    def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+        t0 = time.perf_counter()
+        try:
+            self._model.update(f=np.ascontiguousarray(f, dtype=float),
+                               bupper=np.ascontiguousarray(upper, dtype=float),
+                               blower=np.ascontiguousarray(lower, dtype=float))
+            z, _, exitflag, info = self._model.solve()
+        except Exception as exc:  # a solver error never stops a flight
+            return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
+        status = self._STATUS.get(int(exitflag), f"exitflag {exitflag}")
+        iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+        z = np.asarray(z, dtype=float) if status == "optimal" and np.all(np.isfinite(z)) else None
+        return QPResult(z, status if z is not None or status != "optimal" else "nan", iterations,
+                        time.perf_counter() - t0)
+
+
+class OsqpBackend:
+    """OSQP (ADMM), warm-started, absolute/relative tolerance 1e-4 by default."""
+
+    name = "osqp"
+
+    def __init__(self, eps: float = 1e-4, max_iter: int = 20000):
+        import osqp
+        from scipy import sparse
+
+        self._osqp = osqp
+        self._sparse = sparse
+        self._eps = eps
+        self._max_iter = max_iter
+        self._solver = None
+
+    def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+        self._H_dense, self._A_dense = np.asarray(H, dtype=float), np.asarray(A, dtype=float)
+        self._lower, self._upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+        self._H = self._sparse.csc_matrix(np.triu(H))
+        self._A = self._sparse.csc_matrix(A)
+        self._solver = self._osqp.OSQP()
+        self._solver.setup(P=self._H, q=np.zeros(H.shape[0]), A=self._A, l=lower, u=upper,
+                           eps_abs=self._eps, eps_rel=self._eps, max_iter=self._max_iter,
+                           verbose=False, polish=False, warm_starting=True)
+
+    def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
+        # the sparsity of changed matrices may differ: set the solver up again
+        H = self._H_dense if H is None else H
+        A = self._A_dense if A is None else A
+        self.setup(H, A, self._lower, self._upper)
+
+    def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+        t0 = time.perf_counter()
+        try:
+            self._lower, self._upper = lower, upper
+            self._solver.update(q=f, l=lower, u=upper)
+            result = self._solver.solve()
+        except Exception as exc:
+            return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
+        status = str(result.info.status)
+        ok = status.startswith("solved") and result.x is not None and np.all(np.isfinite(result.x))
+        return QPResult(np.asarray(result.x, dtype=float) if ok else None, "optimal" if ok else status,
+                        int(result.info.iter), time.perf_counter() - t0)
+
+
+BACKENDS = {"daqp": DaqpBackend, "osqp": OsqpBackend}
+
+
+def make_backend(name: str):
+    """A fresh QP back-end by name ("daqp" or "osqp")."""
+    try:
+        return BACKENDS[name]()
+    except KeyError:
+        raise ValueError(f"unknown QP back-end {name!r}; choose one of {', '.join(BACKENDS)}") from None
