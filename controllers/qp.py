@@ -122,7 +122,7 @@ class OsqpBackend:
         try:
             self._lower, self._upper = lower, upper
             self._solver.update(q=f, l=lower, u=upper)
-            result = self._solver.solve()
+            result = self._solver.solve(raise_error=False)
         except Exception as exc:
             return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
         status = str(result.info.status)
