@@ -1,0 +1,80 @@
+"""`tiltrotor fly`: the in-process lockstep flight of a mission, with its metrics table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from bridge.errors import UserError
+from controllers.registry import controller_names
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("fly", help="fly a mission in-process (plant + controller, lockstep)",
+                              description="Fly a mission file in lockstep and print MSE, IADU, step times and the outcome.")
+    p.add_argument("mission", nargs="?", default=None,
+                   help="mission file or shipped mission name (default: the shipped hover mission)")
+    p.add_argument("--controller", help=f"controller name (default: the mission's): {', '.join(controller_names())}")
+    p.add_argument("--seed", type=int, help="seed of the run's random generator (default: the mission's)")
+    p.add_argument("--summary", metavar="OUT.json", help="write the summary as one JSON object")
+    p.add_argument("--plot", metavar="OUT.png", help="write a figure of the flight")
+    p.add_argument("--timeout", type=float, metavar="S", help="wall-clock limit [s]; the run ends as timeout")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=run)
+
+
+def _progress_bar(stream):
+    last = [-1]
+
+    def show(t: float, duration: float) -> None:
+        percent = int(100 * min(t / duration, 1.0)) if duration > 0 else 100
+        if percent != last[0]:
+            last[0] = percent
+            bar = "#" * (percent // 4)
+            stream.write(f"\r[{bar:<25}] {percent:3d}%  t = {t:6.2f} / {duration:.2f} s")
+            stream.flush()
+            if percent == 100:
+                stream.write("\n")
+    return show
+
+
+def print_table(summary: dict, out=sys.stdout) -> None:
+    """The metrics table of a flight."""
+    print(f"mission {summary['mission']}  controller {summary['controller']}  seed {summary['seed']}", file=out)
+    print(f"outcome: {summary['outcome']} ({summary['outcome_detail']}) after {summary['duration_s']:.2f} s", file=out)
+    print("  MSE   " + "  ".join(f"{k} {v:.3e}" for k, v in summary["mse"].items()), file=out)
+    print("  IADU  " + "  ".join(f"{k} {v:.4g}" for k, v in summary["iadu"].items()), file=out)
+    for loop, stats in summary["step_time_ms"].items():
+        print(f"  step time {loop:<14} mean {stats['mean']:.3f}  p50 {stats['p50']:.3f}  p99 {stats['p99']:.3f}"
+              f"  max {stats['max']:.3f} ms", file=out)
+    print(f"  input limit violations {summary['input_limit_violations']}, solver failures "
+          f"{summary['solver_failures']}, controller errors {summary['controller_errors']}, "
+          f"real-time factor {summary['real_time_factor']:.1f}x", file=out)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bridge.flight import fly
+    from missions import MissionError, load_mission, resolve_mission
+
+    try:
+        path = resolve_mission(args.mission) if args.mission else resolve_mission("hover")
+        mission = load_mission(path, known_controllers=controller_names())
+    except MissionError as exc:
+        raise UserError(str(exc)) from None
+    if args.controller and args.controller not in controller_names():
+        raise UserError(f"--controller: unknown controller {args.controller!r}; available: {', '.join(controller_names())}")
+    progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
+    try:
+        result = fly(mission, args.controller, args.seed, progress=progress, wall_limit_s=args.timeout)
+    except ValueError as exc:  # e.g. an unknown controller override in the mission
+        raise UserError(f"{mission.source}: {exc}") from None
+    print_table(result.summary)
+    if args.summary:
+        with open(args.summary, "w") as f:
+            json.dump(result.summary, f, indent=2)
+    if args.plot:
+        from bridge.plots import flight_figure
+
+        flight_figure(result, args.plot)
+    return 0 if result.outcome.ok else 1

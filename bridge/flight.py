@@ -1,0 +1,173 @@
+"""The in-process lockstep flight: mission -> simulator -> controller, one period at a time.
+
+    state = simulator.reset(...);  controller.reset(measure(state), reference)
+    repeat: command = controller.update(t, measure(state), reference); state = simulator.step(command.u)
+
+Deterministic for a given seed (the one `numpy.random.Generator` of the run draws the measurement
+noise). A controller that raises does not end the flight: the previous command is held, the error
+is logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
+plant reports an outcome (ground impact, NaN, state bound) or when the wall-clock limit passes
+(TIMEOUT).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from typing import Callable
+
+import numpy as np
+
+from controllers.base import Controller
+from controllers.metrics import iadu, mse, timing
+from controllers.registry import make_controller
+from plant.coordinates import LOAD, UAV, Perspective
+from plant.outcome import RunOutcome
+from plant.sensors import SensorNoise, measure
+from plant.simulator import Simulator, State
+from plant.vehicle import Vehicle, load_vehicle
+
+LOG = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class FlightLog:
+    """Everything recorded at each control period (rows), SI units."""
+
+    t: list = dataclasses.field(default_factory=list)
+    x_uav: list = dataclasses.field(default_factory=list)
+    x_load: list = dataclasses.field(default_factory=list)
+    u_cmd: list = dataclasses.field(default_factory=list)
+    u: list = dataclasses.field(default_factory=list)
+    ref_p: list = dataclasses.field(default_factory=list)
+    ref_psi: list = dataclasses.field(default_factory=list)
+    rope_length: list = dataclasses.field(default_factory=list)
+    rope_tension: list = dataclasses.field(default_factory=list)
+    mode: list = dataclasses.field(default_factory=list)
+    step_time_s: list = dataclasses.field(default_factory=list)
+    plant_time_s: list = dataclasses.field(default_factory=list)
+    status: list = dataclasses.field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The numeric columns as numpy arrays."""
+        return {k: np.asarray(v) for k, v in dataclasses.asdict(self).items() if k not in ("mode", "status")}
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightResult:
+    """The outcome, the log and the summary of a flight."""
+
+    mission: object
+    controller: str
+    seed: int
+    outcome: RunOutcome
+    detail: str
+    log: FlightLog
+    summary: dict
+    vehicle: Vehicle
+
+
+def fly(mission, controller_name: str | None = None, seed: int | None = None,
+        progress: Callable[[float, float], None] | None = None, wall_limit_s: float | None = None,
+        on_step: Callable[[State, object], None] | None = None) -> FlightResult:
+    """Fly `mission` (a `missions.Mission`) in lockstep and return the result with its summary."""
+    name = controller_name or mission.controller
+    seed = mission.seed if seed is None else int(seed)
+    vehicle = load_vehicle(mission.vehicle)
+    if mission.rope_length is not None:
+        vehicle = vehicle.with_rope_length(mission.rope_length)
+    overrides = mission.controller_overrides if name == mission.controller else {}
+    controller: Controller = make_controller(name, vehicle, overrides)
+    simulator = Simulator(vehicle, period=controller.period_s, disturbance=mission.disturbance)
+    initial = mission.initial
+    if initial.on_ground:
+        x, y, _ = initial.uav_position
+        state = simulator.reset_on_ground(float(x), float(y), float(initial.psi))
+    else:
+        perspective = Perspective.LOAD if initial.tracks == "load" else Perspective.UAV
+        state = simulator.reset_hover(tuple(initial.position), float(initial.psi), perspective)
+    rng = np.random.default_rng(seed)
+    spec = mission.noise
+    noise = SensorNoise(enabled=spec.enabled, position_3sigma=spec.position_3sigma, angle_3sigma=spec.angle_3sigma,
+                        velocity_3sigma=spec.velocity_3sigma, angular_rate_3sigma=spec.angular_rate_3sigma)
+    reference = mission.reference
+    controller.reset(measure(state, noise, rng), reference)
+    log = FlightLog()
+    u_prev = state.u.copy()
+    limits_min, limits_max = vehicle.limits.u_min, vehicle.limits.u_max
+    violations = failures = errors = 0
+    wall_start = time.perf_counter()
+    outcome, detail = RunOutcome.COMPLETED, ""
+    n_steps = int(round(mission.duration / controller.period_s))
+    for k in range(n_steps):
+        meas = measure(state, noise, rng)
+        t0 = time.perf_counter()
+        try:
+            command = controller.update(state.t, meas, reference)
+            u_cmd, status = np.asarray(command.u, dtype=float), command.diagnostics.status
+            failures = command.diagnostics.solver_failures
+            if not np.all(np.isfinite(u_cmd)):
+                raise FloatingPointError("non-finite command")
+        except Exception as exc:  # noqa: BLE001 - a controller error never ends the flight
+            errors += 1
+            LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
+            u_cmd, status = u_prev, f"error: {exc}"
+        step_time = time.perf_counter() - t0
+        if np.any(u_cmd < limits_min - 1e-9) or np.any(u_cmd > limits_max + 1e-9):
+            violations += 1
+        sample = reference.at(state.t)
+        log.t.append(state.t)
+        log.x_uav.append(state.x_uav)
+        log.x_load.append(state.x_load)
+        log.ref_p.append(np.asarray(sample.p_d[0], dtype=float))
+        log.ref_psi.append(float(sample.psi_d[0]))
+        log.rope_length.append(state.rope_length)
+        log.rope_tension.append(state.rope_tension)
+        log.mode.append(state.mode.value)
+        log.u_cmd.append(u_cmd)
+        log.step_time_s.append(step_time)
+        log.status.append(status)
+        t1 = time.perf_counter()
+        state = simulator.step(u_cmd)
+        log.plant_time_s.append(time.perf_counter() - t1)
+        log.u.append(state.u)
+        u_prev = u_cmd
+        if on_step is not None:
+            on_step(state, command if errors == 0 else None)
+        if progress is not None:
+            progress(state.t, mission.duration)
+        if state.outcome is not None:
+            outcome, detail = state.outcome, state.detail
+            break
+        if wall_limit_s is not None and time.perf_counter() - wall_start > wall_limit_s:
+            outcome, detail = RunOutcome.TIMEOUT, f"wall-clock limit of {wall_limit_s} s reached at t = {state.t:.2f} s"
+            break
+    wall = time.perf_counter() - wall_start
+    arrays = log.arrays()
+    actual = np.array([_tracked_from_rows(xu, xl, mission.tracks) for xu, xl in zip(log.x_uav, log.x_load)])
+    reference_rows = np.column_stack([arrays["ref_p"], arrays["ref_psi"]]) if len(log.t) else np.zeros((0, 4))
+    summary = {
+        "mission": mission.name,
+        "mission_file": str(mission.source),
+        "controller": name,
+        "seed": seed,
+        "outcome": outcome.value,
+        "outcome_detail": detail or outcome.message,
+        "duration_s": float(state.t),
+        "mse": mse(actual, reference_rows) if len(log.t) else {},
+        "iadu": iadu(arrays["u"]) if len(log.t) else {},
+        "step_time_ms": {name: timing(arrays["step_time_s"]), "plant": timing(arrays["plant_time_s"])},
+        "input_limit_violations": violations,
+        "solver_failures": int(failures),
+        "controller_errors": errors,
+        "wall_time_s": wall,
+        "real_time_factor": float(state.t) / wall if wall > 0 else None,
+    }
+    return FlightResult(mission, name, seed, outcome, detail, log, summary, vehicle)
+
+
+def _tracked_from_rows(x_uav, x_load, tracks: str) -> np.ndarray:
+    if tracks == "load":
+        return np.r_[x_load[LOAD.qs("x_L", "y_L", "z_L")], x_load[LOAD.q("psi_L")]]
+    return np.r_[x_uav[UAV.qs("x", "y", "z")], x_uav[UAV.q("psi")]]
