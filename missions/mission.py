@@ -1,0 +1,84 @@
+"""The validated mission handed to the simulator and the controller: plain, immutable data.
+
+Built by `missions.load_mission` from a mission YAML file. Nothing here knows the plant or the
+controllers; the simulator reads `initial`, `disturbance` (a callable d(t)), `noise`, `seed` and the
+vehicle file path, and the controller reads `reference` (and `obstacles` for the EMPC/REMPC).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Literal, Mapping
+
+import numpy as np
+
+from missions.disturbance import DisturbanceProfile
+from missions.geodesy import LocalFrame
+from missions.noise import NoiseSpec
+from missions.obstacles import Obstacle
+from missions.reference import Reference, Tracks
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Initial:
+    """Where the flight starts. The trim (hover) or resting state is computed by the plant.
+
+    state: "ground" (aircraft on its gear, B at the gear clearance above z = 0, load resting on the
+    ground below B, rope slack) or "hover" (load hanging the rope length l below B);
+    psi: yaw [rad]; uav_position: B (3,) [m]; load_position: the load's centre (3,) [m];
+    tracks: which of the two the reference starts from.
+    """
+
+    state: Literal["ground", "hover"]
+    psi: float
+    uav_position: np.ndarray
+    load_position: np.ndarray
+    tracks: Tracks
+
+    @property
+    def on_ground(self) -> bool:
+        return self.state == "ground"
+
+    @property
+    def position(self) -> np.ndarray:
+        """Initial position of the tracked point (3,) [m]."""
+        return self.load_position if self.tracks == "load" else self.uav_position
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Mission:
+    """A validated mission.
+
+    name, description (one line); source: the mission file; vehicle: the vehicle YAML file;
+    rope_length: override of the vehicle's rope length l [m] (None: the vehicle's);
+    initial: `Initial`; duration: simulated time [s]; reference: `Reference`; tracks: "load" or
+    "uav" (which point the reference positions are of); obstacles: spheres, cylinders, prisms;
+    disturbance: d(t) = [d_B, d_L] [N]; noise: `NoiseSpec`; controller: registry name;
+    controller_overrides: read-only mapping of plain values; seed: of the run's random generator;
+    origin: geodetic origin of the local ENU frame (None if the mission gives none and has no .plan);
+    plan: the .plan file the reference came from, if any.
+    """
+
+    name: str
+    description: str
+    source: Path
+    vehicle: Path
+    rope_length: float | None
+    initial: Initial
+    duration: float
+    reference: Reference
+    tracks: Tracks
+    obstacles: tuple[Obstacle, ...]
+    disturbance: DisturbanceProfile
+    noise: NoiseSpec
+    controller: str
+    controller_overrides: Mapping[str, Any] = dataclasses.field(default_factory=lambda: MappingProxyType({}))
+    seed: int = 0
+    origin: LocalFrame | None = None
+    plan: Path | None = None
+
+    def rng(self) -> np.random.Generator:
+        """A fresh random generator seeded with `seed` (the caller owns it)."""
+        return np.random.default_rng(self.seed)

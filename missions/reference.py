@@ -1,0 +1,170 @@
+"""The reference trajectory: position of the tracked point and yaw, with derivatives up to the 4th.
+
+`Reference.at(t)` and `Reference.window(t0, dt, n)` are what controllers read: the MPC's
+trajectory x^tr, its derivatives (q^tr, q_dot^tr, q_ddot^tr of (4.92)-(4.93), (4.99)-(4.100)) and
+the jerk and snap a flatness-based inner loop needs. Positions are in the thesis's inertial frame
+(z up) [m], of the load's centre (`tracks == "load"`, chapter 3) or of the UAV's point B
+(`tracks == "uav"`, chapter 4); yaw psi [rad] is the regulated yaw of that perspective ((A.31)
+psi_L, (A.11) psi), continuous (not wrapped to +-pi).
+
+The reference is a sequence of pieces (built by `missions.segments`), each starting and ending at
+rest unless it joins a neighbour with equal derivatives; position and yaw are continuous up to the
+4th derivative everywhere. Before t = 0 the start is held, after the end the last point is held
+(derivatives zero).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+
+from missions.paths import Path, Yaw
+from missions.timing import ORDERS
+
+Tracks = Literal["load", "uav"]
+
+
+@dataclasses.dataclass(frozen=True)
+class RefSample:
+    """The reference at one time.
+
+    t [s]; p (3,) position [m]; p_d (5, 3): rows position [m], velocity [m/s], acceleration
+    [m/s^2], jerk [m/s^3], snap [m/s^4]; psi_d (5,): yaw [rad] and its derivatives [rad/s^k];
+    tracks: which point p is ("load" or "uav").
+    """
+
+    t: float
+    p: np.ndarray
+    p_d: np.ndarray
+    psi_d: np.ndarray
+    tracks: Tracks
+
+    @property
+    def psi(self) -> float:
+        """Yaw [rad]."""
+        return float(self.psi_d[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class RefWindow:
+    """The reference at n times (an MPC horizon).
+
+    t (n,) [s]; p_d (n, 5, 3) derivatives 0..4 of the position [m/s^k]; psi_d (n, 5) yaw
+    derivatives [rad/s^k]; tracks as in `RefSample`.
+    """
+
+    t: np.ndarray
+    p_d: np.ndarray
+    psi_d: np.ndarray
+    tracks: Tracks
+
+    @property
+    def p(self) -> np.ndarray:
+        """Positions (n, 3) [m]."""
+        return self.p_d[:, 0]
+
+    @property
+    def psi(self) -> np.ndarray:
+        """Yaw angles (n,) [rad]."""
+        return self.psi_d[:, 0]
+
+    def __len__(self) -> int:
+        return self.t.shape[0]
+
+    def __getitem__(self, k: int) -> RefSample:
+        return RefSample(t=float(self.t[k]), p=self.p_d[k, 0], p_d=self.p_d[k], psi_d=self.psi_d[k], tracks=self.tracks)
+
+
+@dataclasses.dataclass(frozen=True)
+class Piece:
+    """One timed piece of the reference: starts at t0 [s], lasts T [s].
+
+    segment: index of the mission segment it belongs to (None for pieces the builder inserted,
+    i.e. turns in place); label: what it is, e.g. "line", "square leg 2 of 4", "turn".
+    """
+
+    t0: float
+    T: float
+    path: Path
+    yaw: Yaw
+    segment: int | None
+    label: str
+
+    def evaluate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(p_d (n, 5, 3), psi_d (n, 5)) at times tau since the piece started, tau in [0, T]."""
+        return self.path.eval(tau), self.yaw.eval(tau)
+
+
+class Reference:
+    """A piecewise reference; see the module docstring. Immutable once built.
+
+    pieces: consecutive `Piece`s starting at t = 0; tracks: "load" or "uav".
+    """
+
+    def __init__(self, pieces: tuple[Piece, ...], tracks: Tracks):
+        if not pieces:
+            raise ValueError("a reference needs at least one piece")
+        self._pieces = tuple(pieces)
+        self._tracks: Tracks = tracks
+        self._starts = np.array([piece.t0 for piece in self._pieces])
+        self._t_end = self._pieces[-1].t0 + self._pieces[-1].T
+
+    @property
+    def tracks(self) -> Tracks:
+        """Which point the positions are of: "load" or "uav"."""
+        return self._tracks
+
+    @property
+    def duration(self) -> float:
+        """Time of the last point [s]; the reference holds it afterwards."""
+        return self._t_end
+
+    @property
+    def pieces(self) -> tuple[Piece, ...]:
+        """The timed pieces (for plots, summaries and tests)."""
+        return self._pieces
+
+    def at(self, t: float) -> RefSample:
+        """The reference at time t [s]."""
+        window = self.sample(np.array([float(t)]))
+        return window[0]
+
+    def window(self, t0: float, dt: float, n: int) -> RefWindow:
+        """The reference at t0, t0 + dt, ..., t0 + (n-1) dt [s], vectorised."""
+        return self._evaluate(t0 + dt * np.arange(n), monotonic=dt >= 0.0)
+
+    def sample(self, t: np.ndarray) -> RefWindow:
+        """The reference at arbitrary times t (n,) [s]."""
+        return self._evaluate(np.array(t, dtype=float).reshape(-1), monotonic=False)
+
+    def _evaluate(self, t: np.ndarray, monotonic: bool) -> RefWindow:
+        n = t.shape[0]
+        if n == 0:
+            return RefWindow(t=t, p_d=np.zeros((0, ORDERS, 3)), psi_d=np.zeros((0, ORDERS)), tracks=self._tracks)
+        clipped = np.minimum(np.maximum(t, 0.0), self._t_end)
+        index = np.searchsorted(self._starts, clipped, side="right") - 1  # >= 0 since clipped >= 0
+        first, last = index[0], index[-1]
+        if first == last and (monotonic or n < 2 or not np.any(index != first)):
+            piece = self._pieces[first]
+            p_d, psi_d = piece.evaluate(clipped - piece.t0)
+        else:
+            p_d = np.empty((n, ORDERS, 3))
+            psi_d = np.empty((n, ORDERS))
+            bounds = np.flatnonzero(index[1:] != index[:-1]) + 1
+            for a, b in zip([0, *bounds.tolist()], [*bounds.tolist(), n]):
+                piece = self._pieces[index[a]]
+                p_d[a:b], psi_d[a:b] = piece.evaluate(clipped[a:b] - piece.t0)
+        if monotonic:
+            outside = t[0] < 0.0 or t[-1] > self._t_end
+        else:
+            outside = t.min() < 0.0 or t.max() > self._t_end
+        if outside:
+            held = (t < 0.0) | (t > self._t_end)
+            p_d[held, 1:] = 0.0
+            psi_d[held, 1:] = 0.0
+        p_d.flags.writeable = False
+        psi_d.flags.writeable = False
+        t.flags.writeable = False
+        return RefWindow(t=t, p_d=p_d, psi_d=psi_d, tracks=self._tracks)

@@ -1,0 +1,371 @@
+"""The mission file format: pydantic models of the YAML, validated field by field.
+
+Only the shape, types and ranges of fields are checked here (unknown keys, wrong types, NaN/inf,
+non-positive durations/speeds/radii, either-or choices). What needs the whole mission (segments
+joining, starts inside obstacles, the vehicle file, the controller name, referenced files) is
+checked by `missions.loader` and `missions.segments`. The README section documents the format.
+
+Units: SI, angles in radians, times in seconds. Tags of the discriminated unions are the `kind`
+field; no field is named like a tag, so error paths can drop the tags (see `loader`).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Strict, Tag, field_validator, model_validator
+
+Num = Annotated[float, Strict()]
+Positive = Annotated[float, Strict(), Field(gt=0)]
+NonNegative = Annotated[float, Strict(), Field(ge=0)]
+Vec2 = tuple[Num, Num]
+Vec3 = tuple[Num, Num, Num]
+Count = Annotated[int, Strict(), Field(ge=1)]
+Body = Literal["uav", "load"]
+Flag = Annotated[bool, Strict()]
+
+
+class Model(BaseModel):
+    """Base of every model: unknown keys refused, NaN/inf refused, immutable."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=False)
+
+
+def _one_of(model: BaseModel, *names: str, required: bool = True) -> None:
+    given = [name for name in names if getattr(model, name) is not None]
+    if len(given) > 1:
+        raise ValueError(f"give only one of {', '.join(names)} (got {', '.join(given)})")
+    if required and not given:
+        raise ValueError(f"give one of {', '.join(names)}")
+
+
+# ------------------------------------------------------------------------------------------------ yaw
+class YawConstantSpec(Model):
+    """psi [rad] held over the segment (default: the yaw at the segment's start)."""
+
+    kind: Literal["constant"]
+    psi: Num | None = None
+    shortest: Flag = False  # take psi modulo 2 pi nearest the current yaw
+
+
+class YawRampSpec(Model):
+    """Smooth (smootherstep) change to `target` [rad] over `duration` [s] (default: the segment's)."""
+
+    kind: Literal["ramp"]
+    target: Num
+    duration: Positive | None = None
+    shortest: Flag = False
+
+
+class YawHeadOnSpec(Model):
+    """Yaw follows the heading of the horizontal path tangent, plus `offset` [rad]."""
+
+    kind: Literal["head_on"]
+    offset: Num = 0.0
+
+
+def _yaw_shorthand(value: Any) -> Any:
+    return {"kind": value} if isinstance(value, str) else value
+
+
+YawSpec = Annotated[
+    Annotated[Union[YawConstantSpec, YawRampSpec, YawHeadOnSpec], Field(discriminator="kind")],
+    BeforeValidator(_yaw_shorthand),
+]
+
+
+# ------------------------------------------------------------------------------------------- segments
+class SegmentBase(Model):
+    """Fields common to all segments: an optional start check and an optional yaw profile."""
+
+    start: Vec3 | None = None  # [m] if given, must equal where the previous segment ends
+    yaw: YawSpec | None = None
+
+
+class _Timed(SegmentBase):
+    duration: Positive | None = None  # [s]
+    speed: Positive | None = None  # peak speed [m/s]
+
+    @model_validator(mode="after")
+    def _duration_or_speed(self):
+        _one_of(self, "duration", "speed")
+        return self
+
+
+class HoldSpec(SegmentBase):
+    kind: Literal["hold"]
+    duration: Positive
+
+
+class TakeoffSpec(_Timed):
+    kind: Literal["takeoff"]
+    altitude: Num  # [m] of the tracked point
+
+
+class LandSpec(_Timed):
+    kind: Literal["land"]
+
+
+class LineSpec(_Timed):
+    kind: Literal["line"]
+    to: Vec3 | None = None  # [m]
+    by: Vec3 | None = None  # [m] displacement
+
+    @model_validator(mode="after")
+    def _to_or_by(self):
+        _one_of(self, "to", "by")
+        return self
+
+
+class PolynomialCoefficients(Model):
+    x: list[Num] | None = Field(default=None, min_length=1, max_length=16)
+    y: list[Num] | None = Field(default=None, min_length=1, max_length=16)
+    z: list[Num] | None = Field(default=None, min_length=1, max_length=16)
+
+
+class PolynomialSpec(SegmentBase):
+    kind: Literal["polynomial"]
+    duration: Positive
+    parameter: Literal["time", "normalised"] = "time"
+    coefficients: PolynomialCoefficients
+
+
+class SinusoidSpec(SegmentBase):
+    kind: Literal["sinusoid"]
+    centre: Vec3  # [m]
+    amplitude: Vec3  # [m]
+    frequency: tuple[NonNegative, NonNegative, NonNegative]  # [Hz]
+    phase: Vec3 = (0.0, 0.0, 0.0)  # [rad]
+    duration: Positive  # [s]
+    ramp: NonNegative = 0.0  # [s]
+
+    @model_validator(mode="after")
+    def _ramp_fits(self):
+        if self.ramp > self.duration / 2.0:
+            raise ValueError(f"ramp ({self.ramp:g} s) must be at most half the duration ({self.duration:g} s)")
+        return self
+
+
+class SquareSpec(SegmentBase):
+    kind: Literal["square"]
+    side: Positive | tuple[Positive, Positive]  # [m]
+    corner_radius: NonNegative = 0.0  # [m]
+    direction: Literal["ccw", "cw"] = "ccw"
+    heading: Num = 0.0  # direction of the first leg [rad]
+    laps: Count = 1
+    duration: Positive | None = None  # [s] per lap
+    speed: Positive | None = None  # peak speed [m/s]
+
+    @model_validator(mode="after")
+    def _checks(self):
+        _one_of(self, "duration", "speed")
+        a, b = (self.side, self.side) if isinstance(self.side, float) else self.side
+        if self.corner_radius > min(a, b) / 2.0:
+            raise ValueError(f"corner_radius ({self.corner_radius:g} m) must be at most half the shorter side ({min(a, b):g} m)")
+        return self
+
+
+SEGMENT_KINDS = ("hold", "takeoff", "land", "line", "polynomial", "sinusoid", "square")
+SegmentSpec = Annotated[
+    Union[HoldSpec, TakeoffSpec, LandSpec, LineSpec, PolynomialSpec, SinusoidSpec, SquareSpec],
+    Field(discriminator="kind"),
+]
+
+
+# ------------------------------------------------------------------------------------------ reference
+class SegmentsReferenceSpec(Model):
+    """A reference written as segments."""
+
+    yaw: YawSpec = YawConstantSpec(kind="constant")
+    turn_rate: Positive = 1.0  # peak yaw rate of the turns inserted at yaw jumps [rad/s]
+    segments: list[SegmentSpec] = Field(min_length=1)
+
+
+class PlanReferenceSpec(Model):
+    """A reference read from a QGroundControl .plan file."""
+
+    plan: str = Field(min_length=1)
+    cruise_speed: Positive = 1.0  # [m/s] peak horizontal speed (until a DO_CHANGE_SPEED)
+    climb_speed: Positive = 0.5  # [m/s]
+    descent_speed: Positive = 0.3  # [m/s]
+    yaw: YawSpec = YawHeadOnSpec(kind="head_on")
+    turn_rate: Positive = 1.0  # [rad/s]
+    fence_d_star: Positive = 0.5  # [m] safe distance of the fence obstacles
+
+
+def _reference_tag(value: Any) -> str:
+    return "plan-reference" if isinstance(value, dict) and "plan" in value else "segments-reference"
+
+
+ReferenceSpec = Annotated[
+    Union[Annotated[PlanReferenceSpec, Tag("plan-reference")], Annotated[SegmentsReferenceSpec, Tag("segments-reference")]],
+    Discriminator(_reference_tag),
+]
+
+
+# ------------------------------------------------------------------------------------------ obstacles
+class SphereSpec(Model):
+    kind: Literal["sphere"]
+    centre: Vec3
+    radius: Positive
+    d_star: Positive = 0.5
+
+
+class CylinderSpec(Model):
+    kind: Literal["cylinder"]
+    centre: Vec2
+    radius: Positive
+    z_min: Num | None = None
+    z_max: Num | None = None
+    d_star: Positive = 0.5
+
+    @model_validator(mode="after")
+    def _z(self):
+        _z_order(self.z_min, self.z_max)
+        return self
+
+
+class PrismSpec(Model):
+    kind: Literal["prism"]
+    vertices: list[Vec2] = Field(min_length=3)
+    z_min: Num | None = None
+    z_max: Num | None = None
+    d_star: Positive = 0.5
+
+    @model_validator(mode="after")
+    def _z(self):
+        _z_order(self.z_min, self.z_max)
+        return self
+
+
+def _z_order(z_min: float | None, z_max: float | None) -> None:
+    if z_min is not None and z_max is not None and z_min >= z_max:
+        raise ValueError(f"z_min ({z_min:g} m) must be below z_max ({z_max:g} m)")
+
+
+ObstacleSpec = Annotated[Union[SphereSpec, CylinderSpec, PrismSpec], Field(discriminator="kind")]
+
+
+# ---------------------------------------------------------------------------------------- disturbance
+class ConstantForceSpec(Model):
+    kind: Literal["constant"]
+    body: Body
+    force: Vec3  # [N]
+    start: Num = 0.0  # [s]
+    end: Num | None = None  # [s]
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.end is not None and self.end <= self.start:
+            raise ValueError(f"end ({self.end:g} s) must be after start ({self.start:g} s)")
+        return self
+
+
+class RampForceSpec(Model):
+    kind: Literal["ramp"]
+    body: Body
+    force: Vec3
+    start: Num = 0.0
+    duration: Positive
+    end: Num | None = None
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.end is not None and self.end < self.start + self.duration:
+            raise ValueError(f"end ({self.end:g} s) must not come before the ramp is complete ({self.start + self.duration:g} s)")
+        return self
+
+
+class GustForceSpec(Model):
+    kind: Literal["gust"]
+    body: Body
+    force: Vec3
+    start: Num = 0.0
+    rise: Positive
+    hold: NonNegative = 0.0
+    fall: Positive | None = None
+
+
+DisturbanceSpec = Annotated[Union[ConstantForceSpec, RampForceSpec, GustForceSpec], Field(discriminator="kind")]
+
+
+# --------------------------------------------------------------------------------------- the rest
+class NoiseFileSpec(Model):
+    enabled: Flag = False
+    position_3sigma: NonNegative = 0.15  # [m]
+    angle_3sigma: NonNegative = 0.02  # [rad]
+    velocity_3sigma: NonNegative = 0.01  # [m/s]
+    angular_rate_3sigma: NonNegative = 0.02  # [rad/s]
+
+
+class GroundStartSpec(Model):
+    x: Num = 0.0
+    y: Num = 0.0
+    psi: Num = 0.0
+
+
+class HoverStartSpec(Model):
+    position: Vec3
+    psi: Num = 0.0
+
+
+class InitialSpec(Model):
+    ground: GroundStartSpec | None = None
+    hover: HoverStartSpec | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        _one_of(self, "ground", "hover")
+        return self
+
+
+class OriginSpec(Model):
+    lat: Annotated[float, Strict(), Field(ge=-90, le=90)]  # [deg]
+    lon: Annotated[float, Strict(), Field(ge=-180, le=180)]  # [deg]
+    alt: Num = 0.0  # [m]
+
+
+def _one_line(value: str) -> str:
+    if "\n" in value.strip() or "\r" in value:
+        raise ValueError("must be one line")
+    if not value.strip():
+        raise ValueError("must not be empty")
+    return value.strip()
+
+
+class MissionFile(Model):
+    """The top level of a mission YAML file."""
+
+    version: Literal[1] = 1
+    name: Annotated[str, Strict()]
+    description: Annotated[str, Strict()]
+    vehicle: str | None = None
+    rope_length: Positive | None = None  # [m]
+    origin: OriginSpec | None = None
+    initial: InitialSpec | None = None
+    duration: Positive | None = None  # [s]
+    tracks: Literal["load", "uav"]
+    reference: ReferenceSpec
+    obstacles: list[ObstacleSpec] = []
+    disturbance: list[DisturbanceSpec] = []
+    noise: NoiseFileSpec = NoiseFileSpec()
+    controller: Annotated[str, Strict()]
+    controller_overrides: dict[str, Any] = {}
+    seed: Annotated[int, Strict(), Field(ge=0)] = 0
+
+    @field_validator("name", "description")
+    @classmethod
+    def _texts(cls, value: str) -> str:
+        return _one_line(value)
+
+
+#: Every tag of a discriminated union (dropped from error paths).
+UNION_TAGS = frozenset(
+    {
+        "constant", "ramp", "head_on",
+        *SEGMENT_KINDS,
+        "plan-reference", "segments-reference",
+        "sphere", "cylinder", "prism",
+        "gust",
+    }
+)
