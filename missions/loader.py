@@ -241,6 +241,7 @@ class _Assembler:
             ref_spec = spec.reference
             segments = ref_spec.segments
             locate = lambda i: (self.source, f"reference.segments[{i}]")  # noqa: E731
+            segment_origins = tuple(f"reference.segments[{i}]" for i in range(len(segments)))
         else:
             ref_spec = spec.reference
             raw, origins = plan.segments(
@@ -253,6 +254,7 @@ class _Assembler:
             )
             segments = validate(_SEGMENTS, raw, str(plan_path))
             locate = lambda i: (str(plan_path), f"mission.items[{origins[i]}]")  # noqa: E731
+            segment_origins = tuple(f"{plan_path.name}: mission.items[{k}]" for k in origins)
         reference = build_reference(
             segments,
             tracks=spec.tracks,
@@ -281,6 +283,7 @@ class _Assembler:
             seed=spec.seed,
             origin=origin,
             plan=plan_path,
+            segment_origins=segment_origins,
         )
 
     def initial(self, l: float, clearance: float, origin: LocalFrame | None, plan) -> Initial:

@@ -58,7 +58,8 @@ class Mission:
     disturbance: d(t) = [d_B, d_L] [N]; noise: `NoiseSpec`; controller: registry name;
     controller_overrides: read-only mapping of plain values; seed: of the run's random generator;
     origin: geodetic origin of the local ENU frame (None if the mission gives none and has no .plan);
-    plan: the .plan file the reference came from, if any.
+    plan: the .plan file the reference came from, if any; segment_origins: for each segment index
+    of `reference.pieces`, where it was written ("reference.segments[3]", "sample.plan: mission.items[4]").
     """
 
     name: str
@@ -78,6 +79,7 @@ class Mission:
     seed: int = 0
     origin: LocalFrame | None = None
     plan: Path | None = None
+    segment_origins: tuple[str, ...] = ()
 
     def rng(self) -> np.random.Generator:
         """A fresh random generator seeded with `seed` (the caller owns it)."""

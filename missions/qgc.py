@@ -275,7 +275,7 @@ class _Converter:
 
 def _r(value: float) -> float:
     """Rounded to a micrometre / micro-unit, for readable YAML without changing the flight."""
-    return float(round(float(value), 6))
+    return float(round(float(value), 6)) + 0.0  # + 0.0 turns -0.0 into 0.0
 
 
 # ------------------------------------------------------------------------------------------ reading
@@ -444,3 +444,45 @@ class _JsonReader:
 
 def _kind(value: Any) -> str:
     return "nothing" if value is None else type(value).__name__
+
+
+def mission_dict(
+    plan: PlanMission,
+    *,
+    name: str,
+    tracks: str,
+    z_ground: float,
+    controller: str,
+    cruise_speed: float = 1.0,
+    climb_speed: float = 0.5,
+    descent_speed: float = 0.3,
+    fence_d_star: float = 0.5,
+    turn_rate: float = 1.0,
+) -> dict[str, Any]:
+    """A self-contained mission (as the dict of its YAML) equivalent to the plan: explicit
+    segments and obstacles in the ENU frame at the plan's home, with the home as `origin`.
+    Starts on the ground at home facing east (psi = 0)."""
+    frame = plan.home_frame()
+    start = np.array([0.0, 0.0, z_ground])
+    segments, _ = plan.segments(frame, start=start, z_ground=z_ground, cruise_speed=cruise_speed, climb_speed=climb_speed, descent_speed=descent_speed)
+    obstacles = []
+    for obstacle in plan.obstacles(frame, fence_d_star):
+        if isinstance(obstacle, Cylinder):
+            obstacles.append({"kind": "cylinder", "centre": [_r(v) for v in obstacle.centre_xy], "radius": _r(obstacle.radius), "d_star": _r(fence_d_star)})
+        else:
+            obstacles.append({"kind": "prism", "vertices": [[_r(x), _r(y)] for x, y in obstacle.vertices_xy], "d_star": _r(fence_d_star)})
+    return {
+        "version": 1,
+        "name": name,
+        "description": f"Imported from {plan.source.name}: {len(plan.items)} plan items, {len(obstacles)} exclusion fences",
+        "tracks": tracks,
+        "origin": {"lat": plan.home[0], "lon": plan.home[1], "alt": plan.home[2]},
+        "initial": {"ground": {"x": 0.0, "y": 0.0, "psi": 0.0}},
+        "reference": {"yaw": {"kind": "head_on"}, "turn_rate": turn_rate, "segments": segments},
+        "obstacles": obstacles,
+        "disturbance": [],
+        "noise": {"enabled": False},
+        "controller": controller,
+        "controller_overrides": {},
+        "seed": 0,
+    }

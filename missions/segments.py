@@ -14,7 +14,8 @@ Decisions (also in the README section):
 - Yaw is continuous (not wrapped). Where a segment's yaw profile starts at another angle than the
   previous segment ended with (a `constant` psi, a `head_on` heading after a corner), a turn in
   place is inserted: a hold with a smootherstep yaw ramp of peak rate `turn_rate`, lasting
-  max(1 s, (315/128) |delta psi| / turn_rate). It needs the path at rest at the joint.
+  max(1 s, (315/128) |delta psi| / turn_rate). It needs the path at rest at the joint. A head-on
+  line whose heading differs by at most 0.01 rad from the yaw ramps to it over the line instead.
 - `head_on` uses the tangent of the path's geometry, so it is defined at the ends of rest-to-rest
   segments; on segments without horizontal motion (hold, take-off, landing, vertical lines) it keeps
   the yaw; where the horizontal tangent vanishes or turns abruptly inside a segment it is refused.
@@ -65,6 +66,7 @@ from missions.timing import SMOOTHERSTEP, SMOOTHERSTEP_PEAK_RATE, LinearTime, Ra
 POSITION_TOLERANCE = 1e-6  # [m] segments closer than this join
 YAW_TOLERANCE = 1e-9  # [rad]
 MIN_TURN_TIME = 1.0  # [s]
+HEAD_ON_ABSORB = 0.01  # [rad] smaller head-on heading changes ramp over the segment instead of a turn
 _NAMES = ("position", "velocity", "acceleration", "jerk", "snap")
 _UNITS = ("m", "m/s", "m/s^2", "m/s^3", "m/s^4")
 _YAW_UNITS = ("rad", "rad/s", "rad/s^2", "rad/s^3", "rad/s^4")
@@ -213,7 +215,10 @@ class _Builder:
         if motion.kind == "none":
             return YawConst(self.psi)
         if motion.kind == "const":
-            return YawConst(nearest_branch(motion.heading + off, self.psi))
+            heading = nearest_branch(motion.heading + off, self.psi)
+            if 0.0 < abs(heading - self.psi) <= HEAD_ON_ABSORB and T_piece is None:
+                return YawRamp(self.psi, heading - self.psi, T_segment)  # no turn for a hair's breadth
+            return YawConst(heading)
         if motion.kind == "arc":
             return YawRamp(nearest_branch(motion.heading + off, self.psi), motion.sweep, float(T_piece))
         table = heading_table(motion.geometry, motion.law.theta_range)

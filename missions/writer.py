@@ -1,0 +1,68 @@
+"""Writing mission YAML files (for `tiltrotor missions import`): the data plus a comment with the
+unit of every field, so a written file reads like the hand-written ones."""
+
+from __future__ import annotations
+
+import re
+from typing import Any, Iterable
+
+import yaml
+
+#: Comment written after each field, by key.
+UNITS = {
+    "version": "mission file format version [-]",
+    "name": "[-]",
+    "description": "one line [-]",
+    "tracks": "which point the reference is for: load or uav [-]",
+    "origin": "geodetic origin of the local ENU frame (x east, y north, z up)",
+    "lat": "[deg]",
+    "lon": "[deg]",
+    "alt": "AMSL [m]",
+    "initial": "where the flight starts",
+    "ground": "on the gear (B at the gear clearance), load on the ground",
+    "hover": "in hover (trim computed by the plant)",
+    "position": "[m]",
+    "x": "[m]",
+    "y": "[m]",
+    "psi": "yaw [rad]",
+    "duration": "[s]",
+    "reference": "the reference trajectory",
+    "yaw": "yaw profile [rad]",
+    "turn_rate": "peak yaw rate of inserted turns in place [rad/s]",
+    "segments": "consecutive segments",
+    "kind": "[-]",
+    "altitude": "of the tracked point [m]",
+    "speed": "peak speed [m/s]",
+    "to": "[m]",
+    "by": "[m]",
+    "target": "[rad]",
+    "shortest": "turn the shorter way [-]",
+    "obstacles": "no-fly zones",
+    "centre": "[m]",
+    "radius": "[m]",
+    "vertices": "[m]",
+    "z_min": "[m]",
+    "z_max": "[m]",
+    "d_star": "safe distance d* [m]",
+    "disturbance": "external forces [N]",
+    "noise": "measurement noise (thesis 3-sigma defaults)",
+    "enabled": "[-]",
+    "controller": "controller name [-]",
+    "controller_overrides": "[plain values]",
+    "seed": "[-]",
+}
+
+_KEY = re.compile(r"^(?P<indent>\s*(?:- )?)(?P<key>[A-Za-z_][A-Za-z0-9_]*):(?P<rest>.*)$")
+
+
+def dump_mission_yaml(data: dict[str, Any], header: Iterable[str] = ()) -> str:
+    """YAML text of a mission dict with `# unit` comments, preceded by `header` comment lines."""
+    body = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100_000, allow_unicode=True)
+    lines = [f"# {line}".rstrip() for line in header]
+    for line in body.splitlines():
+        match = _KEY.match(line)
+        comment = UNITS.get(match.group("key")) if match else None
+        if comment:
+            line = f"{line.ljust(44)} # {comment}" if len(line) < 44 else f"{line}  # {comment}"
+        lines.append(line)
+    return "\n".join(lines) + "\n"
