@@ -19,6 +19,7 @@ from plant.vehicle import VehicleFileError
 COMMAND_MODULES = (
     "bridge.commands.trim",
     "bridge.commands.bench",
+    "bridge.commands.missions",
 )
 
 

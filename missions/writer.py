@@ -55,9 +55,27 @@ UNITS = {
 _KEY = re.compile(r"^(?P<indent>\s*(?:- )?)(?P<key>[A-Za-z_][A-Za-z0-9_]*):(?P<rest>.*)$")
 
 
+class _Dumper(yaml.SafeDumper):
+    """Block style for mappings (one field per line, room for its comment), flow style for lists
+    of numbers such as positions; empty lists and mappings as [] and {}."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list) -> yaml.Node:
+    flat = all(isinstance(v, (int, float, str, bool)) or v is None for v in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flat or not data)
+
+
+def _represent_dict(dumper: yaml.SafeDumper, data: dict) -> yaml.Node:
+    return dumper.represent_mapping("tag:yaml.org,2002:map", data.items(), flow_style=not data)
+
+
+_Dumper.add_representer(list, _represent_list)
+_Dumper.add_representer(dict, _represent_dict)
+
+
 def dump_mission_yaml(data: dict[str, Any], header: Iterable[str] = ()) -> str:
     """YAML text of a mission dict with `# unit` comments, preceded by `header` comment lines."""
-    body = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100_000, allow_unicode=True)
+    body = yaml.dump(data, Dumper=_Dumper, sort_keys=False, width=100_000, allow_unicode=True)
     lines = [f"# {line}".rstrip() for line in header]
     for line in body.splitlines():
         match = _KEY.match(line)
