@@ -68,6 +68,11 @@ def validate(model: type[BaseModel] | TypeAdapter, data: Any, source: str, prefi
         errors = exc.errors(include_url=False)
         first = errors[0]
         loc = prefix + tuple(first["loc"])
+        if first["type"] == "missing" and loc and isinstance(loc[-1], int) and isinstance(first.get("input"), list):
+            # a tuple too short: pydantic reports each absent position; report the tuple itself
+            absent = [e for e in errors if e["type"] == "missing" and tuple(e["loc"])[:-1] == tuple(first["loc"])[:-1]]
+            expected = len(first["input"]) + len(absent)
+            raise MissionError(source, _path(loc[:-1]), f"expected {expected} numbers, got {len(first['input'])}") from None
         problem = _problem(first, loc, model)
         if len(errors) > 1:
             problem += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
@@ -107,7 +112,7 @@ def _problem(error: dict, loc: tuple, model) -> str:
     if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
         words = {"greater_than": "greater than", "greater_than_equal": "at least", "less_than": "less than", "less_than_equal": "at most"}
         bound = next(iter(ctx.values())) if ctx else "?"
-        return f"must be {words[kind]} {bound}{got}"
+        return f"must be {words[kind]} {bound:g}{got}" if isinstance(bound, (int, float)) else f"must be {words[kind]} {bound}{got}"
     if kind == "finite_number":
         return f"must be a finite number{got}"
     if kind in ("float_type", "float_parsing"):

@@ -151,8 +151,6 @@ def polygon_problem(vertices: np.ndarray) -> str:
     m = len(vertices)
     if m < 3:
         return f"a polygon needs at least 3 vertices, got {m}"
-    if abs(polygon_area(vertices)) < 1e-9:
-        return "the polygon has zero area"
     for i in range(m):
         if np.linalg.norm(vertices[(i + 1) % m] - vertices[i]) < 1e-9:
             return f"vertices {i} and {(i + 1) % m} coincide"
@@ -162,6 +160,8 @@ def polygon_problem(vertices: np.ndarray) -> str:
                 continue
             if _segments_cross(vertices[i], vertices[(i + 1) % m], vertices[j], vertices[(j + 1) % m]):
                 return f"edges {i} and {j} cross (the polygon must be simple)"
+    if abs(polygon_area(vertices)) < 1e-9:
+        return "the polygon has zero area"
     return ""
 
 
