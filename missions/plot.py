@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from missions.mission import Mission
-from missions.obstacles import Cylinder, Prism, Sphere
+from missions.obstacles import Cylinder, Sphere
 from missions.summary import reference_samples
 
 OBSTACLE_COLOUR = "tab:blue"
