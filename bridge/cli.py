@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "bridge.commands.trim",
     "bridge.commands.bench",
     "bridge.commands.missions",
+    "bridge.commands.fly",
 )
 
 

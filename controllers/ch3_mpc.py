@@ -17,6 +17,12 @@ LTV-MPC: linearised along the reference with zeta = reference state, feed-forwar
 rope length in use; a FIFO holds the N_p step models and only the newest one is computed per step
 (Remark of 3.3.4); no terminal ingredients.
 
+Take-off and landing (chapter 3, scenario 2). While the rope is slack (rope length in use l_k < l)
+the load cannot be moved and the load-perspective state of the plant says little; the controller
+then sees, as the thesis's model of take-off does, a virtual load hanging plumb at the rope length
+in use: the UAV state with the rope angles at their hover values, mapped to load coordinates with
+l = l_k. The error integrals are held while the rope is slack (anti-windup).
+
 If the QP fails, the shifted previous plan is applied (its first increment after dropping the one
 already used) and the failure is counted in the diagnostics; the flight goes on.
 """
@@ -40,6 +46,7 @@ from plant.codegen import compile_function
 from plant.coordinates import LOAD, Perspective
 from plant.linearize import linearize
 from plant.model import N_DIST, Model
+from plant.perspectives import PerspectiveMap
 from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
 
@@ -69,9 +76,12 @@ class Chapter3Mpc(Controller):
         self.model = Model(vehicle, Perspective.LOAD)
         self.layout = IncrementalLayout(LOAD, REGULATED["load"])
         self.trim = hover_trim(self.model)
+        gammas = self.trim.q[LOAD.qs("gamma_1", "gamma_2")]
+        self.trim_uav_gamma = {"gamma_1": float(gammas[0]), "gamma_2": float(gammas[1])}
         self.Q, self.R = tuning.weights(self.trim.u, self.layout)
         self.x_min, self.x_max = tuning.state_bounds(self.layout)
         self._feedforward = compile_function(feedforward_function(self.model), cache_dir)
+        self._to_load = compile_function(PerspectiveMap().uav_to_load, cache_dir)
         self._m = 4
         self._integral = np.zeros(self.layout.n_i)
         self._du_prev = np.zeros(self._m)
@@ -93,6 +103,16 @@ class Chapter3Mpc(Controller):
         i_psi = LOAD.q("psi_L")
         dx[i_psi] = _wrap(dx[i_psi])
         return np.concatenate([dx, self._integral, self._du_prev]), dx
+
+    def _virtual_load_state(self, measurement, l: float) -> np.ndarray:
+        """The load-perspective state of a load hanging plumb at the rope length in use l [m]."""
+        x_uav = np.array(measurement.x_uav, dtype=float)
+        from plant.coordinates import UAV
+
+        for name in ("gamma_1", "gamma_2"):
+            x_uav[UAV.q(name)] = self.trim_uav_gamma[name]
+            x_uav[UAV.qdot(name)] = 0.0
+        return self._to_load(x_uav, max(l, 1e-3))[0]
 
     # -------------------------------------------------------------- the loop
     def reset(self, measurement, reference) -> None:
@@ -125,7 +145,9 @@ class Chapter3Mpc(Controller):
         N_c = self.tuning.N_c
         Q, Qd, Qdd = self._reference(reference, t, N_c, l)
         u_tr = self._u_tr(Q, Qd, Qdd, l)
-        x_bar, dx = self._x_bar(np.asarray(measurement.x_load, dtype=float), Q[0], Qd[0])
+        slack = l < self.vehicle.l - 1e-6
+        x_meas = self._virtual_load_state(measurement, l) if slack else np.asarray(measurement.x_load, dtype=float)
+        x_bar, dx = self._x_bar(x_meas, Q[0], Qd[0])
         result, predicted = self._solve(t, x_bar, u_tr, measurement, reference)
         if result.ok:
             self._plan = result.z
@@ -137,7 +159,8 @@ class Chapter3Mpc(Controller):
         delta_u = self._first_increment(x_bar)
         self._du_prev = self._du_prev + delta_u
         u = u_tr[0] + self._du_prev
-        self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
+        if not slack:
+            self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
         diagnostics = Diagnostics(status=status, iterations=result.iterations,
                                   step_time_s=time.perf_counter() - t0, solver_failures=self._failures,
                                   predicted=predicted, extra={"qp_time_s": result.solve_time_s})
@@ -190,10 +213,14 @@ class LtvMpc(Chapter3Mpc):
             cache_dir)
         self.spec = ConstraintSpec(u_min=vehicle.limits.u_min, u_max=vehicle.limits.u_max, x_min=self.x_min,
                                    x_max=self.x_max, du_index=self.layout.du_slice)
-        lin = linearize(self.model, self.trim.x, self.trim.u)
-        A_bar, B_bar = incremental_model(lin.A, lin.B, tuning.Ts, self.layout)
-        _, K = riccati_terminal(A_bar, B_bar, self.Q, self.R)
-        self.K = K if tuning.prestabilize else None  # prestabilising gain of the predictions
+        # prestabilising gains scheduled on the rope length in use (a gain designed for l = 1 m does
+        # not stabilise the model of a 0.1 m rope): LQR at hover for l on a grid, nearest one used
+        self._l_grid = np.linspace(0.05, vehicle.l, 20)
+        self._K_grid = []
+        for l in self._l_grid:
+            A_bar, B_bar = self.step_model(self.trim.q, np.zeros(LOAD.n_q), np.zeros(LOAD.n_q), float(l))
+            self._K_grid.append(riccati_terminal(A_bar, B_bar, self.Q, self.R)[1])
+        self.K = self._K_grid[-1] if tuning.prestabilize else None
         self._fifo: collections.deque = collections.deque(maxlen=tuning.N_p)
         self._fifo_t = 0.0  # time of the newest model in the FIFO [s]
 
@@ -214,7 +241,7 @@ class LtvMpc(Chapter3Mpc):
             self._fifo.append(self.step_model(q, qd, qdd, l))
         self._fifo_t = t0 + (N_p - 1) * self.period_s
         self._backend = make_backend(self.tuning.backend)
-        self._build(first=True)
+        self._build(first=True, l=l)
 
     def _advance_fifo(self, t: float, reference, l: float) -> None:
         """Slide the horizon to start at t: one new step model per elapsed period."""
@@ -224,7 +251,14 @@ class LtvMpc(Chapter3Mpc):
             Q, Qd, Qdd = self._reference(reference, self._fifo_t, 1, l)
             self._fifo.append(self.step_model(Q[0], Qd[0], Qdd[0], l))
 
-    def _build(self, first: bool = False) -> None:
+    def _gain(self, l: float):
+        """The prestabilising gain for the rope length in use l [m] (None: the thesis's open loop)."""
+        if not self.tuning.prestabilize:
+            return None
+        return self._K_grid[int(np.argmin(np.abs(self._l_grid - l)))]
+
+    def _build(self, first: bool = False, l: float | None = None) -> None:
+        self.K = self._gain(self.vehicle.l if l is None else l)
         A_seq = np.array([a for a, _ in self._fifo])
         B_seq = np.array([b for _, b in self._fifo])
         self.prediction = prediction_matrices(A_seq, B_seq, self.tuning.N_c, self.K)
@@ -238,7 +272,7 @@ class LtvMpc(Chapter3Mpc):
 
     def _solve(self, t, x_bar, u_tr, measurement, reference):
         self._advance_fifo(t, reference, float(measurement.rope_length))
-        self._build()
+        self._build(l=float(measurement.rope_length))
         lower, upper = self.constraints.bounds(x_bar, u_tr)
         result = self._backend.solve(self.F @ x_bar, np.maximum(lower, -BIG), np.minimum(upper, BIG))
         return result, self._predicted(x_bar, result)
