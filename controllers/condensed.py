@@ -48,24 +48,31 @@ class Prediction:
 
 def prediction_matrices(A_seq: np.ndarray, B_seq: np.ndarray, N_c: int, K: np.ndarray | None = None) -> Prediction:
     """The stacked prediction of the step models A_seq (N_p, n, n), B_seq (N_p, n, m) with increments
-    delta_u_i = K x_i + z_i (K = None: the thesis's open-loop increments)."""
+    delta_u_i = K x_i + z_i (K = None: the thesis's open-loop increments).
+
+    One product per step: [P_i | H_i] = (A_i + B_i K) [P_{i-1} | H_{i-1}] + B_i E_i, with E_i selecting z_i;
+    then P_u = K P_{i-1}, H_u = K H_{i-1} + E_i for all steps at once.
+    """
     N_p, n, _ = A_seq.shape
     m = B_seq.shape[2]
     if not 1 <= N_c <= N_p:
         raise ValueError(f"need 1 <= N_c <= N_p, got N_c={N_c}, N_p={N_p}")
     k = N_c * m
-    K = np.zeros((m, n)) if K is None else K
-    P, H = np.empty((N_p, n, n)), np.empty((N_p, n, k))
-    P_u, H_u = np.empty((N_p, m, n)), np.empty((N_p, m, k))
-    x_block = np.hstack([np.eye(n), np.zeros((n, k))])
+    A_K = A_seq if K is None else A_seq + np.matmul(B_seq, K)
+    blocks = np.empty((N_p + 1, n, n + k))
+    blocks[0, :, :n] = np.eye(n)
+    blocks[0, :, n:] = 0.0
     for i in range(N_p):
-        u_block = K @ x_block
+        np.matmul(A_K[i], blocks[i], out=blocks[i + 1])
         if i < N_c:
-            u_block[:, n + i * m: n + (i + 1) * m] += np.eye(m)
-        x_block = A_seq[i] @ x_block + B_seq[i] @ u_block
-        P_u[i], H_u[i] = u_block[:, :n], u_block[:, n:]
-        P[i], H[i] = x_block[:, :n], x_block[:, n:]
-    return Prediction(P, H, P_u, H_u)
+            blocks[i + 1, :, n + i * m: n + (i + 1) * m] += B_seq[i]
+    if K is None:
+        U = np.zeros((N_p, m, n + k))
+    else:
+        U = np.matmul(K, blocks[:-1])
+    for i in range(N_c):
+        U[i, :, n + i * m: n + (i + 1) * m] += np.eye(m)
+    return Prediction(blocks[1:, :, :n], blocks[1:, :, n:], U[:, :, :n], U[:, :, n:])
 
 
 def _weigh(W: np.ndarray, X: np.ndarray) -> np.ndarray:

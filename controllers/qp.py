@@ -109,7 +109,7 @@ class OsqpBackend:
         self._solver = self._osqp.OSQP()
         self._solver.setup(P=self._H, q=np.zeros(H.shape[0]), A=self._A, l=lower, u=upper,
                            eps_abs=self._eps, eps_rel=self._eps, max_iter=self._max_iter,
-                           verbose=False, polish=False, warm_starting=True)
+                           verbose=False, polishing=False, warm_starting=True)
 
     def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
         # the sparsity of changed matrices may differ: set the solver up again

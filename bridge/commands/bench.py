@@ -1,4 +1,12 @@
-"""`tiltrotor bench`: timing of the real-time parts, medians and p99 with the machine noted."""
+"""`tiltrotor bench`: timing of the real-time parts, medians and p99 with the machine noted.
+
+- `tiltrotor bench plant`: the simulator alone, hovering, one 12 ms period of 12 RK4 sub-steps per step.
+- `tiltrotor bench --controller NAME ...`: controller steps on recorded states. The states are
+  recorded once by flying the mission (default: the thesis's ch3_square) with the first
+  controller; every controller is then reset on the first state and stepped along the recording,
+  open loop, and each `update` is timed (the first 20 steps are warm-up and not counted).
+BLAS runs on one thread (the matrices are small; more threads only contend with the plant).
+"""
 
 from __future__ import annotations
 
@@ -10,16 +18,24 @@ import time
 
 import numpy as np
 
+from controllers.metrics import timing
+from controllers.registry import controller_names, make_controller
 from plant.simulator import Simulator
 from plant.vehicle import load_vehicle
+
+WARM_UP = 20
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("bench", help="measure step times and real-time factors",
                               description="Benchmarks; report medians and p99 with the machine noted.")
-    p.add_argument("target", choices=["plant"], help="plant: the simulator alone at 1 kHz RK4, 12 ms steps")
-    p.add_argument("--vehicle", metavar="FILE", help="vehicle YAML (default: the shipped one)")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated time [s] (default 20)")
+    p.add_argument("target", nargs="?", choices=["plant"], help="plant: the simulator alone (RK4 at 1 kHz, 12 ms steps)")
+    p.add_argument("--controller", nargs="+", metavar="NAME", choices=controller_names(),
+                   help=f"controllers to time on recorded states: {', '.join(controller_names())}")
+    p.add_argument("--mission", default="ch3_square", help="mission to record the states from (default ch3_square)")
+    p.add_argument("--steps", type=int, default=1500, help="controller steps to time (default 1500)")
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle YAML for the plant benchmark (default: the shipped one)")
+    p.add_argument("--seconds", type=float, default=20.0, help="simulated time of the plant benchmark [s] (default 20)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run)
 
@@ -43,7 +59,7 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
     sim = Simulator(load_vehicle(vehicle_file))
     state = sim.reset_hover((0.0, 0.0, 2.0))
     u = state.u
-    for _ in range(20):  # warm-up
+    for _ in range(WARM_UP):
         sim.step(u)
     n = max(1, int(round(seconds / sim.period)))
     times = np.empty(n)
@@ -51,28 +67,72 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
         t0 = time.perf_counter()
         sim.step(u)
         times[k] = time.perf_counter() - t0
-    median, p99 = float(np.median(times)), float(np.percentile(times, 99))
+    median = float(np.median(times))
     return {
-        "target": "plant",
-        "machine": machine(),
-        "period_s": sim.period,
-        "integration_step_s": sim.dt,
-        "steps": n,
-        "step_median_ms": median * 1e3,
-        "step_p99_ms": p99 * 1e3,
+        "target": "plant", "machine": machine(), "period_s": sim.period, "integration_step_s": sim.dt,
+        "steps": n, "step_time_ms": timing(times),
         "real_time_factor_median": sim.period / median,
         "real_time_factor_overall": n * sim.period / float(np.sum(times)),
     }
 
 
+def bench_controllers(names: list[str], mission_name: str, steps: int) -> dict:
+    """Time `update` of each controller along states recorded from one flight of the mission."""
+    from bridge.flight import fly
+    from missions import load_mission, resolve_mission
+    from plant.sensors import Measurement
+
+    mission = load_mission(resolve_mission(mission_name), known_controllers=controller_names())
+    period = 0.012
+    duration = min(mission.duration, (steps + WARM_UP + 1) * period)
+    import dataclasses
+
+    recorded = fly(dataclasses.replace(mission, duration=duration), names[0])
+    log = recorded.log
+    measurements = [Measurement(t=t, x_uav=xu, x_load=xl, rope_length=l)
+                    for t, xu, xl, l in zip(log.t, log.x_uav, log.x_load, log.rope_length)]
+    results = {}
+    for name in names:
+        controller = make_controller(name, recorded.vehicle)
+        controller.reset(measurements[0], mission.reference)
+        times, failures = [], 0
+        for k, meas in enumerate(measurements):
+            t0 = time.perf_counter()
+            command = controller.update(meas.t, meas, mission.reference)
+            elapsed = time.perf_counter() - t0
+            failures = command.diagnostics.solver_failures
+            if k >= WARM_UP:
+                times.append(elapsed)
+        results[name] = {**timing(np.array(times)), "steps": len(times), "solver_failures": failures,
+                         "budget_ms": controller.period_s * 1e3}
+    return {"target": "controllers", "machine": machine(), "mission": mission.name, "controllers": results}
+
+
 def run(args: argparse.Namespace) -> int:
-    result = bench_plant(args.seconds, args.vehicle)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        if args.controller:
+            result = bench_controllers(args.controller, args.mission, args.steps)
+        elif args.target == "plant":
+            result = bench_plant(args.seconds, args.vehicle)
+        else:
+            from bridge.errors import UserError
+
+            raise UserError("bench: name a target (plant) or --controller NAME ...")
     if args.json:
         print(json.dumps(result))
         return 0
-    print(f"plant: {result['steps']} steps of {result['period_s'] * 1e3:.0f} ms "
-          f"(RK4 at {1 / result['integration_step_s']:.0f} Hz) on {result['machine']}")
-    print(f"  step time median {result['step_median_ms']:.3f} ms, p99 {result['step_p99_ms']:.3f} ms")
-    print(f"  real-time factor {result['real_time_factor_median']:.0f}x (median step), "
-          f"{result['real_time_factor_overall']:.0f}x overall")
+    if result["target"] == "plant":
+        s = result["step_time_ms"]
+        print(f"plant: {result['steps']} steps of {result['period_s'] * 1e3:.0f} ms "
+              f"(RK4 at {1 / result['integration_step_s']:.0f} Hz) on {result['machine']}")
+        print(f"  step time mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms")
+        print(f"  real-time factor {result['real_time_factor_median']:.0f}x (median step), "
+              f"{result['real_time_factor_overall']:.0f}x overall")
+        return 0
+    print(f"controller steps on states recorded from {result['mission']}, on {result['machine']}")
+    for name, s in result["controllers"].items():
+        print(f"  {name:<14} mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms"
+              f"  (budget {s['budget_ms']:.0f} ms, {s['steps']} steps, {s['solver_failures']} solver failures)")
     return 0
