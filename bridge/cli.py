@@ -46,8 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "handler", None):
         parser.print_help()
         return EXIT_USER_ERROR
+    from threadpoolctl import threadpool_limits
+
     try:
-        return int(args.handler(args) or 0)
+        with threadpool_limits(limits=1):  # small matrices: BLAS threads only contend with the plant
+            return int(args.handler(args) or 0)
     except (UserError, VehicleFileError) as exc:
         print(f"tiltrotor: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR

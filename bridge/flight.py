@@ -99,8 +99,7 @@ def fly(mission, controller_name: str | None = None, seed: int | None = None,
     violations = failures = errors = 0
     wall_start = time.perf_counter()
     outcome, detail = RunOutcome.COMPLETED, ""
-    n_steps = int(round(mission.duration / controller.period_s))
-    for k in range(n_steps):
+    while state.t < mission.duration - 1e-9:
         meas = measure(state, noise, rng)
         t0 = time.perf_counter()
         try:
@@ -129,7 +128,7 @@ def fly(mission, controller_name: str | None = None, seed: int | None = None,
         log.step_time_s.append(step_time)
         log.status.append(status)
         t1 = time.perf_counter()
-        state = simulator.step(u_cmd)
+        state = simulator.step(u_cmd, until_t=min(state.t + controller.period_s, mission.duration))
         log.plant_time_s.append(time.perf_counter() - t1)
         log.u.append(state.u)
         u_prev = u_cmd

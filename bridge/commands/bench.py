@@ -5,7 +5,7 @@
   recorded once by flying the mission (default: the thesis's ch3_square) with the first
   controller; every controller is then reset on the first state and stepped along the recording,
   open loop, and each `update` is timed (the first 20 steps are warm-up and not counted).
-BLAS runs on one thread (the matrices are small; more threads only contend with the plant).
+BLAS runs on one thread (set by the command line for every command).
 """
 
 from __future__ import annotations
@@ -109,17 +109,14 @@ def bench_controllers(names: list[str], mission_name: str, steps: int) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from threadpoolctl import threadpool_limits
+    if args.controller:
+        result = bench_controllers(args.controller, args.mission, args.steps)
+    elif args.target == "plant":
+        result = bench_plant(args.seconds, args.vehicle)
+    else:
+        from bridge.errors import UserError
 
-    with threadpool_limits(limits=1):
-        if args.controller:
-            result = bench_controllers(args.controller, args.mission, args.steps)
-        elif args.target == "plant":
-            result = bench_plant(args.seconds, args.vehicle)
-        else:
-            from bridge.errors import UserError
-
-            raise UserError("bench: name a target (plant) or --controller NAME ...")
+        raise UserError("bench: name a target (plant) or --controller NAME ...")
     if args.json:
         print(json.dumps(result))
         return 0
