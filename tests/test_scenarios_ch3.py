@@ -33,7 +33,9 @@ def test_scenario_2_ltv_takes_off_tracks_yaw_and_sets_the_load_down():
     assert result.outcome.ok, result.detail
     modes = result.log.mode
     assert modes[0] == "slack" and "carried" in modes  # the load starts on the ground and is lifted
-    assert modes[-1] in ("slack", "tethered")  # ... and rests on the ground again at the end
+    lifted = modes.index("carried")
+    assert "slack" in modes[lifted:]  # ... and is set down on the ground again at the end
+    assert abs(result.log.x_load[-1][2]) < 0.05
     s = result.summary
     assert s["mse"]["psi"] < 1e-3 and s["mse"]["z"] < 1e-2
 
