@@ -242,13 +242,12 @@ class _Assembler:
             obstacles += plan.obstacles(origin, spec.reference.fence_d_star)
         self.check_start(initial, obstacles, plan_path)
 
+        ref_spec = spec.reference
         if plan is None:
-            ref_spec = spec.reference
             segments = ref_spec.segments
             locate = lambda i: (self.source, f"reference.segments[{i}]")  # noqa: E731
             segment_origins = tuple(f"reference.segments[{i}]" for i in range(len(segments)))
         else:
-            ref_spec = spec.reference
             raw, origins = plan.segments(
                 origin,
                 start=initial.position,

@@ -11,6 +11,12 @@ The reference is a sequence of pieces (built by `missions.segments`), each start
 rest unless it joins a neighbour with equal derivatives; position and yaw are continuous up to the
 4th derivative everywhere. Before t = 0 the start is held, after the end the last point is held
 (derivatives zero).
+
+`at`, `window` and `sample` read a table of degree-9 polynomials compiled from the pieces' exact
+evaluators when the reference is built (`missions.compiled`: exact for polynomial pieces, within
+1e-9 relative for positions elsewhere), so a 100-sample horizon costs one search, one Vandermonde
+matrix and one matrix product whatever the segment kinds; `sample_exact` evaluates the pieces
+themselves.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from typing import Literal
 
 import numpy as np
 
+from missions.compiled import CHANNELS, DEGREE, compile_pieces
 from missions.paths import Path, Yaw
 from missions.timing import ORDERS
 
@@ -108,8 +115,10 @@ class Reference:
             raise ValueError("a reference needs at least one piece")
         self._pieces = tuple(pieces)
         self._tracks: Tracks = tracks
-        self._starts = np.array([piece.t0 for piece in self._pieces])
         self._t_end = self._pieces[-1].t0 + self._pieces[-1].T
+        self._starts, self._matrices = compile_pieces(self._pieces)
+        self._lengths = np.append(self._starts[1:], self._t_end) - self._starts
+        self._inverse_lengths = 1.0 / self._lengths
 
     @property
     def tracks(self) -> Tracks:
@@ -126,6 +135,11 @@ class Reference:
         """The timed pieces (for plots, summaries and tests)."""
         return self._pieces
 
+    @property
+    def intervals(self) -> int:
+        """Number of polynomial intervals of the compiled table (see `missions.compiled`)."""
+        return int(self._starts.shape[0])
+
     def at(self, t: float) -> RefSample:
         """The reference at time t [s]."""
         window = self.sample(np.array([float(t)]))
@@ -139,6 +153,24 @@ class Reference:
         """The reference at arbitrary times t (n,) [s]."""
         return self._evaluate(np.array(t, dtype=float).reshape(-1), monotonic=False)
 
+    def sample_exact(self, t: np.ndarray) -> RefWindow:
+        """Like `sample`, from the pieces' exact evaluators instead of the compiled table (slower;
+        for tests and checks of the table's accuracy)."""
+        t = np.array(t, dtype=float).reshape(-1)
+        clipped = np.minimum(np.maximum(t, 0.0), self._t_end)
+        starts = np.array([piece.t0 for piece in self._pieces])
+        index = np.searchsorted(starts, clipped, side="right") - 1
+        p_d = np.empty((t.shape[0], ORDERS, 3))
+        psi_d = np.empty((t.shape[0], ORDERS))
+        for k in np.unique(index):
+            mask = index == k
+            piece = self._pieces[k]
+            p_d[mask], psi_d[mask] = piece.evaluate(clipped[mask] - piece.t0)
+        held = (t < 0.0) | (t > self._t_end)
+        p_d[held, 1:] = 0.0
+        psi_d[held, 1:] = 0.0
+        return RefWindow(t=t, p_d=p_d, psi_d=psi_d, tracks=self._tracks)
+
     def _evaluate(self, t: np.ndarray, monotonic: bool) -> RefWindow:
         n = t.shape[0]
         if n == 0:
@@ -147,24 +179,25 @@ class Reference:
         index = np.searchsorted(self._starts, clipped, side="right") - 1  # >= 0 since clipped >= 0
         first, last = index[0], index[-1]
         if first == last and (monotonic or n < 2 or not np.any(index != first)):
-            piece = self._pieces[first]
-            p_d, psi_d = piece.evaluate(clipped - piece.t0)
+            u = (clipped - self._starts[first]) * self._inverse_lengths[first]
+            values = np.vander(u, DEGREE + 1, increasing=True) @ self._matrices[first]
         else:
-            p_d = np.empty((n, ORDERS, 3))
-            psi_d = np.empty((n, ORDERS))
+            u = (clipped - self._starts[index]) * self._inverse_lengths[index]
+            basis = np.vander(u, DEGREE + 1, increasing=True)
             bounds = np.flatnonzero(index[1:] != index[:-1]) + 1
-            for a, b in zip([0, *bounds.tolist()], [*bounds.tolist(), n]):
-                piece = self._pieces[index[a]]
-                p_d[a:b], psi_d[a:b] = piece.evaluate(clipped[a:b] - piece.t0)
+            if len(bounds) <= 2:  # a few intervals: one product each
+                values = np.empty((n, ORDERS * CHANNELS))
+                for a, b in zip([0, *bounds.tolist()], [*bounds.tolist(), n]):
+                    values[a:b] = basis[a:b] @ self._matrices[index[a]]
+            else:  # many: one batched product over gathered matrices
+                values = np.matmul(basis[:, None, :], self._matrices[index])[:, 0]
+        values = values.reshape(n, ORDERS, CHANNELS)
         if monotonic:
             outside = t[0] < 0.0 or t[-1] > self._t_end
         else:
             outside = t.min() < 0.0 or t.max() > self._t_end
-        if outside:
-            held = (t < 0.0) | (t > self._t_end)
-            p_d[held, 1:] = 0.0
-            psi_d[held, 1:] = 0.0
-        p_d.flags.writeable = False
-        psi_d.flags.writeable = False
+        if outside:  # the start / last point is held: derivatives zero
+            values[(t < 0.0) | (t > self._t_end), 1:] = 0.0
+        values.flags.writeable = False
         t.flags.writeable = False
-        return RefWindow(t=t, p_d=p_d, psi_d=psi_d, tracks=self._tracks)
+        return RefWindow(t=t, p_d=values[:, :, :3], psi_d=values[:, :, 3], tracks=self._tracks)

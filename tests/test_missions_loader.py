@@ -242,3 +242,13 @@ def test_missions_package_does_not_import_controllers_or_bridge():
         text = source.read_text()
         assert "import controllers" not in text and "from controllers" not in text, source
         assert "import bridge" not in text and "from bridge" not in text, source
+
+
+def test_the_readme_example_is_a_valid_mission(tmp_path):
+    text = (REPO / "missions" / "README-section.md").read_text()
+    block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "demo.yaml"
+    path.write_text(block)
+    mission = load_mission(path)
+    assert mission.name == "demo" and len(mission.obstacles) == 2 and len(mission.disturbance.pieces) == 3
+    assert mission.initial.on_ground and mission.reference.at(mission.reference.duration).p[2] == pytest.approx(0.1)

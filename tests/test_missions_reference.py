@@ -321,3 +321,38 @@ def test_segments_that_do_not_fit_are_refused_naming_the_field(segments, field, 
     assert "\n" not in message
     assert message.startswith(f"test.yaml: {field}: "), message
     assert text in message, message
+
+
+# ---------------------------------------------------------------------------------- compiled table
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_compiled_table_agrees_with_the_exact_evaluators(kind):
+    from missions.compiled import TOLERANCE
+
+    ref = build(KINDS[kind])
+    t = np.concatenate([_random_times(ref, 2000, seed=7), [p.t0 for p in ref.pieces]])
+    table, exact = ref.sample(t), ref.sample_exact(t)
+    for k in range(5):
+        scale = 1.0 + np.abs(exact.p_d[:, k]).max()
+        assert np.abs(table.p_d[:, k] - exact.p_d[:, k]).max() <= 2 * TOLERANCE[k] * scale, (kind, k)
+        scale = 1.0 + np.abs(exact.psi_d[:, k]).max()
+        assert np.abs(table.psi_d[:, k] - exact.psi_d[:, k]).max() <= 2 * TOLERANCE[k] * scale, (kind, k)
+
+
+def test_polynomial_pieces_are_tabulated_exactly_on_one_interval_each():
+    for segments in (KINDS["hold"] + KINDS["takeoff"] + KINDS["line"] + [{"kind": "land", "speed": 0.4}], KINDS["polynomial_time"]):
+        ref = build(segments)
+        assert ref.intervals == len(ref.pieces)
+        t = np.linspace(-1.0, ref.duration + 1.0, 3001)
+        np.testing.assert_allclose(ref.sample(t).p_d, ref.sample_exact(t).p_d, rtol=1e-11, atol=1e-9)
+        np.testing.assert_allclose(ref.sample(t).psi_d, ref.sample_exact(t).psi_d, rtol=1e-11, atol=1e-9)
+
+
+def test_compiled_table_is_smooth_at_its_own_cuts():
+    ref = build(KINDS["square_rounded"] + [CIRCLE | {"centre": [1.0, 0.0, 1.5]}], yaw="head_on")
+    assert ref.intervals > 2 * len(ref.pieces)  # arcs and the circle were cut
+    starts, ends = ref._starts[1:], ref._starts[1:]
+    left = ref.sample(starts - 1e-9)
+    right = ref.sample(ends)
+    for k, tol in enumerate((1e-8, 1e-7, 1e-6, 1e-5)):
+        assert np.abs(left.p_d[:, k] - right.p_d[:, k]).max() < tol, k
+        assert np.abs(left.psi_d[:, k] - right.psi_d[:, k]).max() < tol, k
