@@ -7,7 +7,7 @@ name: sample_plan                   # [-]
 description: Example - a QGroundControl .plan with waypoints and a circular exclusion fence (EMPC)  # [-]
 tracks: uav                         # plan altitudes are of the UAV's point B [-]
 # initial: omitted -> on the ground at the plan's home, psi = 0 rad (facing east)
-reference:
+reference:                          # the reference trajectory of the tracked point
   plan: sample.plan                 # relative to this file [path]
   cruise_speed: 0.6                 # peak horizontal speed until a DO_CHANGE_SPEED item [m/s]
   climb_speed: 0.4                  # peak climb speed [m/s]
@@ -17,7 +17,7 @@ reference:
   fence_d_star: 0.5                 # safe distance around exclusion fences [m]
 obstacles: []                       # more obstacles besides the fences [-]
 disturbance: []                     # [N]
-noise:
+noise:                              # measurement noise, Gaussian; 3-sigma values
   enabled: false                    # [-]
 controller: empc                    # [-]
 seed: 0                             # [-]

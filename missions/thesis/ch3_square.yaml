@@ -9,14 +9,14 @@ version: 1                          # format version [-]
 name: ch3_square                    # [-]
 description: Thesis Fig. 3.1/3.3 - the load tracks a 2 m square at constant yaw, gusts on the load  # [-]
 tracks: load                        # reference positions are of the load's centre [-]
-initial:
-  hover:
+initial:                            # where the flight starts
+  hover:                            # in hover; the plant computes the trim
     position: [0.0, 0.0, 1.5]       # load centre [m] (B at 2.5 m)
     psi: 0.0                        # yaw [rad]
 duration: 60.0                      # simulated time [s] (the reference ends at 48.8 s)
-reference:
+reference:                          # the reference trajectory of the tracked point
   yaw: constant                     # no yaw motion: psi stays 0 rad [-]
-  segments:
+  segments:                         # consecutive segments, each joining the previous one
     - kind: hold                    # settle in hover
       duration: 3.0                 # [s]
     - kind: square                  # four straight legs, rest-to-rest (smootherstep) timing
@@ -49,7 +49,7 @@ disturbance:                        # forces on the load, inertial frame (Figure
     start: 38.0                     # [s]
     rise: 1.5                       # [s]
     hold: 3.0                       # [s]
-noise:
+noise:                              # measurement noise, Gaussian; 3-sigma values
   enabled: false                    # scenario 1: off; true for the noisy runs [-]
   position_3sigma: 0.15             # [m]
   angle_3sigma: 0.02                # [rad]

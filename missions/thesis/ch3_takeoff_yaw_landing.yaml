@@ -11,19 +11,19 @@ version: 1                          # [-]
 name: ch3_takeoff_yaw_landing       # [-]
 description: Thesis Fig. 3.2 - take-off with the load on the ground, lines with yaw changes, landing (LTV-MPC)  # [-]
 tracks: load                        # [-]
-initial:
+initial:                            # where the flight starts
   ground:                           # aircraft on its gear (B at 0.10 m), load on the ground below it
     x: 0.0                          # [m]
     y: 0.0                          # [m]
     psi: 0.0                        # yaw [rad]
 duration: 85.0                      # [s] (the reference ends at 80 s)
-reference:
+reference:                          # the reference trajectory of the tracked point
   yaw: constant                     # default: keep the yaw; the legs below ramp it [-]
-  segments:
+  segments:                         # consecutive segments, each joining the previous one
     - kind: takeoff                 # vertical climb of the load's reference
       altitude: 1.0                 # load centre [m] (B near 2.0 m)
       duration: 6.0                 # [s]
-    - kind: hold
+    - kind: hold                    # kind of segment [-]
       duration: 4.0                 # [s]
     - kind: line                    # leg 1 along +x, no yaw change
       to: [3.0, 0.0, 1.0]           # [m]
@@ -40,25 +40,25 @@ reference:
       to: [0.0, 0.0, 1.0]           # [m]
       duration: 12.0                # [s]
       yaw: {kind: ramp, target: 1.5707963267948966, duration: 8.0}   # [rad], over the first 8 s [s]
-    - kind: hold
+    - kind: hold                    # kind of segment [-]
       duration: 12.0                # [s]
     - kind: land                    # vertical descent until the load rests on the ground (z = 0)
       duration: 10.0                # [s]
 obstacles: []                       # [-]
 disturbance:                        # forces on the load (Figure 3.3) [N]
-  - kind: gust
+  - kind: gust                      # kind of force profile [-]
     body: load                      # [-]
     force: [0.08, 0.0, 0.0]         # [N]
     start: 20.0                     # [s]
     rise: 2.0                       # [s]
     hold: 6.0                       # [s]
-  - kind: gust
+  - kind: gust                      # kind of force profile [-]
     body: load                      # [-]
     force: [0.0, 0.08, 0.0]         # [N]
     start: 44.0                     # [s]
     rise: 2.0                       # [s]
     hold: 6.0                       # [s]
-noise:
+noise:                              # measurement noise, Gaussian; 3-sigma values
   enabled: true                     # Gaussian measurement noise, thesis 3-sigma values below [-]
   position_3sigma: 0.15             # [m]
   angle_3sigma: 0.02                # [rad]

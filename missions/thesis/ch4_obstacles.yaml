@@ -9,36 +9,36 @@ version: 1                          # [-]
 name: ch4_obstacles                 # [-]
 description: Thesis Fig. 4.4 - straight flight along x through three spherical obstacles (EMPC/REMPC)  # [-]
 tracks: uav                         # reference positions are of the UAV's point B [-]
-initial:
-  hover:
+initial:                            # where the flight starts
+  hover:                            # in hover; the plant computes the trim
     position: [0.0, 0.0, 1.5]       # B [m] (the load hangs at 0.5 m)
     psi: 0.0                        # [rad]
 duration: 40.0                      # [s] (the reference ends at 36 s)
-reference:
+reference:                          # the reference trajectory of the tracked point
   yaw: constant                     # no yaw motion (the EMPC does not regulate yaw) [-]
-  segments:
-    - kind: hold
+  segments:                         # consecutive segments, each joining the previous one
+    - kind: hold                    # kind of segment [-]
       duration: 3.0                 # [s]
     - kind: line                    # 10 m along +x
       to: [10.0, 0.0, 1.5]          # [m]
       duration: 30.0                # [s] (peak speed 0.82 m/s)
-    - kind: hold
+    - kind: hold                    # kind of segment [-]
       duration: 3.0                 # [s]
-obstacles:
-  - kind: sphere
+obstacles:                          # no-fly zones [m]
+  - kind: sphere                    # kind of obstacle [-]
     centre: [2.5, 0.05, 1.5]        # [m]
     radius: 0.4                     # [m]
     d_star: 0.5                     # safe distance d_l^* of (4.7) [m]
-  - kind: sphere
+  - kind: sphere                    # kind of obstacle [-]
     centre: [5.0, -0.05, 1.5]       # [m]
     radius: 0.4                     # [m]
     d_star: 0.5                     # [m]
-  - kind: sphere
+  - kind: sphere                    # kind of obstacle [-]
     centre: [7.5, 0.0, 1.25]        # [m]
     radius: 0.45                    # [m]
     d_star: 0.5                     # [m]
 disturbance: []                     # [N]
-noise:
+noise:                              # measurement noise, Gaussian; 3-sigma values
   enabled: true                     # [-]
   position_3sigma: 0.15             # [m]
   angle_3sigma: 0.02                # [rad]
