@@ -34,7 +34,9 @@ from missions.timing import ORDERS, RampedTime
 DEGREE = 2 * ORDERS - 1  # 9: ten conditions fix a degree-9 polynomial
 CHANNELS = 4  # x, y, z, psi
 TOLERANCE = np.array([1e-9, 1e-9, 1e-9, 1e-8, 1e-7])  # relative, per derivative order 0..4
+TOLERANCE.setflags(write=False)
 _TEST_U = np.array([0.15, 0.35, 0.65, 0.85, 1.0])
+_TEST_U.setflags(write=False)
 _MAX_INTERVALS = 20_000
 log = logging.getLogger(__name__)
 

@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from types import MappingProxyType
 from typing import Literal
 
 import numpy as np
 
 Body = Literal["uav", "load"]
-_COLUMNS = {"uav": slice(0, 3), "load": slice(3, 6)}
+_COLUMNS = MappingProxyType({"uav": slice(0, 3), "load": slice(3, 6)})
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -15,9 +15,9 @@ Relative paths in a mission file (vehicle, reference.plan) are relative to the m
 from __future__ import annotations
 
 import math
+import types
 from pathlib import Path
 from types import MappingProxyType
-import types
 from typing import Annotated, Any, Collection, Union, get_args, get_origin
 
 import numpy as np
@@ -84,12 +84,12 @@ def _path(loc: tuple) -> str:
     return join_path(*(part for part in loc if not (isinstance(part, str) and part in schema.UNION_TAGS)))
 
 
-_TAG_CHOICES = {
+_TAG_CHOICES = MappingProxyType({
     "segments": schema.SEGMENT_KINDS,
     "yaw": ("constant", "ramp", "head_on"),
     "obstacles": ("sphere", "cylinder", "prism"),
     "disturbance": ("constant", "ramp", "gust"),
-}
+})
 
 
 def _problem(error: dict, loc: tuple, model) -> str:

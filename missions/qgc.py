@@ -31,6 +31,7 @@ import json
 import logging
 import math
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -46,16 +47,16 @@ NAV_LOITER_TIME = 19
 NAV_LAND = 21
 NAV_TAKEOFF = 22
 DO_CHANGE_SPEED = 178
-SUPPORTED = {
+SUPPORTED = MappingProxyType({
     NAV_WAYPOINT: "NAV_WAYPOINT",
     NAV_LOITER_TIME: "NAV_LOITER_TIME",
     NAV_LAND: "NAV_LAND",
     NAV_TAKEOFF: "NAV_TAKEOFF",
     DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
-}
-FRAMES_AMSL = {0, 5}
-FRAMES_RELATIVE = {3, 6}
-FRAMES_TERRAIN = {10, 11}
+})
+FRAMES_AMSL = frozenset({0, 5})
+FRAMES_RELATIVE = frozenset({3, 6})
+FRAMES_TERRAIN = frozenset({10, 11})
 MAX_DISTANCE = 20_000.0  # [m] a point farther from home is taken for a mistake
 
 

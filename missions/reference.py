@@ -21,6 +21,7 @@ themselves.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 from typing import Literal
 
@@ -31,6 +32,8 @@ from missions.paths import Path, Yaw
 from missions.timing import ORDERS
 
 Tracks = Literal["load", "uav"]
+_POWERS = np.arange(DEGREE + 1)
+_POWERS.setflags(write=False)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,6 +122,8 @@ class Reference:
         self._starts, self._matrices = compile_pieces(self._pieces)
         self._lengths = np.append(self._starts[1:], self._t_end) - self._starts
         self._inverse_lengths = 1.0 / self._lengths
+        self._start_list = self._starts.tolist()
+        self._inverse_list = self._inverse_lengths.tolist()
 
     @property
     def tracks(self) -> Tracks:
@@ -141,9 +146,16 @@ class Reference:
         return int(self._starts.shape[0])
 
     def at(self, t: float) -> RefSample:
-        """The reference at time t [s]."""
-        window = self.sample(np.array([float(t)]))
-        return window[0]
+        """The reference at time t [s] (the same numbers as `window`, with less overhead)."""
+        t = float(t)
+        clipped = min(max(t, 0.0), self._t_end)
+        k = bisect.bisect_right(self._start_list, clipped) - 1
+        u = (clipped - self._start_list[k]) * self._inverse_list[k]
+        values = (u**_POWERS @ self._matrices[k]).reshape(ORDERS, CHANNELS)
+        if t < 0.0 or t > self._t_end:
+            values[1:] = 0.0
+        values.flags.writeable = False
+        return RefSample(t=t, p=values[0, :3], p_d=values[:, :3], psi_d=values[:, 3], tracks=self._tracks)
 
     def window(self, t0: float, dt: float, n: int) -> RefWindow:
         """The reference at t0, t0 + dt, ..., t0 + (n-1) dt [s], vectorised."""

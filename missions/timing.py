@@ -66,6 +66,9 @@ _S_TABLE = poly_derivative_table(SMOOTHERSTEP, ORDERS + 1)  # S, S', ..., S^(5)
 _S_MATRIX = _S_TABLE.T.copy()  # (10, 6): power basis @ matrix -> derivatives
 _S_INTEGRAL = np.concatenate(([0.0], SMOOTHERSTEP / np.arange(1, SMOOTHERSTEP.size + 1)))  # int_0^u S
 _S_RAMP_MATRIX = np.column_stack([_S_INTEGRAL, np.concatenate((_S_TABLE[:ORDERS].T, np.zeros((1, ORDERS))))])
+for _constant in (SMOOTHERSTEP, _S_TABLE, _S_MATRIX, _S_INTEGRAL, _S_RAMP_MATRIX):
+    _constant.setflags(write=False)  # module constants, not state
+del _constant
 
 
 def smootherstep(u: np.ndarray) -> np.ndarray:

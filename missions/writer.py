@@ -4,12 +4,13 @@ unit of every field, so a written file reads like the hand-written ones."""
 from __future__ import annotations
 
 import re
+from types import MappingProxyType
 from typing import Any, Iterable
 
 import yaml
 
 #: Comment written after each field, by key.
-UNITS = {
+UNITS = MappingProxyType({
     "version": "mission file format version [-]",
     "name": "[-]",
     "description": "one line [-]",
@@ -50,7 +51,7 @@ UNITS = {
     "controller": "controller name [-]",
     "controller_overrides": "[plain values]",
     "seed": "[-]",
-}
+})
 
 _KEY = re.compile(r"^(?P<indent>\s*(?:- )?)(?P<key>[A-Za-z_][A-Za-z0-9_]*):(?P<rest>.*)$")
 
