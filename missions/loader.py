@@ -28,7 +28,7 @@ from missions import schema
 from missions.disturbance import ConstantForce, DisturbanceProfile, GustForce, RampForce
 from missions.errors import MissionError, join_path
 from missions.geodesy import LocalFrame
-from missions.mission import Initial, Mission
+from missions.mission import FrozenMapping, Initial, Mission
 from missions.noise import NoiseSpec
 from missions.obstacles import Cylinder, Prism, Sphere, counter_clockwise, polygon_problem
 from missions.qgc import load_plan
@@ -369,7 +369,7 @@ def _plain(value: Any, field: str, fail) -> Any:
             if not isinstance(key, str):
                 fail(field, f"keys must be texts, got {key!r}")
             out[key] = _plain(item, f"{field}.{key}", fail)
-        return MappingProxyType(out)
+        return FrozenMapping(out)
     if isinstance(value, (list, tuple)):
         return tuple(_plain(item, f"{field}[{k}]", fail) for k, item in enumerate(value))
     if isinstance(value, bool) or isinstance(value, (int, str)) or value is None:

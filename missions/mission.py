@@ -8,9 +8,9 @@ vehicle file path, and the controller reads `reference` (and `obstacles` for the
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from types import MappingProxyType
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 import numpy as np
 
@@ -19,6 +19,31 @@ from missions.geodesy import LocalFrame
 from missions.noise import NoiseSpec
 from missions.obstacles import Obstacle
 from missions.reference import Reference, Tracks
+
+
+class FrozenMapping(Mapping):
+    """A read-only mapping (unlike types.MappingProxyType it pickles, so missions can be sent to
+    worker processes for Monte-Carlo runs)."""
+
+    __slots__ = ("_data",)
+
+    def __init__(self, data: Mapping[str, Any] | None = None):
+        object.__setattr__(self, "_data", dict(data or {}))
+
+    def __getitem__(self, key: str) -> Any:
+        return self._data[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __repr__(self) -> str:
+        return f"FrozenMapping({self._data!r})"
+
+    def __reduce__(self):
+        return (FrozenMapping, (self._data,))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -75,7 +100,7 @@ class Mission:
     disturbance: DisturbanceProfile
     noise: NoiseSpec
     controller: str
-    controller_overrides: Mapping[str, Any] = dataclasses.field(default_factory=lambda: MappingProxyType({}))
+    controller_overrides: Mapping[str, Any] = dataclasses.field(default_factory=FrozenMapping)
     seed: int = 0
     origin: LocalFrame | None = None
     plan: Path | None = None

@@ -252,3 +252,14 @@ def test_the_readme_example_is_a_valid_mission(tmp_path):
     mission = load_mission(path)
     assert mission.name == "demo" and len(mission.obstacles) == 2 and len(mission.disturbance.pieces) == 3
     assert mission.initial.on_ground and mission.reference.at(mission.reference.duration).p[2] == pytest.approx(0.1)
+
+
+def test_missions_pickle_for_worker_processes():
+    import pickle
+
+    for path in shipped_missions():
+        mission = load_mission(path)
+        copy_ = pickle.loads(pickle.dumps(mission))
+        np.testing.assert_array_equal(copy_.reference.window(1.0, 0.012, 100).p_d, mission.reference.window(1.0, 0.012, 100).p_d)
+        assert dict(copy_.controller_overrides) == dict(mission.controller_overrides)
+        np.testing.assert_array_equal(copy_.disturbance.sample(np.arange(0.0, 30.0)), mission.disturbance.sample(np.arange(0.0, 30.0)))
