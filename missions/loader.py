@@ -15,9 +15,9 @@ Relative paths in a mission file (vehicle, reference.plan) are relative to the m
 from __future__ import annotations
 
 import math
+import types
 from pathlib import Path
 from types import MappingProxyType
-import types
 from typing import Annotated, Any, Collection, Union, get_args, get_origin
 
 import numpy as np
@@ -28,7 +28,7 @@ from missions import schema
 from missions.disturbance import ConstantForce, DisturbanceProfile, GustForce, RampForce
 from missions.errors import MissionError, join_path
 from missions.geodesy import LocalFrame
-from missions.mission import Initial, Mission
+from missions.mission import FrozenMapping, Initial, Mission
 from missions.noise import NoiseSpec
 from missions.obstacles import Cylinder, Prism, Sphere, counter_clockwise, polygon_problem
 from missions.qgc import load_plan
@@ -84,12 +84,12 @@ def _path(loc: tuple) -> str:
     return join_path(*(part for part in loc if not (isinstance(part, str) and part in schema.UNION_TAGS)))
 
 
-_TAG_CHOICES = {
+_TAG_CHOICES = MappingProxyType({
     "segments": schema.SEGMENT_KINDS,
     "yaw": ("constant", "ramp", "head_on"),
     "obstacles": ("sphere", "cylinder", "prism"),
     "disturbance": ("constant", "ramp", "gust"),
-}
+})
 
 
 def _problem(error: dict, loc: tuple, model) -> str:
@@ -242,13 +242,12 @@ class _Assembler:
             obstacles += plan.obstacles(origin, spec.reference.fence_d_star)
         self.check_start(initial, obstacles, plan_path)
 
+        ref_spec = spec.reference
         if plan is None:
-            ref_spec = spec.reference
             segments = ref_spec.segments
             locate = lambda i: (self.source, f"reference.segments[{i}]")  # noqa: E731
             segment_origins = tuple(f"reference.segments[{i}]" for i in range(len(segments)))
         else:
-            ref_spec = spec.reference
             raw, origins = plan.segments(
                 origin,
                 start=initial.position,
@@ -370,7 +369,7 @@ def _plain(value: Any, field: str, fail) -> Any:
             if not isinstance(key, str):
                 fail(field, f"keys must be texts, got {key!r}")
             out[key] = _plain(item, f"{field}.{key}", fail)
-        return MappingProxyType(out)
+        return FrozenMapping(out)
     if isinstance(value, (list, tuple)):
         return tuple(_plain(item, f"{field}[{k}]", fail) for k, item in enumerate(value))
     if isinstance(value, bool) or isinstance(value, (int, str)) or value is None:
