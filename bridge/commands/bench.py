@@ -34,6 +34,7 @@ def register(subparsers) -> None:
                    help=f"controllers to time on recorded states: {', '.join(controller_names())}")
     p.add_argument("--mission", default="ch3_square", help="mission to record the states from (default ch3_square)")
     p.add_argument("--steps", type=int, default=1500, help="controller steps to time (default 1500)")
+    p.add_argument("--backend", choices=["daqp", "osqp"], help="QP back-end of the MPCs (default: each one's own)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle YAML for the plant benchmark (default: the shipped one)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated time of the plant benchmark [s] (default 20)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -76,7 +77,7 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
     }
 
 
-def bench_controllers(names: list[str], mission_name: str, steps: int) -> dict:
+def bench_controllers(names: list[str], mission_name: str, steps: int, backend: str | None = None) -> dict:
     """Time `update` of each controller along states recorded from one flight of the mission."""
     from bridge.flight import fly
     from missions import load_mission, resolve_mission
@@ -93,7 +94,7 @@ def bench_controllers(names: list[str], mission_name: str, steps: int) -> dict:
                     for t, xu, xl, l in zip(log.t, log.x_uav, log.x_load, log.rope_length)]
     results = {}
     for name in names:
-        controller = make_controller(name, recorded.vehicle)
+        controller = make_controller(name, recorded.vehicle, {"backend": backend} if backend else None)
         controller.reset(measurements[0], mission.reference)
         times, failures = [], 0
         for k, meas in enumerate(measurements):
@@ -105,12 +106,13 @@ def bench_controllers(names: list[str], mission_name: str, steps: int) -> dict:
                 times.append(elapsed)
         results[name] = {**timing(np.array(times)), "steps": len(times), "solver_failures": failures,
                          "budget_ms": controller.period_s * 1e3}
-    return {"target": "controllers", "machine": machine(), "mission": mission.name, "controllers": results}
+    return {"target": "controllers", "machine": machine(), "mission": mission.name, "backend": backend or "default",
+            "controllers": results}
 
 
 def run(args: argparse.Namespace) -> int:
     if args.controller:
-        result = bench_controllers(args.controller, args.mission, args.steps)
+        result = bench_controllers(args.controller, args.mission, args.steps, args.backend)
     elif args.target == "plant":
         result = bench_plant(args.seconds, args.vehicle)
     else:
@@ -128,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  real-time factor {result['real_time_factor_median']:.0f}x (median step), "
               f"{result['real_time_factor_overall']:.0f}x overall")
         return 0
-    print(f"controller steps on states recorded from {result['mission']}, on {result['machine']}")
+    print(f"controller steps on states recorded from {result['mission']} (QP back-end: {result['backend']}), "
+          f"on {result['machine']}")
     for name, s in result["controllers"].items():
         print(f"  {name:<14} mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms"
               f"  (budget {s['budget_ms']:.0f} ms, {s['steps']} steps, {s['solver_failures']} solver failures)")
