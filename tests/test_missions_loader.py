@@ -245,7 +245,7 @@ def test_missions_package_does_not_import_controllers_or_bridge():
 
 
 def test_the_readme_example_is_a_valid_mission(tmp_path):
-    text = (REPO / "missions" / "README-section.md").read_text()
+    text = (REPO / "README.md").read_text().split("## Missions", 1)[1]
     block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
     path = tmp_path / "demo.yaml"
     path.write_text(block)
