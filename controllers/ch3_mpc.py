@@ -43,7 +43,7 @@ from controllers.condensed import ConstraintSpec, condensed_constraints, condens
 from controllers.qp import make_backend
 from controllers.reference import load_reference_states
 from plant.codegen import compile_function
-from plant.coordinates import LOAD, Perspective
+from plant.coordinates import LOAD, UAV, Perspective
 from plant.linearize import linearize
 from plant.model import N_DIST, Model
 from plant.perspectives import PerspectiveMap
@@ -87,6 +87,7 @@ class Chapter3Mpc(Controller):
         self._du_prev = np.zeros(self._m)
         self._plan = np.zeros(tuning.N_c * self._m)
         self._failures = 0
+        self._psi_ref = 0.0
         self._backend = None
 
     # -------------------------------------------------------------- reference
@@ -107,8 +108,6 @@ class Chapter3Mpc(Controller):
     def _virtual_load_state(self, measurement, l: float) -> np.ndarray:
         """The load-perspective state of a load hanging plumb at the rope length in use l [m]."""
         x_uav = np.array(measurement.x_uav, dtype=float)
-        from plant.coordinates import UAV
-
         for name in ("gamma_1", "gamma_2"):
             x_uav[UAV.q(name)] = self.trim_uav_gamma[name]
             x_uav[UAV.qdot(name)] = 0.0
@@ -147,6 +146,7 @@ class Chapter3Mpc(Controller):
         u_tr = self._u_tr(Q, Qd, Qdd, l)
         slack = l < self.vehicle.l - 1e-6
         x_meas = self._virtual_load_state(measurement, l) if slack else np.asarray(measurement.x_load, dtype=float)
+        self._psi_ref = float(Q[0, LOAD.q("psi_L")])
         x_bar, dx = self._x_bar(x_meas, Q[0], Qd[0])
         result, predicted = self._solve(t, x_bar, u_tr, measurement, reference)
         if result.ok:
@@ -241,7 +241,7 @@ class LtvMpc(Chapter3Mpc):
             self._fifo.append(self.step_model(q, qd, qdd, l))
         self._fifo_t = t0 + (N_p - 1) * self.period_s
         self._backend = make_backend(self.tuning.backend)
-        self._build(first=True, l=l)
+        self._build(first=True, l=l, psi=float(Q[0, LOAD.q("psi_L")]))
 
     def _advance_fifo(self, t: float, reference, l: float) -> None:
         """Slide the horizon to start at t: one new step model per elapsed period."""
@@ -251,14 +251,29 @@ class LtvMpc(Chapter3Mpc):
             Q, Qd, Qdd = self._reference(reference, self._fifo_t, 1, l)
             self._fifo.append(self.step_model(Q[0], Qd[0], Qdd[0], l))
 
-    def _gain(self, l: float):
-        """The prestabilising gain for the rope length in use l [m] (None: the thesis's open loop)."""
+    def _gain(self, l: float, psi: float):
+        """The prestabilising gain for the rope length in use l [m] and yaw psi [rad] (None: open loop).
+
+        The model is yaw-equivariant (a rotation about z changes only the horizontal components and psi),
+        so the gain designed at psi = 0 is rotated: K(psi) = K_0 S(psi), with S rotating the horizontal
+        position, velocity and integral pairs into the reference heading.
+        """
         if not self.tuning.prestabilize:
             return None
-        return self._K_grid[int(np.argmin(np.abs(self._l_grid - l)))]
+        K0 = self._K_grid[int(np.argmin(np.abs(self._l_grid - l)))]
+        return K0 @ self._heading_rotation(psi)
 
-    def _build(self, first: bool = False, l: float | None = None) -> None:
-        self.K = self._gain(self.vehicle.l if l is None else l)
+    def _heading_rotation(self, psi: float) -> np.ndarray:
+        c, s = np.cos(psi), np.sin(psi)
+        R_T = np.array([[c, s], [-s, c]])  # world (x, y) -> heading frame
+        S = np.eye(self.layout.n_bar)
+        n_i0 = self.layout.integral_slice.start
+        for i, j in ((LOAD.q("x_L"), LOAD.q("y_L")), (LOAD.qdot("x_L"), LOAD.qdot("y_L")), (n_i0, n_i0 + 1)):
+            S[np.ix_([i, j], [i, j])] = R_T
+        return S
+
+    def _build(self, first: bool = False, l: float | None = None, psi: float = 0.0) -> None:
+        self.K = self._gain(self.vehicle.l if l is None else l, psi)
         A_seq = np.array([a for a, _ in self._fifo])
         B_seq = np.array([b for _, b in self._fifo])
         self.prediction = prediction_matrices(A_seq, B_seq, self.tuning.N_c, self.K)
@@ -272,7 +287,7 @@ class LtvMpc(Chapter3Mpc):
 
     def _solve(self, t, x_bar, u_tr, measurement, reference):
         self._advance_fifo(t, reference, float(measurement.rope_length))
-        self._build(l=float(measurement.rope_length))
+        self._build(l=float(measurement.rope_length), psi=self._psi_ref)
         lower, upper = self.constraints.bounds(x_bar, u_tr)
         result = self._backend.solve(self.F @ x_bar, np.maximum(lower, -BIG), np.minimum(upper, BIG))
         return result, self._predicted(x_bar, result)

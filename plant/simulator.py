@@ -41,7 +41,7 @@ from typing import Callable
 
 import numpy as np
 
-from plant.codegen import compile_function
+from plant.codegen import InterpretedFunction, compile_function
 from plant.coordinates import FREE_UAV, LOAD, N_U, UAV, Perspective
 from plant.integrator import build_integrators
 from plant.model import N_DIST, Model
@@ -140,8 +140,6 @@ class Simulator:
             self._to_uav = compile_function(maps.load_to_uav, cache_dir)
             self._to_load = compile_function(maps.uav_to_load, cache_dir)
         else:
-            from plant.codegen import InterpretedFunction
-
             self._to_uav = InterpretedFunction(maps.load_to_uav)
             self._to_load = InterpretedFunction(maps.uav_to_load)
         self._bound_rows = {c.name: self._bound_vector(c) for c in (UAV, LOAD, FREE_UAV)}

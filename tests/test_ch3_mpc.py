@@ -156,3 +156,18 @@ def test_short_closed_loop_flight_completes(vehicle, simulator, kind):
     target = ref.at(state.t).p_d[0]
     assert np.linalg.norm(state.xi_L - target) < 0.1
     assert failures == 0
+
+
+def test_ltv_prestabilising_gain_is_rotated_with_the_yaw(vehicle):
+    """The model is yaw-equivariant: the gain designed at psi = 0, rotated into the heading, gives the
+    same closed-loop spectrum at every yaw (the unrotated gain does not stabilise at psi = pi)."""
+    mpc = LtvMpc(vehicle)
+    rho = []
+    for psi in (0.0, 1.0, np.pi, 4.5):
+        q = mpc.trim.q.copy()
+        q[LOAD.q("psi_L")] = psi
+        A, B = mpc.step_model(q, np.zeros(10), np.zeros(10), vehicle.l)
+        rho.append(np.abs(np.linalg.eigvals(A + B @ mpc._gain(vehicle.l, psi))).max())
+        if psi == np.pi:
+            assert np.abs(np.linalg.eigvals(A + B @ mpc._gain(vehicle.l, 0.0))).max() > 1.0
+    assert max(rho) < 1.0 and np.allclose(rho, rho[0], atol=1e-9)

@@ -83,7 +83,7 @@ def bench_controllers(names: list[str], mission_name: str, steps: int, backend: 
     from missions import load_mission, resolve_mission
     from plant.sensors import Measurement
 
-    mission = load_mission(resolve_mission(mission_name), known_controllers=controller_names())
+    mission = load_mission(resolve_mission(mission_name))
     period = 0.012
     duration = min(mission.duration, (steps + WARM_UP + 1) * period)
     import dataclasses

@@ -59,11 +59,14 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         path = resolve_mission(args.mission) if args.mission else resolve_mission("hover")
-        mission = load_mission(path, known_controllers=controller_names())
+        mission = load_mission(path)
     except MissionError as exc:
         raise UserError(str(exc)) from None
     if args.controller and args.controller not in controller_names():
         raise UserError(f"--controller: unknown controller {args.controller!r}; available: {', '.join(controller_names())}")
+    if not args.controller and mission.controller not in controller_names():
+        raise UserError(f"{mission.source}: controller: {mission.controller!r} is not available yet; "
+                        f"choose one with --controller ({', '.join(controller_names())})")
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     try:
         result = fly(mission, args.controller, args.seed, progress=progress, wall_limit_s=args.timeout)
