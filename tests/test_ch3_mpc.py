@@ -99,7 +99,7 @@ def test_riccati_terminal_cost_satisfies_lmi_3_16(lti):
 
 def test_min_trace_lmi_solution_is_the_riccati_solution(rng):
     """(3.17) on a small system solved with an SDP solver equals the discrete Riccati solution."""
-    cp = pytest.importorskip("cvxpy")
+    import cvxpy as cp
     n, m = 4, 2
     A = np.eye(n) + 0.1 * rng.normal(size=(n, n))
     B = rng.normal(size=(n, m))
