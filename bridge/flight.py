@@ -71,7 +71,18 @@ class FlightResult:
 def fly(mission, controller_name: str | None = None, seed: int | None = None,
         progress: Callable[[float, float], None] | None = None, wall_limit_s: float | None = None,
         on_step: Callable[[State, object], None] | None = None) -> FlightResult:
-    """Fly `mission` (a `missions.Mission`) in lockstep and return the result with its summary."""
+    """Fly `mission` (a `missions.Mission`) in lockstep and return the result with its summary.
+
+    BLAS is held to one thread for the flight: the matrices are small and more threads only spin
+    against the plant on a small machine (the LTV-MPC step was 5-30x slower with them).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _fly(mission, controller_name, seed, progress, wall_limit_s, on_step)
+
+
+def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step) -> FlightResult:
     name = controller_name or mission.controller
     seed = mission.seed if seed is None else int(seed)
     vehicle = load_vehicle(mission.vehicle)

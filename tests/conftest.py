@@ -11,6 +11,15 @@ from plant.simulator import Simulator
 from plant.vehicle import ThrustMoments, load_vehicle
 
 
+@pytest.fixture(scope="session", autouse=True)
+def one_blas_thread():
+    """Small matrices everywhere: BLAS threads would only spin against each other on 2 cores."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        yield
+
+
 @pytest.fixture(scope="session")
 def vehicle():
     return load_vehicle()
