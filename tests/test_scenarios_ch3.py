@@ -52,3 +52,12 @@ def test_scenario_3_short_horizon_tracks_as_well_with_noise():
     assert long_.outcome.ok and short.outcome.ok
     for axis in ("x", "y", "z"):
         assert short.summary["mse"][axis] < 2.0 * long_.summary["mse"][axis] + 1e-4
+
+
+def test_sample_qgc_plan_flies_as_a_reference():
+    """The shipped .plan (take-off, waypoints, yaw turns) flown by the LTV-MPC up to its descent."""
+    mission = load_mission(resolve_mission("sample_plan"))
+    result = fly(dataclasses.replace(mission, duration=100.0), "ltv-mpc")
+    assert result.outcome.ok, result.detail
+    s = result.summary
+    assert s["mse"]["x"] < 0.01 and s["mse"]["y"] < 0.01 and s["mse"]["z"] < 0.01 and s["mse"]["psi"] < 1e-3
