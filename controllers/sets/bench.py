@@ -1,0 +1,159 @@
+"""Micro-benchmarks of the set layer on problem shapes of the thesis (not timed unit tests).
+
+Run with `python -m controllers.sets.bench` (add `--quick` for smaller problems). Each function
+builds its own seeded random problem, so results are reproducible up to machine noise:
+
+- `bench_tightened_bounds`: the online tube tightening (4.43), (4.46), (4.47) for 10 states,
+  4 inputs, N = 10, time-varying A_K (the tube MPC's outer loop, (4.103)-(4.105));
+- `bench_maximal_invariant`: the terminal set Ω (3.27) of a 28-state closed loop with box
+  constraints on states and inputs (the load-perspective LTI-MPC's size);
+- `bench_polytopic_rpi`: the robust terminal set (4.50) of a 10-state model with 4 vertices
+  ((4.101)-(4.102)) and a box disturbance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm, solve_discrete_are
+
+from controllers.sets.box import Box
+from controllers.sets.invariant import (
+    closed_loop_constraints,
+    maximal_positively_invariant,
+    maximal_robust_positively_invariant_polytopic,
+)
+from controllers.sets.tube import tightened_bounds
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """A random discrete plant x+ = A x + B u with its LQR gain K (u = K x) and A_K = A + B K."""
+
+    A: np.ndarray
+    B: np.ndarray
+    K: np.ndarray
+    A_K: np.ndarray
+
+
+def lqr_gain(A: np.ndarray, B: np.ndarray, P: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """K = -(R + Bᵀ P B)⁻¹ Bᵀ P A, the gain of (4.42) for a given Lyapunov matrix P."""
+    return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+
+
+def random_closed_loop(n: int, m: int, rng: np.random.Generator, open_loop_radius: float = 1.02) -> ClosedLoop:
+    """A random (A, B) with spectral radius open_loop_radius and its LQR closed loop (Q = I, R = I)."""
+    A = rng.standard_normal((n, n))
+    A *= open_loop_radius / max(abs(np.linalg.eigvals(A)))
+    B = rng.standard_normal((n, m)) / np.sqrt(n)
+    P = solve_discrete_are(A, B, np.eye(n), np.eye(m))
+    K = lqr_gain(A, B, P, np.eye(m))
+    return ClosedLoop(A, B, K, A + B @ K)
+
+
+def mechanical_closed_loop(n: int, m: int, rng: np.random.Generator, Ts: float = 0.05,
+                           input_scale: float = 1.0) -> ClosedLoop:
+    """A plant shaped like the thesis's models: n/2 weakly coupled, lightly damped second-order
+    degrees of freedom (positions and velocities, like (4.104)) sampled at Ts seconds, m inputs
+    acting on the accelerations, LQR closed loop with Q = I, R = I. Its slow poles (near 1)
+    make invariant-set iterations long, unlike a generic random matrix."""
+    if n % 2:
+        raise ValueError("n must be even (position and velocity per degree of freedom)")
+    dof = n // 2
+    stiffness = 0.2 * rng.standard_normal((dof, dof))
+    stiffness = 0.5 * (stiffness + stiffness.T)
+    damping = 0.1 * np.eye(dof)
+    Ac = np.block([[np.zeros((dof, dof)), np.eye(dof)], [-stiffness, -damping]])
+    Bc = np.vstack([np.zeros((dof, m)), input_scale * rng.standard_normal((dof, m))])
+    M = expm(np.block([[Ac, Bc], [np.zeros((m, n + m))]]) * Ts)
+    A, B = M[:n, :n], M[:n, n:]
+    P = solve_discrete_are(A, B, np.eye(n), np.eye(m))
+    K = lqr_gain(A, B, P, np.eye(m))
+    return ClosedLoop(A, B, K, A + B @ K)
+
+
+def _median_us(samples: list[float]) -> dict[str, float]:
+    s = np.array(samples) * 1e6
+    return {"median_us": float(np.median(s)), "p90_us": float(np.percentile(s, 90)), "max_us": float(s.max())}
+
+
+def bench_tightened_bounds(n: int = 10, m: int = 4, N: int = 10, repeats: int = 2000, seed: int = 1) -> dict:
+    """Time `tightened_bounds` with N different A_K,i and K_i (time-varying), box W, E, V."""
+    rng = np.random.default_rng(seed)
+    plants = [random_closed_loop(n, m, rng, open_loop_radius=0.99) for _ in range(N)]
+    A_K = np.array([p.A_K for p in plants])
+    K = np.array([p.K for p in plants])
+    W, E, V = Box.symmetric(np.full(n, 0.01)), Box.symmetric(np.ones(n)), Box.symmetric(np.ones(m))
+    tightened_bounds(A_K, K, W, E, V)  # warm-up
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        tightened_bounds(A_K, K, W, E, V)
+        samples.append(time.perf_counter() - t0)
+    return {"n": n, "m": m, "N": N, **_median_us(samples)}
+
+
+def bench_maximal_invariant(n: int = 28, m: int = 4, seed: int = 2, input_bound: float = 0.5) -> dict:
+    """Ω for a random 28-state LQR closed loop in {|x| ≤ 1} ∩ {|K x| ≤ input_bound}."""
+    rng = np.random.default_rng(seed)
+    plant = random_closed_loop(n, m, rng)
+    X = closed_loop_constraints(Box.symmetric(np.ones(n)), Box.symmetric(np.full(m, input_bound)), plant.K)
+    result = maximal_positively_invariant(plant.A_K, X, max_iter=500)
+    return {
+        "n": n,
+        "rows_of_X": X.n_rows,
+        "spectral_radius": float(max(abs(np.linalg.eigvals(plant.A_K)))),
+        "status": result.status,
+        "iterations": result.iterations,
+        "rows": result.n_rows,
+        "seconds": result.seconds,
+    }
+
+
+def bench_polytopic_rpi(n: int = 10, m: int = 4, vertices: int = 4, seed: int = 3, spread: float = 0.05,
+                        disturbance: float = 0.01) -> dict:
+    """Robust Ω of (4.50) for `vertices` plants A_i = A (I + δ_i), B_i = B (1 ± spread) with the
+    per-vertex gains (4.42) from the nominal Riccati matrix P, in {|x| ≤ 1} ∩ {|K_i x| ≤ 1}."""
+    rng = np.random.default_rng(seed)
+    nominal = random_closed_loop(n, m, rng)
+    P = solve_discrete_are(nominal.A, nominal.B, np.eye(n), np.eye(m))
+    A_K, gains = [], []
+    for i in range(vertices):
+        A_i = nominal.A @ (np.eye(n) + spread * rng.uniform(-1, 1, (n, n)) / np.sqrt(n))
+        B_i = nominal.B * (1.0 + spread * (1 if i % 2 else -1))
+        K_i = lqr_gain(A_i, B_i, P, np.eye(m))
+        gains.append(K_i)
+        A_K.append(A_i + B_i @ K_i)
+    X = closed_loop_constraints(Box.symmetric(np.ones(n)), Box.symmetric(np.ones(m)), gains)
+    W = Box.symmetric(np.full(n, disturbance))
+    result = maximal_robust_positively_invariant_polytopic(A_K, X, W, max_iter=500)
+    return {
+        "n": n,
+        "vertices": vertices,
+        "rows_of_X": X.n_rows,
+        "worst_spectral_radius": float(max(max(abs(np.linalg.eigvals(a))) for a in A_K)),
+        "status": result.status,
+        "iterations": result.iterations,
+        "rows": result.n_rows,
+        "seconds": result.seconds,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller problems (seconds, not minutes)")
+    args = parser.parse_args(argv)
+    n_big = 12 if args.quick else 28
+    for name, run in (
+        ("tube tightening", lambda: bench_tightened_bounds(repeats=300 if args.quick else 2000)),
+        ("polytopic RPI", lambda: bench_polytopic_rpi(n=6 if args.quick else 10)),
+        ("maximal invariant", lambda: bench_maximal_invariant(n=n_big)),
+    ):
+        print(f"{name}: {run()}")
+
+
+if __name__ == "__main__":
+    main()
