@@ -2,10 +2,12 @@
 
 Every LP of the set layer (support functions, emptiness, Chebyshev balls, redundancy removal,
 the invariant-set iterations) has this shape: a fixed polyhedron {x : H x ≤ b} and many
-objectives. `HalfspaceLP` keeps one HiGHS model alive and re-solves it with a new objective,
-warm-started from the previous basis (primal simplex: a change of objective keeps the basis
-primal feasible). Measured on a 2-core machine for 28 variables and 400 rows: 2.7 ms per warm
-LP against 13 ms for a fresh `scipy.optimize.linprog(method="highs")` call.
+objectives. `HalfspaceLP` keeps one HiGHS model alive and re-solves it for each objective,
+warm-started from the previous basis. The model is the dual LP, min bᵀλ s.t. Hᵀλ = c, λ ≥ 0:
+a new objective c is a new right-hand side, which keeps the previous basis dual feasible, and
+the basis is only n × n (n variables ≪ m rows). Measured on a 2-core machine, 28 variables and
+576 rows of an invariant-set iterate: 11 ms per LP, against 24 ms for the warm primal simplex
+on the primal LP and ~30 ms for a fresh `scipy.optimize.linprog(method="highs")` call.
 
 Back-ends:
 - "highspy": the HiGHS Python binding (installed with cvxpy). We use its core class `_Highs`
@@ -81,13 +83,18 @@ class HalfspaceLP:
         self._model = self._build_highs() if backend == "highspy" else None
 
     # ------------------------------------------------------------------ building
+    # The highspy model holds the dual LP: min bᵀλ s.t. Hᵀλ = c, λ ≥ 0 (one column per row of
+    # H, n equality rows). A new objective c is a new right-hand side, so the previous basis
+    # stays dual feasible and the dual simplex restarts from it; with n ≪ m its basis is n × n.
+    # Measured 2.2× faster than the warm primal simplex for 28 variables and 576 rows. The
+    # primal maximiser x is the vector of row duals.
     def _build_highs(self):
         core = _highs_core
         h = core._Highs()
         for name, value in (
             ("output_flag", False),
             ("presolve", "off"),  # presolve would discard the warm-start basis
-            ("simplex_strategy", 4),  # primal simplex: objective changes keep primal feasibility
+            ("simplex_strategy", 1),  # dual simplex: right-hand-side changes keep dual feasibility
             ("threads", 1),
             ("primal_feasibility_tolerance", FEASIBILITY_TOLERANCE),
             ("dual_feasibility_tolerance", FEASIBILITY_TOLERANCE),
@@ -95,29 +102,25 @@ class HalfspaceLP:
             h.setOptionValue(name, value)
         m, n = self.H.shape
         lp = core.HighsLp()
-        lp.num_col_ = n
-        lp.num_row_ = m
-        lp.col_cost_ = np.zeros(n)
-        lp.col_lower_ = np.full(n, -core.kHighsInf)
-        lp.col_upper_ = np.full(n, core.kHighsInf)
-        lp.row_lower_ = np.full(m, -core.kHighsInf)
-        lp.row_upper_ = self._highs_bounds(self.b_upper)
-        rows, cols = np.nonzero(self.H)
-        lp.a_matrix_.format_ = core.MatrixFormat.kRowwise
-        lp.a_matrix_.start_ = np.searchsorted(rows, np.arange(m + 1)).astype(np.int32)
-        lp.a_matrix_.index_ = cols.astype(np.int32)
-        lp.a_matrix_.value_ = self.H[rows, cols]
-        lp.sense_ = core.ObjSense.kMaximize
+        lp.num_col_ = m
+        lp.num_row_ = n
+        finite = np.isfinite(self.b_upper)
+        lp.col_cost_ = np.where(finite, self.b_upper, 0.0)
+        lp.col_lower_ = np.zeros(m)
+        lp.col_upper_ = np.where(finite, core.kHighsInf, 0.0)  # a relaxed row: λ_i = 0
+        lp.row_lower_ = np.zeros(n)
+        lp.row_upper_ = np.zeros(n)
+        start, index, value = _columns(self.H)
+        lp.a_matrix_.format_ = core.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = start
+        lp.a_matrix_.index_ = index
+        lp.a_matrix_.value_ = value
         h.passModel(lp)
         return h
 
-    @staticmethod
-    def _highs_bounds(values: np.ndarray) -> np.ndarray:
-        return np.where(np.isinf(values), _highs_core.kHighsInf, values)
-
     # ------------------------------------------------------------------ rows
     def add_rows(self, H: np.ndarray, b: np.ndarray) -> None:
-        """Append rows H x ≤ b (the warm-start basis is kept; the new slacks enter it)."""
+        """Append rows H x ≤ b (new columns of the dual; the warm-start basis is kept)."""
         H = np.asarray(H, dtype=float).reshape(-1, self.n)
         b = np.asarray(b, dtype=float).reshape(-1)
         if H.shape[0] != b.size:
@@ -125,16 +128,10 @@ class HalfspaceLP:
         if b.size == 0:
             return
         if self._model is not None:
-            core = _highs_core
-            rows, cols = np.nonzero(H)
-            self._model.addRows(
-                b.size,
-                np.full(b.size, -core.kHighsInf),
-                self._highs_bounds(b),
-                rows.size,
-                np.searchsorted(rows, np.arange(b.size)).astype(np.int32),
-                cols.astype(np.int32),
-                H[rows, cols],
+            start, index, value = _columns(H)
+            self._model.addCols(
+                b.size, b, np.zeros(b.size), np.full(b.size, _highs_core.kHighsInf),
+                value.size, start[:-1], index, value,
             )
         self.H = np.vstack([self.H, H])
         self.b_upper = np.concatenate([self.b_upper, b])
@@ -143,8 +140,11 @@ class HalfspaceLP:
         """Change the right-hand side of row i (use +inf to relax the row away)."""
         self.b_upper[i] = value
         if self._model is not None:
-            bound = _highs_core.kHighsInf if np.isinf(value) else float(value)
-            self._model.changeRowBounds(int(i), -_highs_core.kHighsInf, bound)
+            if np.isinf(value):
+                self._model.changeColBounds(int(i), 0.0, 0.0)
+            else:
+                self._model.changeColCost(int(i), float(value))
+                self._model.changeColBounds(int(i), 0.0, _highs_core.kHighsInf)
 
     # ------------------------------------------------------------------ solving
     def maximize(self, c: np.ndarray) -> LPResult:
@@ -184,23 +184,25 @@ class HalfspaceLP:
     def _maximize_highs(self, c: np.ndarray) -> LPResult:
         core = _highs_core
         h = self._model
-        h.changeColsCost(self.n, np.arange(self.n, dtype=np.int32), c)
+        h.changeRowsBounds(self.n, np.arange(self.n, dtype=np.int32), c, c)
         h.run()
         status = h.getModelStatus()
         if status == core.HighsModelStatus.kOptimal:
-            x = np.array(h.getSolution().col_value)
-            return LPResult("optimal", float(c @ x), x)
-        if status == core.HighsModelStatus.kInfeasible:
+            x = np.array(h.getSolution().row_dual)
+            return LPResult("optimal", float(h.getInfo().objective_function_value), x)
+        if status == core.HighsModelStatus.kUnbounded:  # a Farkas ray: H x ≤ b is infeasible
             return LPResult("infeasible", -np.inf, None)
-        if status in (core.HighsModelStatus.kUnbounded, core.HighsModelStatus.kUnboundedOrInfeasible):
-            if status == core.HighsModelStatus.kUnbounded or self._feasible_highs():
+        if status in (core.HighsModelStatus.kInfeasible, core.HighsModelStatus.kUnboundedOrInfeasible):
+            # c is not in the cone of the active rows: unbounded, unless H x ≤ b is infeasible
+            if np.any(c != 0.0) and self._maximize_highs(np.zeros(self.n)).status == "optimal":
                 return LPResult("unbounded", np.inf, None)
             return LPResult("infeasible", -np.inf, None)
-        # Rare numerical trouble in the warm-started primal simplex: retry cold with scipy.
+        # Rare numerical trouble in the warm-started simplex: retry cold with scipy.
         return self._maximize_scipy(c, np.isfinite(self.b_upper))
 
-    def _feasible_highs(self) -> bool:
-        h = self._model
-        h.changeColsCost(self.n, np.arange(self.n, dtype=np.int32), np.zeros(self.n))
-        h.run()
-        return h.getModelStatus() == _highs_core.HighsModelStatus.kOptimal
+
+def _columns(H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hᵀ in compressed-column form: column i of the dual is row i of H (zeros dropped)."""
+    rows, cols = np.nonzero(H)
+    start = np.searchsorted(rows, np.arange(H.shape[0] + 1)).astype(np.int32)
+    return start, cols.astype(np.int32), H[rows, cols]

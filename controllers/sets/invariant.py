@@ -41,6 +41,7 @@ to that margin, and the iteration always stops (after at most max_iter one-step 
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from typing import Literal, Sequence
@@ -53,6 +54,8 @@ from controllers.sets.polytope import REDUNDANCY_TOLERANCE, HPolytope, SupportFu
 from controllers.sets.zonotope import Zonotope
 
 Status = Literal["converged", "empty", "max_iter"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -181,6 +184,7 @@ def _iterate(
         if screened is None:
             return result(HPolytope.empty(n), k, "empty")
         O, front_H, front_b = screened
+        log.debug("one-step %d: %d rows, %d new, %.2f s", k, O.H.shape[0], front_H.shape[0], time.perf_counter() - start)
         if front_H.shape[0] == 0:  # O_{k+1} = O_k: finitely determined
             final = reduce_rows(O.H, O.b, tol, outer, backend)
             if final.empty:

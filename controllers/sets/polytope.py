@@ -294,11 +294,13 @@ class HPolytope:
             raise ValueError("cannot sample a flat polytope (no interior)")
         steps = 50 + 10 * n if steps is None else steps
         X = np.tile(center, (k, 1))
-        for _ in range(steps):
+        for step in range(steps):
+            if step % 25 == 0:  # the slacks b - H x are updated incrementally; refresh them
+                slack = self.b - X @ self.H.T
+            np.maximum(slack, 0.0, out=slack)
             D = rng.standard_normal((k, n))
             D /= np.linalg.norm(D, axis=1, keepdims=True)
             HD = D @ self.H.T
-            slack = np.maximum(self.b - X @ self.H.T, 0.0)
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio = slack / HD
             t_max = np.where(HD > 0, ratio, np.inf).min(axis=1)
@@ -306,7 +308,8 @@ class HPolytope:
             if not (np.all(np.isfinite(t_max)) and np.all(np.isfinite(t_min))):
                 raise UnboundedSetError("cannot sample an unbounded polytope")
             t = rng.uniform(t_min, t_max)
-            X = X + t[:, None] * D
+            X += t[:, None] * D
+            slack -= t[:, None] * HD
         return X
 
     # ------------------------------------------------------------------ small dimensions
