@@ -96,16 +96,28 @@ def bench_tightened_bounds(n: int = 10, m: int = 4, N: int = 10, repeats: int = 
     return {"n": n, "m": m, "N": N, **_median_us(samples)}
 
 
-def bench_maximal_invariant(n: int = 28, m: int = 4, seed: int = 2, input_bound: float = 0.5) -> dict:
-    """Ω for a random 28-state LQR closed loop in {|x| ≤ 1} ∩ {|K x| ≤ input_bound}."""
+def bench_maximal_invariant(n: int = 28, m: int = 4, seed: int = 2, input_bound: float = 0.5,
+                            plant: str = "random", Ts: float = 0.05, max_iter: int = 500,
+                            max_rows: int | None = None) -> dict:
+    """Ω (3.27) for an LQR closed loop in {|x| ≤ 1} ∩ {|K x| ≤ input_bound}.
+
+    plant "random": `random_closed_loop` (fast poles); "mechanical": `mechanical_closed_loop`
+    sampled at Ts (slow poles, like the thesis's models; at its Ts = 12 ms the poles are so
+    close to 1 that the iteration needs thousands of steps)."""
     rng = np.random.default_rng(seed)
-    plant = random_closed_loop(n, m, rng)
-    X = closed_loop_constraints(Box.symmetric(np.ones(n)), Box.symmetric(np.full(m, input_bound)), plant.K)
-    result = maximal_positively_invariant(plant.A_K, X, max_iter=500)
+    if plant == "random":
+        loop = random_closed_loop(n, m, rng)
+    elif plant == "mechanical":
+        loop = mechanical_closed_loop(n, m, rng, Ts=Ts)
+    else:
+        raise ValueError(f"unknown plant {plant!r}")
+    X = closed_loop_constraints(Box.symmetric(np.ones(n)), Box.symmetric(np.full(m, input_bound)), loop.K)
+    result = maximal_positively_invariant(loop.A_K, X, max_iter=max_iter, max_rows=max_rows)
     return {
         "n": n,
+        "plant": plant,
         "rows_of_X": X.n_rows,
-        "spectral_radius": float(max(abs(np.linalg.eigvals(plant.A_K)))),
+        "spectral_radius": float(max(abs(np.linalg.eigvals(loop.A_K)))),
         "status": result.status,
         "iterations": result.iterations,
         "rows": result.n_rows,
@@ -113,17 +125,20 @@ def bench_maximal_invariant(n: int = 28, m: int = 4, seed: int = 2, input_bound:
     }
 
 
-def bench_polytopic_rpi(n: int = 10, m: int = 4, vertices: int = 4, seed: int = 3, spread: float = 0.05,
-                        disturbance: float = 0.01) -> dict:
-    """Robust Ω of (4.50) for `vertices` plants A_i = A (I + δ_i), B_i = B (1 ± spread) with the
-    per-vertex gains (4.42) from the nominal Riccati matrix P, in {|x| ≤ 1} ∩ {|K_i x| ≤ 1}."""
+def bench_polytopic_rpi(n: int = 10, m: int = 4, vertices: int = 4, seed: int = 3, spread: float = 0.1,
+                        disturbance: float = 0.002, Ts: float = 0.05) -> dict:
+    """Robust Ω of (4.50) for `vertices` plants of the `mechanical_closed_loop` shape: the input
+    matrix scaled by (1 ± spread) (a payload mass change, like ζ in (4.101)-(4.102)) and the
+    stiffness perturbed, each with its gain (4.42) from the nominal Riccati matrix P, in
+    {|x| ≤ 1} ∩ {|K_i x| ≤ 1}, with W = {|w| ≤ disturbance}."""
     rng = np.random.default_rng(seed)
-    nominal = random_closed_loop(n, m, rng)
+    nominal = mechanical_closed_loop(n, m, rng, Ts=Ts)
     P = solve_discrete_are(nominal.A, nominal.B, np.eye(n), np.eye(m))
     A_K, gains = [], []
     for i in range(vertices):
-        A_i = nominal.A @ (np.eye(n) + spread * rng.uniform(-1, 1, (n, n)) / np.sqrt(n))
-        B_i = nominal.B * (1.0 + spread * (1 if i % 2 else -1))
+        scale = 1.0 + spread * (1.0 if i % 2 else -1.0)
+        A_i = nominal.A + spread * Ts * rng.uniform(-1, 1, (n, n)) * (np.arange(n) >= n // 2)[:, None]
+        B_i = nominal.B * scale
         K_i = lqr_gain(A_i, B_i, P, np.eye(m))
         gains.append(K_i)
         A_K.append(A_i + B_i @ K_i)
@@ -150,7 +165,9 @@ def main(argv: list[str] | None = None) -> None:
     for name, run in (
         ("tube tightening", lambda: bench_tightened_bounds(repeats=300 if args.quick else 2000)),
         ("polytopic RPI", lambda: bench_polytopic_rpi(n=6 if args.quick else 10)),
-        ("maximal invariant", lambda: bench_maximal_invariant(n=n_big)),
+        ("maximal invariant, random plant", lambda: bench_maximal_invariant(n=n_big)),
+        ("maximal invariant, mechanical plant",
+         lambda: bench_maximal_invariant(n=n_big, plant="mechanical", max_rows=3000)),
     ):
         print(f"{name}: {run()}")
 

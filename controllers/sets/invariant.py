@@ -53,7 +53,7 @@ from controllers.sets.box import Box
 from controllers.sets.polytope import REDUNDANCY_TOLERANCE, HPolytope, SupportFunction, reduce_rows
 from controllers.sets.zonotope import Zonotope
 
-Status = Literal["converged", "empty", "max_iter"]
+Status = Literal["converged", "empty", "max_iter", "max_rows"]
 
 log = logging.getLogger(__name__)
 
@@ -66,8 +66,9 @@ class InvariantSetResult:
         empty set if "empty"; a superset of the invariant set if "max_iter").
     iterations: how many one-step operators were applied.
     status: "converged" (O_{k+1} = O_k), "empty" (the constraints admit no invariant set, the
-        thesis's stop on Ω_{k+1} = ∅), or "max_iter" (not finitely determined within max_iter:
-        do not use the polytope as a terminal set).
+        thesis's stop on Ω_{k+1} = ∅), "max_iter" (not finitely determined within max_iter) or
+        "max_rows" (the iterate outgrew max_rows). In the last two cases the polytope is a
+        superset of the invariant set: do not use it as a terminal set.
     seconds: wall-clock time of the computation.
     """
 
@@ -112,11 +113,12 @@ def maximal_positively_invariant(
     max_iter: int = 200,
     tol: float = REDUNDANCY_TOLERANCE,
     backend: Backend = "auto",
+    max_rows: int | None = None,
 ) -> InvariantSetResult:
     """The MPI set of x+ = A_K x inside X (Definition 2.14): the terminal set Ω of (3.27) for
     the fixed terminal law δu = K Δx̄, with A_K = Ā + B̄ K and X = Ê ∩ {K x ∈ V} (see the module
     docstring for why this is the tractable reading of the thesis's iteration)."""
-    return _iterate([A_K], X, None, max_iter, tol, backend)
+    return _iterate([A_K], X, None, max_iter, tol, backend, max_rows)
 
 
 def maximal_robust_positively_invariant(
@@ -126,10 +128,11 @@ def maximal_robust_positively_invariant(
     max_iter: int = 200,
     tol: float = REDUNDANCY_TOLERANCE,
     backend: Backend = "auto",
+    max_rows: int | None = None,
 ) -> InvariantSetResult:
     """The maximal RPI set of x+ = A_K x + w, w ∈ W, inside X (Definition 2.21): the robust
     one-step operator (4.50) with a fixed gain; W is a Box or Zonotope (any support function)."""
-    return _iterate([A_K], X, W, max_iter, tol, backend)
+    return _iterate([A_K], X, W, max_iter, tol, backend, max_rows)
 
 
 def maximal_robust_positively_invariant_polytopic(
@@ -139,6 +142,7 @@ def maximal_robust_positively_invariant_polytopic(
     max_iter: int = 200,
     tol: float = REDUNDANCY_TOLERANCE,
     backend: Backend = "auto",
+    max_rows: int | None = None,
 ) -> InvariantSetResult:
     """The maximal RPI set of x+ = A_K(ζ) x + w for every A_K(ζ) in the convex hull of the
     vertices A_K,i = A_i + B_i K_i ((4.101)-(4.102), gains (4.42)) and w ∈ W (W = None: no
@@ -146,7 +150,7 @@ def maximal_robust_positively_invariant_polytopic(
     the halfspace rows are linear in A. Iterates (4.50) with O_{k+1} = O_k ∩ ⋂_i Pre_i(O_k)."""
     if len(A_vertices) == 0:
         raise ValueError("need at least one vertex closed-loop matrix")
-    return _iterate(list(A_vertices), X, W, max_iter, tol, backend)
+    return _iterate(list(A_vertices), X, W, max_iter, tol, backend, max_rows)
 
 
 def _iterate(
@@ -156,6 +160,7 @@ def _iterate(
     max_iter: int,
     tol: float,
     backend: Backend,
+    max_rows: int | None = None,
 ) -> InvariantSetResult:
     start = time.perf_counter()
     n = X.dim
@@ -174,7 +179,7 @@ def _iterate(
     lower, upper = HPolytope(initial.H, initial.b).bounds()
     outer = Box(lower, upper) if np.all(np.isfinite(lower) & np.isfinite(upper)) else None
     O = _Iterate(initial.H, initial.b, HalfspaceLP(initial.H, initial.b, backend), np.zeros((0, n)))
-    rows_after_cleanup = O.H.shape[0]
+    cleanup_at = 2 * O.H.shape[0]
     front_H, front_b = O.H, O.b
     for k in range(1, max_iter + 1):
         margin = front_b if W is None else front_b - W.support_rows(front_H)
@@ -190,16 +195,21 @@ def _iterate(
             if final.empty:
                 return result(HPolytope.empty(n), k, "empty")
             return result(HPolytope(final.H, final.b), k, "converged")
-        if O.H.shape[0] > 2 * rows_after_cleanup:
-            # old rows made redundant by newer ones only slow the LPs down: prune them all
+        if max_rows is not None and O.H.shape[0] > max_rows:
+            return result(HPolytope(O.H, O.b), k, "max_rows")
+        if O.H.shape[0] > cleanup_at:
+            # Old rows made redundant by newer ones slow the LPs down: prune them all (one LP
+            # per row). If that removed less than 10 %, pruning does not pay: wait for the end.
             reduced = reduce_rows(O.H, O.b, tol, outer, backend)
             if reduced.empty:
                 return result(HPolytope.empty(n), k, "empty")
             first_new = O.H.shape[0] - front_H.shape[0]
             new = reduced.index >= first_new
             front_H, front_b = reduced.H[new], reduced.b[new]
+            pays = reduced.H.shape[0] < 0.9 * O.H.shape[0]
+            log.debug("pruned %d of %d rows", O.H.shape[0] - reduced.H.shape[0], O.H.shape[0])
             O = _Iterate(reduced.H, reduced.b, HalfspaceLP(reduced.H, reduced.b, backend), O.witnesses)
-            rows_after_cleanup = O.H.shape[0]
+            cleanup_at = 2 * O.H.shape[0] if pays else np.inf
     return result(HPolytope(O.H, O.b), max_iter, "max_iter")
 
 
@@ -247,7 +257,8 @@ def _screen_candidates(O: _Iterate, H: np.ndarray, b: np.ndarray, outer: Box | N
     merged, b = _merge_parallel(H, b, tol)
     H = H[merged]
 
-    lp, witnesses = O.lp, O.witnesses
+    lp = O.lp
+    witnesses = np.vstack([O.witnesses, _ray_exits(O, H)])
     found = []
     accepted = np.zeros(H.shape[0], dtype=bool)
     for i in range(H.shape[0]):
@@ -271,6 +282,28 @@ def _screen_candidates(O: _Iterate, H: np.ndarray, b: np.ndarray, outer: Box | N
     witnesses = witnesses[-MAX_WITNESSES:]
     O_next = _Iterate(np.vstack([O.H, new_H]), np.concatenate([O.b, new_b]), lp, witnesses)
     return O_next, new_H, new_b
+
+
+def _ray_exits(O: _Iterate, directions: np.ndarray) -> np.ndarray:
+    """Boundary points of O_k where rays from its Chebyshev centre along `directions` leave it.
+
+    The exit point along a candidate's normal c is a cheap guess of O_k's maximiser of c·x:
+    when it violates the candidate, the candidate is irredundant and needs no LP. Directions
+    along which O_k is unbounded give far points (10⁶ from the centre), which violate the
+    candidate as they should (its support is +∞).
+    """
+    try:
+        center, radius = HPolytope(O.H, O.b).chebyshev_ball(max_radius=1.0)
+    except ValueError:  # empty (EmptySetError): the LPs will report it
+        return np.zeros((0, O.H.shape[1]))
+    if radius <= 0.0:
+        return np.zeros((0, O.H.shape[1]))
+    slack = O.b - O.H @ center
+    HD = O.H @ directions.T  # (rows, directions)
+    with np.errstate(divide="ignore"):
+        t = np.where(HD > 1e-14, slack[:, None] / HD, np.inf).min(axis=0)
+    t = np.minimum(t, 1e6)
+    return center + t[:, None] * directions
 
 
 def _merge_parallel(H: np.ndarray, b: np.ndarray, tol: float):
