@@ -15,6 +15,7 @@ from controllers.sets import (
     maximal_robust_positively_invariant,
     maximal_robust_positively_invariant_polytopic,
     minimal_rpi_outer,
+    polytopic_rpi_by_mismatch_bound,
 )
 from controllers.sets.bench import mechanical_closed_loop, random_closed_loop
 from controllers.sets.invariant import closed_loop_constraints
@@ -193,6 +194,23 @@ def test_polytopic_rpi_four_vertices_six_states(rng):
     for A in A_vertices:
         for w in W.vertices()[::7]:
             assert np.all(O.contains(x @ A.T + w, tol=1e-7))
+
+
+def test_mismatch_bound_rpi_is_sound_and_inside_the_maximal_one(rng):
+    A_vertices = [0.85 * rotation(0.5), 0.87 * rotation(0.55)]
+    X = HPolytope.from_box([-1.0, -2.0], [1.0, 2.0])
+    W = Box.symmetric([0.03, 0.03])
+    result = polytopic_rpi_by_mismatch_bound(A_vertices, X, W)
+    O = result.polytope
+    assert result.converged
+    x = O.sample(1000, rng)
+    for A in A_vertices:
+        for w in W.vertices():
+            assert np.all(O.contains(x @ A.T + w, tol=1e-7))
+    maximal = maximal_robust_positively_invariant_polytopic(A_vertices, X, W).polytope
+    assert O.is_subset(maximal) and not maximal.is_subset(O)  # sound but conservative
+    far_apart = polytopic_rpi_by_mismatch_bound([0.5 * np.eye(2), 0.95 * rotation(1.5)], X, W)
+    assert far_apart.is_empty  # the mismatch box swallows X: reported, not looped on
 
 
 # ---------------------------------------------------------------------- minimal RPI

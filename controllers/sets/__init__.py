@@ -13,6 +13,7 @@ from controllers.sets.invariant import (
     maximal_robust_positively_invariant,
     maximal_robust_positively_invariant_polytopic,
     minimal_rpi_outer,
+    polytopic_rpi_by_mismatch_bound,
 )
 from controllers.sets.polytope import EmptySetError, HPolytope, UnboundedSetError
 from controllers.sets.tube import (
@@ -36,6 +37,7 @@ __all__ = [
     "maximal_robust_positively_invariant",
     "maximal_robust_positively_invariant_polytopic",
     "minimal_rpi_outer",
+    "polytopic_rpi_by_mismatch_bound",
     "reachable_sets",
     "tightened_bounds",
     "tightened_terminal",

@@ -24,16 +24,29 @@ The algorithm (one routine for the three cases)
 ----------------------------------------------
 O_0 = X with redundant rows removed. If O_k = O_{k-1} ∩ F_k, where F_k are the rows added at
 step k, then Pre(O_k) ⊇ O_k ∩ Pre(F_k), because every older row r satisfies
-Pre(r) ⊇ Pre(O_{k-1}) ⊇ O_k. So each iteration only maps the rows that were new in the last
-iteration (the "front"), for every vertex A_K,i:
+Pre(r) ⊇ Pre(O_{k-1}) ⊇ O_k. So each one-step only maps the rows that were new in the last
+one (the "front"), for every vertex A_K,i:
     candidates: (H_F A_K,i) x ≤ b_F - h_W(H_F),
-stacks them under O_k and removes redundancy (LP per undecided row, old rows kept on ties).
-The candidates that survive form the next front; when none survives, O_{k+1} = O_k and O_k is
-invariant (finite determination). With one vertex and W = {0} this is exactly Gilbert-Tan's
-O_{k+1} = O_k ∩ {x : H A_K^{k+1} x ≤ b} with redundant rows pruned at every iteration, and with
-W ≠ {0} it is Kolmanovsky-Gilbert's b - Σ_{j≤k} h_W((A_K^j)ᵀ Hᵀ). Pruning at every iteration
-is what keeps the polytopic case tractable: without it the candidate rows grow 4× per
-iteration.
+and keeps the candidates that are irredundant for O_k. They form the next front; when none is
+left, O_{k+1} = O_k and O_k is invariant (finite determination, Property 2.1 (iii)). With one
+vertex and W = {0} this is Gilbert-Tan's O_{k+1} = O_k ∩ {x : H A_K^{k+1} x ≤ b} with redundant
+rows never added, and with W ≠ {0} Kolmanovsky-Gilbert's b - Σ_{j≤k} h_W((A_K^j)ᵀ Hᵀ).
+
+Deciding a candidate costs at most one LP over O_k (warm-started, dual simplex), and usually
+none: a candidate is redundant if it is parallel to a tighter row or its support on the bounding
+box of X is below its bound, and irredundant if a known point of O_k violates it (maximisers of
+earlier LPs, and where rays from the Chebyshev centre along the candidate normals leave O_k).
+Accepted rows join the LP model at once, so later candidates are tested against them too. Old
+rows that newer ones make redundant are pruned when the row count doubles (and no more once a
+pruning removes less than 10 %), and once at the end.
+
+Measured (2 cores, `controllers.sets.bench`): 10 states with slow poles (ρ = 0.97), 37
+one-steps, 402 rows, 1.1 s; 28 states with fast poles (ρ = 0.86), 6 one-steps, 258 rows, 0.6 s.
+The row count is intrinsic, not an artefact: for slow poles (ρ = 0.996, 28 states) the MPI set
+gains ~60 irredundant rows per one-step for hundreds of one-steps, and for a 10-state model with
+4 distinct vertices the irredundant new rows grew 112 → 334 → 974 → 2588 per one-step even with
+full redundancy removal at every step. `max_rows` bounds such runs; `polytopic_rpi_by_mismatch_bound`
+is a sound, single-model alternative for the polytopic case.
 
 Redundancy is decided with a tolerance (1e-8 on unit rows): the result is the exact MPI set up
 to that margin, and the iteration always stops (after at most max_iter one-step applications).
@@ -43,7 +56,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal, Sequence
 
 import numpy as np
@@ -153,6 +166,49 @@ def maximal_robust_positively_invariant_polytopic(
     return _iterate(list(A_vertices), X, W, max_iter, tol, backend, max_rows)
 
 
+def polytopic_rpi_by_mismatch_bound(
+    A_vertices: Sequence[np.ndarray],
+    X: HPolytope,
+    W: Box,
+    A_nominal: np.ndarray | None = None,
+    max_iter: int = 200,
+    tol: float = REDUNDANCY_TOLERANCE,
+    backend: Backend = "auto",
+    max_rows: int | None = None,
+) -> InvariantSetResult:
+    """A robust positively invariant set for the polytopic family, computed with one model only.
+
+    The exact polytopic iteration (4.50) can need ever more rows: for a 10-state, 4-vertex model
+    shaped like the thesis's, the irredundant new rows grew 112 → 334 → 974 → 2588 per one-step
+    (with redundancy removal at every step). This function trades maximality for tractability:
+    writing A_K,i x + w = A_0 x + (A_K,i - A_0) x + w, every state of X sees the mismatch
+    (A_K,i - A_0) x in the box B = hull ⋃_i (A_K,i - A_0) X (2n LPs per vertex), so the maximal RPI
+    set of x+ = A_0 x + w', w' ∈ W ⊕ B, inside X is RPI for every vertex and their convex hull
+    (sound, not maximal; status "empty" when the mismatch is too large for X).
+    A_nominal defaults to the mean of the vertices, which keeps B small.
+    """
+    start = time.perf_counter()
+    n = X.dim
+    maps = [_square(A, n) for A in A_vertices]
+    if not maps:
+        raise ValueError("need at least one vertex closed-loop matrix")
+    A_0 = np.mean(maps, axis=0) if A_nominal is None else _square(A_nominal, n)
+    reduced = X.remove_redundancy(tol, backend=backend)
+    if reduced.is_empty():
+        return InvariantSetResult(HPolytope.empty(n), 0, "empty", 0.0)
+    upper = np.full(n, -np.inf)
+    lower = np.full(n, np.inf)
+    for A in maps:
+        delta = A - A_0  # h_{ΔX}(±e_j) = h_X(±Δᵀ e_j): the rows of ±Δ are the directions
+        h = reduced.support_rows(np.vstack([delta, -delta]), backend)
+        upper, lower = np.maximum(upper, h[:n]), np.minimum(lower, -h[n:])
+    if not (np.all(np.isfinite(upper)) and np.all(np.isfinite(lower))):
+        raise ValueError("X must be bounded to bound the model mismatch")
+    mismatch = Box(W.lower + lower, W.upper + upper)
+    result = _iterate([A_0], reduced, mismatch, max_iter, tol, backend, max_rows)
+    return replace(result, seconds=time.perf_counter() - start)
+
+
 def _iterate(
     A_list: list,
     X: HPolytope,
@@ -189,7 +245,8 @@ def _iterate(
         if screened is None:
             return result(HPolytope.empty(n), k, "empty")
         O, front_H, front_b = screened
-        log.debug("one-step %d: %d rows, %d new, %.2f s", k, O.H.shape[0], front_H.shape[0], time.perf_counter() - start)
+        log.debug("one-step %d: %d rows, %d new, %.2f s", k, O.H.shape[0], front_H.shape[0],
+                  time.perf_counter() - start)
         if front_H.shape[0] == 0:  # O_{k+1} = O_k: finitely determined
             final = reduce_rows(O.H, O.b, tol, outer, backend)
             if final.empty:
