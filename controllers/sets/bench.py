@@ -8,7 +8,9 @@ builds its own seeded random problem, so results are reproducible up to machine 
 - `bench_maximal_invariant`: the terminal set Ω (3.27) of a 28-state closed loop with box
   constraints on states and inputs (the load-perspective LTI-MPC's size);
 - `bench_polytopic_rpi`: the robust terminal set (4.50) of a 10-state model with 4 vertices
-  ((4.101)-(4.102)) and a box disturbance.
+  ((4.101)-(4.102)) and a box disturbance, exact or by the single-model mismatch bound.
+
+Set OPENBLAS_NUM_THREADS=1 for stable numbers on a 2-core machine (the notes' convention).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from controllers.sets.invariant import (
     closed_loop_constraints,
     maximal_positively_invariant,
     maximal_robust_positively_invariant_polytopic,
+    polytopic_rpi_by_mismatch_bound,
 )
 from controllers.sets.tube import tightened_bounds
 
@@ -126,13 +129,23 @@ def bench_maximal_invariant(n: int = 28, m: int = 4, seed: int = 2, input_bound:
 
 
 def bench_polytopic_rpi(n: int = 10, m: int = 4, vertices: int = 4, seed: int = 3, spread: float = 0.1,
-                        disturbance: float = 0.002, Ts: float = 0.05) -> dict:
-    """Robust Ω of (4.50) for `vertices` plants of the `mechanical_closed_loop` shape: the input
-    matrix scaled by (1 ± spread) (a payload mass change, like ζ in (4.101)-(4.102)) and the
-    stiffness perturbed, each with its gain (4.42) from the nominal Riccati matrix P, in
-    {|x| ≤ 1} ∩ {|K_i x| ≤ 1}, with W = {|w| ≤ disturbance}."""
+                        disturbance: float = 0.002, plant: str = "random", Ts: float = 0.05,
+                        method: str = "exact", max_rows: int | None = 4000) -> dict:
+    """Robust Ω of (4.50) for `vertices` plants around a nominal one: the input matrix scaled by
+    (1 ± spread) (a payload mass change, like ζ in (4.101)-(4.102)) and the acceleration rows of
+    A perturbed, each vertex with its gain (4.42) from the nominal Riccati matrix P, in
+    {|x| ≤ 1} ∩ {|K_i x| ≤ 1}, with W = {|w| ≤ disturbance}.
+
+    plant: "random" (`random_closed_loop`, fast poles) or "mechanical" (`mechanical_closed_loop`
+    at Ts, slow poles); method: "exact" (`maximal_robust_positively_invariant_polytopic`) or
+    "mismatch" (`polytopic_rpi_by_mismatch_bound`)."""
     rng = np.random.default_rng(seed)
-    nominal = mechanical_closed_loop(n, m, rng, Ts=Ts)
+    if plant == "random":
+        nominal = random_closed_loop(n, m, rng)
+    elif plant == "mechanical":
+        nominal = mechanical_closed_loop(n, m, rng, Ts=Ts)
+    else:
+        raise ValueError(f"unknown plant {plant!r}")
     P = solve_discrete_are(nominal.A, nominal.B, np.eye(n), np.eye(m))
     A_K, gains = [], []
     for i in range(vertices):
@@ -144,10 +157,17 @@ def bench_polytopic_rpi(n: int = 10, m: int = 4, vertices: int = 4, seed: int = 
         A_K.append(A_i + B_i @ K_i)
     X = closed_loop_constraints(Box.symmetric(np.ones(n)), Box.symmetric(np.ones(m)), gains)
     W = Box.symmetric(np.full(n, disturbance))
-    result = maximal_robust_positively_invariant_polytopic(A_K, X, W, max_iter=500)
+    if method == "exact":
+        result = maximal_robust_positively_invariant_polytopic(A_K, X, W, max_iter=500, max_rows=max_rows)
+    elif method == "mismatch":
+        result = polytopic_rpi_by_mismatch_bound(A_K, X, W, max_iter=500, max_rows=max_rows)
+    else:
+        raise ValueError(f"unknown method {method!r}")
     return {
         "n": n,
         "vertices": vertices,
+        "plant": plant,
+        "method": method,
         "rows_of_X": X.n_rows,
         "worst_spectral_radius": float(max(max(abs(np.linalg.eigvals(a))) for a in A_K)),
         "status": result.status,
@@ -164,7 +184,12 @@ def main(argv: list[str] | None = None) -> None:
     n_big = 12 if args.quick else 28
     for name, run in (
         ("tube tightening", lambda: bench_tightened_bounds(repeats=300 if args.quick else 2000)),
-        ("polytopic RPI", lambda: bench_polytopic_rpi(n=6 if args.quick else 10)),
+        ("polytopic RPI, random plant", lambda: bench_polytopic_rpi(n=6 if args.quick else 10)),
+        ("polytopic RPI, mechanical plant",
+         lambda: bench_polytopic_rpi(n=6 if args.quick else 10, plant="mechanical", spread=0.02)),
+        ("polytopic RPI by mismatch bound, mechanical plant",
+         lambda: bench_polytopic_rpi(n=6 if args.quick else 10, plant="mechanical", spread=0.005,
+                                     method="mismatch")),
         ("maximal invariant, random plant", lambda: bench_maximal_invariant(n=n_big)),
         ("maximal invariant, mechanical plant",
          lambda: bench_maximal_invariant(n=n_big, plant="mechanical", max_rows=3000)),

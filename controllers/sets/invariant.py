@@ -241,7 +241,8 @@ def _iterate(
         margin = front_b if W is None else front_b - W.support_rows(front_H)
         candidates_H = np.vstack([front_H @ A for A in maps])
         candidates_b = np.tile(margin, len(maps))
-        screened = _screen_candidates(O, candidates_H, candidates_b, outer, tol)
+        room = np.inf if max_rows is None else max_rows - O.H.shape[0]
+        screened = _screen_candidates(O, candidates_H, candidates_b, outer, tol, room)
         if screened is None:
             return result(HPolytope.empty(n), k, "empty")
         O, front_H, front_b = screened
@@ -284,13 +285,15 @@ MAX_WITNESSES = 256
 """Points of O_k kept to certify candidate rows as irredundant without an LP."""
 
 
-def _screen_candidates(O: _Iterate, H: np.ndarray, b: np.ndarray, outer: Box | None, tol: float):
+def _screen_candidates(O: _Iterate, H: np.ndarray, b: np.ndarray, outer: Box | None, tol: float,
+                       room: float = np.inf):
     """Split candidate rows into those redundant for O_k (dropped) and the others (added).
 
     Cheap tests first: zero rows; rows parallel to a row of O_k or to an earlier candidate and
     not tighter; rows whose support on a box containing O_k is below b (redundant); rows
     violated by a witness point of O_k (irredundant). Then one LP over O_k, plus the rows already
     accepted in this batch, per undecided candidate; its maximiser becomes a new witness.
+    Stops early once more than `room` rows are accepted (the caller's max_rows guard).
     Returns (O_{k+1}, accepted H, accepted b), or None if O_k turned out empty.
     """
     n = H.shape[1]
@@ -331,6 +334,8 @@ def _screen_candidates(O: _Iterate, H: np.ndarray, b: np.ndarray, outer: Box | N
             if solution.x is not None:
                 found.append(solution.x)
         lp.add_rows(H[i], b[i])
+        if accepted.sum() > room:
+            break
     new_H, new_b = H[accepted], b[accepted]
     if found:
         witnesses = np.vstack([witnesses, found])

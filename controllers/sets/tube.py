@@ -66,7 +66,7 @@ def tightened_bounds(
     """Ē_i = E ⊖ R_i (4.46) and V̄_i = V ⊖ K_i R_i (4.47) along the horizon, exactly.
 
     A_K_sequence: N closed-loop matrices A_K,0..A_K,N-1 (n × n), time-varying allowed: step i
-        maps R_i to R_{i+1} by (4.43). K_sequence: N gains K_0..K_N-1 (m × n), or one gain for
+        maps R_i to R_{i+1} by (4.43) (A_K,0 meets R_0 = {0} only, so R_1 = W whatever it is). K_sequence: N gains K_0..K_N-1 (m × n), or one gain for
         every step. W, E, V: boxes in R^n, R^n, R^m.
     Cost: one (n × n)·(n × i n) product per step, then one batched product for all the
     supports; O(N² n³) flops, no Python loop over rows or generators
@@ -89,8 +89,9 @@ def tightened_bounds(
     r_W, c_W = W.half_widths, W.center
     shifted = bool(np.any(c_W != 0.0))
     # S[i] = [c_{i+1} | Φ_{i+1,0} … Φ_{i+1,i} | 0 …]: R_{i+1} = ⟨c_{i+1}, S[i][:, 1:] diag(r_W, …)⟩.
-    # Only the products are formed in the loop (two numpy calls per step); all supports are
-    # taken afterwards in one batched call each, which is what makes this fast.
+    # Only the products are formed in the loop (one numpy call per step); all supports are
+    # taken afterwards in one batched call each, which is what makes this fast. A_K,0 acts on
+    # R_0 = {0} and so never enters (R_1 = W).
     S = np.zeros((N, n, 1 + N * n))
     steps = np.arange(N)
     S[:, :, 1:].reshape(N, n, N, n)[steps, :, steps, :] = np.eye(n)  # the "⊕ W" blocks Φ_{i+1,i} = I
