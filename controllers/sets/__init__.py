@@ -3,12 +3,17 @@
 - `Box`, `Zonotope`, `HPolytope`: the three set representations and their exact operations.
 - `invariant`: terminal sets Ω, maximal (robust) positively invariant sets (3.27), (4.50).
 - `tube`: reachable sets (4.43) and the tightened constraints (4.46), (4.47), (4.51) online.
+- `bench`: micro-benchmarks on thesis-shaped problems (`python -m controllers.sets.bench`).
+
+Minkowski sums are done on zonotopes only; H-polytopes meet other sets through support
+functions (Pontryagin differences), never through vertex enumeration beyond 2-D/3-D.
 """
 
 from controllers.sets.box import Box
 from controllers.sets.invariant import (
     InvariantSetResult,
     MinimalRPIResult,
+    closed_loop_constraints,
     maximal_positively_invariant,
     maximal_robust_positively_invariant,
     maximal_robust_positively_invariant_polytopic,
@@ -33,6 +38,7 @@ __all__ = [
     "TightenedConstraints",
     "UnboundedSetError",
     "Zonotope",
+    "closed_loop_constraints",
     "maximal_positively_invariant",
     "maximal_robust_positively_invariant",
     "maximal_robust_positively_invariant_polytopic",
