@@ -40,46 +40,36 @@ class ReferenceLike(Protocol):
     def window(self, t0: float, dt: float, n: int) -> WindowLike: ...
 
 
+def _reference_states(window: WindowLike, q_eq: np.ndarray, coords, position: tuple[str, ...], yaw: str,
+                      offset: np.ndarray):
+    """(Q, Q_dot, Q_ddot), each (n x n_q): positions (+ offset) and yaw with their first two
+    derivatives from the window, every other coordinate at its hover value q_eq, its rates zero."""
+    p = np.asarray(window.p_d, dtype=float)
+    psi = np.asarray(window.psi_d, dtype=float)
+    n = p.shape[0]
+    pos, i_psi = coords.qs(*position), coords.q(yaw)
+    Q = np.tile(q_eq, (n, 1))
+    Q_dot = np.zeros((n, coords.n_q))
+    Q_ddot = np.zeros((n, coords.n_q))
+    for order, M in enumerate((Q, Q_dot, Q_ddot)):
+        M[:, pos] = p[:, order, :]
+        M[:, i_psi] = psi[:, order]
+    Q[:, pos] += offset
+    return Q, Q_dot, Q_ddot
+
+
 def load_reference_states(window: WindowLike, q_eq: np.ndarray, tracks: str, l: float):
     """(Q, Q_dot, Q_ddot), each (n x 10), of the load-perspective reference (3.57) along a window.
 
     q_eq is the load-perspective hover equilibrium (its attitude, rope and tilt angles are used).
     A reference that tracks the UAV is turned into one for the load hanging plumb l below B.
     """
-    p = np.asarray(window.p_d, dtype=float)
-    psi = np.asarray(window.psi_d, dtype=float)
-    n = p.shape[0]
     offset = np.array([0.0, 0.0, -l]) if tracks == "uav" else np.zeros(3)
-    pos = LOAD.qs("x_L", "y_L", "z_L")
-    i_psi = LOAD.q("psi_L")
-    Q = np.tile(q_eq, (n, 1))
-    Q[:, pos] = p[:, 0, :] + offset
-    Q[:, i_psi] = psi[:, 0]
-    Q_dot = np.zeros((n, LOAD.n_q))
-    Q_dot[:, pos] = p[:, 1, :]
-    Q_dot[:, i_psi] = psi[:, 1]
-    Q_ddot = np.zeros((n, LOAD.n_q))
-    Q_ddot[:, pos] = p[:, 2, :]
-    Q_ddot[:, i_psi] = psi[:, 2]
-    return Q, Q_dot, Q_ddot
+    return _reference_states(window, q_eq, LOAD, ("x_L", "y_L", "z_L"), "psi_L", offset)
 
 
 def uav_reference_states(window: WindowLike, q_eq: np.ndarray, tracks: str, l: float):
     """(Q, Q_dot, Q_ddot) of the UAV-perspective reference, like (4.92): positions and yaw from the
     window, the other coordinates at their hover values. A load reference is lifted by l."""
-    p = np.asarray(window.p_d, dtype=float)
-    psi = np.asarray(window.psi_d, dtype=float)
-    n = p.shape[0]
     offset = np.array([0.0, 0.0, l]) if tracks == "load" else np.zeros(3)
-    pos = UAV.qs("x", "y", "z")
-    i_psi = UAV.q("psi")
-    Q = np.tile(q_eq, (n, 1))
-    Q[:, pos] = p[:, 0, :] + offset
-    Q[:, i_psi] = psi[:, 0]
-    Q_dot = np.zeros((n, UAV.n_q))
-    Q_dot[:, pos] = p[:, 1, :]
-    Q_dot[:, i_psi] = psi[:, 1]
-    Q_ddot = np.zeros((n, UAV.n_q))
-    Q_ddot[:, pos] = p[:, 2, :]
-    Q_ddot[:, i_psi] = psi[:, 2]
-    return Q, Q_dot, Q_ddot
+    return _reference_states(window, q_eq, UAV, ("x", "y", "z"), "psi", offset)
