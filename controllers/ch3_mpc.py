@@ -170,13 +170,15 @@ class Chapter3Mpc(Controller):
 class LtiMpc(Chapter3Mpc):
     """LTI-MPC: one hover linearisation, Riccati terminal cost, optional terminal set (H_Omega, b)."""
 
-    def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), terminal_set=None,
+    def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), terminal_set="auto",
                  name: str = "lti-mpc", cache_dir: Path | None = None):
         super().__init__(vehicle, tuning, cache_dir)
         self.name = name
         lin = linearize(self.model, self.trim.x, self.trim.u)
         self.A_bar, self.B_bar = incremental_model(lin.A, lin.B, tuning.Ts, self.layout)
         self.P_terminal, self.K = riccati_terminal(self.A_bar, self.B_bar, self.Q, self.R)
+        if isinstance(terminal_set, str):  # "auto": the MPI set of the terminal law, if the tuning asks for it
+            terminal_set = self._terminal_set(cache_dir) if tuning.terminal_set else None
         self.terminal_set = terminal_set
         N_p = tuning.N_p
         A_seq = np.broadcast_to(self.A_bar, (N_p, *self.A_bar.shape))
@@ -186,6 +188,21 @@ class LtiMpc(Chapter3Mpc):
         spec = ConstraintSpec(u_min=vehicle.limits.u_min, u_max=vehicle.limits.u_max, x_min=self.x_min,
                               x_max=self.x_max, du_index=self.layout.du_slice, terminal=terminal_set)
         self.constraints = condensed_constraints(self.prediction, spec)
+
+    def terminal_constraint_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(x_min, x_max) of X for the terminal set: (3.48) and the actuator limits on du (3.18)."""
+        x_min, x_max = self.x_min.copy(), self.x_max.copy()
+        du = self.layout.du_slice
+        x_min[du] = self.vehicle.limits.u_min - self.trim.u
+        x_max[du] = self.vehicle.limits.u_max - self.trim.u
+        return x_min, x_max
+
+    def _terminal_set(self, cache_dir):
+        from controllers.terminal_set import terminal_constraint_set
+
+        x_min, x_max = self.terminal_constraint_box()
+        return terminal_constraint_set(self.A_bar + self.B_bar @ self.K, x_min, x_max, self.K,
+                                       np.asarray(self.tuning.delta_u_max), max_iter=400, cache_dir=cache_dir)
 
     def _prepare(self, measurement, reference) -> None:
         self._backend = make_backend(self.tuning.backend)

@@ -30,6 +30,7 @@ class Chapter3Tuning:
     Ts: float = 0.012  # sampling time [s]
     backend: str = "daqp"  # QP back-end
     prestabilize: bool = True  # closed-loop parametrisation of the increments (see controllers.condensed)
+    terminal_set: bool = True  # the LTI-MPC's terminal constraint x_bar_{k+N_p} in Omega (3.29)
     position_error: float = 1.0  # |x_L - x_tr| etc. bound (3.48) [m]
     angle_error: float = 0.8  # |phi - phi_eq| etc. bound (3.48) [rad]
     delta_u_max: tuple[float, float, float, float] = (1.0, 1.0, 0.2, 0.2)  # V for the terminal set [N, N m]

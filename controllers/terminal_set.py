@@ -61,7 +61,7 @@ def terminal_constraint_set(A_K: np.ndarray, x_min: np.ndarray, x_max: np.ndarra
             return data["H"], data["b"]
         return None
     LOG.info("computing the terminal set (once; cached in %s)", path.parent)
-    result = maximal_positively_invariant(A_K, HPolytope(H, b), max_iter=max_iter)
+    result = maximal_positively_invariant(A_K, HPolytope(H, b), max_iter=max_iter, max_rows=8000)
     path.parent.mkdir(parents=True, exist_ok=True)
     polytope = result.polytope
     tmp = path.with_suffix(".tmp.npz")
