@@ -16,6 +16,8 @@ import sys
 from bridge.errors import EXIT_USER_ERROR, UserError
 from plant.vehicle import VehicleFileError
 
+ONE_TIME_WORK = ("plant.codegen", "controllers.terminal_set")
+
 COMMAND_MODULES = (
     "bridge.commands.trim",
     "bridge.commands.bench",
@@ -43,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    for announced in ONE_TIME_WORK:  # say so when compiling or computing sets for a minute or two
+        logging.getLogger(announced).setLevel(logging.DEBUG if args.verbose else logging.INFO)
     if not getattr(args, "handler", None):
         parser.print_help()
         return EXIT_USER_ERROR

@@ -99,7 +99,8 @@ class Chapter3Mpc(Controller):
     def _u_tr(self, Q, Qd, Qdd, l: float) -> np.ndarray:
         return np.array([self._feedforward(q, qd, qdd, l)[0] for q, qd, qdd in zip(Q, Qd, Qdd)])
 
-    def _x_bar(self, x_meas: np.ndarray, q_tr: np.ndarray, qd_tr: np.ndarray) -> np.ndarray:
+    def _x_bar(self, x_meas: np.ndarray, q_tr: np.ndarray, qd_tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x_bar_k, dx_k): the incremental state (3.8), (3.53) and the state error."""
         dx = x_meas - np.concatenate([q_tr, qd_tr])
         i_psi = LOAD.q("psi_L")
         dx[i_psi] = _wrap(dx[i_psi])
