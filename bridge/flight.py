@@ -120,6 +120,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step) -> Fli
             if not np.all(np.isfinite(u_cmd)):
                 raise FloatingPointError("non-finite command")
         except Exception as exc:  # noqa: BLE001 - a controller error never ends the flight
+            command = None
             errors += 1
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
             u_cmd, status = u_prev, f"error: {exc}"
@@ -144,7 +145,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step) -> Fli
         log.u.append(state.u)
         u_prev = u_cmd
         if on_step is not None:
-            on_step(state, command if errors == 0 else None)
+            on_step(state, command)
         if progress is not None:
             progress(state.t, mission.duration)
         if state.outcome is not None:

@@ -46,7 +46,7 @@ class Command:
     """Actuator setpoints u = [f_R, f_L, tau_alpha_R, tau_alpha_L] (N, N, N m, N m) and diagnostics."""
 
     u: np.ndarray
-    diagnostics: Diagnostics = Diagnostics()
+    diagnostics: Diagnostics = dataclasses.field(default_factory=Diagnostics)
 
 
 class Controller(abc.ABC):
