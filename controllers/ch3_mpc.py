@@ -40,6 +40,7 @@ from controllers.augmented import REGULATED, IncrementalLayout, incremental_mode
 from controllers.base import Command, Controller, Diagnostics
 from controllers.ch3_tuning import Chapter3Tuning
 from controllers.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
+from controllers.offline import cached_arrays
 from controllers.qp import make_backend
 from controllers.reference import load_reference_states
 from plant.codegen import compile_function
@@ -62,6 +63,16 @@ def riccati_terminal(A_bar: np.ndarray, B_bar: np.ndarray, Q: np.ndarray, R: np.
     P = solve_discrete_are(A_bar, B_bar, Q, R)
     K = -np.linalg.solve(R + B_bar.T @ P @ B_bar, B_bar.T @ P @ A_bar)
     return 0.5 * (P + P.T), K
+
+
+def cached_riccati_terminal(A_bar, B_bar, Q, R, cache_dir: Path | None = None):
+    """`riccati_terminal`, computed once per (A_bar, B_bar, Q, R) and kept in the offline cache."""
+    def compute():
+        P, K = riccati_terminal(A_bar, B_bar, Q, R)
+        return {"P": P, "K": K}
+
+    terminal = cached_arrays("riccati", [A_bar, B_bar, Q, R], compute, cache_dir=cache_dir)
+    return terminal["P"], terminal["K"]
 
 
 class Chapter3Mpc(Controller):
@@ -177,7 +188,7 @@ class LtiMpc(Chapter3Mpc):
         self.name = name
         lin = linearize(self.model, self.trim.x, self.trim.u)
         self.A_bar, self.B_bar = incremental_model(lin.A, lin.B, tuning.Ts, self.layout)
-        self.P_terminal, self.K = riccati_terminal(self.A_bar, self.B_bar, self.Q, self.R)
+        self.P_terminal, self.K = cached_riccati_terminal(self.A_bar, self.B_bar, self.Q, self.R, cache_dir)
         if isinstance(terminal_set, str):  # "auto": the MPI set of the terminal law, if the tuning asks for it
             terminal_set = self._terminal_set(cache_dir) if tuning.terminal_set else None
         self.terminal_set = terminal_set
@@ -237,7 +248,7 @@ class LtvMpc(Chapter3Mpc):
         self._K_grid = []
         for l in self._l_grid:
             A_bar, B_bar = self.step_model(self.trim.q, np.zeros(LOAD.n_q), np.zeros(LOAD.n_q), float(l))
-            self._K_grid.append(riccati_terminal(A_bar, B_bar, self.Q, self.R)[1])
+            self._K_grid.append(cached_riccati_terminal(A_bar, B_bar, self.Q, self.R, cache_dir)[1])
         self.K = self._K_grid[-1] if tuning.prestabilize else None
         self._fifo: collections.deque = collections.deque(maxlen=tuning.N_p)
         self._fifo_t = 0.0  # time of the newest model in the FIFO [s]

@@ -12,18 +12,17 @@ X = E_hat ∩ U_hat ∩ {K x ∈ V}, computed by the Gilbert-Tan iteration with 
 Every point of Omega stays in X forever under the terminal law, so the MPC's terminal constraint
 x_bar_{k+N_p} ∈ Omega (3.28)-(3.29) keeps its stability argument.
 
-The result is cached as .npz under the cache directory, keyed by the SHA-256 of A_K and X.
+The result is cached on disk (`controllers.offline`), keyed by the SHA-256 of A_K and X.
 """
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from pathlib import Path
 
 import numpy as np
 
-from plant.codegen import default_cache_dir
+from controllers.offline import cached_arrays
 
 LOG = logging.getLogger(__name__)
 
@@ -52,24 +51,17 @@ def terminal_constraint_set(A_K: np.ndarray, x_min: np.ndarray, x_max: np.ndarra
     rows.extend(-K)
     b.extend(delta_u_max)
     H, b = np.array(rows), np.array(b, dtype=float)
-    digest = hashlib.sha256(np.ascontiguousarray(A_K).tobytes() + H.tobytes() + b.tobytes()
-                            + str(max_iter).encode()).hexdigest()[:20]
-    path = (cache_dir or default_cache_dir()) / "sets" / f"omega-{digest}.npz"
-    if path.exists():
-        data = np.load(path)
-        if bool(data["converged"]):
-            return data["H"], data["b"]
+
+    def compute() -> dict[str, np.ndarray]:
+        LOG.info("computing the terminal set (once; about two minutes on a 2-core machine)")
+        result = maximal_positively_invariant(A_K, HPolytope(H, b), max_iter=max_iter, max_rows=8000)
+        LOG.info("terminal set: %s, %d rows after %d iterations (%.1f s)", result.status,
+                 result.polytope.n_rows, result.iterations, result.seconds)
+        return {"H": result.polytope.H, "b": result.polytope.b, "converged": np.array(result.converged),
+                "iterations": np.array(result.iterations)}
+
+    omega = cached_arrays("omega", [A_K, H, b], compute, text=f"max_iter={max_iter}", cache_dir=cache_dir)
+    if not bool(omega["converged"]):
+        LOG.warning("the terminal set did not converge within %d iterations: terminal cost only", max_iter)
         return None
-    LOG.info("computing the terminal set (once; cached in %s)", path.parent)
-    result = maximal_positively_invariant(A_K, HPolytope(H, b), max_iter=max_iter, max_rows=8000)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    polytope = result.polytope
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, H=polytope.H, b=polytope.b, converged=result.converged, iterations=result.iterations)
-    tmp.replace(path)
-    if not result.converged:
-        LOG.warning("terminal set did not converge (%s after %d iterations): terminal cost only",
-                    result.status, result.iterations)
-        return None
-    LOG.info("terminal set: %d rows after %d iterations (%.1f s)", polytope.n_rows, result.iterations, result.seconds)
-    return polytope.H, polytope.b
+    return omega["H"], omega["b"]
