@@ -434,16 +434,11 @@ class Simulator:
         """
         l = self.vehicle.l
         q8, qd8 = self._x[: FREE_UAV.n_q], self._x[FREE_UAV.n_q:]
-        xi_B = q8[FREE_UAV.qs("x", "y", "z")]
-        R_B = rot_zyx(*q8[FREE_UAV.qs("phi", "theta", "psi")])
-        d = R_B.T @ (self._load_p - xi_B)
-        d = d / np.linalg.norm(d)  # load direction in B; the rope is exactly l long from now on
-        gamma_1 = math.asin(np.clip(d[1], -1.0, 1.0))
-        gamma_2 = math.atan2(-d[0], -d[2])
-        q10 = np.concatenate([q8, [gamma_1, gamma_2]])
+        gamma, _ = self._slack_gamma(q8, self._load_p)  # the rope is exactly l long from now on
+        q10 = np.concatenate([q8, gamma])
         M10 = np.asarray(self.model_uav.M(q10, l))
         M8 = np.asarray(self.model_free.M(q8, l))
-        J_L = np.asarray(self._load_jacobian(q10, l))
+        J_L = np.asarray(self.model_uav.load_point_jacobian(q10, l))
         p = np.zeros(UAV.n_q)
         p[: FREE_UAV.n_q] = M8 @ qd8
         p += self.vehicle.load.mass * J_L.T @ self._load_v
@@ -455,9 +450,6 @@ class Simulator:
         LOG.debug("t=%.3f rope taut", self._t)
         if was_resting and (J_L @ qd10)[2] <= 0:  # the jerk does not lift the load off the ground
             self._load_touchdown()
-
-    def _load_jacobian(self, q10, l):
-        return self.model_uav.load_point_jacobian(q10, l)
 
     def _uav_touchdown(self):
         """The aircraft reaches its gear height: it lands if slow and level enough, else it crashes."""
@@ -533,6 +525,7 @@ class Simulator:
         )
 
     def _slack_gamma(self, q8, p_L):
+        """Rope angles (gamma_1, gamma_2) of the straight line from B to the load, and its length [m]."""
         xi_B = q8[FREE_UAV.qs("x", "y", "z")]
         R_B = rot_zyx(*q8[FREE_UAV.qs("phi", "theta", "psi")])
         d = R_B.T @ (p_L - xi_B)
