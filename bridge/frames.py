@@ -1,0 +1,72 @@
+"""The one place where the thesis's frames meet MAVLink's.
+
+Thesis (physics): inertial ENU-like frame, x east, y north, z up (`missions.geodesy`); body frame
+x forward, y left, z up (FLU); attitude R_B^I = Rz(psi) Ry(theta) Rx(phi) (A.12).
+MAVLink/PX4: inertial NED (x north, y east, z down); body FRD (x forward, y right, z down);
+attitude as ZYX Euler angles (roll, pitch, yaw) or a quaternion of R_FRD^NED.
+
+    v_NED = T v_ENU with T = [[0, 1, 0], [1, 0, 0], [0, 0, -1]]
+    v_FRD = F v_FLU with F = diag(1, -1, -1)
+    R_FRD^NED = T R_B^I F
+
+Consequences (tested): roll_NED = phi, pitch_NED = -theta (the thesis's positive theta is nose
+down), yaw_NED = pi/2 - psi (north = 0, clockwise); body rates (p, q, r) = (w_x, -w_y, -w_z).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plant.rotations import euler_zyx, rot_zyx
+
+T_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+F_FRD_FLU = np.diag([1.0, -1.0, -1.0])
+
+
+def wrap_pi(angle):
+    """Angle(s) wrapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def enu_to_ned(v) -> np.ndarray:
+    """A vector (or rows of vectors) from the thesis's inertial axes to NED."""
+    return np.asarray(v, dtype=float) @ T_NED_ENU.T
+
+
+def ned_to_enu(v) -> np.ndarray:
+    """A vector (or rows of vectors) from NED to the thesis's inertial axes."""
+    return np.asarray(v, dtype=float) @ T_NED_ENU  # T is its own inverse
+
+
+def flu_to_frd(v) -> np.ndarray:
+    """A body vector (or rows) from the thesis's body axes (FLU) to FRD; also body rates."""
+    return np.asarray(v, dtype=float) @ F_FRD_FLU
+
+
+frd_to_flu = flu_to_frd  # F is its own inverse
+
+
+def attitude_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
+    """(roll, pitch, yaw) [rad] of MAVLink from the thesis's ZYX Euler angles of B [rad]."""
+    R = T_NED_ENU @ rot_zyx(phi, theta, psi) @ F_FRD_FLU
+    return euler_zyx(R)
+
+
+def attitude_from_ned(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """The thesis's (phi, theta, psi) [rad] from MAVLink's (roll, pitch, yaw) [rad]."""
+    R = T_NED_ENU @ rot_zyx(roll, pitch, yaw) @ F_FRD_FLU
+    return euler_zyx(R)
+
+
+def quaternion_ned(phi: float, theta: float, psi: float) -> np.ndarray:
+    """[w, x, y, z] of R_FRD^NED (MAVLink ATTITUDE_QUATERNION convention), w >= 0."""
+    R = T_NED_ENU @ rot_zyx(phi, theta, psi) @ F_FRD_FLU
+    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
+    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
+    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
+    x = np.copysign(x, R[2, 1] - R[1, 2])
+    y = np.copysign(y, R[0, 2] - R[2, 0])
+    z = np.copysign(z, R[1, 0] - R[0, 1])
+    q = np.array([w, x, y, z])
+    return q / np.linalg.norm(q)
