@@ -31,8 +31,17 @@ def _extrusion_distance(d_xy: np.ndarray, z: np.ndarray, z_min: float, z_max: fl
     return np.minimum(np.maximum(d_xy, d_z), 0.0) + outside
 
 
+class _Solid:
+    """What every obstacle shares: containment from its signed distance."""
+
+    def contains(self, p: np.ndarray) -> np.ndarray | bool:
+        """True where p is inside the obstacle or on its surface (the safe zone not included)."""
+        d = self.distance(p)
+        return bool(d <= 0.0) if np.isscalar(d) else d <= 0.0
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
-class Sphere:
+class Sphere(_Solid):
     """Ball of centre xi^obs (3,) [m] and radius [m]; d_star: safe distance d_l^* [m]."""
 
     centre: np.ndarray
@@ -47,18 +56,13 @@ class Sphere:
         d = np.linalg.norm(pts - self.centre, axis=1) - self.radius
         return float(d[0]) if single else d
 
-    def contains(self, p: np.ndarray) -> np.ndarray | bool:
-        """True where p is inside the obstacle or on its surface (the safe zone not included)."""
-        d = self.distance(p)
-        return bool(d <= 0.0) if np.isscalar(d) else d <= 0.0
-
     def describe(self) -> str:
         c = ", ".join(f"{v:g}" for v in self.centre)
         return f"sphere centre [{c}] m, radius {self.radius:g} m, d* {self.d_star:g} m"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Cylinder:
+class Cylinder(_Solid):
     """Vertical cylinder: axis through centre_xy (2,) [m], radius [m], from z_min to z_max [m]."""
 
     centre_xy: np.ndarray
@@ -76,17 +80,13 @@ class Cylinder:
         d = _extrusion_distance(d_xy, pts[:, 2], self.z_min, self.z_max)
         return float(d[0]) if single else d
 
-    def contains(self, p: np.ndarray) -> np.ndarray | bool:
-        d = self.distance(p)
-        return bool(d <= 0.0) if np.isscalar(d) else d <= 0.0
-
     def describe(self) -> str:
         c = ", ".join(f"{v:g}" for v in self.centre_xy)
         return f"cylinder axis [{c}] m, radius {self.radius:g} m, z {_z_text(self.z_min, self.z_max)}, d* {self.d_star:g} m"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Prism:
+class Prism(_Solid):
     """Vertical prism over a simple polygon: vertices_xy (m, 2) [m] counter-clockwise, z_min..z_max [m]."""
 
     vertices_xy: np.ndarray
@@ -102,10 +102,6 @@ class Prism:
         d_xy = polygon_signed_distance(pts[:, :2], self.vertices_xy)
         d = _extrusion_distance(d_xy, pts[:, 2], self.z_min, self.z_max)
         return float(d[0]) if single else d
-
-    def contains(self, p: np.ndarray) -> np.ndarray | bool:
-        d = self.distance(p)
-        return bool(d <= 0.0) if np.isscalar(d) else d <= 0.0
 
     def describe(self) -> str:
         return f"prism of {len(self.vertices_xy)} vertices, z {_z_text(self.z_min, self.z_max)}, d* {self.d_star:g} m"
