@@ -49,8 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
     for announced in ONE_TIME_WORK:  # say so when compiling or computing sets for a minute or two
         logging.getLogger(announced).setLevel(logging.DEBUG if args.verbose else logging.INFO)
     if not getattr(args, "handler", None):

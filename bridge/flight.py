@@ -19,7 +19,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from typing import Callable, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 
@@ -66,7 +67,7 @@ class FlightObserver(Protocol):
     def control_step(self, t: float, state: State, command, u_cmd: np.ndarray, status: str) -> None:
         """command: the controller's `Command` (None when it raised and u_cmd is the held one)."""
 
-    def flight_ended(self, result: "FlightResult") -> None: ...
+    def flight_ended(self, result: FlightResult) -> None: ...
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,14 +110,24 @@ def reset_to_initial(simulator: Simulator, mission) -> State:
 def mission_noise(mission) -> SensorNoise:
     """The measurement noise of a mission as `plant.sensors.SensorNoise`."""
     spec = mission.noise
-    return SensorNoise(enabled=spec.enabled, position_3sigma=spec.position_3sigma, angle_3sigma=spec.angle_3sigma,
-                       velocity_3sigma=spec.velocity_3sigma, angular_rate_3sigma=spec.angular_rate_3sigma)
+    return SensorNoise(
+        enabled=spec.enabled,
+        position_3sigma=spec.position_3sigma,
+        angle_3sigma=spec.angle_3sigma,
+        velocity_3sigma=spec.velocity_3sigma,
+        angular_rate_3sigma=spec.angular_rate_3sigma,
+    )
 
 
-def fly(mission, controller_name: str | None = None, seed: int | None = None,
-        progress: Callable[[float, float], None] | None = None, wall_limit_s: float | None = None,
-        on_step: Callable[[State, object], None] | None = None,
-        observer: FlightObserver | None = None) -> FlightResult:
+def fly(
+    mission,
+    controller_name: str | None = None,
+    seed: int | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    wall_limit_s: float | None = None,
+    on_step: Callable[[State, object], None] | None = None,
+    observer: FlightObserver | None = None,
+) -> FlightResult:
     """Fly `mission` (a `missions.Mission`) in lockstep and return the result with its summary.
 
     BLAS is held to one thread for the flight: the matrices are small and more threads only spin
@@ -201,7 +212,9 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
             break
     wall = time.perf_counter() - wall_start
     arrays = log.arrays()
-    actual = np.array([_tracked_from_rows(xu, xl, mission.tracks) for xu, xl in zip(log.x_uav, log.x_load)])
+    actual = np.array(
+        [_tracked_from_rows(xu, xl, mission.tracks) for xu, xl in zip(log.x_uav, log.x_load, strict=False)]
+    )
     reference_rows = np.column_stack([arrays["ref_p"], arrays["ref_psi"]]) if len(log.t) else np.zeros((0, 4))
     summary = {
         "mission": mission.name,
@@ -213,8 +226,11 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         "duration_s": round(float(state.t), 9),
         "mse": mse(actual, reference_rows) if len(log.t) else {},
         "iadu": iadu(arrays["u"]) if len(log.t) else {},
-        "step_time_ms": {name: timing(arrays["step_time_s"]), "plant": timing(arrays["plant_time_s"]),
-                         **loops.step_times()},
+        "step_time_ms": {
+            name: timing(arrays["step_time_s"]),
+            "plant": timing(arrays["plant_time_s"]),
+            **loops.step_times(),
+        },
         "input_limit_violations": violations,
         "solver_failures": int(failures),
         "controller_errors": errors,

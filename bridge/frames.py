@@ -103,9 +103,13 @@ def velocity_frd_to_enu(phi: float, theta: float, psi: float, v_frd) -> np.ndarr
 def quaternion_to_attitude(q) -> np.ndarray:
     """The thesis's (phi, theta, psi) [rad] from a MAVLink [w, x, y, z] quaternion of R_FRD^NED."""
     w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    R_ned = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    R_ned = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     return euler_zyx(T_NED_ENU @ R_ned @ F_FRD_FLU)
 
 

@@ -34,10 +34,16 @@ from controllers.metrics import REGULATED_NAMES, iadu, mse, timing
 from plant.coordinates import INPUT_NAMES, LOAD, UAV
 
 UNITS = {"x": "m", "y": "m", "z": "m", "psi": "rad", "f_R": "N", "f_L": "N", "tau_alpha_R": "N m", "tau_alpha_L": "N m"}
-REMAINING = (("uav", "phi", "roll phi of the aircraft"), ("uav", "theta", "pitch theta of the aircraft"),
-             ("uav", "alpha_R", "tilt alpha_R"), ("uav", "alpha_L", "tilt alpha_L"),
-             ("uav", "gamma_1", "rope angle gamma_1"), ("uav", "gamma_2", "rope angle gamma_2"),
-             ("load", "phi_L", "roll phi_L of the load"), ("load", "theta_L", "pitch theta_L of the load"))
+REMAINING = (
+    ("uav", "phi", "roll phi of the aircraft"),
+    ("uav", "theta", "pitch theta of the aircraft"),
+    ("uav", "alpha_R", "tilt alpha_R"),
+    ("uav", "alpha_L", "tilt alpha_L"),
+    ("uav", "gamma_1", "rope angle gamma_1"),
+    ("uav", "gamma_2", "rope angle gamma_2"),
+    ("load", "phi_L", "roll phi_L of the load"),
+    ("load", "theta_L", "pitch theta_L of the load"),
+)
 FIGURES = ("trajectory_3d.png", "regulated.png", "errors.png", "remaining_dof.png", "inputs.png", "overview.png")
 
 
@@ -92,7 +98,7 @@ class FlightData:
 
     # ------------------------------------------------------------------ builders
     @classmethod
-    def from_result(cls, result) -> "FlightData":
+    def from_result(cls, result) -> FlightData:
         """From a `bridge.flight.FlightResult`."""
         from bridge.telemetry.messages import mission_record
 
@@ -100,15 +106,27 @@ class FlightData:
         n = len(result.log.t)
         record = mission_record(result.mission, result.vehicle, result.controller, result.seed, 0.012)
         empty = np.zeros((0, 4))
-        return cls(t=a["t"], x_uav=a["x_uav"].reshape(n, -1), x_load=a["x_load"].reshape(n, -1),
-                   ref_p=a["ref_p"].reshape(n, 3), ref_psi=a["ref_psi"], u_cmd=a["u_cmd"].reshape(n, 4) if n else empty,
-                   u=a["u"].reshape(n, 4) if n else empty, step_time_s=a["step_time_s"], rope_tension=a["rope_tension"],
-                   mission=record, outcome=result.outcome.value, outcome_detail=result.summary["outcome_detail"],
-                   status=list(result.log.status), errors=np.array([str(s).startswith("error") for s in result.log.status]),
-                   solver_failures=int(result.summary["solver_failures"]), source=str(result.mission.source))
+        return cls(
+            t=a["t"],
+            x_uav=a["x_uav"].reshape(n, -1),
+            x_load=a["x_load"].reshape(n, -1),
+            ref_p=a["ref_p"].reshape(n, 3),
+            ref_psi=a["ref_psi"],
+            u_cmd=a["u_cmd"].reshape(n, 4) if n else empty,
+            u=a["u"].reshape(n, 4) if n else empty,
+            step_time_s=a["step_time_s"],
+            rope_tension=a["rope_tension"],
+            mission=record,
+            outcome=result.outcome.value,
+            outcome_detail=result.summary["outcome_detail"],
+            status=list(result.log.status),
+            errors=np.array([str(s).startswith("error") for s in result.log.status]),
+            solver_failures=int(result.summary["solver_failures"]),
+            source=str(result.mission.source),
+        )
 
     @classmethod
-    def from_mcap(cls, path: str | Path, vehicle: str | None = None) -> "FlightData":
+    def from_mcap(cls, path: str | Path, vehicle: str | None = None) -> FlightData:
         """From a recording (ValueError naming the file when the telemetry of a flight is missing)."""
         from bridge.telemetry.mcap_io import open_messages
         from bridge.telemetry.topics import topic_for_key, vehicle_of_key
@@ -128,8 +146,10 @@ class FlightData:
                 by_topic.setdefault(row.name, []).append(r.json())
         for needed in ("state_uav", "state_load", "reference", "setpoint"):
             if not by_topic.get(needed):
-                raise ValueError(f"{path}: vehicle {vehicle!r} has no {needed} messages; a report needs "
-                                 "state/uav, state/load, reference and setpoint/actuators")
+                raise ValueError(
+                    f"{path}: vehicle {vehicle!r} has no {needed} messages; a report needs "
+                    "state/uav, state/load, reference and setpoint/actuators"
+                )
         uav = _by_time(by_topic["state_uav"])
         t = np.array(sorted(uav))
         load = _by_time(by_topic["state_load"])
@@ -146,25 +166,32 @@ class FlightData:
         for log in by_topic.get("status", []):
             text = log.get("message", "")
             if text.startswith("flight ended: "):
-                rest = text[len("flight ended: "):]
+                rest = text[len("flight ended: ") :]
                 outcome, _, detail = rest.partition(" (")
                 detail = detail.rstrip(")")
         nan = float("nan")
         return cls(
             t=t,
-            x_uav=np.array([[*uav[k]["q"].values(), *uav[k]["q_dot"].values()] for k in t], dtype=float).reshape(len(t), -1),
-            x_load=np.array([[*load[k]["q"].values(), *load[k]["q_dot"].values()] for k in t], dtype=float).reshape(len(t), -1),
+            x_uav=np.array([[*uav[k]["q"].values(), *uav[k]["q_dot"].values()] for k in t], dtype=float).reshape(
+                len(t), -1
+            ),
+            x_load=np.array([[*load[k]["q"].values(), *load[k]["q_dot"].values()] for k in t], dtype=float).reshape(
+                len(t), -1
+            ),
             ref_p=np.array([ref[k]["position"] for k in t], dtype=float).reshape(len(t), 3),
             ref_psi=np.array([ref[k]["psi"] for k in t], dtype=float),
             u_cmd=np.array([[sp[k]["commanded"][n] for n in INPUT_NAMES] for k in t], dtype=float).reshape(len(t), 4),
             u=np.array([[sp[k]["applied"][n] for n in INPUT_NAMES] for k in t], dtype=float).reshape(len(t), 4),
             step_time_s=np.array([stats[k]["step_time_ms"] * 1e-3 if k in stats else nan for k in t]),
             rope_tension=np.array([uav[k]["rope_tension"] for k in t], dtype=float),
-            mission=mission, outcome=outcome, outcome_detail=detail,
+            mission=mission,
+            outcome=outcome,
+            outcome_detail=detail,
             status=[stats[k]["status"] if k in stats else "" for k in t],
             errors=np.array([bool(stats[k].get("error")) if k in stats else False for k in t]),
             solver_failures=max((s.get("solver_failures", 0) for s in stats.values()), default=0),
-            source=str(path))
+            source=str(path),
+        )
 
 
 def _by_time(messages: list[dict]) -> dict[float, dict]:
@@ -183,13 +210,27 @@ def metrics(data: FlightData) -> dict:
     for k, obstacle in enumerate(obstacles_of(data.mission)):
         d_B = obstacle.distance(data.x_uav[:, UAV.qs("x", "y", "z")]) if n else np.array([np.nan])
         d_L = obstacle.distance(data.x_load[:, LOAD.qs("x_L", "y_L", "z_L")]) if n else np.array([np.nan])
-        clearances.append({"obstacle": k, "describe": obstacle.describe(), "d_star": float(obstacle.d_star),
-                           "min_distance_uav_m": float(np.min(d_B)), "min_distance_load_m": float(np.min(d_L))})
+        clearances.append(
+            {
+                "obstacle": k,
+                "describe": obstacle.describe(),
+                "d_star": float(obstacle.d_star),
+                "min_distance_uav_m": float(np.min(d_B)),
+                "min_distance_load_m": float(np.min(d_L)),
+            }
+        )
     return {
-        "mission": data.mission.get("name", ""), "controller": data.controller, "seed": data.mission.get("seed"),
-        "outcome": data.outcome or "unknown", "outcome_detail": data.outcome_detail,
-        "duration_s": min(float(data.t[-1] + data.mission.get("control_period_s", 0.012)),
-                          float(data.mission.get("duration_s", math.inf))) if n else 0.0,
+        "mission": data.mission.get("name", ""),
+        "controller": data.controller,
+        "seed": data.mission.get("seed"),
+        "outcome": data.outcome or "unknown",
+        "outcome_detail": data.outcome_detail,
+        "duration_s": min(
+            float(data.t[-1] + data.mission.get("control_period_s", 0.012)),
+            float(data.mission.get("duration_s", math.inf)),
+        )
+        if n
+        else 0.0,
         "steps": n,
         "mse": mse(data.tracked(), data.reference()) if n else {},
         "iadu": iadu(data.u) if n else {},
@@ -205,25 +246,44 @@ def metrics_markdown(data: FlightData, m: dict | None = None) -> str:
     """The metrics table as Markdown."""
     m = m or metrics(data)
     who = "load" if data.tracks == "load" else "UAV point B"
-    lines = [f"# Flight report: {m['mission']}", "",
-             f"controller `{m['controller']}`, seed {m['seed']}, outcome **{m['outcome']}**"
-             + (f" ({m['outcome_detail']})" if m["outcome_detail"] else "")
-             + f", {m['duration_s']:.2f} s simulated, {m['steps']} control steps; source `{data.source}`", "",
-             f"| metric | {' | '.join(REGULATED_NAMES)} |", "|---|" + "---|" * 4,
-             f"| MSE of the {who} (m², rad²) | " + " | ".join(f"{m['mse'].get(k, float('nan')):.3e}" for k in REGULATED_NAMES) + " |",
-             "", f"| metric | {' | '.join(INPUT_NAMES)} |", "|---|" + "---|" * 4,
-             "| IADU (N, N m) | " + " | ".join(f"{m['iadu'].get(k, float('nan')):.4g}" for k in INPUT_NAMES) + " |", "",
-             "| controller step time | mean | p50 | p99 | max |", "|---|---|---|---|---|",
-             "| ms | " + " | ".join(f"{m['step_time_ms'][k]:.3f}" for k in ("mean", "p50", "p99", "max")) + " |", "",
-             "| count | value |", "|---|---|",
-             f"| input limit violations (steps) | {m['input_limit_violations']} |",
-             f"| solver failures | {m['solver_failures']} |",
-             f"| controller errors | {m['controller_errors']} |"]
+    lines = [
+        f"# Flight report: {m['mission']}",
+        "",
+        f"controller `{m['controller']}`, seed {m['seed']}, outcome **{m['outcome']}**"
+        + (f" ({m['outcome_detail']})" if m["outcome_detail"] else "")
+        + f", {m['duration_s']:.2f} s simulated, {m['steps']} control steps; source `{data.source}`",
+        "",
+        f"| metric | {' | '.join(REGULATED_NAMES)} |",
+        "|---|" + "---|" * 4,
+        f"| MSE of the {who} (m², rad²) | "
+        + " | ".join(f"{m['mse'].get(k, float('nan')):.3e}" for k in REGULATED_NAMES)
+        + " |",
+        "",
+        f"| metric | {' | '.join(INPUT_NAMES)} |",
+        "|---|" + "---|" * 4,
+        "| IADU (N, N m) | " + " | ".join(f"{m['iadu'].get(k, float('nan')):.4g}" for k in INPUT_NAMES) + " |",
+        "",
+        "| controller step time | mean | p50 | p99 | max |",
+        "|---|---|---|---|---|",
+        "| ms | " + " | ".join(f"{m['step_time_ms'][k]:.3f}" for k in ("mean", "p50", "p99", "max")) + " |",
+        "",
+        "| count | value |",
+        "|---|---|",
+        f"| input limit violations (steps) | {m['input_limit_violations']} |",
+        f"| solver failures | {m['solver_failures']} |",
+        f"| controller errors | {m['controller_errors']} |",
+    ]
     if m["clearances"]:
-        lines += ["", "| obstacle | safe distance d* [m] | min distance of B [m] | min distance of the load [m] |",
-                  "|---|---|---|---|"]
-        lines += [f"| {c['obstacle']}: {c['describe']} | {c['d_star']:g} | {c['min_distance_uav_m']:.3f} | "
-                  f"{c['min_distance_load_m']:.3f} |" for c in m["clearances"]]
+        lines += [
+            "",
+            "| obstacle | safe distance d* [m] | min distance of B [m] | min distance of the load [m] |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {c['obstacle']}: {c['describe']} | {c['d_star']:g} | {c['min_distance_uav_m']:.3f} | "
+            f"{c['min_distance_load_m']:.3f} |"
+            for c in m["clearances"]
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -238,7 +298,9 @@ def obstacles_of(mission: dict) -> list:
         if o["kind"] == "sphere":
             out.append(Sphere(np.asarray(o["centre"], dtype=float), float(o["radius"]), float(o["d_star"])))
         elif o["kind"] == "cylinder":
-            out.append(Cylinder(np.asarray(o["centre_xy"], dtype=float), float(o["radius"]), z_min, z_max, float(o["d_star"])))
+            out.append(
+                Cylinder(np.asarray(o["centre_xy"], dtype=float), float(o["radius"]), z_min, z_max, float(o["d_star"]))
+            )
         else:
             out.append(Prism(np.asarray(o["vertices_xy"], dtype=float), z_min, z_max, float(o["d_star"])))
     return out
@@ -306,8 +368,13 @@ def _input_panels(data: FlightData, axes, commanded: bool = True) -> None:
                 ax.axhline(v, color="k", lw=0.9, ls=":", label="limit" if k == 0 else None)
             hidden = [f"{v:g}" for v in (lo[i], hi[i]) if v not in shown]
             if hidden:
-                ax.plot([], [], " ", label=f"limits [{lo[i]:g}, {hi[i]:g}] {UNITS[name]}"
-                        + (" (outside the view)" if len(hidden) == 2 else ""))
+                ax.plot(
+                    [],
+                    [],
+                    " ",
+                    label=f"limits [{lo[i]:g}, {hi[i]:g}] {UNITS[name]}"
+                    + (" (outside the view)" if len(hidden) == 2 else ""),
+                )
             ax.set_ylim(*view)
         ax.set_ylabel(f"{name} [{UNITS[name]}]")
         ax.set_xlabel("t [s]")
@@ -362,7 +429,7 @@ def remaining_figure(data: FlightData, path, dpi: int = 100) -> Path:
     """The degrees of freedom that are not regulated: attitude, tilts, rope angles, load attitude, tension."""
     fig = _figure((13, 10))
     axes = fig.subplots(5, 2, sharex=True).ravel()
-    for ax, (which, name, label) in zip(axes, REMAINING):
+    for ax, (which, name, label) in zip(axes, REMAINING, strict=False):
         x = data.x_uav[:, UAV.q(name)] if which == "uav" else data.x_load[:, LOAD.q(name)]
         ax.plot(data.t, x, label=label)
         ax.set_ylabel(f"{name} [rad]")
@@ -421,8 +488,10 @@ def trajectory_figure(data: FlightData, path, dpi: int = 110) -> Path:
     handles, _ = ax.get_legend_handles_labels()
     handles.append(Line2D([], [], color="0.4", lw=0.6, label="rope (every 1/12 of the flight)"))
     if obstacles:
-        handles += [Patch(color=OBSTACLE_COLOUR, alpha=0.6, label="obstacle"),
-                    Patch(color=SAFE_COLOUR, alpha=0.25, label="safe zone (radius + d*)")]
+        handles += [
+            Patch(color=OBSTACLE_COLOUR, alpha=0.6, label="obstacle"),
+            Patch(color=SAFE_COLOUR, alpha=0.25, label="safe zone (radius + d*)"),
+        ]
     ax.legend(handles=handles, loc="upper left", fontsize=8)
     top = fig.add_subplot(grid[0, 1])
     for o in obstacles:
@@ -452,14 +521,24 @@ def trajectory_figure(data: FlightData, path, dpi: int = 110) -> Path:
             side.add_patch(Circle(o.centre[[0, 2]], o.radius + o.d_star, color=SAFE_COLOUR, alpha=0.25))
             side.add_patch(Circle(o.centre[[0, 2]], o.radius, color=OBSTACLE_COLOUR, alpha=0.6))
         else:
-            xs = [o.centre_xy[0] - o.radius, o.centre_xy[0] + o.radius] if isinstance(o, Cylinder) else \
-                [float(o.vertices_xy[:, 0].min()), float(o.vertices_xy[:, 0].max())]
+            xs = (
+                [o.centre_xy[0] - o.radius, o.centre_xy[0] + o.radius]
+                if isinstance(o, Cylinder)
+                else [float(o.vertices_xy[:, 0].min()), float(o.vertices_xy[:, 0].max())]
+            )
             z0 = o.z_min if math.isfinite(o.z_min) else lo[2]
             z1 = o.z_max if math.isfinite(o.z_max) else hi[2]
             d = o.d_star
-            side.add_patch(Polygon([(xs[0] - d, z0), (xs[1] + d, z0), (xs[1] + d, z1 + d), (xs[0] - d, z1 + d)],
-                                   color=SAFE_COLOUR, alpha=0.25))
-            side.add_patch(Polygon([(xs[0], z0), (xs[1], z0), (xs[1], z1), (xs[0], z1)], color=OBSTACLE_COLOUR, alpha=0.6))
+            side.add_patch(
+                Polygon(
+                    [(xs[0] - d, z0), (xs[1] + d, z0), (xs[1] + d, z1 + d), (xs[0] - d, z1 + d)],
+                    color=SAFE_COLOUR,
+                    alpha=0.25,
+                )
+            )
+            side.add_patch(
+                Polygon([(xs[0], z0), (xs[1], z0), (xs[1], z1), (xs[0], z1)], color=OBSTACLE_COLOUR, alpha=0.6)
+            )
     side.plot(data.ref_p[:, 0], data.ref_p[:, 2], color="tab:green", ls="--", label="reference")
     side.plot(B[:, 0], B[:, 2], color="tab:blue", label="UAV point B")
     side.plot(L[:, 0], L[:, 2], color="tab:brown", label="load")

@@ -85,8 +85,15 @@ class ReferenceFilter:
 class CascadeController(Controller):
     """Outer tube MPC every 10th step over the inner loop (see the module docstring)."""
 
-    def __init__(self, inner: InnerLoop, outer, vehicle, name: str = "cascade", filter_bandwidth: float = 25.0,
-                 estimator_gain: float = 0.1):
+    def __init__(
+        self,
+        inner: InnerLoop,
+        outer,
+        vehicle,
+        name: str = "cascade",
+        filter_bandwidth: float = 25.0,
+        estimator_gain: float = 0.1,
+    ):
         self.inner = inner
         self.outer = outer
         self.vehicle = vehicle
@@ -179,12 +186,21 @@ class CascadeController(Controller):
         status = inner_cmd.diagnostics.status
         if outer_time is not None and outer_extra.get("outer_status", "optimal") != "optimal":
             status = f"outer {outer_extra['outer_status']}"
-        extra = {"step_time_inner_s": inner_time, "step_time_outer_s": outer_time, "cpu_time_outer_s": outer_cpu,
-                 "phi_r": float(phi_t[0]), "theta_r": float(theta_t[0]), "outer_errors": self._outer_errors,
-                 **outer_extra}
-        diagnostics = Diagnostics(status=status, iterations=inner_cmd.diagnostics.iterations,
-                                  step_time_s=time.perf_counter() - t0,
-                                  solver_failures=(inner_cmd.diagnostics.solver_failures + outer_diag.solver_failures
-                                                   + self._outer_errors),
-                                  predicted=outer_diag.predicted if outer_time is not None else None, extra=extra)
+        extra = {
+            "step_time_inner_s": inner_time,
+            "step_time_outer_s": outer_time,
+            "cpu_time_outer_s": outer_cpu,
+            "phi_r": float(phi_t[0]),
+            "theta_r": float(theta_t[0]),
+            "outer_errors": self._outer_errors,
+            **outer_extra,
+        }
+        diagnostics = Diagnostics(
+            status=status,
+            iterations=inner_cmd.diagnostics.iterations,
+            step_time_s=time.perf_counter() - t0,
+            solver_failures=(inner_cmd.diagnostics.solver_failures + outer_diag.solver_failures + self._outer_errors),
+            predicted=outer_diag.predicted if outer_time is not None else None,
+            extra=extra,
+        )
         return Command(u=inner_cmd.u, diagnostics=diagnostics)

@@ -67,6 +67,7 @@ def riccati_terminal(A_bar: np.ndarray, B_bar: np.ndarray, Q: np.ndarray, R: np.
 
 def cached_riccati_terminal(A_bar, B_bar, Q, R, cache_dir: Path | None = None):
     """`riccati_terminal`, computed once per (A_bar, B_bar, Q, R) and kept in the offline cache."""
+
     def compute():
         P, K = riccati_terminal(A_bar, B_bar, Q, R)
         return {"P": P, "K": K}
@@ -108,7 +109,7 @@ class Chapter3Mpc(Controller):
         return Q, Qd, Qdd
 
     def _u_tr(self, Q, Qd, Qdd, l: float) -> np.ndarray:
-        return np.array([self._feedforward(q, qd, qdd, l)[0] for q, qd, qdd in zip(Q, Qd, Qdd)])
+        return np.array([self._feedforward(q, qd, qdd, l)[0] for q, qd, qdd in zip(Q, Qd, Qdd, strict=False)])
 
     def _x_bar(self, x_meas: np.ndarray, q_tr: np.ndarray, qd_tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_bar_k, dx_k): the incremental state (3.8), (3.53) and the state error."""
@@ -166,24 +167,35 @@ class Chapter3Mpc(Controller):
             status = "optimal"
         else:
             self._failures += 1
-            self._plan = np.concatenate([self._plan[self._m:], np.zeros(self._m)])
+            self._plan = np.concatenate([self._plan[self._m :], np.zeros(self._m)])
             status = f"fallback ({result.status})"
         delta_u = self._first_increment(x_bar)
         self._du_prev = self._du_prev + delta_u
         u = u_tr[0] + self._du_prev
         if not slack:
             self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
-        diagnostics = Diagnostics(status=status, iterations=result.iterations,
-                                  step_time_s=time.perf_counter() - t0, solver_failures=self._failures,
-                                  predicted=predicted, extra={"qp_time_s": result.solve_time_s})
+        diagnostics = Diagnostics(
+            status=status,
+            iterations=result.iterations,
+            step_time_s=time.perf_counter() - t0,
+            solver_failures=self._failures,
+            predicted=predicted,
+            extra={"qp_time_s": result.solve_time_s},
+        )
         return Command(u=u, diagnostics=diagnostics)
 
 
 class LtiMpc(Chapter3Mpc):
     """LTI-MPC: one hover linearisation, Riccati terminal cost, optional terminal set (H_Omega, b)."""
 
-    def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), terminal_set="auto",
-                 name: str = "lti-mpc", cache_dir: Path | None = None):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        tuning: Chapter3Tuning = Chapter3Tuning(),
+        terminal_set="auto",
+        name: str = "lti-mpc",
+        cache_dir: Path | None = None,
+    ):
         super().__init__(vehicle, tuning, cache_dir)
         self.name = name
         lin = linearize(self.model, self.trim.x, self.trim.u)
@@ -197,8 +209,14 @@ class LtiMpc(Chapter3Mpc):
         B_seq = np.broadcast_to(self.B_bar, (N_p, *self.B_bar.shape))
         self.prediction = prediction_matrices(A_seq, B_seq, tuning.N_c, self.K if tuning.prestabilize else None)
         self.Lambda, self.F = condensed_cost(self.prediction, self.Q, self.R, self.P_terminal)
-        spec = ConstraintSpec(u_min=vehicle.limits.u_min, u_max=vehicle.limits.u_max, x_min=self.x_min,
-                              x_max=self.x_max, du_index=self.layout.du_slice, terminal=terminal_set)
+        spec = ConstraintSpec(
+            u_min=vehicle.limits.u_min,
+            u_max=vehicle.limits.u_max,
+            x_min=self.x_min,
+            x_max=self.x_max,
+            du_index=self.layout.du_slice,
+            terminal=terminal_set,
+        )
         self.constraints = condensed_constraints(self.prediction, spec)
 
     def terminal_constraint_box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -213,8 +231,15 @@ class LtiMpc(Chapter3Mpc):
         from controllers.terminal_set import terminal_constraint_set
 
         x_min, x_max = self.terminal_constraint_box()
-        return terminal_constraint_set(self.A_bar + self.B_bar @ self.K, x_min, x_max, self.K,
-                                       np.asarray(self.tuning.delta_u_max), max_iter=400, cache_dir=cache_dir)
+        return terminal_constraint_set(
+            self.A_bar + self.B_bar @ self.K,
+            x_min,
+            x_max,
+            self.K,
+            np.asarray(self.tuning.delta_u_max),
+            max_iter=400,
+            cache_dir=cache_dir,
+        )
 
     def _prepare(self, measurement, reference) -> None:
         self._backend = make_backend(self.tuning.backend)
@@ -230,8 +255,13 @@ class LtiMpc(Chapter3Mpc):
 class LtvMpc(Chapter3Mpc):
     """LTV-MPC: linearised along the reference each step with a FIFO of step models."""
 
-    def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), name: str = "ltv-mpc",
-                 cache_dir: Path | None = None):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        tuning: Chapter3Tuning = Chapter3Tuning(),
+        name: str = "ltv-mpc",
+        cache_dir: Path | None = None,
+    ):
         super().__init__(vehicle, tuning, cache_dir)
         self.name = name
         import casadi as ca
@@ -239,9 +269,15 @@ class LtvMpc(Chapter3Mpc):
         AB = ca.horzcat(ca.jacobian(self.model.phi_expr, self.model.x), ca.jacobian(self.model.phi_expr, self.model.u))
         self._jacobian = compile_function(
             ca.Function("ltv_load_jacobian", [self.model.x, self.model.u, self.model.d, self.model.l], [ca.cse(AB)]),
-            cache_dir)
-        self.spec = ConstraintSpec(u_min=vehicle.limits.u_min, u_max=vehicle.limits.u_max, x_min=self.x_min,
-                                   x_max=self.x_max, du_index=self.layout.du_slice)
+            cache_dir,
+        )
+        self.spec = ConstraintSpec(
+            u_min=vehicle.limits.u_min,
+            u_max=vehicle.limits.u_max,
+            x_min=self.x_min,
+            x_max=self.x_max,
+            du_index=self.layout.du_slice,
+        )
         # prestabilising gains scheduled on the rope length in use (a gain designed for l = 1 m does
         # not stabilise the model of a 0.1 m rope): LQR at hover for l on a grid, nearest one used
         self._l_grid = np.linspace(0.05, vehicle.l, 20)
@@ -266,7 +302,7 @@ class LtvMpc(Chapter3Mpc):
         N_p = self.tuning.N_p
         Q, Qd, Qdd = self._reference(reference, t0, N_p, l)
         self._fifo.clear()
-        for q, qd, qdd in zip(Q, Qd, Qdd):
+        for q, qd, qdd in zip(Q, Qd, Qdd, strict=False):
             self._fifo.append(self.step_model(q, qd, qdd, l))
         self._fifo_t = t0 + (N_p - 1) * self.period_s
         self._backend = make_backend(self.tuning.backend)

@@ -39,8 +39,11 @@ class Chapter3Tuning:
 
     def weights(self, u_eq: np.ndarray, layout: IncrementalLayout) -> tuple[np.ndarray, np.ndarray]:
         """(Q, R): Q (n_bar x n_bar) of (3.49) completed as documented, R of (3.50)."""
-        q_pos = {"x_L": self.position_weight * 40 / 4, "y_L": self.position_weight * 40 / 4,
-                 "z_L": self.position_weight * 20 / 4}
+        q_pos = {
+            "x_L": self.position_weight * 40 / 4,
+            "y_L": self.position_weight * 40 / 4,
+            "z_L": self.position_weight * 20 / 4,
+        }
         q_ang = {"phi_L": 5, "theta_L": 5, "psi_L": 10, "gamma_1": 10, "gamma_2": 10, "alpha_R": 0.1, "alpha_L": 0.1}
         qd_ang = {"phi_L": 1, "theta_L": 1, "psi_L": 10, "gamma_1": 1, "gamma_2": 1, "alpha_R": 0.1, "alpha_L": 0.1}
         q = [q_pos[n] if n in q_pos else q_ang[n] / HALF_PI_SQ for n in LOAD.q_names]

@@ -65,13 +65,13 @@ def prediction_matrices(A_seq: np.ndarray, B_seq: np.ndarray, N_c: int, K: np.nd
     for i in range(N_p):
         np.matmul(A_K[i], blocks[i], out=blocks[i + 1])
         if i < N_c:
-            blocks[i + 1, :, n + i * m: n + (i + 1) * m] += B_seq[i]
+            blocks[i + 1, :, n + i * m : n + (i + 1) * m] += B_seq[i]
     if K is None:
         U = np.zeros((N_p, m, n + k))
     else:
         U = np.matmul(K, blocks[:-1])
     for i in range(N_c):
-        U[i, :, n + i * m: n + (i + 1) * m] += np.eye(m)
+        U[i, :, n + i * m : n + (i + 1) * m] += np.eye(m)
     return Prediction(blocks[1:, :, :n], blocks[1:, :, n:], U[:, :, :n], U[:, :, n:])
 
 
@@ -157,5 +157,9 @@ def condensed_constraints(pred: Prediction, spec: ConstraintSpec) -> CondensedCo
         lo.append(np.full(len(b), -np.inf))
         hi.append(np.asarray(b, dtype=float))
     return CondensedConstraints(
-        A=np.vstack(rows_A), G=np.vstack(rows_G), U=np.vstack(rows_U),
-        lower0=np.concatenate(lo), upper0=np.concatenate(hi))
+        A=np.vstack(rows_A),
+        G=np.vstack(rows_G),
+        U=np.vstack(rows_U),
+        lower0=np.concatenate(lo),
+        upper0=np.concatenate(hi),
+    )

@@ -129,10 +129,16 @@ class DecoupledModel:
         self.x = ca.vertcat(q, q_dot)
         q_ddot = ca.solve(M, self.B @ u + delta - self.C_qdot - self.G)
         self.q_ddot = q_ddot
-        self.phi = ca.Function("decoupled_phi", [self.x, u, delta], [ca.vertcat(q_dot, q_ddot)],
-                               ["x", "u", "delta"], ["x_dot"])
-        self.matrices = ca.Function("decoupled_matrices", [q, q_dot], [M, self.C_qdot, self.G, self.B],
-                                    ["q", "q_dot"], ["M", "C_qdot", "G", "B"])
+        self.phi = ca.Function(
+            "decoupled_phi", [self.x, u, delta], [ca.vertcat(q_dot, q_ddot)], ["x", "u", "delta"], ["x_dot"]
+        )
+        self.matrices = ca.Function(
+            "decoupled_matrices",
+            [q, q_dot],
+            [M, self.C_qdot, self.G, self.B],
+            ["q", "q_dot"],
+            ["M", "C_qdot", "G", "B"],
+        )
 
     def hover_disturbance(self) -> np.ndarray:
         """delta_hat (6): the generalized force that makes the full model's hover trim (4.86) an
@@ -148,7 +154,7 @@ class DecoupledModel:
         M, C, G, B = (np.asarray(a, dtype=float) for a in self.matrices(trim.q1, np.zeros(Q1.n_q)))
         return G.ravel() - B @ trim.u
 
-    def hover_q1(self) -> "HoverQ1":
+    def hover_q1(self) -> HoverQ1:
         """q1 and u of the full model's hover trim (4.86) at the origin, psi = 0."""
         from plant.trim import hover_trim
 

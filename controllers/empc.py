@@ -76,8 +76,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -168,8 +168,16 @@ class StackedPrediction:
     T_u: np.ndarray  # (N_p, m, n_v)
 
 
-def stacked_prediction(A: np.ndarray, B: np.ndarray, B_eta: np.ndarray, E: np.ndarray, K: np.ndarray | None,
-                       layout: EmpcLayout, E_v: np.ndarray | None = None, Ts: float = 0.012) -> StackedPrediction:
+def stacked_prediction(
+    A: np.ndarray,
+    B: np.ndarray,
+    B_eta: np.ndarray,
+    E: np.ndarray,
+    K: np.ndarray | None,
+    layout: EmpcLayout,
+    E_v: np.ndarray | None = None,
+    Ts: float = 0.012,
+) -> StackedPrediction:
     """The prediction (4.107) with the goal offsets eta and Delta u_i = K Delta x_tilde_i + z_i.
 
     E puts eta_i into the position slots of Delta x_tilde_i; E_v (optional) puts the goal's own velocity
@@ -203,13 +211,21 @@ class Empc(Controller):
 
     perspective = Perspective.UAV
 
-    def __init__(self, vehicle: Vehicle, tuning: EmpcTuning = EmpcTuning(), obstacles: Sequence = (),
-                 terminal_set="auto", name: str = "empc", cache_dir: Path | None = None):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        tuning: EmpcTuning = EmpcTuning(),
+        obstacles: Sequence = (),
+        terminal_set="auto",
+        name: str = "empc",
+        cache_dir: Path | None = None,
+    ):
         if not 1 <= tuning.N_c <= tuning.N_p:
             raise ValueError(f"need 1 <= N_c <= N_p, got N_c={tuning.N_c}, N_p={tuning.N_p}")
         if tuning.backend != "daqp":
-            raise ValueError(f"the EMPC solves its QPs with DAQP (soft constraints); backend {tuning.backend!r} "
-                             "is not supported")
+            raise ValueError(
+                f"the EMPC solves its QPs with DAQP (soft constraints); backend {tuning.backend!r} is not supported"
+            )
         self.name = name
         self.vehicle = vehicle
         self.tuning = tuning
@@ -243,9 +259,16 @@ class Empc(Controller):
         self.L = EmpcLayout(n=n, m=4, N_p=tuning.N_p, N_c=tuning.N_c)
         self.E_v = np.zeros((n, 3))
         self.E_v[UAV.qdots("x", "y", "z"), [0, 1, 2]] = 1.0
-        self.pred = stacked_prediction(self.A_d, self.B_d, self.B_eta, self.E,
-                                       self.K if tuning.prestabilize else None, self.L,
-                                       self.E_v if tuning.goal_velocity else None, tuning.Ts)
+        self.pred = stacked_prediction(
+            self.A_d,
+            self.B_d,
+            self.B_eta,
+            self.E,
+            self.K if tuning.prestabilize else None,
+            self.L,
+            self.E_v if tuning.goal_velocity else None,
+            tuning.Ts,
+        )
         self.W = self._cost_matrix()
         self._build_constant_rows()
         N_p = tuning.N_p
@@ -264,9 +287,15 @@ class Empc(Controller):
 
         limits = self.vehicle.limits
         margin = np.minimum(limits.u_max - self.trim.u, self.trim.u - limits.u_min)
-        return terminal_constraint_set(self.A_d + self.B_d @ self.K, self.e_min, self.e_max, self.K,
-                                       self.tuning.terminal_input_fraction * margin, max_iter=400,
-                                       cache_dir=cache_dir)
+        return terminal_constraint_set(
+            self.A_d + self.B_d @ self.K,
+            self.e_min,
+            self.e_max,
+            self.K,
+            self.tuning.terminal_input_fraction * margin,
+            max_iter=400,
+            cache_dir=cache_dir,
+        )
 
     def _cost_matrix(self) -> np.ndarray:
         """W with cost = v^T W v for the quadratic part of (4.12) (the kappa term included)."""
@@ -412,8 +441,12 @@ class Empc(Controller):
             if self.obstacles:
                 # predicted positions along the guess also switch obstacles on (see module docstring)
                 dist = geometry["dist"]
-                near = np.array([min(dist["xi_B"][l].min(), dist["xi_L"][l].min()) <= self._d_star(ob)
-                                 for l, ob in enumerate(self.obstacles)])
+                near = np.array(
+                    [
+                        min(dist["xi_B"][l].min(), dist["xi_L"][l].min()) <= self._d_star(ob)
+                        for l, ob in enumerate(self.obstacles)
+                    ]
+                )
                 chi = chi | near
                 if np.any(chi) and not avoid:
                     avoid = True
@@ -448,15 +481,29 @@ class Empc(Controller):
         self._eta0 = eta_next if np.linalg.norm(eta_next) > 1e-6 else np.zeros(3)
         predicted = self._predicted_states(v, Qr, Qdr, R2)
         geometry = self._geometry(v, Qr, R2, l)
-        clearance = min((min(d.min() for d in geometry["dist"][key]) for key in ("xi_B", "xi_L")),
-                        default=float("inf")) if self.obstacles else float("inf")
+        clearance = (
+            min((min(d.min() for d in geometry["dist"][key]) for key in ("xi_B", "xi_L")), default=float("inf"))
+            if self.obstacles
+            else float("inf")
+        )
         diagnostics = Diagnostics(
-            status=status, iterations=int(result.get("iterations", 0)), step_time_s=time.perf_counter() - t0,
-            solver_failures=self._failures, predicted=predicted,
-            extra={"xi_goal": xi_goal, "xi_tr": xi_tr, "avoiding": avoid, "active_obstacles": np.flatnonzero(chi),
-                   "qp_time_s": result.get("qp_time_s", 0.0), "clipped_commands": self._clipped,
-                   "no_fly_slack_m": result.get("no_fly_slack_m", 0.0),
-                   "predicted_load": geometry["xi_L"], "predicted_clearance_m": clearance})
+            status=status,
+            iterations=int(result.get("iterations", 0)),
+            step_time_s=time.perf_counter() - t0,
+            solver_failures=self._failures,
+            predicted=predicted,
+            extra={
+                "xi_goal": xi_goal,
+                "xi_tr": xi_tr,
+                "avoiding": avoid,
+                "active_obstacles": np.flatnonzero(chi),
+                "qp_time_s": result.get("qp_time_s", 0.0),
+                "clipped_commands": self._clipped,
+                "no_fly_slack_m": result.get("no_fly_slack_m", 0.0),
+                "predicted_load": geometry["xi_L"],
+                "predicted_clearance_m": clearance,
+            },
+        )
         return Command(u=u_sat, diagnostics=diagnostics)
 
     # ------------------------------------------------------------------ pieces
@@ -465,8 +512,8 @@ class Empc(Controller):
 
     def _predicted_states(self, v: np.ndarray, Qr, Qdr, R2) -> np.ndarray:
         """Predicted UAV states x_{k+1..k+N_p} (world frame), N_p x 20."""
-        L, pred = self.L, self.pred
-        X = (pred.T_x[1:, :UAV.n_x] @ v).copy()
+        pred = self.pred
+        X = (pred.T_x[1:, : UAV.n_x] @ v).copy()
         for i, j in ((UAV.q("x"), UAV.q("y")), (UAV.qdot("x"), UAV.qdot("y"))):
             X[:, [i, j]] = X[:, [i, j]] @ R2.T
         return X + np.hstack([Qr[1:], Qdr[1:]])
@@ -491,8 +538,11 @@ class Empc(Controller):
             out[f"rope_{k}"] = xi_B - np.array([0.0, 0.0, s * l])
             out[f"drope_{k}"] = dxi_B
         # signed distances of every point to every obstacle, computed once: dist[key][l] (N_p,)
-        out["dist"] = {key: [np.atleast_1d(signed_distance(out[key], ob)) for ob in self.obstacles]
-                       for key in out if key.startswith(("xi_", "rope_"))}
+        out["dist"] = {
+            key: [np.atleast_1d(signed_distance(out[key], ob)) for ob in self.obstacles]
+            for key in out
+            if key.startswith(("xi_", "rope_"))
+        }
         return out
 
     def _mode(self, avoid: bool) -> dict:
@@ -508,18 +558,29 @@ class Empc(Controller):
             step = self.tuning.goal_speed_max * self.period_s
             rate = np.zeros((3 * L.N_p, L.n_v))
             for i in range(L.N_p):
-                rate[3 * i:3 * i + 3, L.eta(i + 1)] = np.eye(3)
-                rate[3 * i:3 * i + 3, L.eta(i)] = -np.eye(3)
+                rate[3 * i : 3 * i + 3, L.eta(i + 1)] = np.eye(3)
+                rate[3 * i : 3 * i + 3, L.eta(i)] = -np.eye(3)
             C = np.vstack([C, rate])
             step = np.tile([step, step, self.tuning.goal_climb_speed_max * self.period_s], L.N_p)
             lo = np.concatenate([lo, -step])
             hi = np.concatenate([hi, step])
             sense = np.concatenate([sense, np.full(3 * L.N_p, HARD, dtype=np.int32)])
             u_index = np.concatenate([u_index, np.full(3 * L.N_p, -1)])
-        mode = {"D": D, "F": F, "H0": 2.0 * self.W[np.ix_(D, D)], "WF": 2.0 * self.W[np.ix_(D, F)],
-                "C_D": np.ascontiguousarray(C[:, D]), "C_F": np.ascontiguousarray(C[:, F]), "lo": lo, "hi": hi,
-                "sense": sense, "has_u": u_index >= 0, "u_index": np.maximum(u_index, 0),
-                "O_D": np.ascontiguousarray(self._omega_rows[:, D]), "O_F": np.ascontiguousarray(self._omega_rows[:, F])}
+        mode = {
+            "D": D,
+            "F": F,
+            "H0": 2.0 * self.W[np.ix_(D, D)],
+            "WF": 2.0 * self.W[np.ix_(D, F)],
+            "C_D": np.ascontiguousarray(C[:, D]),
+            "C_F": np.ascontiguousarray(C[:, F]),
+            "lo": lo,
+            "hi": hi,
+            "sense": sense,
+            "has_u": u_index >= 0,
+            "u_index": np.maximum(u_index, 0),
+            "O_D": np.ascontiguousarray(self._omega_rows[:, D]),
+            "O_F": np.ascontiguousarray(self._omega_rows[:, F]),
+        }
         self._modes[avoid] = mode
         return mode
 
@@ -543,8 +604,12 @@ class Empc(Controller):
             return [("xi_G", "dxi_G"), ("xi_GL", "dxi_GL")]
         if self.tuning.avoid_load == "off" or _vertically_unbounded(obstacle):
             return [("xi_B", "dxi_B")]
-        return [("xi_B", "dxi_B"), ("xi_L", "dxi_L") if self.tuning.avoid_load == "load" else
-                (f"rope_{len(ROPE_POINTS) - 1}", f"drope_{len(ROPE_POINTS) - 1}")]
+        return [
+            ("xi_B", "dxi_B"),
+            ("xi_L", "dxi_L")
+            if self.tuning.avoid_load == "load"
+            else (f"rope_{len(ROPE_POINTS) - 1}", f"drope_{len(ROPE_POINTS) - 1}"),
+        ]
 
     def _solve_qp(self, v_bar, u_tr, xi_tr, geometry, R3, chi, avoid) -> dict:
         """One QP of the sequential QP, linearised along v_bar; {"ok", "v", "status", "qp_time_s", ...}."""
@@ -554,7 +619,7 @@ class Empc(Controller):
         v_F = v_bar[F]
         H = mode["H0"].copy()
         f = mode["WF"] @ v_F
-        rows, lo, hi = [], [], []
+        rows, lo = [], []
         eta_bar = v_bar[L.eta_block].reshape(L.N_p + 1, 3)
         goal = xi_tr[1:] + eta_bar[1:] @ R3.T
         if avoid and tun.repel == "goal":
@@ -569,7 +634,7 @@ class Empc(Controller):
             geometry["dist"]["xi_GL"] = [np.atleast_1d(signed_distance(goal_load, ob)) for ob in self.obstacles]
         # Gauss-Newton repulsive terms (4.9) on the predicted positions of B and the load (or of the goal)
         if avoid:
-            for l, (ob, on) in enumerate(zip(self.obstacles, chi)):
+            for l, (ob, on) in enumerate(zip(self.obstacles, chi, strict=False)):
                 if not on:
                     continue
                 for key, dkey in self._repelled(ob):
@@ -577,8 +642,9 @@ class Empc(Controller):
                     acting = np.flatnonzero(d <= self._d_star(ob))
                     if len(acting) == 0:
                         continue
-                    r, J = residual_from_distance(d[acting], distance_gradient(geometry[key][acting], ob),
-                                                  self._d_star(ob))
+                    r, J = residual_from_distance(
+                        d[acting], distance_gradient(geometry[key][acting], ob), self._d_star(ob)
+                    )
                     # damped Gauss-Newton: the residual's slope is taken at no less than d_curvature
                     # (see EmpcTuning.d_curvature)
                     if tun.d_curvature > 0.0:
@@ -647,20 +713,21 @@ class Empc(Controller):
                 # 0.12 s horizon and noisy positions, hard rows would ask for bang-bang inputs (see README)
                 n_c = len(mode["lo"])
                 col = np.zeros((len(A_D), 1))
-                col[n_c:n_c + n_nofly] = 1.0
-                sense_all[n_c:n_c + n_nofly] = HARD
+                col[n_c : n_c + n_nofly] = 1.0
+                sense_all[n_c : n_c + n_nofly] = HARD
                 A_D = np.vstack([np.hstack([A_D, col]), np.eye(1, len(D) + 1, len(D))])
                 lo_all = np.concatenate([lo_all, [0.0]])
                 hi_all = np.concatenate([hi_all, [1e20]])
                 sense_all = np.concatenate([sense_all, np.array([HARD], dtype=np.int32)])
-                H = np.block([[H, np.zeros((len(D), 1))], [np.zeros((1, len(D))), 2.0 * tun.slack_weight * np.ones((1, 1))]])
+                H = np.block(
+                    [[H, np.zeros((len(D), 1))], [np.zeros((1, len(D))), 2.0 * tun.slack_weight * np.ones((1, 1))]]
+                )
                 f = np.concatenate([f, [tun.slack_linear_weight]])
                 start = np.concatenate([start, [0.0]])
                 O_D = np.hstack([O_D, np.zeros((len(O_D), 1))])
         else:
             A_D, lo_all, hi_all, sense_all = mode["C_D"], mode["lo"] - shift, mode["hi"] - shift, mode["sense"]
-        self._last_qp = {"A_D": A_D, "lo": lo_all, "hi": hi_all, "sense": sense_all, "D": D,
-                         "n_const": len(mode["lo"])}
+        self._last_qp = {"A_D": A_D, "lo": lo_all, "hi": hi_all, "sense": sense_all, "D": D, "n_const": len(mode["lo"])}
         result = _daqp_solve(H, f, A_D, lo_all, hi_all, sense_all, start)
         if result["ok"] and len(self._omega_b):
             # lazy terminal set: the QP without Omega's rows is a relaxation; if its solution satisfies
@@ -668,15 +735,20 @@ class Empc(Controller):
             omega_hi = self._omega_b - mode["O_F"] @ v_F
             if np.max(O_D @ result["w"] - omega_hi) > 1e-7:
                 first = result["qp_time_s"]
-                result = _daqp_solve(H, f, np.vstack([A_D, O_D]), np.concatenate([lo_all, np.full(len(omega_hi), -1e20)]),
-                                     np.concatenate([hi_all, omega_hi]),
-                                     np.concatenate([sense_all, np.full(len(omega_hi), SOFT, dtype=np.int32)]),
-                                     result["w"])
+                result = _daqp_solve(
+                    H,
+                    f,
+                    np.vstack([A_D, O_D]),
+                    np.concatenate([lo_all, np.full(len(omega_hi), -1e20)]),
+                    np.concatenate([hi_all, omega_hi]),
+                    np.concatenate([sense_all, np.full(len(omega_hi), SOFT, dtype=np.int32)]),
+                    result["w"],
+                )
                 result["qp_time_s"] += first
                 result["terminal_rows"] = True
         if result["ok"]:
             v = v_bar.copy()
-            v[D] = result["w"][:len(D)]
+            v[D] = result["w"][: len(D)]
             result["v"] = v
             result["no_fly_slack_m"] = float(result["w"][len(D)]) if len(result["w"]) > len(D) else 0.0
         return result
@@ -688,13 +760,19 @@ def _daqp_solve(H, f, A, lo, hi, sense, start) -> dict:
 
     t0 = time.perf_counter()
     try:
-        w, _, exitflag, info = daqp.solve(H, f, A, np.minimum(hi, 1e20), np.maximum(lo, -1e20), sense,
-                                          iter_limit=2000, primal_start=start)
+        w, _, exitflag, info = daqp.solve(
+            H, f, A, np.minimum(hi, 1e20), np.maximum(lo, -1e20), sense, iter_limit=2000, primal_start=start
+        )
     except Exception as exc:  # noqa: BLE001 - a solver error never stops a flight
         return {"ok": False, "status": f"error: {exc}", "qp_time_s": time.perf_counter() - t0}
     qp_time = time.perf_counter() - t0
     iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
     if int(exitflag) not in _DAQP_OK or not np.all(np.isfinite(w)):
         return {"ok": False, "status": f"daqp exitflag {exitflag}", "qp_time_s": qp_time, "iterations": iterations}
-    return {"ok": True, "w": np.asarray(w, dtype=float), "status": _DAQP_OK[int(exitflag)], "qp_time_s": qp_time,
-            "iterations": iterations}
+    return {
+        "ok": True,
+        "w": np.asarray(w, dtype=float),
+        "status": _DAQP_OK[int(exitflag)],
+        "qp_time_s": qp_time,
+        "iterations": iterations,
+    }

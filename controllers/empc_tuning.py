@@ -59,12 +59,30 @@ class EmpcTuning:
 
     def weights(self, u_eq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Q, R): Q (24 x 24) of (4.108) as printed, R (4 x 4) of (4.109)."""
-        q_coord = {"x": 10 / 4, "y": 10 / 4, "z": 10 / 4, "phi": 1 / HALF_PI_SQ, "theta": 1 / HALF_PI_SQ,
-                   "psi": 15 / HALF_PI_SQ, "alpha_R": 1 / HALF_PI_SQ, "alpha_L": 1 / HALF_PI_SQ,
-                   "gamma_1": 30 / HALF_PI_SQ, "gamma_2": 30 / HALF_PI_SQ}
-        q_rate = {"x": 5 / 4, "y": 5 / 4, "z": 5 / 4, "phi": 1 / 4, "theta": 1 / (np.pi / 3) ** 2,
-                  "psi": 1 / (np.pi / 3) ** 2, "alpha_R": 1 / (np.pi / 4) ** 2, "alpha_L": 1 / (3 * np.pi) ** 2,
-                  "gamma_1": 15 / (3 * np.pi) ** 2, "gamma_2": 15 / (3 * np.pi) ** 2}
+        q_coord = {
+            "x": 10 / 4,
+            "y": 10 / 4,
+            "z": 10 / 4,
+            "phi": 1 / HALF_PI_SQ,
+            "theta": 1 / HALF_PI_SQ,
+            "psi": 15 / HALF_PI_SQ,
+            "alpha_R": 1 / HALF_PI_SQ,
+            "alpha_L": 1 / HALF_PI_SQ,
+            "gamma_1": 30 / HALF_PI_SQ,
+            "gamma_2": 30 / HALF_PI_SQ,
+        }
+        q_rate = {
+            "x": 5 / 4,
+            "y": 5 / 4,
+            "z": 5 / 4,
+            "phi": 1 / 4,
+            "theta": 1 / (np.pi / 3) ** 2,
+            "psi": 1 / (np.pi / 3) ** 2,
+            "alpha_R": 1 / (np.pi / 4) ** 2,
+            "alpha_L": 1 / (3 * np.pi) ** 2,
+            "gamma_1": 15 / (3 * np.pi) ** 2,
+            "gamma_2": 15 / (3 * np.pi) ** 2,
+        }
         integrals = [10.0, 10.0, 10.0, 5.0]
         Q = np.diag([q_coord[n] for n in UAV.q_names] + [q_rate[n] for n in UAV.q_names] + integrals)
         u_eq = np.asarray(u_eq, dtype=float)

@@ -111,8 +111,9 @@ def lqr_gain(problem: MixedProblem) -> tuple[np.ndarray, np.ndarray]:
 
 def _scaled(problem: MixedProblem, S: np.ndarray) -> MixedProblem:
     S_inv = np.linalg.inv(S)
-    return dataclasses.replace(problem, A=S @ problem.A @ S_inv, B_u=S @ problem.B_u, B_pi=S @ problem.B_pi,
-                               H=problem.H @ S_inv)
+    return dataclasses.replace(
+        problem, A=S @ problem.A @ S_inv, B_u=S @ problem.B_u, B_pi=S @ problem.B_pi, H=problem.H @ S_inv
+    )
 
 
 def _sym(M):
@@ -146,12 +147,14 @@ def _build(problem: MixedProblem, margin: float, rho=None, h2: bool = True):
         lmis["B.20"] = cp.bmat([[P, AXBY, Bw], [AXBY.T, XX, np.zeros((n, nw))], [Bw.T, np.zeros((nw, n)), I_w]])
     if rho is not None:
         Dp = np.zeros((nz, nw)) if problem.D_pi is None else problem.D_pi
-        lmis["B.21"] = cp.bmat([
-            [P, AXBY, Bw, np.zeros((n, nz))],
-            [AXBY.T, XX, np.zeros((n, nw)), C.T],
-            [Bw.T, np.zeros((nw, n)), I_w, Dp.T],
-            [np.zeros((nz, n)), C, Dp, rho * np.eye(nz)],
-        ])
+        lmis["B.21"] = cp.bmat(
+            [
+                [P, AXBY, Bw, np.zeros((n, nz))],
+                [AXBY.T, XX, np.zeros((n, nw)), C.T],
+                [Bw.T, np.zeros((nw, n)), I_w, Dp.T],
+                [np.zeros((nz, n)), C, Dp, rho * np.eye(nz)],
+            ]
+        )
     if problem.epsilon is not None:
         lmis["B.22"] = AXBY + AXBY.T - 2 * problem.epsilon * X
     if problem.varpi is not None:
@@ -228,12 +231,14 @@ def lmi_matrices(problem: MixedProblem, sol: MixedSolution) -> dict[str, np.ndar
     }
     if problem.rho is not None:
         Dp = np.zeros((nz, nw)) if problem.D_pi is None else problem.D_pi
-        out["B.21"] = np.block([
-            [P, AXBY, Bw, np.zeros((n, nz))],
-            [AXBY.T, XX, np.zeros((n, nw)), C.T],
-            [Bw.T, np.zeros((nw, n)), np.eye(nw), Dp.T],
-            [np.zeros((nz, n)), C, Dp, problem.rho * np.eye(nz)],
-        ])
+        out["B.21"] = np.block(
+            [
+                [P, AXBY, Bw, np.zeros((n, nz))],
+                [AXBY.T, XX, np.zeros((n, nw)), C.T],
+                [Bw.T, np.zeros((nw, n)), np.eye(nw), Dp.T],
+                [np.zeros((nz, n)), C, Dp, problem.rho * np.eye(nz)],
+            ]
+        )
     if problem.epsilon is not None:
         out["B.22"] = AXBY + AXBY.T - 2 * problem.epsilon * X
     if problem.varpi is not None:
@@ -296,7 +301,7 @@ def check_design(problem: MixedProblem, sol: MixedSolution, tol: float = 1e-7) -
     if problem.varpi is not None:
         inside &= bool(np.all(np.abs(poles) < problem.varpi + tol))
     h2, hinf = closed_loop_norms(problem, sol.K)
-    if problem.rho is not None and not hinf ** 2 <= problem.rho * (1 + 1e-4):
+    if problem.rho is not None and not hinf**2 <= problem.rho * (1 + 1e-4):
         ok = False
     if not h2 <= sol.h2_bound * (1 + 1e-4) + 1e-9:
         ok = False

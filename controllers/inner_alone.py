@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -62,9 +63,12 @@ class InnerLoopAlone(Controller):
         z = np.array(sample.p_d, dtype=float)[:, 2].copy()
         if reference.tracks == "load":
             z[0] += self.vehicle.l
-        return InnerTargets(z=z, phi=np.array([self._phi_eq, 0, 0, 0, 0.0]),
-                            theta=np.array([self._theta_eq, 0, 0, 0, 0.0]),
-                            psi=np.array(sample.psi_d, dtype=float).copy())
+        return InnerTargets(
+            z=z,
+            phi=np.array([self._phi_eq, 0, 0, 0, 0.0]),
+            theta=np.array([self._theta_eq, 0, 0, 0, 0.0]),
+            psi=np.array(sample.psi_d, dtype=float).copy(),
+        )
 
     def reset(self, measurement, reference) -> None:
         self.inner.reset(measurement)

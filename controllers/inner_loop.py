@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from controllers.base import Command, Diagnostics
-from controllers.decoupled_model import DecoupledModel, Q1, q1_indices, x1_from_uav
+from controllers.decoupled_model import Q1, DecoupledModel, q1_indices, x1_from_uav
 from controllers.inner_tuning import CHAIN, InnerGains, InnerLoopTuning, inner_gains
 from controllers.iofl import FeedbackLinearization
 from plant.codegen import compile_function
@@ -57,8 +57,14 @@ class InnerTargets:
 
     def matrix(self) -> np.ndarray:
         """(4 x 5): rows z, phi, theta, psi; columns derivative orders 0..4."""
-        return np.vstack([np.asarray(self.z, dtype=float), np.asarray(self.phi, dtype=float),
-                          np.asarray(self.theta, dtype=float), np.asarray(self.psi, dtype=float)])
+        return np.vstack(
+            [
+                np.asarray(self.z, dtype=float),
+                np.asarray(self.phi, dtype=float),
+                np.asarray(self.theta, dtype=float),
+                np.asarray(self.psi, dtype=float),
+            ]
+        )
 
 
 class InnerLoop:
@@ -89,7 +95,8 @@ class InnerLoop:
         self._x_bar = np.zeros(16)
         self._sin_beta, self._cos_beta = np.sin(vehicle.beta), np.cos(vehicle.beta)
         self._balance = ca.Function(
-            "hover_balance", [self.model.q], [self.model.B[[Q1.q("z"), Q1.q("phi")], 0:2], self.model.G])
+            "hover_balance", [self.model.q], [self.model.B[[Q1.q("z"), Q1.q("phi")], 0:2], self.model.G]
+        )
         # Delta's column norms at the hover trim: a column below 1e-6 of its hover norm is lost
         trim_q1 = self.model.hover_q1()
         x_bar_trim = np.concatenate([trim_q1.q1, np.zeros(Q1.n_q), [trim_q1.u[0], 0.0, trim_q1.u[1], 0.0]])
@@ -143,9 +150,13 @@ class InnerLoop:
         e_tilde, u_tilde, integral_next = np.zeros((N_OUT, CHAIN)), np.zeros(N_OUT), self._integral
         try:
             e_tilde, u_tilde, u_bar, norms, hadamard, integral_next = self._law(
-                x_bar, ref, self._integral, self._K, self._A0, self._B0)
-            if not (np.isfinite(u_bar).all() and (norms > self._delta_column_min).all()
-                    and abs(float(hadamard)) > self.tuning.delta_hadamard_min):
+                x_bar, ref, self._integral, self._K, self._A0, self._B0
+            )
+            if not (
+                np.isfinite(u_bar).all()
+                and (norms > self._delta_column_min).all()
+                and abs(float(hadamard)) > self.tuning.delta_hadamard_min
+            ):
                 u_bar = None
         except (RuntimeError, FloatingPointError, ValueError):
             u_bar = None
@@ -183,9 +194,17 @@ class InnerLoop:
         self._f_cmd = f_cmd
         u = np.array([f_cmd[0], f_cmd[1], tau_cmd[0], tau_cmd[1]])
         diagnostics = Diagnostics(
-            status=status, iterations=0, step_time_s=time.perf_counter() - t0, solver_failures=self._failures,
-            extra={"u_bar": u_bar.copy(), "e_tilde": e_tilde, "saturations": self._saturations,
-                   "f": self._f.copy(), "f_dot": self._f_dot.copy()},
+            status=status,
+            iterations=0,
+            step_time_s=time.perf_counter() - t0,
+            solver_failures=self._failures,
+            extra={
+                "u_bar": u_bar.copy(),
+                "e_tilde": e_tilde,
+                "saturations": self._saturations,
+                "f": self._f.copy(),
+                "f_dot": self._f_dot.copy(),
+            },
         )
         return Command(u=u, diagnostics=diagnostics)
 

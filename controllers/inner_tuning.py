@@ -24,8 +24,7 @@ import logging
 
 import numpy as np
 
-from controllers.h2hinf import (LmiInfeasible, MixedProblem, MixedSolution, check_design, minimal_hinf_bound,
-                                solve_mixed)
+from controllers.h2hinf import LmiInfeasible, MixedProblem, MixedSolution, check_design, minimal_hinf_bound, solve_mixed
 from controllers.offline import cached_arrays
 from plant.linearize import zoh
 
@@ -89,8 +88,17 @@ def channel_problem(tuning: ChannelTuning, period_s: float, rho: float | None = 
     D_u = np.zeros((CHAIN + 1, 1))
     D_u[CHAIN, 0] = 1.0
     decay = tuning.decay if tuning.decay is not None else 0.5 * w
-    return MixedProblem(A=A, B_u=B, B_pi=B.copy(), H=H, D_u=D_u, D_pi=np.zeros((CHAIN + 1, 1)), rho=rho,
-                        epsilon=tuning.epsilon, varpi=float(np.exp(-decay * period_s)))
+    return MixedProblem(
+        A=A,
+        B_u=B,
+        B_pi=B.copy(),
+        H=H,
+        D_u=D_u,
+        D_pi=np.zeros((CHAIN + 1, 1)),
+        rho=rho,
+        epsilon=tuning.epsilon,
+        varpi=float(np.exp(-decay * period_s)),
+    )
 
 
 def design_channel(tuning: ChannelTuning, period_s: float) -> tuple[MixedProblem, MixedSolution]:
@@ -101,7 +109,7 @@ def design_channel(tuning: ChannelTuning, period_s: float) -> tuple[MixedProblem
     if tuning.hinf_factor is not None:
         try:
             gamma_sq = minimal_hinf_bound(base)
-            attempts.append(("mixed", dataclasses.replace(base, rho=float(tuning.hinf_factor ** 2 * gamma_sq))))
+            attempts.append(("mixed", dataclasses.replace(base, rho=float(tuning.hinf_factor**2 * gamma_sq))))
         except LmiInfeasible as exc:
             LOG.warning("inner loop: no H-inf bound is feasible in the region (%s)", exc)
     attempts.append(("H2 + regions", base))
@@ -141,20 +149,24 @@ def inner_gains(tuning: InnerLoopTuning) -> InnerGains:
     T = tuning.period_s
     A, B = chain_model(T)
     rows, rhos, eps, varpis = [], [], [], []
-    for name, ch in zip(("z", "phi", "theta", "psi"), tuning.channels()):
+    for name, ch in zip(("z", "phi", "theta", "psi"), tuning.channels(), strict=False):
         text = f"inner-loop-channel v2 T={T!r} {ch!r}"
 
         def compute(ch=ch, name=name):
             LOG.info("designing the inner loop's %s gains: mixed H2/H-inf LMIs (once; a few seconds)", name)
             problem, sol = design_channel(ch, T)
-            return {"K": sol.K, "rho": np.array([np.nan if problem.rho is None else problem.rho]),
-                    "epsilon": np.array([np.nan if problem.epsilon is None else problem.epsilon]),
-                    "varpi": np.array([np.nan if problem.varpi is None else problem.varpi])}
+            return {
+                "K": sol.K,
+                "rho": np.array([np.nan if problem.rho is None else problem.rho]),
+                "epsilon": np.array([np.nan if problem.epsilon is None else problem.epsilon]),
+                "varpi": np.array([np.nan if problem.varpi is None else problem.varpi]),
+            }
 
         data = cached_arrays("inner-h2hinf", [A, B], compute, text=text)
         rows.append(np.asarray(data["K"]).ravel())
         rhos.append(float(data["rho"][0]))
         eps.append(float(data["epsilon"][0]))
         varpis.append(float(data["varpi"][0]))
-    return InnerGains(K=np.array(rows), A=A, B=B.ravel(), rho=np.array(rhos), epsilon=np.array(eps),
-                      varpi=np.array(varpis))
+    return InnerGains(
+        K=np.array(rows), A=A, B=B.ravel(), rho=np.array(rhos), epsilon=np.array(eps), varpi=np.array(varpis)
+    )

@@ -62,8 +62,9 @@ class FeedbackLinearization:
         sub = [model.q, model.q_dot, model.u, model.delta]
         q_ddot = ca.substitute([model.q_ddot], sub, [q, q_dot, u, delta])[0]
         x_bar_dot = ca.vertcat(q_dot, q_ddot, f_dot[0], ub[0], f_dot[1], ub[1])
-        self.extended_dynamics = ca.Function("iofl_extended_dynamics", [xb, ub, delta], [x_bar_dot],
-                                             ["x_bar", "u_bar", "delta"], ["x_bar_dot"])
+        self.extended_dynamics = ca.Function(
+            "iofl_extended_dynamics", [xb, ub, delta], [x_bar_dot], ["x_bar", "u_bar", "delta"], ["x_bar_dot"]
+        )
         drift = ca.substitute(x_bar_dot, ca.vertcat(ub, delta), ca.vertcat(ca.SX.zeros(N_UBAR), d_hat))
         y_idx = [Q1.q(n) for n in OUTPUT_NAMES]
         # the outputs' y_ddot with the decoupled model's own block structure (assumption 3): the
@@ -110,10 +111,13 @@ class FeedbackLinearization:
         Dn = Delta / ca.repmat(norms, N_Y, 1)
         u_bar = ca.solve(Dn, R[:, 4] + u_tilde - b) / norms.T
         integral_next = e_tilde @ A0 + B0 * u_tilde
-        return ca.Function("inner_law", [xb, R, integral, K, A0, B0],
-                           [e_tilde, u_tilde, u_bar, norms.T, ca.det(Dn), integral_next],
-                           ["x_bar", "R", "I", "K", "A0", "B0"],
-                           ["e_tilde", "u_tilde", "u_bar", "norms", "hadamard", "I_next"])
+        return ca.Function(
+            "inner_law",
+            [xb, R, integral, K, A0, B0],
+            [e_tilde, u_tilde, u_bar, norms.T, ca.det(Dn), integral_next],
+            ["x_bar", "R", "I", "K", "A0", "B0"],
+            ["e_tilde", "u_tilde", "u_bar", "norms", "hadamard", "I_next"],
+        )
 
     def evaluate(self, x_bar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Y, Delta, b) at x_bar; Y[:, j] is the j-th derivative of [z, phi, theta, psi]."""

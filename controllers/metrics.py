@@ -33,5 +33,9 @@ def timing(samples_s: np.ndarray) -> dict[str, float]:
     s = np.asarray(samples_s, dtype=float) * 1e3
     if s.size == 0:
         return {"mean": 0.0, "p50": 0.0, "p99": 0.0, "max": 0.0}
-    return {"mean": float(s.mean()), "p50": float(np.median(s)), "p99": float(np.percentile(s, 99)),
-            "max": float(s.max())}
+    return {
+        "mean": float(s.mean()),
+        "p50": float(np.median(s)),
+        "p99": float(np.percentile(s, 99)),
+        "max": float(s.max()),
+    }

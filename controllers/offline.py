@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -30,8 +30,13 @@ def cache_key(inputs: list[np.ndarray], text: str = "") -> str:
     return h.hexdigest()[:20]
 
 
-def cached_arrays(kind: str, inputs: list[np.ndarray], compute: Callable[[], dict[str, np.ndarray]],
-                  text: str = "", cache_dir: Path | None = None) -> dict[str, np.ndarray]:
+def cached_arrays(
+    kind: str,
+    inputs: list[np.ndarray],
+    compute: Callable[[], dict[str, np.ndarray]],
+    text: str = "",
+    cache_dir: Path | None = None,
+) -> dict[str, np.ndarray]:
     """The arrays of `compute()` for these inputs, computed once and then read from the disk cache."""
     path = (cache_dir or default_cache_dir()) / "offline" / f"{kind}-{cache_key(inputs, text)}.npz"
     if path.exists():

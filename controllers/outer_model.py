@@ -100,18 +100,19 @@ def attitude_from_upsilon(Upsilon, n_xy, f_z: float, psi: float) -> tuple[float,
 def upsilon_from_attitude(phi: float, theta: float, psi: float, f_z: float, n_xy) -> np.ndarray:
     """Upsilon (2,) [N] of (B.29) for the attitude (phi, theta, psi) [rad], thrust f_z^B [N], n_xy [N]."""
     sps, cps, sph, cph, sth = np.sin(psi), np.cos(psi), np.sin(phi), np.cos(phi), np.sin(theta)
-    return np.array([(sps * sph + cps * sth * cph) * f_z - n_xy[0],
-                     (sps * sth * cph - cps * sph) * f_z - n_xy[1]])
+    return np.array([(sps * sph + cps * sth * cph) * f_z - n_xy[0], (sps * sth * cph - cps * sph) * f_z - n_xy[1]])
 
 
 def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     """R_B^I = Rz(psi) Ry(theta) Rx(phi) (A.12)."""
     cph, sph, cth, sth, cps, sps = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
-    return np.array([
-        [cps * cth, cps * sth * sph - sps * cph, cps * sth * cph + sps * sph],
-        [sps * cth, sps * sth * sph + cps * cph, sps * sth * cph - cps * sph],
-        [-sth, cth * sph, cth * cph],
-    ])
+    return np.array(
+        [
+            [cps * cth, cps * sth * sph - sps * cph, cps * sth * cph + sps * sph],
+            [sps * cth, sps * sth * sph + cps * cph, sps * sth * cph - cps * sph],
+            [-sth, cth * sph, cth * cph],
+        ]
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,7 +152,9 @@ class OuterModel:
         l = self.l
         M = model.M(q, l)[idx, idx]
         # (C + mu) q_dot + G restricted to q2; mu is the hinge friction inside theta (u = 0, d = 0)
-        n_all = (model.C_qdot(q, qd, l) + model.G(q, l) - model.theta(q, qd, ca.SX.zeros(N_U), ca.SX.zeros(N_DIST), l))[idx]
+        n_all = (model.C_qdot(q, qd, l) + model.G(q, l) - model.theta(q, qd, ca.SX.zeros(N_U), ca.SX.zeros(N_DIST), l))[
+            idx
+        ]
         n_bar = ca.vertcat(0, 0, n_all[2], n_all[3])
         q2dd = ca.solve(M, ca.vertcat(Ups, 0, 0) - n_bar)
         x = ca.vertcat(q2, q2d)
@@ -178,7 +181,7 @@ class OuterModel:
     def measure(self, x_uav: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q2, q2_dot) of a UAV-perspective state (20,): x, y of B and gamma_tilde (see module doc)."""
         x_uav = np.asarray(x_uav, dtype=float)
-        q, qd = x_uav[:UAV.n_q], x_uav[UAV.n_q:]
+        q, qd = x_uav[: UAV.n_q], x_uav[UAV.n_q :]
         g, gd = self._gamma_tilde(q, qd)
         q2 = np.array([q[UAV.q("x")], q[UAV.q("y")], float(g[0]), float(g[1])])
         q2d = np.array([qd[UAV.q("x")], qd[UAV.q("y")], float(gd[0]), float(gd[1])])

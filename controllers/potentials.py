@@ -32,7 +32,7 @@ Decisions:
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -97,8 +97,11 @@ def _casadi_distance(p, obstacle):
         if n == 2 or (np.isinf(obstacle.z_min) and np.isinf(obstacle.z_max)):
             return d_xy
         z = p[2]
-        d_z = ca.fmax(obstacle.z_min - z, z - obstacle.z_max) if np.isfinite(obstacle.z_min) and np.isfinite(
-            obstacle.z_max) else (obstacle.z_min - z if np.isfinite(obstacle.z_min) else z - obstacle.z_max)
+        d_z = (
+            ca.fmax(obstacle.z_min - z, z - obstacle.z_max)
+            if np.isfinite(obstacle.z_min) and np.isfinite(obstacle.z_max)
+            else (obstacle.z_min - z if np.isfinite(obstacle.z_min) else z - obstacle.z_max)
+        )
         outside = ca.sqrt(ca.fmax(d_xy, 0) ** 2 + ca.fmax(d_z, 0) ** 2)
         return ca.fmin(ca.fmax(d_xy, d_z), 0) + outside
     raise ValueError(f"obstacle kind {obstacle.kind!r} has no CasADi distance (use numpy points)")
@@ -179,8 +182,7 @@ def attractive_gradient(xi_goal, xi_tr, kappa: float) -> np.ndarray:
     return kappa * (np.asarray(xi_goal, dtype=float) - np.asarray(xi_tr, dtype=float))
 
 
-def repulsive_potential(p, obstacles: Sequence, lam: float, d_star: float | None = None,
-                        d_floor: float = D_FLOOR):
+def repulsive_potential(p, obstacles: Sequence, lam: float, d_star: float | None = None, d_floor: float = D_FLOOR):
     """U_rep = sum_l 1/2 lambda (1/d_l - 1/d_l^*)^2 over the obstacles with d_l <= d_l^* (4.7).
 
     d_star overrides every obstacle's own d_l^* [m]. numpy points give a float or (n,) array;
@@ -199,15 +201,17 @@ def repulsive_potential(p, obstacles: Sequence, lam: float, d_star: float | None
     return 0.5 * lam * np.sum(r * r, axis=-1)
 
 
-def repulsive_gradient(p: np.ndarray, obstacles: Sequence, lam: float, d_star: float | None = None,
-                       d_floor: float = D_FLOOR) -> np.ndarray:
+def repulsive_gradient(
+    p: np.ndarray, obstacles: Sequence, lam: float, d_star: float | None = None, d_floor: float = D_FLOOR
+) -> np.ndarray:
     """dU_rep / dp (numpy; same shape as p): sum_l lambda r_l dr_l/dp."""
     r, J = repulsive_residuals(p, obstacles, d_star=d_star, d_floor=d_floor)
     return lam * np.einsum("...l,...ld->...d", r, J)
 
 
-def repulsive_residuals(p: np.ndarray, obstacles: Sequence, d_star: float | None = None,
-                        d_floor: float = D_FLOOR, jacobian: bool = True):
+def repulsive_residuals(
+    p: np.ndarray, obstacles: Sequence, d_star: float | None = None, d_floor: float = D_FLOOR, jacobian: bool = True
+):
     """(r, J): residuals r_l = 1/d_eff,l - 1/d_l^* where d_l <= d_l^* (else 0), so that
     U_rep = 1/2 lambda |r|^2, and J = dr/dp.
 

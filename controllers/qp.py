@@ -42,8 +42,16 @@ class DaqpBackend:
     """DAQP with a persistent workspace (warm-started from the previous active set)."""
 
     name = "daqp"
-    _STATUS = {1: "optimal", 2: "optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
-               -4: "iteration_limit", -5: "nonconvex", -6: "initial_point_infeasible"}
+    _STATUS = {
+        1: "optimal",
+        2: "optimal",
+        -1: "infeasible",
+        -2: "cycling",
+        -3: "unbounded",
+        -4: "iteration_limit",
+        -5: "nonconvex",
+        -6: "initial_point_infeasible",
+    }
 
     def __init__(self, iter_limit: int = 2000):
         import daqp
@@ -58,8 +66,9 @@ class DaqpBackend:
         self._A = np.ascontiguousarray(A, dtype=float)
         self._model = self._daqp.Model()
         f = np.zeros(self._H.shape[0])
-        self._model.setup(self._H, f, self._A, np.ascontiguousarray(upper, dtype=float),
-                          np.ascontiguousarray(lower, dtype=float))
+        self._model.setup(
+            self._H, f, self._A, np.ascontiguousarray(upper, dtype=float), np.ascontiguousarray(lower, dtype=float)
+        )
         self._model.settings = {"iter_limit": self._iter_limit}
 
     def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
@@ -73,17 +82,20 @@ class DaqpBackend:
     def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
         t0 = time.perf_counter()
         try:
-            self._model.update(f=np.ascontiguousarray(f, dtype=float),
-                               bupper=np.ascontiguousarray(upper, dtype=float),
-                               blower=np.ascontiguousarray(lower, dtype=float))
+            self._model.update(
+                f=np.ascontiguousarray(f, dtype=float),
+                bupper=np.ascontiguousarray(upper, dtype=float),
+                blower=np.ascontiguousarray(lower, dtype=float),
+            )
             z, _, exitflag, info = self._model.solve()
         except Exception as exc:  # a solver error never stops a flight
             return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
         status = self._STATUS.get(int(exitflag), f"exitflag {exitflag}")
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         z = np.asarray(z, dtype=float) if status == "optimal" and np.all(np.isfinite(z)) else None
-        return QPResult(z, status if z is not None or status != "optimal" else "nan", iterations,
-                        time.perf_counter() - t0)
+        return QPResult(
+            z, status if z is not None or status != "optimal" else "nan", iterations, time.perf_counter() - t0
+        )
 
 
 class OsqpBackend:
@@ -107,9 +119,19 @@ class OsqpBackend:
         self._H = self._sparse.csc_matrix(np.triu(H))
         self._A = self._sparse.csc_matrix(A)
         self._solver = self._osqp.OSQP()
-        self._solver.setup(P=self._H, q=np.zeros(H.shape[0]), A=self._A, l=lower, u=upper,
-                           eps_abs=self._eps, eps_rel=self._eps, max_iter=self._max_iter,
-                           verbose=False, polishing=False, warm_starting=True)
+        self._solver.setup(
+            P=self._H,
+            q=np.zeros(H.shape[0]),
+            A=self._A,
+            l=lower,
+            u=upper,
+            eps_abs=self._eps,
+            eps_rel=self._eps,
+            max_iter=self._max_iter,
+            verbose=False,
+            polishing=False,
+            warm_starting=True,
+        )
 
     def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
         # the sparsity of changed matrices may differ: set the solver up again
@@ -127,8 +149,12 @@ class OsqpBackend:
             return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
         status = str(result.info.status)
         ok = status.startswith("solved") and result.x is not None and np.all(np.isfinite(result.x))
-        return QPResult(np.asarray(result.x, dtype=float) if ok else None, "optimal" if ok else status,
-                        int(result.info.iter), time.perf_counter() - t0)
+        return QPResult(
+            np.asarray(result.x, dtype=float) if ok else None,
+            "optimal" if ok else status,
+            int(result.info.iter),
+            time.perf_counter() - t0,
+        )
 
 
 BACKENDS = {"daqp": DaqpBackend, "osqp": OsqpBackend}

@@ -40,8 +40,9 @@ class ReferenceLike(Protocol):
     def window(self, t0: float, dt: float, n: int) -> WindowLike: ...
 
 
-def _reference_states(window: WindowLike, q_eq: np.ndarray, coords, position: tuple[str, ...], yaw: str,
-                      offset: np.ndarray):
+def _reference_states(
+    window: WindowLike, q_eq: np.ndarray, coords, position: tuple[str, ...], yaw: str, offset: np.ndarray
+):
     """(Q, Q_dot, Q_ddot), each (n x n_q): positions (+ offset) and yaw with their first two
     derivatives from the window, every other coordinate at its hover value q_eq, its rates zero."""
     p = np.asarray(window.p_d, dtype=float)

@@ -10,7 +10,8 @@ also take the mission's obstacles: `make_controller(name, vehicle, overrides, ob
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 from controllers.base import Controller
 from controllers.ch3_mpc import LtiMpc, LtvMpc
@@ -18,8 +19,8 @@ from controllers.ch3_tuning import Chapter3Tuning
 from controllers.empc import Empc
 from controllers.empc_tuning import EmpcTuning
 from controllers.inner_alone import InnerLoopAlone, inner_tuning_from
-from controllers.tube_design import TubeTuning
 from controllers.stabiliser import Stabiliser, StabiliserTuning
+from controllers.tube_design import TubeTuning
 from plant.vehicle import Vehicle
 
 
@@ -74,6 +75,8 @@ def _cascade(kind: str, vehicle: Vehicle, overrides: Mapping[str, Any], obstacle
     else:
         outer = Rempc(vehicle, _tuning(RempcTuning(), values), obstacles=obstacles)
     return CascadeController(inner, outer, vehicle, name=kind, **cascade)
+
+
 def _stabiliser_tuning(overrides: Mapping[str, Any]) -> StabiliserTuning:
     fields = {f.name for f in dataclasses.fields(StabiliserTuning)}
     unknown = sorted(set(overrides) - fields)
@@ -85,25 +88,51 @@ def _stabiliser_tuning(overrides: Mapping[str, Any]) -> StabiliserTuning:
 REGISTRY: dict[str, ControllerInfo] = {
     info.name: info
     for info in (
-        ControllerInfo("lti-mpc", "LTI-MPC of section 3.1 (N_p = 100, N_c = 10), load perspective",
-                       lambda v, o: LtiMpc(v, _tuning(Chapter3Tuning(), o), name="lti-mpc")),
-        ControllerInfo("lti-mpc-short", "LTI-MPC with N_p = 2, N_c = 1 and terminal ingredients (scenario 3)",
-                       lambda v, o: LtiMpc(v, _tuning(Chapter3Tuning(N_p=2, N_c=1), o), name="lti-mpc-short")),
-        ControllerInfo("ltv-mpc", "LTV-MPC of section 3.2 (N_p = 100, N_c = 10), linearised along the reference",
-                       lambda v, o: LtvMpc(v, _tuning(Chapter3Tuning(), o), name="ltv-mpc")),
-        ControllerInfo("empc", "whole-body economic MPC of section 4.1 (N_p = 10, N_c = 5), UAV perspective, "
-                       "potentials and 3-D no-fly zones",
-                       lambda v, o, obs: Empc(v, _tuning(EmpcTuning(), o), obstacles=obs), obstacles=True),
-        ControllerInfo("inner-loop", "Appendix B inner loop alone (IOFL + mixed H2/H-inf): z, psi tracked, "
-                       "phi, theta held at trim, x, y drift", lambda v, o: InnerLoopAlone(v, inner_tuning_from(o))),
-        ControllerInfo("rmpc", "tube-based RMPC of section 4.2 (N_p = 5, N_c = 2) as outer loop over the "
-                       "Appendix B inner loop: x, y, load angles every 120 ms; z, psi at 12 ms",
-                       lambda v, o: _cascade("rmpc", v, o)),
-        ControllerInfo("rempc", "tube-based economic MPC of section 4.3 (N_p = 10, N_c = 5) as outer loop over the "
-                       "inner loop: planar obstacle avoidance", lambda v, o, obs: _cascade("rempc", v, o, obs),
-                       obstacles=True),
-        ControllerInfo("stabiliser", "the autopilot's built-in LQR + integral about the hover trim, UAV perspective",
-                       lambda v, o: Stabiliser(v, _stabiliser_tuning(o))),
+        ControllerInfo(
+            "lti-mpc",
+            "LTI-MPC of section 3.1 (N_p = 100, N_c = 10), load perspective",
+            lambda v, o: LtiMpc(v, _tuning(Chapter3Tuning(), o), name="lti-mpc"),
+        ),
+        ControllerInfo(
+            "lti-mpc-short",
+            "LTI-MPC with N_p = 2, N_c = 1 and terminal ingredients (scenario 3)",
+            lambda v, o: LtiMpc(v, _tuning(Chapter3Tuning(N_p=2, N_c=1), o), name="lti-mpc-short"),
+        ),
+        ControllerInfo(
+            "ltv-mpc",
+            "LTV-MPC of section 3.2 (N_p = 100, N_c = 10), linearised along the reference",
+            lambda v, o: LtvMpc(v, _tuning(Chapter3Tuning(), o), name="ltv-mpc"),
+        ),
+        ControllerInfo(
+            "empc",
+            "whole-body economic MPC of section 4.1 (N_p = 10, N_c = 5), UAV perspective, "
+            "potentials and 3-D no-fly zones",
+            lambda v, o, obs: Empc(v, _tuning(EmpcTuning(), o), obstacles=obs),
+            obstacles=True,
+        ),
+        ControllerInfo(
+            "inner-loop",
+            "Appendix B inner loop alone (IOFL + mixed H2/H-inf): z, psi tracked, phi, theta held at trim, x, y drift",
+            lambda v, o: InnerLoopAlone(v, inner_tuning_from(o)),
+        ),
+        ControllerInfo(
+            "rmpc",
+            "tube-based RMPC of section 4.2 (N_p = 5, N_c = 2) as outer loop over the "
+            "Appendix B inner loop: x, y, load angles every 120 ms; z, psi at 12 ms",
+            lambda v, o: _cascade("rmpc", v, o),
+        ),
+        ControllerInfo(
+            "rempc",
+            "tube-based economic MPC of section 4.3 (N_p = 10, N_c = 5) as outer loop over the "
+            "inner loop: planar obstacle avoidance",
+            lambda v, o, obs: _cascade("rempc", v, o, obs),
+            obstacles=True,
+        ),
+        ControllerInfo(
+            "stabiliser",
+            "the autopilot's built-in LQR + integral about the hover trim, UAV perspective",
+            lambda v, o: Stabiliser(v, _stabiliser_tuning(o)),
+        ),
     )
 }
 
@@ -113,8 +142,9 @@ def controller_names() -> tuple[str, ...]:
     return tuple(REGISTRY)
 
 
-def make_controller(name: str, vehicle: Vehicle, overrides: Mapping[str, Any] | None = None,
-                    obstacles: Sequence = ()) -> Controller:
+def make_controller(
+    name: str, vehicle: Vehicle, overrides: Mapping[str, Any] | None = None, obstacles: Sequence = ()
+) -> Controller:
     """A fresh controller `name` for `vehicle`; ValueError for an unknown name or override.
 
     obstacles (missions.obstacles) go to the controllers that avoid them and are ignored by the others.

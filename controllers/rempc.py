@@ -37,8 +37,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -107,8 +107,15 @@ class Rempc(TubeCore):
 
     name = "rempc"
 
-    def __init__(self, vehicle: Vehicle, tuning: RempcTuning = RempcTuning(), obstacles: Sequence = (),
-                 model: OuterModel | None = None, design: TubeDesign | None = None, cache_dir: Path | None = None):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        tuning: RempcTuning = RempcTuning(),
+        obstacles: Sequence = (),
+        model: OuterModel | None = None,
+        design: TubeDesign | None = None,
+        cache_dir: Path | None = None,
+    ):
         super().__init__(vehicle, tuning, model=model, design=design, cache_dir=cache_dir)
         self.obstacles = planar_obstacles(obstacles)
         self._n_w = (tuning.N_c + tuning.N_p) * self.m
@@ -138,14 +145,14 @@ class Rempc(TubeCore):
         chi = ca.SX.sym("chi", max(L, 1))
         Q, R, P = ca.DM(self.Q), ca.DM(self.R), ca.DM(self.P)
         J = 0
-        g_rows, nofly, goal_rows, inputs, states = [], [], [], [], []
+        nofly, goal_rows, inputs, states = [], [], [], [], []
         x = x0
         d_prev = d0
         for i in range(N):
             A = sum(iota[i, j] * A_v[j] for j in range(4))
             B = sum(iota[i, j] * B_v[j] for j in range(4))
             x_t = ca.vertcat(x[0] - d_prev[0], x[1] - d_prev[1], x[2:])  # Delta x_tilde_i (4.119)
-            g = ca.mtimes(K0, x_t) + (c[i * m:(i + 1) * m] if i < Nc else 0)
+            g = ca.mtimes(K0, x_t) + (c[i * m : (i + 1) * m] if i < Nc else 0)
             inputs.append(g)
             if i > 0:
                 J += ca.bilin(Q, x_t, x_t)
@@ -153,7 +160,7 @@ class Rempc(TubeCore):
             x_next = ca.mtimes(A, x) + ca.mtimes(B, g)
             x_next[INT[0]] -= tu.Ts * d_prev[0]  # int(x - x^goal): the goal offset's share
             x_next[INT[1]] -= tu.Ts * d_prev[1]
-            d_i = delta[i * m:(i + 1) * m]
+            d_i = delta[i * m : (i + 1) * m]
             x = x_next
             d_prev = d_i
             x_t_next = ca.vertcat(x[0] - d_i[0], x[1] - d_i[1], x[2:])
@@ -171,9 +178,16 @@ class Rempc(TubeCore):
         g_all = ca.vertcat(*inputs, *states, terminal, *nofly, *goal_rows)
         w = ca.vertcat(c, delta)
         p = ca.vertcat(x0, d0, ca.vec(iota), ca.vec(K0), ca.vec(xi_tr), chi)
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.max_iter": tu.ipopt_max_iter, "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4,
-                "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-2}
+        opts = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": tu.ipopt_max_iter,
+            "ipopt.tol": 1e-6,
+            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.mu_init": 1e-2,
+        }
         self._solver = ca.nlpsol("rempc", "ipopt", {"x": w, "p": p, "f": J, "g": g_all}, opts)
 
     def reset(self, state: OuterState, reference) -> None:
@@ -205,12 +219,6 @@ class Rempc(TubeCore):
         chi = obstacle_switch(ahead, self.obstacles).astype(float) if self.obstacles else np.zeros(1)
         # no-fly (4.80) for the nominal, tightened by the tube's planar extent; (4.81) for the goal
         extent = np.linalg.norm(self.E.upper[POS] - tight.state_upper[:, POS], axis=1)  # |h_R_i| in x, y
-        lbg = np.concatenate([tight.input_lower.ravel(), tight.state_lower.ravel(),
-                              np.full(self._n_terminal, -np.inf),
-                              np.array([(ob.radius + r) ** 2 for r in extent for ob in self.obstacles]),
-                              np.array([ob.radius ** 2 for _ in range(N) for ob in self.obstacles])])
-        ubg = np.concatenate([tight.input_upper.ravel(), tight.state_upper.ravel(), b_term,
-                              np.full(2 * N * len(self.obstacles), np.inf)])
         plan = self._affine_plan(x0, A, B, K[0])
         t_solve = time.perf_counter()
         if tu.solver == "ipopt":
@@ -226,7 +234,7 @@ class Rempc(TubeCore):
             status = f"fallback ({detail})"
         predicted = plan.states_a + plan.states_S @ w
         c = w[: tu.N_c * m]
-        delta = w[tu.N_c * m:].reshape(N, m)
+        delta = w[tu.N_c * m :].reshape(N, m)
         x_t0 = self._nominal  # Delta x_tilde^nom_k (goal-relative positions)
         g0 = K[0] @ x_t0 + c[:m]
         Upsilon, dU, e = self.finish(dx, g0, K[0], zeta[0])
@@ -235,13 +243,26 @@ class Rempc(TubeCore):
         in_tube = self.tube.check(e)
         tube_check_s, tube_check_cpu_s = time.perf_counter() - t_check, time.thread_time() - cpu_check
         goal_now = ref[0, 0, :] + self._delta0
-        extra = {"nominal": x_t0.copy(), "error": dx, "mismatch": e, "g": g0, "Delta_Upsilon": dU,
-                 "zeta": zeta[0], "in_tube": in_tube, "tube_containment": self.tube.containment, "tube_check_s": tube_check_s,
-                 "tube_check_cpu_s": tube_check_cpu_s,
-                 "tube_lower": tight.state_lower, "tube_upper": tight.state_upper,
-                 "xi_goal": goal_now, "xi_goal_plan": ref[1:, 0, :] + delta, "chi": chi,
-                 "nlp_time_s": solve_time, "nlp_iterations": iterations,
-                 "saturations": self._saturations}
+        extra = {
+            "nominal": x_t0.copy(),
+            "error": dx,
+            "mismatch": e,
+            "g": g0,
+            "Delta_Upsilon": dU,
+            "zeta": zeta[0],
+            "in_tube": in_tube,
+            "tube_containment": self.tube.containment,
+            "tube_check_s": tube_check_s,
+            "tube_check_cpu_s": tube_check_cpu_s,
+            "tube_lower": tight.state_lower,
+            "tube_upper": tight.state_upper,
+            "xi_goal": goal_now,
+            "xi_goal_plan": ref[1:, 0, :] + delta,
+            "chi": chi,
+            "nlp_time_s": solve_time,
+            "nlp_iterations": iterations,
+            "saturations": self._saturations,
+        }
         # end of step: nominal (in tr-relative coordinates), goal x_k^goal = x_{k+1}^goal, integrals
         x_next = A[0] @ x0 + B[0] @ g0
         x_next[INT] -= tu.Ts * self._delta0
@@ -253,12 +274,18 @@ class Rempc(TubeCore):
         x_next[POS] -= self._delta0
         self._nominal = x_next
         self._w = self._shifted(w)
-        diagnostics = Diagnostics(status=status, iterations=iterations, step_time_s=step_time,
-                                  solver_failures=self._failures, predicted=predicted, extra=extra)
+        diagnostics = Diagnostics(
+            status=status,
+            iterations=iterations,
+            step_time_s=step_time,
+            solver_failures=self._failures,
+            predicted=predicted,
+            extra=extra,
+        )
         return OuterCommand(Upsilon=Upsilon, diagnostics=diagnostics)
 
     # ------------------------------------------------------------------ the plan as affine maps of w
-    def _affine_plan(self, x0: np.ndarray, A: np.ndarray, B: np.ndarray, K0: np.ndarray) -> "AffinePlan":
+    def _affine_plan(self, x0: np.ndarray, A: np.ndarray, B: np.ndarray, K0: np.ndarray) -> AffinePlan:
         """Every predicted quantity as a + S w, w = [c_0..c_{N_c-1}, delta_1..delta_{N_p}] (numpy).
 
         x_i: the nominal (physical error vs xi^tr, integral vs xi^goal); x_tilde_i = x_i with the
@@ -277,14 +304,14 @@ class Rempc(TubeCore):
             xt_S[POS] -= d_S
             g_a, g_S = K0 @ xt_a, K0 @ xt_S
             if i < Nc:
-                g_S[:, i * m:(i + 1) * m] += np.eye(m)
+                g_S[:, i * m : (i + 1) * m] += np.eye(m)
             g_a_all.append(g_a)
             g_S_all.append(g_S)
             x_a, x_S = A[i] @ x_a + B[i] @ g_a, A[i] @ x_S + B[i] @ g_S
             x_a[INT] -= tu.Ts * d_a
             x_S[INT] -= tu.Ts * d_S
             d_a, d_S = np.zeros(m), np.zeros((m, nw))
-            d_S[:, (Nc + i) * m:(Nc + i + 1) * m] = np.eye(m)
+            d_S[:, (Nc + i) * m : (Nc + i + 1) * m] = np.eye(m)
             xt_a, xt_S = x_a.copy(), x_S.copy()
             xt_a[POS] -= d_a
             xt_S[POS] -= d_S
@@ -292,10 +319,16 @@ class Rempc(TubeCore):
             states_S.append(xt_S)
             pos_a.append(x_a[POS].copy())
             pos_S.append(x_S[POS].copy())
-        return AffinePlan(np.array(states_a), np.array(states_S), np.array(g_a_all), np.array(g_S_all),
-                          np.array(pos_a), np.array(pos_S))
+        return AffinePlan(
+            np.array(states_a),
+            np.array(states_S),
+            np.array(g_a_all),
+            np.array(g_S_all),
+            np.array(pos_a),
+            np.array(pos_S),
+        )
 
-    def _solve_sqp(self, plan: "AffinePlan", ref, chi, tight, b_term, extent):
+    def _solve_sqp(self, plan: AffinePlan, ref, chi, tight, b_term, extent):
         """Sequential QP on DAQP: quadratic cost exact, repulsive potentials by Gauss-Newton, no-fly
         zones by halfspaces outside each disc (see `_normals`; a convex inner approximation of the free
         space near the obstacle). Returns (w, ok, detail, QP iterations)."""
@@ -316,16 +349,22 @@ class Rempc(TubeCore):
         for i in range(N):
             quad(plan.g_a[i], plan.g_S[i], self.R)
             quad(plan.states_a[i], plan.states_S[i], self.P if i == N - 1 else self.Q)
-        H[Nc * m:, Nc * m:] += 2.0 * tu.kappa * np.eye(N * m)
+        H[Nc * m :, Nc * m :] += 2.0 * tu.kappa * np.eye(N * m)
         H_O = self.design.Omega_H
         rows = [plan.g_S.reshape(-1, nw), plan.states_S.reshape(-1, nw), H_O @ plan.states_S[-1]]
-        lower = [tight.input_lower.ravel() - plan.g_a.ravel(), tight.state_lower.ravel() - plan.states_a.ravel(),
-                 np.full(len(b_term), -np.inf)]
-        upper = [tight.input_upper.ravel() - plan.g_a.ravel(), tight.state_upper.ravel() - plan.states_a.ravel(),
-                 b_term - H_O @ plan.states_a[-1]]
+        lower = [
+            tight.input_lower.ravel() - plan.g_a.ravel(),
+            tight.state_lower.ravel() - plan.states_a.ravel(),
+            np.full(len(b_term), -np.inf),
+        ]
+        upper = [
+            tight.input_upper.ravel() - plan.g_a.ravel(),
+            tight.state_upper.ravel() - plan.states_a.ravel(),
+            b_term - H_O @ plan.states_a[-1],
+        ]
         goal_S = np.zeros((N, m, nw))
         for i in range(N):
-            goal_S[i, :, (Nc + i) * m:(Nc + i + 1) * m] = np.eye(m)
+            goal_S[i, :, (Nc + i) * m : (Nc + i + 1) * m] = np.eye(m)
         w_bar = self._shifted(self._w) if np.any(self._w) else np.zeros(nw)
         ok_any, iterations, detail, w_best = False, 0, "", w_bar
         for _ in range(tu.sqp_iterations):
@@ -344,8 +383,10 @@ class Rempc(TubeCore):
                         H_k += 2.0 * tu.lam * np.outer(g_row, g_row)
                         f_k += 2.0 * tu.lam * g_row * (r[i] - g_row @ w_bar)
                 # (4.80) nominal, tightened by the tube; (4.81) goal
-                for points, S_all, a_all, rho in ((xi_nom, plan.pos_S, xi_tr + plan.pos_a, ob.radius + extent),
-                                                  (xi_goal, goal_S, xi_tr, np.full(N, ob.radius))):
+                for points, S_all, a_all, rho in (
+                    (xi_nom, plan.pos_S, xi_tr + plan.pos_a, ob.radius + extent),
+                    (xi_goal, goal_S, xi_tr, np.full(N, ob.radius)),
+                ):
                     normals, near = self._normals(points, ob, ref[1:, 1, :], l)
                     for i in np.flatnonzero(near):
                         extra_rows.append(normals[i] @ S_all[i])
@@ -366,7 +407,7 @@ class Rempc(TubeCore):
                 break  # a convex QP (nothing linearised) is solved exactly by one iteration
         return w_best, ok_any, detail, iterations
 
-    def _normals(self, points: np.ndarray, ob: "Disc", velocity: np.ndarray, l: int):
+    def _normals(self, points: np.ndarray, ob: Disc, velocity: np.ndarray, l: int):
         """(normals (N, 2), near (N,)): unit normals of the no-fly halfspaces n . (p - c) >= rho for
         the points (N, 2) near disc `ob` (within r + d* + `nofly_range`; the others get no row).
 
@@ -393,15 +434,22 @@ class Rempc(TubeCore):
     def _solve_ipopt(self, x0, zeta, K0, ref, chi, tight, b_term, extent):
         """IPOPT on the NLP built by `_build` (tuning.solver = "ipopt"). Returns (w, ok, detail, iterations)."""
         N = self.tuning.N_p
-        lbg = np.concatenate([tight.input_lower.ravel(), tight.state_lower.ravel(),
-                              np.full(self._n_terminal, -np.inf),
-                              np.array([(ob.radius + r) ** 2 for r in extent for ob in self.obstacles]),
-                              np.array([ob.radius ** 2 for _ in range(N) for ob in self.obstacles])])
-        ubg = np.concatenate([tight.input_upper.ravel(), tight.state_upper.ravel(), b_term,
-                              np.full(2 * N * len(self.obstacles), np.inf)])
+        lbg = np.concatenate(
+            [
+                tight.input_lower.ravel(),
+                tight.state_lower.ravel(),
+                np.full(self._n_terminal, -np.inf),
+                np.array([(ob.radius + r) ** 2 for r in extent for ob in self.obstacles]),
+                np.array([ob.radius**2 for _ in range(N) for ob in self.obstacles]),
+            ]
+        )
+        ubg = np.concatenate(
+            [tight.input_upper.ravel(), tight.state_upper.ravel(), b_term, np.full(2 * N * len(self.obstacles), np.inf)]
+        )
         iota = np.array([vertex_weights(z) for z in zeta])
-        p = np.concatenate([x0, self._delta0, iota.ravel(order="F"), K0.ravel(order="F"),
-                            ref[:, 0, :].ravel(order="F"), chi])
+        p = np.concatenate(
+            [x0, self._delta0, iota.ravel(order="F"), K0.ravel(order="F"), ref[:, 0, :].ravel(order="F"), chi]
+        )
         sol = self._solver(x0=self._w, p=p, lbg=lbg, ubg=ubg)
         stats = self._solver.stats()
         ok = bool(stats.get("success")) or stats.get("return_status") == "Solved_To_Acceptable_Level"
@@ -411,7 +459,7 @@ class Rempc(TubeCore):
         """The warm start / fallback: the plan shifted by one step (last entries repeated)."""
         tu, m = self.tuning, self.m
         c = w[: tu.N_c * m].reshape(tu.N_c, m)
-        d = w[tu.N_c * m:].reshape(tu.N_p, m)
+        d = w[tu.N_c * m :].reshape(tu.N_p, m)
         c = np.vstack([c[1:], np.zeros((1, m))])
         d = np.vstack([d[1:], d[-1:]])
         return np.concatenate([c.ravel(), d.ravel()])

@@ -55,8 +55,14 @@ class TubeCore:
 
     name = "tube"
 
-    def __init__(self, vehicle: Vehicle, tuning: TubeTuning = TubeTuning(), model: OuterModel | None = None,
-                 design: TubeDesign | None = None, cache_dir: Path | None = None):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        tuning: TubeTuning = TubeTuning(),
+        model: OuterModel | None = None,
+        design: TubeDesign | None = None,
+        cache_dir: Path | None = None,
+    ):
         self.vehicle = vehicle
         self.tuning = tuning
         self.model = model or OuterModel(vehicle, tuning.Ts)
@@ -180,21 +186,38 @@ class Rmpc(TubeCore):
             status = "optimal"
         else:
             self._failures += 1
-            self._plan = np.concatenate([self._plan[self.m:], np.zeros(self.m)])
+            self._plan = np.concatenate([self._plan[self.m :], np.zeros(self.m)])
             status = f"fallback ({'empty tube' if not tight.feasible else result.status})"
         g0 = pred.P_u[0] @ x0 + pred.H_u[0] @ self._plan
         Upsilon, dU, e = self.finish(dx, g0, K[0], zeta[0])
-        predicted = (pred.P @ x0 + pred.H @ self._plan)
+        predicted = pred.P @ x0 + pred.H @ self._plan
         step_time = time.perf_counter() - t0
         t_check, cpu_check = time.perf_counter(), time.thread_time()
         in_tube = self.tube.check(e)
         tube_check_s, tube_check_cpu_s = time.perf_counter() - t_check, time.thread_time() - cpu_check
-        extra = {"nominal": x0.copy(), "error": dx, "mismatch": e, "g": g0, "Delta_Upsilon": dU,
-                 "zeta": zeta[0], "in_tube": in_tube, "tube_containment": self.tube.containment, "tube_check_s": tube_check_s,
-                 "tube_check_cpu_s": tube_check_cpu_s,
-                 "tube_lower": tight.state_lower, "tube_upper": tight.state_upper,
-                 "qp_time_s": result.solve_time_s, "saturations": self._saturations}
+        extra = {
+            "nominal": x0.copy(),
+            "error": dx,
+            "mismatch": e,
+            "g": g0,
+            "Delta_Upsilon": dU,
+            "zeta": zeta[0],
+            "in_tube": in_tube,
+            "tube_containment": self.tube.containment,
+            "tube_check_s": tube_check_s,
+            "tube_check_cpu_s": tube_check_cpu_s,
+            "tube_lower": tight.state_lower,
+            "tube_upper": tight.state_upper,
+            "qp_time_s": result.solve_time_s,
+            "saturations": self._saturations,
+        }
         self.advance(dx, g0, dU, A[0], B[0], K[0])
-        diagnostics = Diagnostics(status=status, iterations=result.iterations, step_time_s=step_time,
-                                  solver_failures=self._failures, predicted=predicted, extra=extra)
+        diagnostics = Diagnostics(
+            status=status,
+            iterations=result.iterations,
+            step_time_s=step_time,
+            solver_failures=self._failures,
+            predicted=predicted,
+            extra=extra,
+        )
         return OuterCommand(Upsilon=Upsilon, diagnostics=diagnostics)

@@ -114,10 +114,18 @@ class StabiliserTuning:
 
     def weights(self) -> tuple[np.ndarray, np.ndarray]:
         """(Q, R) of the augmented LQR, Q over [x (20), integrals (4)]."""
-        q_max = {"x": self.position_error, "y": self.position_error, "z": self.position_error,
-                 "phi": self.tilt_error, "theta": self.tilt_error, "psi": self.yaw_error,
-                 "alpha_R": self.servo_error, "alpha_L": self.servo_error,
-                 "gamma_1": self.rope_error, "gamma_2": self.rope_error}
+        q_max = {
+            "x": self.position_error,
+            "y": self.position_error,
+            "z": self.position_error,
+            "phi": self.tilt_error,
+            "theta": self.tilt_error,
+            "psi": self.yaw_error,
+            "alpha_R": self.servo_error,
+            "alpha_L": self.servo_error,
+            "gamma_1": self.rope_error,
+            "gamma_2": self.rope_error,
+        }
         qd_max = [self.velocity_error if n in POSITION else self.rate_error for n in UAV.q_names]
         diag = [1 / q_max[n] ** 2 for n in UAV.q_names] + [1 / v**2 for v in qd_max]
         diag += [1 / self.integral_error**2] * N_INTEGRAL
@@ -125,8 +133,9 @@ class StabiliserTuning:
         return np.diag(diag), np.diag(r)
 
 
-def _profile_axis(p: float, v: float, target: float, v_target: float, v_max: float, a_max: float,
-                  Ts: float) -> tuple[float, float]:
+def _profile_axis(
+    p: float, v: float, target: float, v_target: float, v_max: float, a_max: float, Ts: float
+) -> tuple[float, float]:
     """One step of a speed- and acceleration-limited approach of p to target (speed toward
     target sqrt(2 a |e|), at most v_max, plus the target's own velocity)."""
     e = target - p
@@ -142,8 +151,13 @@ class Stabiliser(Controller):
     name = "stabiliser"
     perspective = Perspective.UAV
 
-    def __init__(self, vehicle: Vehicle, tuning: StabiliserTuning = StabiliserTuning(), ground_height: float = 0.0,
-                 cache_dir: Path | None = None):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        tuning: StabiliserTuning = StabiliserTuning(),
+        ground_height: float = 0.0,
+        cache_dir: Path | None = None,
+    ):
         self.vehicle = vehicle
         self.tuning = tuning
         self.period_s = tuning.Ts
@@ -241,12 +255,14 @@ class Stabiliser(Controller):
         # vertical: asymmetric speed limits
         e_z = target[2] - self._p_r[2]
         v_max = tu.v_up_max if e_z > 0 else tu.v_down_max
-        self._p_r[2], self._v_r[2] = _profile_axis(self._p_r[2], self._v_r[2], target[2], v_target[2], v_max,
-                                                   tu.a_max, tu.Ts)
+        self._p_r[2], self._v_r[2] = _profile_axis(
+            self._p_r[2], self._v_r[2], target[2], v_target[2], v_max, tu.a_max, tu.Ts
+        )
         # yaw, along the shorter way
         psi_target = self._psi_r + _wrap(sp.psi - self._psi_r)
-        self._psi_r, self._r_r = _profile_axis(self._psi_r, self._r_r, psi_target, sp.yaw_rate, tu.yaw_rate_max,
-                                               tu.yaw_acc_max, tu.Ts)
+        self._psi_r, self._r_r = _profile_axis(
+            self._psi_r, self._r_r, psi_target, sp.yaw_rate, tu.yaw_rate_max, tu.yaw_acc_max, tu.Ts
+        )
 
     def _follow(self, reference, t: float) -> None:
         sample = reference.at(t)
@@ -293,6 +309,6 @@ class Stabiliser(Controller):
         u_eq = self._u_carried if hangs else self._u_free
         u = u_eq + self.K @ np.concatenate([e, s])
         extra = {"load_hangs": hangs, "xi_r": self._p_r.copy(), "psi_r": self._psi_r}
-        return Command(u=u, diagnostics=Diagnostics(status="optimal", step_time_s=time.perf_counter() - start,
-                                                    extra=extra))
-
+        return Command(
+            u=u, diagnostics=Diagnostics(status="optimal", step_time_s=time.perf_counter() - start, extra=extra)
+        )

@@ -27,9 +27,15 @@ from controllers.offline import cached_arrays
 LOG = logging.getLogger(__name__)
 
 
-def terminal_constraint_set(A_K: np.ndarray, x_min: np.ndarray, x_max: np.ndarray, K: np.ndarray,
-                            delta_u_max: np.ndarray, max_iter: int = 400,
-                            cache_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+def terminal_constraint_set(
+    A_K: np.ndarray,
+    x_min: np.ndarray,
+    x_max: np.ndarray,
+    K: np.ndarray,
+    delta_u_max: np.ndarray,
+    max_iter: int = 400,
+    cache_dir: Path | None = None,
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(H_Omega, b) of the MPI set of A_K in {x_min <= x <= x_max, |K x| <= delta_u_max}, or None.
 
     None (with a warning) when the iteration does not converge within max_iter: the MPC then runs
@@ -55,10 +61,19 @@ def terminal_constraint_set(A_K: np.ndarray, x_min: np.ndarray, x_max: np.ndarra
     def compute() -> dict[str, np.ndarray]:
         LOG.info("computing the terminal set (once; about two minutes on a 2-core machine)")
         result = maximal_positively_invariant(A_K, HPolytope(H, b), max_iter=max_iter, max_rows=8000)
-        LOG.info("terminal set: %s, %d rows after %d iterations (%.1f s)", result.status,
-                 result.polytope.n_rows, result.iterations, result.seconds)
-        return {"H": result.polytope.H, "b": result.polytope.b, "converged": np.array(result.converged),
-                "iterations": np.array(result.iterations)}
+        LOG.info(
+            "terminal set: %s, %d rows after %d iterations (%.1f s)",
+            result.status,
+            result.polytope.n_rows,
+            result.iterations,
+            result.seconds,
+        )
+        return {
+            "H": result.polytope.H,
+            "b": result.polytope.b,
+            "converged": np.array(result.converged),
+            "iterations": np.array(result.iterations),
+        }
 
     omega = cached_arrays("omega", [A_K, H, b], compute, text=f"max_iter={max_iter}", cache_dir=cache_dir)
     if not bool(omega["converged"]):

@@ -53,8 +53,18 @@ class TubeTuning:
     N_p: int = 5
     N_c: int = 2
     Ts: float = T_S_OUTER
-    q_diag: tuple[float, ...] = (1 / 4, 1 / 4, 5 / PI2_SQ, 5 / PI2_SQ, 1 / 4, 1 / 4,
-                                 1 / THREE_PI_SQ, 1 / THREE_PI_SQ, 10.0, 10.0)  # (4.123)
+    q_diag: tuple[float, ...] = (
+        1 / 4,
+        1 / 4,
+        5 / PI2_SQ,
+        5 / PI2_SQ,
+        1 / 4,
+        1 / 4,
+        1 / THREE_PI_SQ,
+        1 / THREE_PI_SQ,
+        10.0,
+        10.0,
+    )  # (4.123)
     Upsilon_max: tuple[float, float] = (13.0, 15.0)  # V (4.114) [N]
     E_half: tuple[float, ...] = (1.0, 1.0, 0.5, 0.5, 2.0, 2.0, 3.0, 3.0, 1.0, 1.0)  # (4.114) + ours
     W_half: tuple[float, ...] = (0.02, 0.02, 0.005, 0.005, 0.02, 0.02, 0.01, 0.01, 0.002, 0.002)  # ours, see README
@@ -70,8 +80,9 @@ class TubeTuning:
     @property
     def R(self) -> np.ndarray:
         """(4.116): diag(1/(13 - Upsilon_1_eq)^2, 1/(15 - Upsilon_2_eq)^2)."""
-        return self.r_scale * np.diag([1 / (self.Upsilon_max[0] - self.Upsilon_eq[0]) ** 2,
-                                       1 / (self.Upsilon_max[1] - self.Upsilon_eq[1]) ** 2])
+        return self.r_scale * np.diag(
+            [1 / (self.Upsilon_max[0] - self.Upsilon_eq[0]) ** 2, 1 / (self.Upsilon_max[1] - self.Upsilon_eq[1]) ** 2]
+        )
 
     def sets(self):
         """(E, V, W) as `controllers.sets.Box`."""
@@ -87,20 +98,32 @@ def _lmi_blocks(A, B, S, Y, Qh, Rh, cp=None):
     """The 4x4 block matrix of (4.36) for one vertex (numeric, or cvxpy when cp is given)."""
     n, m = B.shape
     H = A @ S + B @ Y
-    Z = (lambda r, c: np.zeros((r, c)))
+
+    def Z(r, c):
+        return np.zeros((r, c))
+
     if cp is None:
-        return np.block([[S, H.T, S @ Qh, Y.T @ Rh],
-                         [H, S, Z(n, n), Z(n, m)],
-                         [Qh @ S, Z(n, n), np.eye(n), Z(n, m)],
-                         [Rh @ Y, Z(m, n), Z(m, n), np.eye(m)]])
-    return cp.bmat([[S, H.T, S @ Qh, Y.T @ Rh],
-                    [H, S, Z(n, n), Z(n, m)],
-                    [Qh @ S, Z(n, n), np.eye(n), Z(n, m)],
-                    [Rh @ Y, Z(m, n), Z(m, n), np.eye(m)]])
+        return np.block(
+            [
+                [S, H.T, S @ Qh, Y.T @ Rh],
+                [H, S, Z(n, n), Z(n, m)],
+                [Qh @ S, Z(n, n), np.eye(n), Z(n, m)],
+                [Rh @ Y, Z(m, n), Z(m, n), np.eye(m)],
+            ]
+        )
+    return cp.bmat(
+        [
+            [S, H.T, S @ Qh, Y.T @ Rh],
+            [H, S, Z(n, n), Z(n, m)],
+            [Qh @ S, Z(n, n), np.eye(n), Z(n, m)],
+            [Rh @ Y, Z(m, n), Z(m, n), np.eye(m)],
+        ]
+    )
 
 
-def lmi_design(vertices: list[DiscreteOuterModel] | tuple, Q: np.ndarray, R: np.ndarray,
-               margin: float = 1e-6) -> dict[str, np.ndarray]:
+def lmi_design(
+    vertices: list[DiscreteOuterModel] | tuple, Q: np.ndarray, R: np.ndarray, margin: float = 1e-6
+) -> dict[str, np.ndarray]:
     """min Tr(P) s.t. (4.36) at every vertex (4.37): {"P", "K" (v, m, n), "seconds"}.
 
     Solved in the coordinates x' = T x, T^T T = P_DARE of the mean vertex model (a well-scaled
@@ -125,7 +148,7 @@ def lmi_design(vertices: list[DiscreteOuterModel] | tuple, Q: np.ndarray, R: np.
     X = cp.Variable((n, n), symmetric=True)
     Ys = [cp.Variable((m, n)) for _ in vertices]
     cons = [cp.bmat([[X, np.eye(n)], [np.eye(n), S]]) >> 0, S >> 1e-9 * np.eye(n)]
-    for v, Y in zip(vertices, Ys):
+    for v, Y in zip(vertices, Ys, strict=False):
         L = _lmi_blocks(T @ v.A @ Ti, T @ v.B, S, Y, Qh, Rh, cp)
         cons.append(0.5 * (L + L.T) >> margin * np.eye(L.shape[0]))
     # Tr(P) = Tr(T^T P' T) = Tr(T T^T P') <= Tr(T T^T X)
@@ -148,7 +171,7 @@ def lmi_residuals(vertices, Q: np.ndarray, R: np.ndarray, P: np.ndarray, K: np.n
     S = np.linalg.inv(P)
     S = 0.5 * (S + S.T)
     out = []
-    for v, K_i in zip(vertices, K):
+    for v, K_i in zip(vertices, K, strict=False):
         L = _lmi_blocks(v.A, v.B, S, K_i @ S, _sqrtm(Q), _sqrtm(R))
         ev = np.linalg.eigvalsh(0.5 * (L + L.T))
         out.append(ev.min() / max(abs(ev).max(), 1e-300))
@@ -159,7 +182,7 @@ def decrease_residuals(vertices, Q, R, P, gains) -> np.ndarray:
     """Largest eigenvalue of A_f^T P A_f + K^T R K + Q - P (4.34) at each vertex, relative to ||P||
     (<= tol: the Lyapunov decrease holds), for the given gains (one per vertex)."""
     out = []
-    for v, K_i in zip(vertices, gains):
+    for v, K_i in zip(vertices, gains, strict=False):
         A_f = v.A + v.B @ K_i
         L = A_f.T @ P @ A_f + K_i.T @ R @ K_i + Q - P
         out.append(np.linalg.eigvalsh(0.5 * (L + L.T)).max() / np.linalg.norm(P, 2))
@@ -190,11 +213,16 @@ def terminal_set(vertices, gains, E, V, W, max_rows: int = 4000):
         polytopic_rpi_by_mismatch_bound,
     )
 
-    A_K = [v.A + v.B @ K_i for v, K_i in zip(vertices, gains)]
+    A_K = [v.A + v.B @ K_i for v, K_i in zip(vertices, gains, strict=False)]
     X = closed_loop_constraints(E, V, list(gains))
     result = maximal_robust_positively_invariant_polytopic(A_K, X, W, max_iter=300, max_rows=max_rows)
-    LOG.info("Omega, polytopic: %s, %d rows, %d one-steps, %.1f s", result.status, result.n_rows,
-             result.iterations, result.seconds)
+    LOG.info(
+        "Omega, polytopic: %s, %d rows, %d one-steps, %.1f s",
+        result.status,
+        result.n_rows,
+        result.iterations,
+        result.seconds,
+    )
     if result.converged:
         return result.polytope.H, result.polytope.b, "polytopic"
     result = polytopic_rpi_by_mismatch_bound(A_K, X, W, max_iter=300, max_rows=max_rows)
@@ -228,8 +256,15 @@ def tube_design(model: OuterModel, tuning: TubeTuning = TubeTuning(), cache_dir:
     vertices = model.vertices
     Q, R = tuning.Q, tuning.R
     E, V, W = tuning.sets()
-    inputs = [np.array([v.A for v in vertices]), np.array([v.B for v in vertices]), Q, R,
-              np.asarray(tuning.E_half), np.asarray(tuning.Upsilon_max), np.asarray(tuning.W_half)]
+    inputs = [
+        np.array([v.A for v in vertices]),
+        np.array([v.B for v in vertices]),
+        Q,
+        R,
+        np.asarray(tuning.E_half),
+        np.asarray(tuning.Upsilon_max),
+        np.asarray(tuning.W_half),
+    ]
 
     def compute() -> dict[str, np.ndarray]:
         LOG.info("tube design: LMI (4.37) and terminal set Omega (once, about 15 s; then cached)")
@@ -241,15 +276,38 @@ def tube_design(model: OuterModel, tuning: TubeTuning = TubeTuning(), cache_dir:
         K_vertex = np.array([adaptive_gain(v.A, v.B, P, R) for v in vertices])
         t0 = time.perf_counter()
         H, b, method = terminal_set(vertices, K_vertex, E, V, W, tuning.max_rows)
-        return {"P": P, "K_lmi": lmi["K"], "K_vertex": K_vertex, "Omega_H": H, "Omega_b": b,
-                "omega_method": np.array(method), "lmi_seconds": lmi["seconds"],
-                "omega_seconds": np.array(time.perf_counter() - t0)}
+        return {
+            "P": P,
+            "K_lmi": lmi["K"],
+            "K_vertex": K_vertex,
+            "Omega_H": H,
+            "Omega_b": b,
+            "omega_method": np.array(method),
+            "lmi_seconds": lmi["seconds"],
+            "omega_seconds": np.array(time.perf_counter() - t0),
+        }
 
     data = cached_arrays("tube-design", inputs, compute, text=f"max_rows={tuning.max_rows};v2", cache_dir=cache_dir)
-    return TubeDesign(P=data["P"], K_lmi=data["K_lmi"], K_vertex=data["K_vertex"], Omega_H=data["Omega_H"],
-                      Omega_b=data["Omega_b"], omega_method=str(data["omega_method"]),
-                      lmi_seconds=float(data["lmi_seconds"]), omega_seconds=float(data["omega_seconds"]))
+    return TubeDesign(
+        P=data["P"],
+        K_lmi=data["K_lmi"],
+        K_vertex=data["K_vertex"],
+        Omega_H=data["Omega_H"],
+        Omega_b=data["Omega_b"],
+        omega_method=str(data["omega_method"]),
+        lmi_seconds=float(data["lmi_seconds"]),
+        omega_seconds=float(data["omega_seconds"]),
+    )
 
 
-__all__ = ["TubeDesign", "TubeTuning", "adaptive_gain", "decrease_residuals", "lmi_design", "lmi_residuals",
-           "terminal_set", "tube_design", "zeta_vertices"]
+__all__ = [
+    "TubeDesign",
+    "TubeTuning",
+    "adaptive_gain",
+    "decrease_residuals",
+    "lmi_design",
+    "lmi_residuals",
+    "terminal_set",
+    "tube_design",
+    "zeta_vertices",
+]

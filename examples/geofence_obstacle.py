@@ -29,8 +29,10 @@ def offset(lat_deg: float, lon_deg: float, east_m: float, north_m: float) -> tup
 
 def east_north(lat0: float, lon0: float, lat: float, lon: float) -> tuple[float, float]:
     """(east, north) [m] of (lat, lon) from (lat0, lon0) (flat earth)."""
-    return (math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0)),
-            math.radians(lat - lat0) * EARTH_RADIUS_M)
+    return (
+        math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0)),
+        math.radians(lat - lat0) * EARTH_RADIUS_M,
+    )
 
 
 async def wait_until(stream, predicate):
@@ -54,8 +56,21 @@ async def main(url: str, radius: float, altitude: float) -> None:
         await geofence.upload_geofence(GeofenceData(circles=[Circle(Point(*centre), radius, FenceType.EXCLUSION)]))
         print(f"uploaded an exclusion circle of {radius} m at {centre_en} m (east, north)")
         target = offset(home.latitude_deg, home.longitude_deg, 3.0, 0.0)  # 3 m east: passes 1 m from the centre
-        item = MissionItem(0, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_WAYPOINT, 1, 1, 0.0, 0.0, 0.0,
-                           float("nan"), round(target[0] * 1e7), round(target[1] * 1e7), altitude, 0)
+        item = MissionItem(
+            0,
+            MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            MAV_CMD_NAV_WAYPOINT,
+            1,
+            1,
+            0.0,
+            0.0,
+            0.0,
+            float("nan"),
+            round(target[0] * 1e7),
+            round(target[1] * 1e7),
+            altitude,
+            0,
+        )
         await mission.upload_mission([item])
         await action.set_takeoff_altitude(altitude)
         await action.arm()

@@ -27,8 +27,21 @@ def offset(lat_deg: float, lon_deg: float, east_m: float, north_m: float) -> tup
 
 
 def waypoint(seq: int, lat: float, lon: float, altitude: float) -> MissionItem:
-    return MissionItem(seq, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_WAYPOINT, 1 if seq == 0 else 0, 1,
-                       0.0, 0.0, 0.0, float("nan"), round(lat * 1e7), round(lon * 1e7), altitude, 0)
+    return MissionItem(
+        seq,
+        MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        MAV_CMD_NAV_WAYPOINT,
+        1 if seq == 0 else 0,
+        1,
+        0.0,
+        0.0,
+        0.0,
+        float("nan"),
+        round(lat * 1e7),
+        round(lon * 1e7),
+        altitude,
+        0,
+    )
 
 
 async def wait_until(stream, predicate):
@@ -47,8 +60,10 @@ async def main(url: str, side: float, altitude: float) -> None:
         await wait_until(telemetry.subscribe_health(), lambda h: h.is_armable and h.is_home_position_ok)
         home = await wait_until(telemetry.subscribe_home(), lambda h: math.isfinite(h.latitude_deg))
         corners = [(side, 0.0), (side, side), (0.0, side), (0.0, 0.0)]
-        items = [waypoint(k, *offset(home.latitude_deg, home.longitude_deg, e, n), altitude)
-                 for k, (e, n) in enumerate(corners)]
+        items = [
+            waypoint(k, *offset(home.latitude_deg, home.longitude_deg, e, n), altitude)
+            for k, (e, n) in enumerate(corners)
+        ]
         await mission.upload_mission(items)
         print(f"uploaded a {side} m square of {len(items)} waypoints at {altitude} m")
         await action.set_takeoff_altitude(altitude)

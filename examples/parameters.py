@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Read and set a parameter (MAVSDK 4, native asyncio API).
 
-    python examples/parameters.py --url udpin://0.0.0.0:14540 --name MIS_TAKEOFF_ALT --value 3.0
+python examples/parameters.py --url udpin://0.0.0.0:14540 --name MIS_TAKEOFF_ALT --value 3.0
 """
 
 import argparse

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Arm, take off, hold, land (MAVSDK 4, native asyncio API).
 
-    python examples/takeoff_and_land.py --url udpin://0.0.0.0:14540 --altitude 2.5 --hold 3
+python examples/takeoff_and_land.py --url udpin://0.0.0.0:14540 --altitude 2.5 --hold 3
 """
 
 import argparse

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Print the vehicle's telemetry for a few seconds (MAVSDK 4, native asyncio API).
 
-    python examples/telemetry.py --url udpin://0.0.0.0:14540 --duration 5
+python examples/telemetry.py --url udpin://0.0.0.0:14540 --duration 5
 """
 
 import argparse
@@ -27,13 +27,17 @@ async def main(url: str, duration: float) -> None:
         telemetry = TelemetryAsync(system)
         home = await wait_until(telemetry.subscribe_home(), lambda h: math.isfinite(h.latitude_deg))
         print(f"home: lat {home.latitude_deg:.7f} lon {home.longitude_deg:.7f} alt {home.absolute_altitude_m:.1f} m")
-        print(f"armed: {await telemetry.armed()}, flight mode: {(await telemetry.flight_mode()).name}, "
-              f"landed state: {(await telemetry.landed_state()).name}")
+        print(
+            f"armed: {await telemetry.armed()}, flight mode: {(await telemetry.flight_mode()).name}, "
+            f"landed state: {(await telemetry.landed_state()).name}"
+        )
 
         async def positions():
             async for p in telemetry.subscribe_position():
-                print(f"position: lat {p.latitude_deg:.7f} lon {p.longitude_deg:.7f} "
-                      f"relative altitude {p.relative_altitude_m:.2f} m")
+                print(
+                    f"position: lat {p.latitude_deg:.7f} lon {p.longitude_deg:.7f} "
+                    f"relative altitude {p.relative_altitude_m:.2f} m"
+                )
 
         async def attitudes():
             async for a in telemetry.subscribe_attitude_euler():

@@ -119,7 +119,7 @@ def _compile_piece(piece) -> tuple[np.ndarray, np.ndarray]:
     scale = np.stack([size[:, :, :3].max(axis=(0, 2)), size[:, :, 3].max(axis=0)], axis=1)  # (5, 2)
     tol = TOLERANCE[:, None] * (1.0 + scale)
     cuts = _natural_cuts(piece)
-    pending = [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b - a > 1e-12]
+    pending = [(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=False) if b - a > 1e-12]
     done: list[tuple[float, np.ndarray]] = []
     while pending:
         if len(done) + len(pending) > _MAX_INTERVALS:
@@ -140,8 +140,12 @@ def _compile_piece(piece) -> tuple[np.ndarray, np.ndarray]:
         for i, (lo, hi) in enumerate(pending):
             if ok[i] or hi - lo < piece.T / 4096:
                 if not ok[i]:
-                    log.warning("reference piece %r: interval at %.6g s tabulated with relative error %.3g",
-                                piece.label, lo, float(np.max(worst[i] / (1.0 + scale))))
+                    log.warning(
+                        "reference piece %r: interval at %.6g s tabulated with relative error %.3g",
+                        piece.label,
+                        lo,
+                        float(np.max(worst[i] / (1.0 + scale))),
+                    )
                 done.append((lo, _matrix(coeffs[i], hi - lo)))
             else:
                 mid = 0.5 * (lo + hi)

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import math
 import types
+from collections.abc import Collection
 from pathlib import Path
 from types import MappingProxyType
-from typing import Annotated, Any, Collection, Union, get_args, get_origin
+from typing import Annotated, Any, Union, get_args, get_origin
 
 import numpy as np
 import pydantic
@@ -78,7 +79,9 @@ def validate(model: type[BaseModel] | TypeAdapter, data: Any, source: str, prefi
             # a tuple too short: pydantic reports each absent position; report the tuple itself
             absent = [e for e in errors if e["type"] == "missing" and tuple(e["loc"])[:-1] == tuple(first["loc"])[:-1]]
             expected = len(first["input"]) + len(absent)
-            raise MissionError(source, _path(loc[:-1]), f"expected {expected} numbers, got {len(first['input'])}") from None
+            raise MissionError(
+                source, _path(loc[:-1]), f"expected {expected} numbers, got {len(first['input'])}"
+            ) from None
         problem = _problem(first, loc, model)
         if len(errors) > 1:
             problem += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
@@ -90,12 +93,14 @@ def _path(loc: tuple) -> str:
     return join_path(*(part for part in loc if not (isinstance(part, str) and part in schema.UNION_TAGS)))
 
 
-_TAG_CHOICES = MappingProxyType({
-    "segments": schema.SEGMENT_KINDS,
-    "yaw": ("constant", "ramp", "head_on"),
-    "obstacles": ("sphere", "cylinder", "prism"),
-    "disturbance": ("constant", "ramp", "gust"),
-})
+_TAG_CHOICES = MappingProxyType(
+    {
+        "segments": schema.SEGMENT_KINDS,
+        "yaw": ("constant", "ramp", "head_on"),
+        "obstacles": ("sphere", "cylinder", "prism"),
+        "disturbance": ("constant", "ramp", "gust"),
+    }
+)
 
 
 def _problem(error: dict, loc: tuple, model) -> str:
@@ -116,9 +121,18 @@ def _problem(error: dict, loc: tuple, model) -> str:
             return f"missing `kind`{listed}"
         return f"unknown kind {ctx.get('tag')!r}{listed}"
     if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
-        words = {"greater_than": "greater than", "greater_than_equal": "at least", "less_than": "less than", "less_than_equal": "at most"}
+        words = {
+            "greater_than": "greater than",
+            "greater_than_equal": "at least",
+            "less_than": "less than",
+            "less_than_equal": "at most",
+        }
         bound = next(iter(ctx.values())) if ctx else "?"
-        return f"must be {words[kind]} {bound:g}{got}" if isinstance(bound, (int, float)) else f"must be {words[kind]} {bound}{got}"
+        return (
+            f"must be {words[kind]} {bound:g}{got}"
+            if isinstance(bound, (int, float))
+            else f"must be {words[kind]} {bound}{got}"
+        )
     if kind == "finite_number":
         return f"must be a finite number{got}"
     if kind in ("float_type", "float_parsing"):
@@ -137,7 +151,11 @@ def _problem(error: dict, loc: tuple, model) -> str:
         actual = ctx.get("actual_length")
         if ctx.get("field_type") == "Tuple":
             expected = ctx.get("min_length", ctx.get("max_length"))
-            return f"expected {expected} numbers, got {actual}" if kind == "too_short" else f"expected at most {expected} numbers, got {actual}"
+            return (
+                f"expected {expected} numbers, got {actual}"
+                if kind == "too_short"
+                else f"expected at most {expected} numbers, got {actual}"
+            )
         if kind == "too_short":
             return f"needs at least {ctx.get('min_length')} item(s), got {actual}"
         return f"takes at most {ctx.get('max_length')} item(s), got {actual}"
@@ -199,7 +217,9 @@ def _union_member(tp: Any, tag: str) -> Any:
 
 
 def _kind(value: Any) -> str:
-    return {type(None): "nothing", dict: "a mapping", list: "a list", str: "a text"}.get(type(value), type(value).__name__)
+    return {type(None): "nothing", dict: "a mapping", list: "a list", str: "a text"}.get(
+        type(value), type(value).__name__
+    )
 
 
 # -------------------------------------------------------------------------------------- assembling
@@ -306,13 +326,18 @@ class _Assembler:
             spec = schema.InitialSpec(ground=schema.GroundStartSpec(x=float(home[0]), y=float(home[1])))
         if spec.ground is not None:
             g = spec.ground
-            return Initial("ground", float(g.psi), np.array([g.x, g.y, clearance]), np.array([g.x, g.y, 0.0]), self.spec.tracks)
+            return Initial(
+                "ground", float(g.psi), np.array([g.x, g.y, clearance]), np.array([g.x, g.y, 0.0]), self.spec.tracks
+            )
         h = spec.hover
         p = np.array(h.position, dtype=float)
         hang = np.array([0.0, 0.0, l])
         uav, load = (p + hang, p) if self.spec.tracks == "load" else (p, p - hang)
         if load[2] < 0.0:
-            self.fail("initial.hover.position", f"hovering there puts the load below the ground (z = {load[2]:.4g} m with rope length {l:g} m)")
+            self.fail(
+                "initial.hover.position",
+                f"hovering there puts the load below the ground (z = {load[2]:.4g} m with rope length {l:g} m)",
+            )
         return Initial("hover", float(h.psi), uav, load, self.spec.tracks)
 
     def obstacles(self) -> tuple:
@@ -321,7 +346,15 @@ class _Assembler:
             if isinstance(o, schema.SphereSpec):
                 out.append(Sphere(_frozen(o.centre), float(o.radius), float(o.d_star)))
             elif isinstance(o, schema.CylinderSpec):
-                out.append(Cylinder(_frozen(o.centre), float(o.radius), _z(o.z_min, -math.inf), _z(o.z_max, math.inf), float(o.d_star)))
+                out.append(
+                    Cylinder(
+                        _frozen(o.centre),
+                        float(o.radius),
+                        _z(o.z_min, -math.inf),
+                        _z(o.z_max, math.inf),
+                        float(o.d_star),
+                    )
+                )
             else:
                 vertices = np.array(o.vertices, dtype=float)
                 problem = polygon_problem(vertices)
@@ -349,7 +382,16 @@ class _Assembler:
             elif isinstance(d, schema.RampForceSpec):
                 pieces.append(RampForce(d.body, force, float(d.start), float(d.duration), _z(d.end, math.inf)))
             else:
-                pieces.append(GustForce(d.body, force, float(d.start), float(d.rise), float(d.hold), None if d.fall is None else float(d.fall)))
+                pieces.append(
+                    GustForce(
+                        d.body,
+                        force,
+                        float(d.start),
+                        float(d.rise),
+                        float(d.hold),
+                        None if d.fall is None else float(d.fall),
+                    )
+                )
         return DisturbanceProfile(tuple(pieces))
 
 

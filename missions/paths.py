@@ -243,9 +243,13 @@ def heading_table(geometry: Geometry, theta_range: tuple[float, float], samples:
         return HeadingTable(False, theta, np.zeros_like(theta))
     weak = np.flatnonzero(size < 1e-6 * peak)
     if weak.size:
-        return HeadingTable(True, theta, np.zeros_like(theta), "the horizontal direction of motion is undefined", float(theta[weak[0]]))
+        return HeadingTable(
+            True, theta, np.zeros_like(theta), "the horizontal direction of motion is undefined", float(theta[weak[0]])
+        )
     psi = np.unwrap(np.angle(g))
     jumps = np.flatnonzero(np.abs(np.diff(psi)) > 0.5)
     if jumps.size:
-        return HeadingTable(True, theta, psi, "the horizontal direction of motion turns abruptly", float(theta[jumps[0]]))
+        return HeadingTable(
+            True, theta, psi, "the horizontal direction of motion turns abruptly", float(theta[jumps[0]])
+        )
     return HeadingTable(True, theta, psi)

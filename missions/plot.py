@@ -50,7 +50,16 @@ def plot_mission(mission: Mission, out: str | Path, dpi: int = 110) -> Path:
     picks = _arrow_samples(p, window.psi, 30)
     psi = window.psi[picks]
     size = 0.05 * float(np.max(hi - lo))
-    ax.quiver(*p[picks].T, np.cos(psi), np.sin(psi), np.zeros_like(psi), length=size, color="tab:orange", lw=0.8, normalize=True)
+    ax.quiver(
+        *p[picks].T,
+        np.cos(psi),
+        np.sin(psi),
+        np.zeros_like(psi),
+        length=size,
+        color="tab:orange",
+        lw=0.8,
+        normalize=True,
+    )
     for obstacle in mission.obstacles:
         _draw_obstacle(ax, obstacle, lo, hi)
     ax.set_xlim(lo[0], hi[0])
@@ -128,7 +137,10 @@ def _bounds(points: np.ndarray, mission: Mission) -> tuple[np.ndarray, np.ndarra
             c = np.append(o.centre_xy, np.nan)
             boxes += [c - [reach, reach, 0.0], c + [reach, reach, 0.0]]
         else:
-            boxes += [np.append(o.vertices_xy.min(axis=0) - o.d_star, np.nan), np.append(o.vertices_xy.max(axis=0) + o.d_star, np.nan)]
+            boxes += [
+                np.append(o.vertices_xy.min(axis=0) - o.d_star, np.nan),
+                np.append(o.vertices_xy.max(axis=0) + o.d_star, np.nan),
+            ]
         for z in (getattr(o, "z_min", None), getattr(o, "z_max", None)):
             if z is not None and math.isfinite(z):
                 boxes.append(np.array([np.nan, np.nan, z]))
@@ -143,7 +155,10 @@ def _bounds(points: np.ndarray, mission: Mission) -> tuple[np.ndarray, np.ndarra
 
 def _draw_obstacle(ax, obstacle, lo: np.ndarray, hi: np.ndarray) -> None:
     if isinstance(obstacle, Sphere):
-        for radius, colour, alpha in ((obstacle.radius, OBSTACLE_COLOUR, 0.55), (obstacle.radius + obstacle.d_star, SAFE_COLOUR, 0.12)):
+        for radius, colour, alpha in (
+            (obstacle.radius, OBSTACLE_COLOUR, 0.55),
+            (obstacle.radius + obstacle.d_star, SAFE_COLOUR, 0.12),
+        ):
             u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 36), np.linspace(0, np.pi, 18))
             x = obstacle.centre[0] + radius * np.cos(u) * np.sin(v)
             y = obstacle.centre[1] + radius * np.sin(u) * np.sin(v)
@@ -153,9 +168,22 @@ def _draw_obstacle(ax, obstacle, lo: np.ndarray, hi: np.ndarray) -> None:
     z_min = max(obstacle.z_min, lo[2]) if math.isfinite(obstacle.z_min) else lo[2]
     z_max = min(obstacle.z_max, hi[2]) if math.isfinite(obstacle.z_max) else hi[2]
     if isinstance(obstacle, Cylinder):
-        for radius, colour, alpha, grow in ((obstacle.radius, OBSTACLE_COLOUR, 0.5, 0.0), (obstacle.radius + obstacle.d_star, SAFE_COLOUR, 0.12, obstacle.d_star)):
-            a, z = np.meshgrid(np.linspace(0, 2 * np.pi, 48), np.linspace(_grow(z_min, -grow, obstacle.z_min, lo[2]), _grow(z_max, grow, obstacle.z_max, hi[2]), 2))
-            ax.plot_surface(obstacle.centre_xy[0] + radius * np.cos(a), obstacle.centre_xy[1] + radius * np.sin(a), z, color=colour, alpha=alpha, linewidth=0)
+        for radius, colour, alpha, grow in (
+            (obstacle.radius, OBSTACLE_COLOUR, 0.5, 0.0),
+            (obstacle.radius + obstacle.d_star, SAFE_COLOUR, 0.12, obstacle.d_star),
+        ):
+            a, z = np.meshgrid(
+                np.linspace(0, 2 * np.pi, 48),
+                np.linspace(_grow(z_min, -grow, obstacle.z_min, lo[2]), _grow(z_max, grow, obstacle.z_max, hi[2]), 2),
+            )
+            ax.plot_surface(
+                obstacle.centre_xy[0] + radius * np.cos(a),
+                obstacle.centre_xy[1] + radius * np.sin(a),
+                z,
+                color=colour,
+                alpha=alpha,
+                linewidth=0,
+            )
         return
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 

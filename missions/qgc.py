@@ -47,13 +47,15 @@ NAV_LOITER_TIME = 19
 NAV_LAND = 21
 NAV_TAKEOFF = 22
 DO_CHANGE_SPEED = 178
-SUPPORTED = MappingProxyType({
-    NAV_WAYPOINT: "NAV_WAYPOINT",
-    NAV_LOITER_TIME: "NAV_LOITER_TIME",
-    NAV_LAND: "NAV_LAND",
-    NAV_TAKEOFF: "NAV_TAKEOFF",
-    DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
-})
+SUPPORTED = MappingProxyType(
+    {
+        NAV_WAYPOINT: "NAV_WAYPOINT",
+        NAV_LOITER_TIME: "NAV_LOITER_TIME",
+        NAV_LAND: "NAV_LAND",
+        NAV_TAKEOFF: "NAV_TAKEOFF",
+        DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
+    }
+)
 FRAMES_AMSL = frozenset({0, 5})
 FRAMES_RELATIVE = frozenset({3, 6})
 FRAMES_TERRAIN = frozenset({10, 11})
@@ -144,7 +146,9 @@ class PlanMission:
         """Segment specs (dicts in the mission YAML form, local ENU coordinates) and, for each, the
         index of the plan item it came from. start: initial position of the tracked point [m];
         z_ground: its ground height [m]."""
-        return _Converter(self, frame, np.asarray(start, float), z_ground, cruise_speed, climb_speed, descent_speed).run()
+        return _Converter(
+            self, frame, np.asarray(start, float), z_ground, cruise_speed, climb_speed, descent_speed
+        ).run()
 
 
 class _Converter:
@@ -175,7 +179,11 @@ class _Converter:
             elif item.command == NAV_LAND:
                 self.land(item)
         if not self.out:
-            raise MissionError(str(self.plan.source), "mission.items", "no item moves the vehicle (need NAV_TAKEOFF, NAV_WAYPOINT, NAV_LOITER_TIME or NAV_LAND)")
+            raise MissionError(
+                str(self.plan.source),
+                "mission.items",
+                "no item moves the vehicle (need NAV_TAKEOFF, NAV_WAYPOINT, NAV_LOITER_TIME or NAV_LAND)",
+            )
         return self.out, self.origin
 
     # ---------------------------------------------------------------------------------- helpers
@@ -189,7 +197,11 @@ class _Converter:
             amsl = alt if item.frame in FRAMES_AMSL else alt + self.plan.home[2]
             point[2] = amsl - self.frame.alt0
         if np.hypot(point[0], point[1]) > MAX_DISTANCE:
-            self.fail(item, ".params", f"the point is {np.hypot(point[0], point[1]) / 1000:.1f} km from the origin; is it a mistake?")
+            self.fail(
+                item,
+                ".params",
+                f"the point is {np.hypot(point[0], point[1]) / 1000:.1f} km from the origin; is it a mistake?",
+            )
         return point
 
     def yaw(self, item: PlanItem) -> dict[str, Any] | None:
@@ -230,7 +242,9 @@ class _Converter:
             return
         index = {0.0: 0, 1.0: 0, 2.0: 1, 3.0: 2}.get(kind if kind is not None else 1.0)
         if index is None:
-            self.fail(item, ".params[0]", f"unknown speed type {kind!r} (0 airspeed, 1 ground speed, 2 climb, 3 descent)")
+            self.fail(
+                item, ".params[0]", f"unknown speed type {kind!r} (0 airspeed, 1 ground speed, 2 climb, 3 descent)"
+            )
         if speed == -2:
             value = self.defaults[index]
         elif speed > 0:
@@ -244,7 +258,11 @@ class _Converter:
     def takeoff(self, item: PlanItem) -> None:
         target = self.target(item)
         if target[2] <= self.p[2] + 1e-6:
-            self.fail(item, ".params[6]", f"take-off altitude {target[2]:.6g} m (local) is not above the current {self.p[2]:.6g} m")
+            self.fail(
+                item,
+                ".params[6]",
+                f"take-off altitude {target[2]:.6g} m (local) is not above the current {self.p[2]:.6g} m",
+            )
         self.climb_to(item, float(target[2]), self.yaw(item))
         if np.hypot(*(target[:2] - self.p[:2])) > 0.05:
             self.line(item, target)
@@ -297,7 +315,7 @@ def load_plan(path: str | Path) -> PlanMission:
     reader = _JsonReader(source)
     reader.mapping(data, "(top level)")
     if data.get("fileType") != "Plan":
-        reader.fail("fileType", f"expected \"Plan\", got {data.get('fileType')!r}")
+        reader.fail("fileType", f'expected "Plan", got {data.get("fileType")!r}')
     mission = reader.mapping(data.get("mission"), "mission")
     home = reader.numbers(mission.get("plannedHomePosition"), "mission.plannedHomePosition", 3)
     try:
@@ -310,8 +328,12 @@ def load_plan(path: str | Path) -> PlanMission:
     items = tuple(reader.item(raw, k) for k, raw in enumerate(raw_items))
     fence = data.get("geoFence", {}) or {}
     reader.mapping(fence, "geoFence")
-    circles = tuple(reader.circle(raw, k) for k, raw in enumerate(reader.list(fence.get("circles", []), "geoFence.circles")))
-    polygons = tuple(reader.polygon(raw, k) for k, raw in enumerate(reader.list(fence.get("polygons", []), "geoFence.polygons")))
+    circles = tuple(
+        reader.circle(raw, k) for k, raw in enumerate(reader.list(fence.get("circles", []), "geoFence.circles"))
+    )
+    polygons = tuple(
+        reader.polygon(raw, k) for k, raw in enumerate(reader.list(fence.get("polygons", []), "geoFence.polygons"))
+    )
     return PlanMission(
         source=path,
         home=(home[0], home[1], home[2]),
@@ -365,7 +387,10 @@ class _JsonReader:
         self.mapping(raw, field)
         if raw.get("type") != "SimpleItem":
             kind = raw.get("complexItemType", raw.get("type"))
-            self.fail(f"{field}.type", f"only SimpleItems are supported, got {kind!r} (complex items such as surveys must be converted to waypoints in QGroundControl)")
+            self.fail(
+                f"{field}.type",
+                f"only SimpleItems are supported, got {kind!r} (complex items such as surveys must be converted to waypoints in QGroundControl)",
+            )
         command = raw.get("command")
         if isinstance(command, bool) or not isinstance(command, int):
             self.fail(f"{field}.command", f"expected an integer MAV_CMD, got {command!r}")
@@ -440,9 +465,15 @@ def check_item(item: PlanItem, field: str, fail) -> None:
     if command == DO_CHANGE_SPEED:
         return
     if frame in FRAMES_TERRAIN:
-        fail(f"{field}.frame", f"terrain-relative altitude (MAV_FRAME {frame}) is not supported; use relative (3) or AMSL (0) altitudes")
+        fail(
+            f"{field}.frame",
+            f"terrain-relative altitude (MAV_FRAME {frame}) is not supported; use relative (3) or AMSL (0) altitudes",
+        )
     if frame not in FRAMES_AMSL | FRAMES_RELATIVE:
-        fail(f"{field}.frame", f"unsupported MAV_FRAME {frame} for a navigation item (supported: 0, 5 AMSL; 3, 6 above home)")
+        fail(
+            f"{field}.frame",
+            f"unsupported MAV_FRAME {frame} for a navigation item (supported: 0, 5 AMSL; 3, 6 above home)",
+        )
     lat, lon = item.param(4), item.param(5)
     if (lat is None) != (lon is None):
         fail(f"{field}.params", "latitude and longitude must both be given or both be null")
@@ -453,6 +484,7 @@ def check_item(item: PlanItem, field: str, fail) -> None:
             fail(f"{field}.params", str(exc))
     if command == NAV_TAKEOFF and item.param(6) is None:
         fail(f"{field}.params[6]", "a take-off needs an altitude")
+
 
 def _kind(value: Any) -> str:
     return "nothing" if value is None else type(value).__name__
@@ -485,13 +517,33 @@ def mission_dict(
         initial = {"ground": {"x": _r(start[0]), "y": _r(start[1]), "psi": _r(psi0)}}
     else:
         initial = {"hover": {"position": [_r(v) for v in start], "psi": _r(psi0)}}
-    segments, _ = plan.segments(frame, start=start, z_ground=z_ground, cruise_speed=cruise_speed, climb_speed=climb_speed, descent_speed=descent_speed)
+    segments, _ = plan.segments(
+        frame,
+        start=start,
+        z_ground=z_ground,
+        cruise_speed=cruise_speed,
+        climb_speed=climb_speed,
+        descent_speed=descent_speed,
+    )
     obstacles = []
     for obstacle in plan.obstacles(frame, fence_d_star):
         if isinstance(obstacle, Cylinder):
-            obstacles.append({"kind": "cylinder", "centre": [_r(v) for v in obstacle.centre_xy], "radius": _r(obstacle.radius), "d_star": _r(fence_d_star)})
+            obstacles.append(
+                {
+                    "kind": "cylinder",
+                    "centre": [_r(v) for v in obstacle.centre_xy],
+                    "radius": _r(obstacle.radius),
+                    "d_star": _r(fence_d_star),
+                }
+            )
         else:
-            obstacles.append({"kind": "prism", "vertices": [[_r(x), _r(y)] for x, y in obstacle.vertices_xy], "d_star": _r(fence_d_star)})
+            obstacles.append(
+                {
+                    "kind": "prism",
+                    "vertices": [[_r(x), _r(y)] for x, y in obstacle.vertices_xy],
+                    "d_star": _r(fence_d_star),
+                }
+            )
     return {
         "version": 1,
         "name": name,

@@ -199,7 +199,7 @@ class Reference:
             bounds = np.flatnonzero(index[1:] != index[:-1]) + 1
             if len(bounds) <= 2:  # a few intervals: one product each
                 values = np.empty((n, ORDERS * CHANNELS))
-                for a, b in zip([0, *bounds.tolist()], [*bounds.tolist(), n]):
+                for a, b in zip([0, *bounds.tolist()], [*bounds.tolist(), n], strict=False):
                     values[a:b] = basis[a:b] @ self._matrices[index[a]]
             else:  # many: one batched product over gathered matrices
                 values = np.matmul(basis[:, None, :], self._matrices[index])[:, 0]

@@ -11,9 +11,19 @@ field; no field is named like a tag, so error paths can drop the tags (see `load
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Strict, Tag, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Strict,
+    Tag,
+    field_validator,
+    model_validator,
+)
 
 Num = Annotated[float, Strict()]
 Positive = Annotated[float, Strict(), Field(gt=0)]
@@ -69,7 +79,7 @@ def _yaw_shorthand(value: Any) -> Any:
 
 
 YawSpec = Annotated[
-    Annotated[Union[YawConstantSpec, YawRampSpec, YawHeadOnSpec], Field(discriminator="kind")],
+    Annotated[YawConstantSpec | YawRampSpec | YawHeadOnSpec, Field(discriminator="kind")],
     BeforeValidator(_yaw_shorthand),
 ]
 
@@ -161,13 +171,15 @@ class SquareSpec(SegmentBase):
         _one_of(self, "duration", "speed")
         a, b = (self.side, self.side) if isinstance(self.side, float) else self.side
         if self.corner_radius > min(a, b) / 2.0:
-            raise ValueError(f"corner_radius ({self.corner_radius:g} m) must be at most half the shorter side ({min(a, b):g} m)")
+            raise ValueError(
+                f"corner_radius ({self.corner_radius:g} m) must be at most half the shorter side ({min(a, b):g} m)"
+            )
         return self
 
 
 SEGMENT_KINDS = ("hold", "takeoff", "land", "line", "polynomial", "sinusoid", "square")
 SegmentSpec = Annotated[
-    Union[HoldSpec, TakeoffSpec, LandSpec, LineSpec, PolynomialSpec, SinusoidSpec, SquareSpec],
+    HoldSpec | TakeoffSpec | LandSpec | LineSpec | PolynomialSpec | SinusoidSpec | SquareSpec,
     Field(discriminator="kind"),
 ]
 
@@ -198,7 +210,7 @@ def _reference_tag(value: Any) -> str:
 
 
 ReferenceSpec = Annotated[
-    Union[Annotated[PlanReferenceSpec, Tag("plan-reference")], Annotated[SegmentsReferenceSpec, Tag("segments-reference")]],
+    Annotated[PlanReferenceSpec, Tag("plan-reference")] | Annotated[SegmentsReferenceSpec, Tag("segments-reference")],
     Discriminator(_reference_tag),
 ]
 
@@ -243,7 +255,7 @@ def _z_order(z_min: float | None, z_max: float | None) -> None:
         raise ValueError(f"z_min ({z_min:g} m) must be below z_max ({z_max:g} m)")
 
 
-ObstacleSpec = Annotated[Union[SphereSpec, CylinderSpec, PrismSpec], Field(discriminator="kind")]
+ObstacleSpec = Annotated[SphereSpec | CylinderSpec | PrismSpec, Field(discriminator="kind")]
 
 
 # ---------------------------------------------------------------------------------------- disturbance
@@ -272,7 +284,9 @@ class RampForceSpec(Model):
     @model_validator(mode="after")
     def _order(self):
         if self.end is not None and self.end < self.start + self.duration:
-            raise ValueError(f"end ({self.end:g} s) must not come before the ramp is complete ({self.start + self.duration:g} s)")
+            raise ValueError(
+                f"end ({self.end:g} s) must not come before the ramp is complete ({self.start + self.duration:g} s)"
+            )
         return self
 
 
@@ -286,7 +300,7 @@ class GustForceSpec(Model):
     fall: Positive | None = None
 
 
-DisturbanceSpec = Annotated[Union[ConstantForceSpec, RampForceSpec, GustForceSpec], Field(discriminator="kind")]
+DisturbanceSpec = Annotated[ConstantForceSpec | RampForceSpec | GustForceSpec, Field(discriminator="kind")]
 
 
 # --------------------------------------------------------------------------------------- the rest
@@ -362,10 +376,15 @@ class MissionFile(Model):
 #: Every tag of a discriminated union (dropped from error paths).
 UNION_TAGS = frozenset(
     {
-        "constant", "ramp", "head_on",
+        "constant",
+        "ramp",
+        "head_on",
         *SEGMENT_KINDS,
-        "plan-reference", "segments-reference",
-        "sphere", "cylinder", "prism",
+        "plan-reference",
+        "segments-reference",
+        "sphere",
+        "cylinder",
+        "prism",
         "gust",
     }
 )

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -99,7 +99,15 @@ def build_reference(
 ) -> Reference:
     """The reference through `segments`, from the tracked point's initial position `start` (3,) [m]
     and yaw psi0 [rad]; z_ground [m] is where `land` ends. Raises MissionError."""
-    builder = _Builder(tracks, np.asarray(start, float), psi0, z_ground, default_yaw or YawConstantSpec(kind="constant"), turn_rate, locate)
+    builder = _Builder(
+        tracks,
+        np.asarray(start, float),
+        psi0,
+        z_ground,
+        default_yaw or YawConstantSpec(kind="constant"),
+        turn_rate,
+        locate,
+    )
     for i, spec in enumerate(segments):
         builder.segment(i, spec)
     return builder.finish(len(segments) - 1)
@@ -153,25 +161,45 @@ class _Builder:
         start = p_d[0]
         gap = float(np.linalg.norm(start[0] - self.p_end[0]))
         if gap > POSITION_TOLERANCE:
-            self.fail(i, "start", f"starts at {_fmt(start[0])} m but {self.previous()} at {_fmt(self.p_end[0])} m ({gap:.3g} m apart)")
+            self.fail(
+                i,
+                "start",
+                f"starts at {_fmt(start[0])} m but {self.previous()} at {_fmt(self.p_end[0])} m ({gap:.3g} m apart)",
+            )
         for k in (1, 2, 3):
             jump = float(np.max(np.abs(start[k] - self.p_end[k])))
             if jump > 1e-6 * max(1.0, float(np.max(np.abs(start[k]))), float(np.max(np.abs(self.p_end[k])))):
                 if self.pieces:
-                    self.fail(i, "start", f"the {_NAMES[k]} jumps from {_fmt(self.p_end[k])} to {_fmt(start[k])} {_UNITS[k]} at the joint (t = {self.t:.6g} s); segments must join smoothly (start at rest, use `ramp` on a sinusoid or `parameter: normalised` on a polynomial, or match the previous segment's derivatives)")
-                self.fail(i, "start", f"the first segment must start at rest (the reference holds its start before t = 0), but its {_NAMES[k]} is {_fmt(start[k])} {_UNITS[k]} (use `ramp` on a sinusoid or `parameter: normalised` on a polynomial)")
+                    self.fail(
+                        i,
+                        "start",
+                        f"the {_NAMES[k]} jumps from {_fmt(self.p_end[k])} to {_fmt(start[k])} {_UNITS[k]} at the joint (t = {self.t:.6g} s); segments must join smoothly (start at rest, use `ramp` on a sinusoid or `parameter: normalised` on a polynomial, or match the previous segment's derivatives)",
+                    )
+                self.fail(
+                    i,
+                    "start",
+                    f"the first segment must start at rest (the reference holds its start before t = 0), but its {_NAMES[k]} is {_fmt(start[k])} {_UNITS[k]} (use `ramp` on a sinusoid or `parameter: normalised` on a polynomial)",
+                )
         delta = float(psi_d[0, 0] - self.psi_end[0])
         if abs(delta) > YAW_TOLERANCE:
             at_rest = np.allclose(self.p_end[1:], 0.0, atol=1e-9) and np.allclose(start[1:], 0.0, atol=1e-9)
             yaw_rest = np.allclose(self.psi_end[1:], 0.0, atol=1e-9) and np.allclose(psi_d[0, 1:], 0.0, atol=1e-9)
             if not (at_rest and yaw_rest):
-                self.fail(i, "yaw", f"the yaw jumps from {self.psi:.6g} to {psi_d[0, 0]:.6g} rad at the joint (t = {self.t:.6g} s) while moving, so no turn in place can be inserted")
+                self.fail(
+                    i,
+                    "yaw",
+                    f"the yaw jumps from {self.psi:.6g} to {psi_d[0, 0]:.6g} rad at the joint (t = {self.t:.6g} s) while moving, so no turn in place can be inserted",
+                )
             T_turn = max(MIN_TURN_TIME, SMOOTHERSTEP_PEAK_RATE * abs(delta) / self.turn_rate)
             self._append(PolyPath(self.p[None, :], T_turn), YawRamp(self.psi, delta, T_turn), T_turn, i, "turn")
         for k in (1, 2, 3):
             jump = abs(float(psi_d[0, k] - self.psi_end[k]))
             if jump > 1e-6 * max(1.0, abs(float(psi_d[0, k])), abs(float(self.psi_end[k]))):
-                self.fail(i, "yaw", f"the yaw {_NAMES[k]} jumps from {self.psi_end[k]:.6g} to {psi_d[0, k]:.6g} {_YAW_UNITS[k]} at the joint (t = {self.t:.6g} s)")
+                self.fail(
+                    i,
+                    "yaw",
+                    f"the yaw {_NAMES[k]} jumps from {self.psi_end[k]:.6g} to {psi_d[0, k]:.6g} {_YAW_UNITS[k]} at the joint (t = {self.t:.6g} s)",
+                )
         self._check_ground(i, path, T)
         self._append(path, yaw, T, i, label)
 
@@ -186,17 +214,32 @@ class _Builder:
         z = path.eval(tau)[:, 0, 2]
         k = int(np.argmin(z))
         if z[k] < self.z_ground - 1e-6:
-            self.fail(i, "", f"goes below the ground: the {self.tracks} would be at z = {z[k]:.4g} m at t = {self.t + tau[k]:.4g} s (its ground height is {self.z_ground:g} m)")
+            self.fail(
+                i,
+                "",
+                f"goes below the ground: the {self.tracks} would be at z = {z[k]:.4g} m at t = {self.t + tau[k]:.4g} s (its ground height is {self.z_ground:g} m)",
+            )
 
     def timed(self, i: int, spec, length: float, what: str) -> float:
         """Duration [s] of a rest-to-rest piece of `length` [m] from spec.duration or spec.speed."""
         if spec.duration is not None:
             return float(spec.duration)
         if length < 1e-9:
-            self.fail(i, "speed", f"the {what} has zero length, so a speed gives no duration; use hold or give a duration")
+            self.fail(
+                i, "speed", f"the {what} has zero length, so a speed gives no duration; use hold or give a duration"
+            )
         return SMOOTHERSTEP_PEAK_RATE * length / float(spec.speed)
 
-    def yaw(self, i: int, spec, T_segment: float, motion: _Motion, psi_segment: float, offset: float = 0.0, T_piece: float | None = None):
+    def yaw(
+        self,
+        i: int,
+        spec,
+        T_segment: float,
+        motion: _Motion,
+        psi_segment: float,
+        offset: float = 0.0,
+        T_piece: float | None = None,
+    ):
         """The yaw evaluator of one piece of segment i (offset [s]: piece start within the segment)."""
         spec = spec if spec is not None else self.default_yaw
         if isinstance(spec, YawConstantSpec):
@@ -227,7 +270,11 @@ class _Builder:
         if table.problem:
             lo, hi = motion.law.theta_range
             share = (table.where - lo) / (hi - lo) if hi > lo else 0.0
-            self.fail(i, "yaw", f"head_on is undefined on this segment: {table.problem} at {share:.0%} of its path; use constant or ramp yaw")
+            self.fail(
+                i,
+                "yaw",
+                f"head_on is undefined on this segment: {table.problem} at {share:.0%} of its path; use constant or ramp yaw",
+            )
         first = float(table.psi[0]) + off
         shift = nearest_branch(first, self.psi) - first
         return YawHeading(motion.geometry, motion.law, off, table.theta, table.psi + off + shift)
@@ -238,7 +285,9 @@ class _Builder:
             given = np.array(spec.start, float)
             gap = float(np.linalg.norm(given - self.p))
             if gap > POSITION_TOLERANCE and not isinstance(spec, (PolynomialSpec, SinusoidSpec)):
-                self.fail(i, "start", f"is {_fmt(given)} m but {self.previous()} at {_fmt(self.p)} m ({gap:.3g} m apart)")
+                self.fail(
+                    i, "start", f"is {_fmt(given)} m but {self.previous()} at {_fmt(self.p)} m ({gap:.3g} m apart)"
+                )
         handler = {
             HoldSpec: self.hold,
             TakeoffSpec: self.takeoff,
@@ -271,7 +320,9 @@ class _Builder:
     def takeoff(self, i: int, spec: TakeoffSpec) -> None:
         z = float(spec.altitude)
         if z <= self.p[2] + 1e-9:
-            self.fail(i, "altitude", f"{z:g} m is not above the current altitude of the {self.tracks} ({self.p[2]:.6g} m)")
+            self.fail(
+                i, "altitude", f"{z:g} m is not above the current altitude of the {self.tracks} ({self.p[2]:.6g} m)"
+            )
         self._straight(i, spec, np.array([self.p[0], self.p[1], z]), "takeoff", "take-off")
 
     def land(self, i: int, spec: LandSpec) -> None:
@@ -286,7 +337,9 @@ class _Builder:
     def polynomial(self, i: int, spec: PolynomialSpec) -> None:
         T = float(spec.duration)
         given = {"x": spec.coefficients.x, "y": spec.coefficients.y, "z": spec.coefficients.z}
-        degree = max(len(c) for c in given.values() if c is not None) if any(c is not None for c in given.values()) else 0
+        degree = (
+            max(len(c) for c in given.values() if c is not None) if any(c is not None for c in given.values()) else 0
+        )
         coeffs = np.zeros((degree + 1, 3))
         for axis, name in enumerate("xyz"):
             values = given[name] if given[name] is not None else [self.p[axis]]
@@ -329,7 +382,9 @@ class _Builder:
                 if r > 0.0:
                     parts.append(("arc", r * math.pi / 2.0, h))
         lap_length = sum(length for _, length, _ in parts) / spec.laps
-        speed = float(spec.speed) if spec.speed is not None else SMOOTHERSTEP_PEAK_RATE * lap_length / float(spec.duration)
+        speed = (
+            float(spec.speed) if spec.speed is not None else SMOOTHERSTEP_PEAK_RATE * lap_length / float(spec.duration)
+        )
         durations = [SMOOTHERSTEP_PEAK_RATE * length / speed for _, length, _ in parts]
         T_segment = sum(durations)
         psi_segment = self.psi
@@ -337,7 +392,7 @@ class _Builder:
         n_legs = sum(1 for kind, _, _ in parts if kind == "leg")
         n_arcs = len(parts) - n_legs
         leg = arc = 0
-        for (kind, length, h), T in zip(parts, durations):
+        for (kind, length, h), T in zip(parts, durations, strict=False):
             p = self.p
             direction = np.array([math.cos(h), math.sin(h), 0.0])
             if kind == "leg":
@@ -360,7 +415,11 @@ class _Builder:
         moving = [k for k in (1, 2, 3) if np.max(np.abs(self.p_end[k])) > 1e-6]
         if moving:
             k = moving[0]
-            self.fail(last, "", f"the last segment must end at rest (the reference holds its last point afterwards), but its {_NAMES[k]} is {_fmt(self.p_end[k])} {_UNITS[k]}")
+            self.fail(
+                last,
+                "",
+                f"the last segment must end at rest (the reference holds its last point afterwards), but its {_NAMES[k]} is {_fmt(self.p_end[k])} {_UNITS[k]}",
+            )
         if np.max(np.abs(self.psi_end[1:4])) > 1e-6:
             self.fail(last, "yaw", "the yaw must end at rest (the reference holds its last value afterwards)")
         return Reference(tuple(self.pieces), self.tracks)

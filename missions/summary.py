@@ -25,8 +25,10 @@ def summary_lines(mission: Mission) -> list[str]:
     lines = [
         f"{mission.name}: {mission.description}",
         f"  file        {mission.source}",
-        f"  vehicle     {mission.vehicle}" + (f" (rope length {mission.rope_length:g} m)" if mission.rope_length else ""),
-        f"  controller  {mission.controller}" + (f" {dict(mission.controller_overrides)}" if mission.controller_overrides else ""),
+        f"  vehicle     {mission.vehicle}"
+        + (f" (rope length {mission.rope_length:g} m)" if mission.rope_length else ""),
+        f"  controller  {mission.controller}"
+        + (f" {dict(mission.controller_overrides)}" if mission.controller_overrides else ""),
         f"  tracks      {mission.tracks} ({'load centre' if mission.tracks == 'load' else 'UAV point B'})",
         f"  initial     {init.state}, UAV B at {_v(init.uav_position)} m, load at {_v(init.load_position)} m, psi {init.psi:.4g} rad",
         f"  duration    {mission.duration:.6g} s (reference ends at {ref.duration:.6g} s)",
@@ -38,21 +40,35 @@ def summary_lines(mission: Mission) -> list[str]:
         lines.append(f"  origin      lat {o.lat0:.8f} deg, lon {o.lon0:.8f} deg, alt {o.alt0:.6g} m (ENU)")
     if mission.plan is not None:
         lines.append(f"  plan        {mission.plan}")
-    lines.append("  timeline    t0 [s]    t1 [s]  piece                  end position [m]           end psi [rad]  from")
+    lines.append(
+        "  timeline    t0 [s]    t1 [s]  piece                  end position [m]           end psi [rad]  from"
+    )
     for piece in ref.pieces:
         end = ref.at(piece.t0 + piece.T)
-        origin = mission.segment_origins[piece.segment] if piece.segment is not None and mission.segment_origins else "-"
-        lines.append(f"            {piece.t0:7.2f}  {piece.t0 + piece.T:8.2f}  {piece.label:<22} {_v(end.p):<25} {end.psi:8.4f}  {origin}")
+        origin = (
+            mission.segment_origins[piece.segment] if piece.segment is not None and mission.segment_origins else "-"
+        )
+        lines.append(
+            f"            {piece.t0:7.2f}  {piece.t0 + piece.T:8.2f}  {piece.label:<22} {_v(end.p):<25} {end.psi:8.4f}  {origin}"
+        )
     window = reference_samples(mission)
     speed = np.linalg.norm(window.p_d[:, 1], axis=1)
-    lines.append(f"  peak speed  {speed.max():.3g} m/s, peak acceleration {np.linalg.norm(window.p_d[:, 2], axis=1).max():.3g} m/s^2, peak yaw rate {np.abs(window.psi_d[:, 1]).max():.3g} rad/s")
+    lines.append(
+        f"  peak speed  {speed.max():.3g} m/s, peak acceleration {np.linalg.norm(window.p_d[:, 2], axis=1).max():.3g} m/s^2, peak yaw rate {np.abs(window.psi_d[:, 1]).max():.3g} rad/s"
+    )
     if mission.obstacles:
         lines.append("  obstacles")
         for k, obstacle in enumerate(mission.obstacles):
             d = np.asarray(obstacle.distance(window.p))
             j = int(np.argmin(d))
-            verdict = "goes through it" if d[j] < 0 else ("enters its safe zone" if d[j] <= obstacle.d_star else "stays clear")
-            lines.append(f"    [{k}] {obstacle.describe()}; the reference {verdict} (closest {d[j]:.3g} m at t = {window.t[j]:.2f} s)")
+            verdict = (
+                "goes through it"
+                if d[j] < 0
+                else ("enters its safe zone" if d[j] <= obstacle.d_star else "stays clear")
+            )
+            lines.append(
+                f"    [{k}] {obstacle.describe()}; the reference {verdict} (closest {d[j]:.3g} m at t = {window.t[j]:.2f} s)"
+            )
     else:
         lines.append("  obstacles   none")
     if mission.disturbance.pieces:
@@ -60,7 +76,9 @@ def summary_lines(mission: Mission) -> list[str]:
         for piece in mission.disturbance.pieces:
             end = getattr(piece, "end", math.inf)
             until = "forever" if math.isinf(end) else f"{end:.4g} s"
-            lines.append(f"    {type(piece).__name__:<13} on {piece.body:<4} force {_v(piece.force)} N from {piece.start:.4g} s until {until}")
+            lines.append(
+                f"    {type(piece).__name__:<13} on {piece.body:<4} force {_v(piece.force)} N from {piece.start:.4g} s until {until}"
+            )
     else:
         lines.append("  disturbance none")
     return lines

@@ -4,54 +4,57 @@ unit of every field, so a written file reads like the hand-written ones."""
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from types import MappingProxyType
-from typing import Any, Iterable
+from typing import Any
 
 import yaml
 
 #: Comment written after each field, by key.
-UNITS = MappingProxyType({
-    "version": "mission file format version [-]",
-    "name": "[-]",
-    "description": "one line [-]",
-    "tracks": "which point the reference is for: load or uav [-]",
-    "origin": "geodetic origin of the local ENU frame (x east, y north, z up)",
-    "lat": "[deg]",
-    "lon": "[deg]",
-    "alt": "AMSL [m]",
-    "initial": "where the flight starts",
-    "ground": "on the gear (B at the gear clearance), load on the ground",
-    "hover": "in hover (trim computed by the plant)",
-    "position": "[m]",
-    "x": "[m]",
-    "y": "[m]",
-    "psi": "yaw [rad]",
-    "duration": "[s]",
-    "reference": "the reference trajectory",
-    "yaw": "yaw profile [rad]",
-    "turn_rate": "peak yaw rate of inserted turns in place [rad/s]",
-    "segments": "consecutive segments",
-    "kind": "[-]",
-    "altitude": "of the tracked point [m]",
-    "speed": "peak speed [m/s]",
-    "to": "[m]",
-    "by": "[m]",
-    "target": "[rad]",
-    "shortest": "turn the shorter way [-]",
-    "obstacles": "no-fly zones",
-    "centre": "[m]",
-    "radius": "[m]",
-    "vertices": "[m]",
-    "z_min": "[m]",
-    "z_max": "[m]",
-    "d_star": "safe distance d* [m]",
-    "disturbance": "external forces [N]",
-    "noise": "measurement noise (thesis 3-sigma defaults)",
-    "enabled": "[-]",
-    "controller": "controller name [-]",
-    "controller_overrides": "[plain values]",
-    "seed": "[-]",
-})
+UNITS = MappingProxyType(
+    {
+        "version": "mission file format version [-]",
+        "name": "[-]",
+        "description": "one line [-]",
+        "tracks": "which point the reference is for: load or uav [-]",
+        "origin": "geodetic origin of the local ENU frame (x east, y north, z up)",
+        "lat": "[deg]",
+        "lon": "[deg]",
+        "alt": "AMSL [m]",
+        "initial": "where the flight starts",
+        "ground": "on the gear (B at the gear clearance), load on the ground",
+        "hover": "in hover (trim computed by the plant)",
+        "position": "[m]",
+        "x": "[m]",
+        "y": "[m]",
+        "psi": "yaw [rad]",
+        "duration": "[s]",
+        "reference": "the reference trajectory",
+        "yaw": "yaw profile [rad]",
+        "turn_rate": "peak yaw rate of inserted turns in place [rad/s]",
+        "segments": "consecutive segments",
+        "kind": "[-]",
+        "altitude": "of the tracked point [m]",
+        "speed": "peak speed [m/s]",
+        "to": "[m]",
+        "by": "[m]",
+        "target": "[rad]",
+        "shortest": "turn the shorter way [-]",
+        "obstacles": "no-fly zones",
+        "centre": "[m]",
+        "radius": "[m]",
+        "vertices": "[m]",
+        "z_min": "[m]",
+        "z_max": "[m]",
+        "d_star": "safe distance d* [m]",
+        "disturbance": "external forces [N]",
+        "noise": "measurement noise (thesis 3-sigma defaults)",
+        "enabled": "[-]",
+        "controller": "controller name [-]",
+        "controller_overrides": "[plain values]",
+        "seed": "[-]",
+    }
+)
 
 _KEY = re.compile(r"^(?P<indent>\s*(?:- )?)(?P<key>[A-Za-z_][A-Za-z0-9_]*):(?P<rest>.*)$")
 

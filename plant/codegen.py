@@ -15,6 +15,7 @@ only slower.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import logging
 import os
@@ -22,8 +23,6 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-
-import ctypes
 
 import casadi as ca
 import numpy as np
@@ -112,7 +111,7 @@ class NativeFunction:
         self._w_p = self._w.ctypes.data
 
     def __call__(self, *args) -> tuple[np.ndarray, ...]:
-        for buffer, value in zip(self._inputs, args):
+        for buffer, value in zip(self._inputs, args, strict=False):
             buffer[...] = value
         if self._eval(self._arg_p, self._res_p, self._iw_p, self._w_p, 0) != 0:
             raise RuntimeError(f"{self.name}: evaluation failed")
@@ -127,8 +126,7 @@ def densified(function: ca.Function) -> ca.Function:
         return function
     args = [ca.MX.sym(function.name_in(i), *function.size_in(i)) for i in range(function.n_in())]
     outs = function.call(args)
-    return ca.Function(function.name(), args, [ca.densify(o) for o in outs],
-                       function.name_in(), function.name_out())
+    return ca.Function(function.name(), args, [ca.densify(o) for o in outs], function.name_in(), function.name_out())
 
 
 def compile_function(function: ca.Function, cache_dir: Path | None = None) -> NativeFunction | InterpretedFunction:
@@ -157,8 +155,9 @@ def compile_function(function: ca.Function, cache_dir: Path | None = None) -> Na
             cache_dir.mkdir(parents=True, exist_ok=True)
             LOG.info("compiling %s (once; cached in %s)", name, cache_dir)
             partial = Path(tmp) / target.name
-            result = subprocess.run([cc, *CFLAGS, str(source), "-o", str(partial), "-lm"],
-                                    capture_output=True, text=True)
+            result = subprocess.run(
+                [cc, *CFLAGS, str(source), "-o", str(partial), "-lm"], capture_output=True, text=True
+            )
             if result.returncode != 0:
                 LOG.warning("compiling %s failed, running interpreted: %s", name, result.stderr.strip()[:300])
                 return InterpretedFunction(function)

@@ -67,9 +67,7 @@ class Coordinates:
         return [self.qdot(n) for n in names]
 
 
-UAV = Coordinates(
-    "uav", ("x", "y", "z", "phi", "theta", "psi", "alpha_R", "alpha_L", "gamma_1", "gamma_2")
-)
+UAV = Coordinates("uav", ("x", "y", "z", "phi", "theta", "psi", "alpha_R", "alpha_L", "gamma_1", "gamma_2"))
 LOAD = Coordinates(
     "load", ("x_L", "y_L", "z_L", "phi_L", "theta_L", "psi_L", "gamma_1", "gamma_2", "alpha_R", "alpha_L")
 )

@@ -115,8 +115,7 @@ def tethered_rhs(model: Model) -> ca.Function:
     e = model.kin.R_L @ ca.DM([0, 0, 1])
     T = -ca.dot(lam + ca.vertcat(0, 0, -v.load.mass * v.g) + model.d[3:6], e)
     x_dot = ca.cse(ca.vertcat(qdot_held, q_ddot))
-    return ca.Function("tethered_rhs", [model.x, model.u, model.d, model.l],
-                       [x_dot, ca.vertcat(lam[2], T)])
+    return ca.Function("tethered_rhs", [model.x, model.u, model.d, model.l], [x_dot, ca.vertcat(lam[2], T)])
 
 
 def free_rhs(model: Model) -> ca.Function:
@@ -126,8 +125,14 @@ def free_rhs(model: Model) -> ca.Function:
     return ca.Function("free_rhs", [model.x, model.u, model.d, model.l], [model.phi_expr, z_ddot])
 
 
-def build_integrators(uav_model: Model, load_model: Model, free_model: Model, substeps: int,
-                      compiled: bool = True, cache_dir: Path | None = None) -> Integrators:
+def build_integrators(
+    uav_model: Model,
+    load_model: Model,
+    free_model: Model,
+    substeps: int,
+    compiled: bool = True,
+    cache_dir: Path | None = None,
+) -> Integrators:
     """The three N-step integrators of a vehicle, compiled to C and cached unless `compiled` is False."""
     if uav_model.coords is not UAV or load_model.coords is not LOAD or free_model.coords is not FREE_UAV:
         raise ValueError("build_integrators needs the UAV-coordinate, load-coordinate and free-aircraft models")
@@ -141,4 +146,3 @@ def build_integrators(uav_model: Model, load_model: Model, free_model: Model, su
         f = _multi_step(f"tiltrotor_{name}_{substeps}", _rk4_step(f"{name}_rk4", rhs, n_x), n_x, substeps)
         functions[name] = compile_function(f, cache_dir) if compiled else f
     return Integrators(substeps=substeps, **functions)
-

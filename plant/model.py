@@ -146,10 +146,20 @@ class Model:
         v = vehicle
         bodies = [
             Body("main_body", v.main_body.mass, v.main_body.inertia, kin.xi_B + kin.R_B @ v.main_body.d_B, kin.R_B),
-            Body("right_thruster", v.right_thruster.mass, v.right_thruster.inertia,
-                 kin.xi_B + kin.R_B @ v.right_thruster.d_B, kin.R_B @ kin.R_C2_B),
-            Body("left_thruster", v.left_thruster.mass, v.left_thruster.inertia,
-                 kin.xi_B + kin.R_B @ v.left_thruster.d_B, kin.R_B @ kin.R_C3_B),
+            Body(
+                "right_thruster",
+                v.right_thruster.mass,
+                v.right_thruster.inertia,
+                kin.xi_B + kin.R_B @ v.right_thruster.d_B,
+                kin.R_B @ kin.R_C2_B,
+            ),
+            Body(
+                "left_thruster",
+                v.left_thruster.mass,
+                v.left_thruster.inertia,
+                kin.xi_B + kin.R_B @ v.left_thruster.d_B,
+                kin.R_B @ kin.R_C3_B,
+            ),
         ]
         if kin.xi_L is not None:
             bodies.append(Body("load", v.load.mass, v.load.inertia, kin.xi_L, kin.R_L))
@@ -163,8 +173,9 @@ class Model:
         self.M_dot = ca.Function("M_dot", [q, qdot, l], [lag.M_dot], ["q", "q_dot", "l"], ["M_dot"])
         self.C_qdot = ca.Function("C_qdot", [q, qdot, l], [lag.C_qdot], ["q", "q_dot", "l"], ["C_qdot"])
         self.G = ca.Function("G", [q, l], [lag.G], ["q", "l"], ["G"])
-        self.theta = ca.Function("theta", [q, qdot, u, d, l], [self.theta_expr],
-                                 ["q", "q_dot", "u", "d", "l"], ["theta"])
+        self.theta = ca.Function(
+            "theta", [q, qdot, u, d, l], [self.theta_expr], ["q", "q_dot", "u", "d", "l"], ["theta"]
+        )
         self.energy = ca.Function("energy", [q, qdot, l], [ca.vertcat(lag.K, lag.U)], ["q", "q_dot", "l"], ["KU"])
         self.phi = ca.Function("phi", [self.x, u, d, l], [self.phi_expr], ["x", "u", "d", "l"], ["x_dot"])
         p_R = kin.xi_B + kin.R_B @ v.right_thruster.d_B
@@ -173,8 +184,9 @@ class Model:
         self.points = ca.Function("points", [q, l], [ca.horzcat(kin.xi_B, xi_L, p_R, p_Lr)], ["q", "l"], ["P"])
         mass = sum(b.mass for b in bodies)
         com = sum(b.mass * b.position for b in bodies) / mass
-        self.centre_of_mass = ca.Function("centre_of_mass", [q, l], [com, ca.jacobian(com, q)],
-                                          ["q", "l"], ["p_com", "J_com"])
+        self.centre_of_mass = ca.Function(
+            "centre_of_mass", [q, l], [com, ca.jacobian(com, q)], ["q", "l"], ["p_com", "J_com"]
+        )
 
     # ---------------------------------------------------------------- generalized forces
     def _generalized_forces(self, lag: Lagrangian, kin: Kinematics, u: ca.SX, d: ca.SX) -> ca.SX:
@@ -216,8 +228,7 @@ class Model:
     @functools.cached_property
     def C(self) -> ca.Function:
         """C(q, q_dot, l) by the Christoffel symbols (A.8); slow to build, for analysis and tests."""
-        return ca.Function("C", [self.q, self.qdot, self.l], [self.lag.christoffel_C()],
-                           ["q", "q_dot", "l"], ["C"])
+        return ca.Function("C", [self.q, self.qdot, self.l], [self.lag.christoffel_C()], ["q", "q_dot", "l"], ["C"])
 
     @functools.cached_property
     def jacobians(self) -> ca.Function:
@@ -225,8 +236,9 @@ class Model:
         A = ca.jacobian(self.phi_expr, self.x)
         B = ca.jacobian(self.phi_expr, self.u)
         Bd = ca.jacobian(self.phi_expr, self.d)
-        return ca.Function("phi_jacobians", [self.x, self.u, self.d, self.l], [A, B, Bd],
-                           ["x", "u", "d", "l"], ["A", "B", "B_d"])
+        return ca.Function(
+            "phi_jacobians", [self.x, self.u, self.d, self.l], [A, B, Bd], ["x", "u", "d", "l"], ["A", "B", "B_d"]
+        )
 
     @functools.cached_property
     def load_point_jacobian(self) -> ca.Function:
@@ -239,8 +251,9 @@ class Model:
     def input_matrix(self) -> ca.Function:
         """(q, l) -> B(q): the actuator part of theta is B(q) u (A.27), at zero rates and disturbance."""
         zero_qd = ca.SX.zeros(self.coords.n_q)
-        theta_u = ca.substitute(self.theta_expr, ca.vertcat(self.qdot, self.d),
-                                ca.vertcat(zero_qd, ca.SX.zeros(N_DIST)))
+        theta_u = ca.substitute(
+            self.theta_expr, ca.vertcat(self.qdot, self.d), ca.vertcat(zero_qd, ca.SX.zeros(N_DIST))
+        )
         return ca.Function("B_u", [self.q, self.l], [ca.jacobian(theta_u, self.u)], ["q", "l"], ["B"])
 
     def state_derivative(self, x, u, d=None, l=None) -> np.ndarray:

@@ -52,9 +52,11 @@ class PerspectiveMap:
         qdL = ca.SX.sym("q_dot_L", LOAD.n_q)
         xB, xL = ca.vertcat(qB, qdB), ca.vertcat(qL, qdL)
         self.uav_to_load = ca.Function(
-            "uav_to_load", [xB, l], [ca.vertcat(qL_of_qB, ca.jacobian(qL_of_qB, qB) @ qdB)], ["x_B", "l"], ["x_L"])
+            "uav_to_load", [xB, l], [ca.vertcat(qL_of_qB, ca.jacobian(qL_of_qB, qB) @ qdB)], ["x_B", "l"], ["x_L"]
+        )
         self.load_to_uav = ca.Function(
-            "load_to_uav", [xL, l], [ca.vertcat(qB_of_qL, ca.jacobian(qB_of_qL, qL) @ qdL)], ["x_L", "l"], ["x_B"])
+            "load_to_uav", [xL, l], [ca.vertcat(qB_of_qL, ca.jacobian(qB_of_qL, qL) @ qdL)], ["x_L", "l"], ["x_B"]
+        )
         self.jacobian_uav_to_load = ca.Function("dqL_dqB", [qB, l], [ca.jacobian(qL_of_qB, qB)], ["q_B", "l"], ["J"])
         self.jacobian_load_to_uav = ca.Function("dqB_dqL", [qL, l], [ca.jacobian(qB_of_qL, qL)], ["q_L", "l"], ["J"])
 

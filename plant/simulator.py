@@ -36,8 +36,8 @@ import dataclasses
 import enum
 import logging
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -132,8 +132,9 @@ class Simulator:
         self.model_uav = Model(vehicle, Perspective.UAV)
         self.model_load = Model(vehicle, Perspective.LOAD)
         self.model_free = Model(vehicle, FREE_UAV)
-        self.integrators = build_integrators(self.model_uav, self.model_load, self.model_free, substeps,
-                                             compiled, cache_dir)
+        self.integrators = build_integrators(
+            self.model_uav, self.model_load, self.model_free, substeps, compiled, cache_dir
+        )
         maps = PerspectiveMap()
         self._maps = maps
         if compiled:
@@ -165,8 +166,9 @@ class Simulator:
         model = self.model_uav if perspective is Perspective.UAV else self.model_load
         return hover_trim(model, position, psi)
 
-    def reset_hover(self, position=(0.0, 0.0, 2.0), psi: float = 0.0,
-                    perspective: Perspective = Perspective.UAV, t0: float = 0.0) -> State:
+    def reset_hover(
+        self, position=(0.0, 0.0, 2.0), psi: float = 0.0, perspective: Perspective = Perspective.UAV, t0: float = 0.0
+    ) -> State:
         """Start hovering in equilibrium (`trim`), the input set to the trim input."""
         trim = self.trim(position, psi, perspective)
         x = trim.x if perspective is Perspective.UAV else self._to_uav(trim.x, self.vehicle.l)[0]
@@ -276,8 +278,16 @@ class Simulator:
         self._t += steps * h
         return steps
 
-    def _settle(self, X: np.ndarray, coords, chunk: int, h: float, tension: np.ndarray,
-                state_events: dict[str, np.ndarray], signal_events: dict[str, np.ndarray]) -> tuple[str | None, int]:
+    def _settle(
+        self,
+        X: np.ndarray,
+        coords,
+        chunk: int,
+        h: float,
+        tension: np.ndarray,
+        state_events: dict[str, np.ndarray],
+        signal_events: dict[str, np.ndarray],
+    ) -> tuple[str | None, int]:
         """Accept the sub-steps up to the earliest event and return (event kind or None, sub-steps done).
 
         state_events flag the state after each sub-step; signal_events flag the signals at the start of
@@ -285,8 +295,9 @@ class Simulator:
         """
         events: dict[str, int | None] = {"bad": self._first_bad(X, coords)}
         events.update({k: _first(np.flatnonzero(flags)) for k, flags in state_events.items()})
-        events.update({k: (None if not flags.any() else int(np.flatnonzero(flags)[0]) - 1)
-                       for k, flags in signal_events.items()})
+        events.update(
+            {k: (None if not flags.any() else int(np.flatnonzero(flags)[0]) - 1) for k, flags in signal_events.items()}
+        )
         kind, j = _earliest(events)
         if kind is None:
             self._tension = float(tension[-1])
@@ -301,10 +312,14 @@ class Simulator:
         X, S = self.integrators.carried(self._x, self._u, D, self.vehicle.l, h)
         X, (T, z_L, zd_L) = X[:, :chunk], S[:, :chunk]
         kind, done = self._settle(
-            X, UAV, chunk, h, T,
+            X,
+            UAV,
+            chunk,
+            h,
+            T,
             state_events={"impact": X[UAV.q("z")] <= self.ground_height + self.vehicle.ground.clearance},
-            signal_events={"touchdown": (z_L <= self.ground_height) & (zd_L < 0),
-                           "slack": T < -self.slack_tension})
+            signal_events={"touchdown": (z_L <= self.ground_height) & (zd_L < 0), "slack": T < -self.slack_tension},
+        )
         if kind == "impact":
             self._end(RunOutcome.GROUND_IMPACT, "the aircraft hit the ground while carrying the load")
         elif kind == "touchdown":
@@ -317,9 +332,14 @@ class Simulator:
         X, S = self.integrators.tethered(self._x, self._u, D, self.vehicle.l, h)
         X, (lam_z, T) = X[:, :chunk], S[:, :chunk]
         kind, done = self._settle(
-            X, LOAD, chunk, h, T,
+            X,
+            LOAD,
+            chunk,
+            h,
+            T,
             state_events={"impact": self._z_B_load_coords(X) <= self.ground_height + self.vehicle.ground.clearance},
-            signal_events={"lift": lam_z < 0, "slack": T < 0})
+            signal_events={"lift": lam_z < 0, "slack": T < 0},
+        )
         if kind == "impact":
             self._end(RunOutcome.GROUND_IMPACT, "the aircraft hit the ground with the rope taut")
         elif kind == "lift":
@@ -390,7 +410,7 @@ class Simulator:
         q_dot+ = q_dot - M^-1 J_L^T (J_L M^-1 J_L^T)^-1 J_L q_dot, so that J_L q_dot+ = 0.
         """
         l = self.vehicle.l
-        q, qd = self._x[: UAV.n_q], self._x[UAV.n_q:]
+        q, qd = self._x[: UAV.n_q], self._x[UAV.n_q :]
         P = np.asarray(self.model_uav.points(q, l))
         e = (P[:, 0] - P[:, 1]) / l
         if e @ qd[UAV.qs("x", "y", "z")] <= 0:
@@ -417,7 +437,7 @@ class Simulator:
         else:
             x_uav, x_load = self._to_uav(self._x, l)[0], self._x
         q8 = x_uav[: FREE_UAV.n_q]
-        qd8 = x_uav[UAV.n_q: UAV.n_q + FREE_UAV.n_q]
+        qd8 = x_uav[UAV.n_q : UAV.n_q + FREE_UAV.n_q]
         self._load_p = x_load[LOAD.qs("x_L", "y_L", "z_L")].copy()
         self._load_v = np.zeros(3) if resting else x_load[LOAD.qdots("x_L", "y_L", "z_L")].copy()
         self._load_resting = resting
@@ -433,7 +453,7 @@ class Simulator:
         of aircraft and load is kept, so kinetic energy can only be lost.
         """
         l = self.vehicle.l
-        q8, qd8 = self._x[: FREE_UAV.n_q], self._x[FREE_UAV.n_q:]
+        q8, qd8 = self._x[: FREE_UAV.n_q], self._x[FREE_UAV.n_q :]
         gamma, _ = self._slack_gamma(q8, self._load_p)  # the rope is exactly l long from now on
         q10 = np.concatenate([q8, gamma])
         M10 = np.asarray(self.model_uav.M(q10, l))
@@ -458,12 +478,14 @@ class Simulator:
         speed = -x[FREE_UAV.qdot("z")]
         tilt = max(abs(x[FREE_UAV.q("phi")]), abs(x[FREE_UAV.q("theta")]))
         if speed > g.max_touchdown_speed or tilt > g.max_touchdown_tilt:
-            self._end(RunOutcome.GROUND_IMPACT,
-                      f"the aircraft touched down at {speed:.2f} m/s with {tilt:.2f} rad of tilt "
-                      f"(limits {g.max_touchdown_speed} m/s, {g.max_touchdown_tilt} rad)")
+            self._end(
+                RunOutcome.GROUND_IMPACT,
+                f"the aircraft touched down at {speed:.2f} m/s with {tilt:.2f} rad of tilt "
+                f"(limits {g.max_touchdown_speed} m/s, {g.max_touchdown_tilt} rad)",
+            )
             return
         x[FREE_UAV.qs("z", "phi", "theta")] = [self.ground_height + g.clearance, 0.0, 0.0]
-        x[FREE_UAV.n_q:] = 0.0
+        x[FREE_UAV.n_q :] = 0.0
         self._x = x
         self._uav_landed = True
         LOG.debug("t=%.3f aircraft landed", self._t)
@@ -474,8 +496,16 @@ class Simulator:
         positions = {"x", "y", "z", "x_L", "y_L", "z_L"}
         tilts = {"phi", "theta", "phi_L", "theta_L"}
         rope = {"gamma_1", "gamma_2"}
-        q_bound = [b.max_distance if n in positions else b.max_tilt if n in tilts
-                   else b.max_rope_angle if n in rope else np.inf for n in coords.q_names]
+        q_bound = [
+            b.max_distance
+            if n in positions
+            else b.max_tilt
+            if n in tilts
+            else b.max_rope_angle
+            if n in rope
+            else np.inf
+            for n in coords.q_names
+        ]
         qd_bound = [b.max_speed if n in positions else b.max_rate for n in coords.q_names]
         return np.array(q_bound + qd_bound)[:, None]
 
@@ -517,11 +547,19 @@ class Simulator:
             rope_length, tension = l, self._tension
         d = np.zeros(N_DIST) if self.disturbance is None else np.asarray(self.disturbance(self._t), dtype=float).ravel()
         return State(
-            t=self._t, x_uav=x_uav, x_load=x_load, mode=self._mode,
+            t=self._t,
+            x_uav=x_uav,
+            x_load=x_load,
+            mode=self._mode,
             uav_on_ground=self._mode is ContactMode.SLACK and self._uav_landed,
-            load_on_ground=self._mode is ContactMode.TETHERED or (self._mode is ContactMode.SLACK and self._load_resting),
-            rope_length=rope_length, rope_tension=tension, u=self._u.copy(), d=d,
-            outcome=self._outcome, detail=self._detail,
+            load_on_ground=self._mode is ContactMode.TETHERED
+            or (self._mode is ContactMode.SLACK and self._load_resting),
+            rope_length=rope_length,
+            rope_tension=tension,
+            u=self._u.copy(),
+            d=d,
+            outcome=self._outcome,
+            detail=self._detail,
         )
 
     def _slack_gamma(self, q8, p_L):
@@ -536,7 +574,7 @@ class Simulator:
 
     def _slack_uav_state(self):
         """UAV-perspective state while slack: gamma points the (straight) rope at the load."""
-        q8, qd8 = self._x[: FREE_UAV.n_q], self._x[FREE_UAV.n_q:]
+        q8, qd8 = self._x[: FREE_UAV.n_q], self._x[FREE_UAV.n_q :]
         gamma, r = self._slack_gamma(q8, self._load_p)
         eps = 1e-4
         g_plus, _ = self._slack_gamma(q8 + eps * qd8, self._load_p + eps * self._load_v)

@@ -54,13 +54,14 @@ class Trim:
 
         return {
             "perspective": self.coords.name,
-            "q": {n: clean(v) for n, v in zip(self.coords.q_names, self.q) if n not in fixed},
-            "u": {n: clean(v) for n, v in zip(INPUT_NAMES, self.u)},
+            "q": {n: clean(v) for n, v in zip(self.coords.q_names, self.q, strict=False) if n not in fixed},
+            "u": {n: clean(v) for n, v in zip(INPUT_NAMES, self.u, strict=False)},
         }
 
 
-def hover_trim(model: Model, position=(0.0, 0.0, 0.0), psi: float = 0.0, l: float | None = None,
-               tol: float = 1e-12) -> Trim:
+def hover_trim(
+    model: Model, position=(0.0, 0.0, 0.0), psi: float = 0.0, l: float | None = None, tol: float = 1e-12
+) -> Trim:
     """Hover equilibrium of `model` with the body of its perspective at `position` [m], yaw `psi` [rad].
 
     In the UAV perspective `position` is that of B; in the load perspective, of the load.
@@ -78,13 +79,13 @@ def hover_trim(model: Model, position=(0.0, 0.0, 0.0), psi: float = 0.0, l: floa
         q[i] = (list(position) + [psi])[k]
     for k, i in enumerate(free_idx):
         q[i] = z[k]
-    u = z[len(free_idx):]
+    u = z[len(free_idx) :]
     residual = model.G(q, l) - model.theta(q, ca.SX.zeros(coords.n_q), u, ca.SX.zeros(N_DIST), l)
     g = ca.Function("trim_residual", [z], [residual])
     has_load = "load" in model.lag.bodies
     weight = (model.vehicle.m_total if has_load else model.vehicle.m_uav) * model.vehicle.g
     guess = np.zeros(len(free_idx) + N_U)
-    guess[len(free_idx):len(free_idx) + 2] = weight / 2
+    guess[len(free_idx) : len(free_idx) + 2] = weight / 2
     solver = ca.rootfinder("trim", "newton", g, {"abstol": tol, "max_iter": 50, "error_on_fail": False})
     sol = np.asarray(solver(guess)).ravel()
     res = float(np.max(np.abs(np.asarray(g(sol)))))
@@ -93,11 +94,12 @@ def hover_trim(model: Model, position=(0.0, 0.0, 0.0), psi: float = 0.0, l: floa
     q_num = np.zeros(coords.n_q)
     q_num[fixed_idx] = list(position) + [psi]
     q_num[free_idx] = sol[: len(free_idx)]
-    return Trim(coords=coords, q=q_num, u=sol[len(free_idx):], residual=res)
+    return Trim(coords=coords, q=q_num, u=sol[len(free_idx) :], residual=res)
 
 
-def hover_trim_perspective(model_uav: Model, model_load: Model, perspective: Perspective,
-                           position=(0.0, 0.0, 0.0), psi: float = 0.0) -> Trim:
+def hover_trim_perspective(
+    model_uav: Model, model_load: Model, perspective: Perspective, position=(0.0, 0.0, 0.0), psi: float = 0.0
+) -> Trim:
     """`hover_trim` in the requested perspective."""
     model = model_uav if perspective is Perspective.UAV else model_load
     return hover_trim(model, position, psi)
@@ -134,10 +136,15 @@ def feedforward_function(model: Model) -> ca.Function:
     q_ddot = ca.SX.sym("q_ddot", model.coords.n_q)
     rhs = lag.M @ q_ddot + lag.C_qdot + lag.G - theta_0
     u = ca.solve(B.T @ B, B.T @ rhs)
-    return ca.Function(f"feedforward_{model.coords.name}", [model.q, model.qdot, q_ddot, model.l], [u],
-                       ["q", "q_dot", "q_ddot", "l"], ["u_tr"])
+    return ca.Function(
+        f"feedforward_{model.coords.name}",
+        [model.q, model.qdot, q_ddot, model.l],
+        [u],
+        ["q", "q_dot", "q_ddot", "l"],
+        ["u_tr"],
+    )
 
 
 def feedforward_window(model: Model, Q, Q_dot, Q_ddot, l: float | None = None) -> np.ndarray:
     """u_tr along n samples: rows of Q, Q_dot, Q_ddot (n x n_q) -> (n x 4)."""
-    return np.array([feedforward_input(model, q, qd, qdd, l) for q, qd, qdd in zip(Q, Q_dot, Q_ddot)])
+    return np.array([feedforward_input(model, q, qd, qdd, l) for q, qd, qdd in zip(Q, Q_dot, Q_ddot, strict=False)])

@@ -121,13 +121,13 @@ class Vehicle:
         """Mass of aircraft and load [kg]."""
         return self.m_uav + self.load.mass
 
-    def with_rope_length(self, l: float) -> "Vehicle":
+    def with_rope_length(self, l: float) -> Vehicle:
         """The same vehicle with another rope length l [m]."""
         if not (math.isfinite(l) and l > 0):
             raise ValueError(f"rope length must be a positive finite number, got {l}")
         return dataclasses.replace(self, l=float(l))
 
-    def with_thrust_moments(self, moments: ThrustMoments) -> "Vehicle":
+    def with_thrust_moments(self, moments: ThrustMoments) -> Vehicle:
         """The same vehicle with the other thrust-moment model."""
         return dataclasses.replace(self, thrust_moments=moments)
 

@@ -31,8 +31,9 @@ class AutopilotProcess:
     def __init__(self, instance: int, *args: str, ready_timeout: float = 120.0):
         self.instance = instance
         self.argv = [sys.executable, "-m", "bridge.cli", "autopilot", "--instance", str(instance), *args]
-        self.proc = subprocess.Popen(self.argv, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            self.argv, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         self.stdout: list[str] = []
         self.stderr: list[str] = []
         ready = threading.Event()

@@ -39,7 +39,7 @@ class Client:
         self.sock.settimeout(max(timeout, 1e-3))
         try:
             data, addr = self.sock.recvfrom(65535)
-        except (TimeoutError, socket.timeout):
+        except TimeoutError:
             return
         self.peer = addr
         self._queue.extend(m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA")
@@ -73,7 +73,9 @@ class Client:
         p = list(params) + [0.0] * (7 - len(params))
         self.drain()  # a socket left unread overflows and would drop the ACK
         if use_int:
-            self.send(self.mav.command_int_encode(1, 1, 0, command, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6]))
+            self.send(
+                self.mav.command_int_encode(1, 1, 0, command, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6])
+            )
         else:
             self.send(self.mav.command_long_encode(1, 1, command, 0, *p))
         return self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)

@@ -26,11 +26,13 @@ class QuinticMove:
         s = np.clip((t - self.t_start) / self.T, 0.0, 1.0)
         moving = ((t > self.t_start) & (t < self.t_start + self.T)).astype(float)
         d, T = self.p1 - self.p0, self.T
-        shape = [10 * s**3 - 15 * s**4 + 6 * s**5,
-                 moving * (30 * s**2 - 60 * s**3 + 30 * s**4) / T,
-                 moving * (60 * s - 180 * s**2 + 120 * s**3) / T**2,
-                 moving * (60 - 360 * s + 360 * s**2) / T**3,
-                 moving * (-360 + 720 * s) / T**4]
+        shape = [
+            10 * s**3 - 15 * s**4 + 6 * s**5,
+            moving * (30 * s**2 - 60 * s**3 + 30 * s**4) / T,
+            moving * (60 * s - 180 * s**2 + 120 * s**3) / T**2,
+            moving * (60 - 360 * s + 360 * s**2) / T**3,
+            moving * (-360 + 720 * s) / T**4,
+        ]
         p_d = np.zeros((n, 5, 3))
         for k, c in enumerate(shape):
             p_d[:, k, :] = c[:, None] * d

@@ -29,13 +29,16 @@ class Sitl:
     def __init__(self, instance: int, *args: str, ready_timeout: float = 240.0):
         self.instance = instance
         self.argv = [sys.executable, "-m", "bridge.cli", "sitl", "--instance", str(instance), *args]
-        self.proc = subprocess.Popen(self.argv, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True, bufsize=1)
+        self.proc = subprocess.Popen(
+            self.argv, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1
+        )
         self.stdout: list[str] = []
         self.stderr: list[str] = []
         self._ready = threading.Event()
-        self._readers = [threading.Thread(target=self._read, args=(self.proc.stdout, self.stdout, True), daemon=True),
-                         threading.Thread(target=self._read, args=(self.proc.stderr, self.stderr, False), daemon=True)]
+        self._readers = [
+            threading.Thread(target=self._read, args=(self.proc.stdout, self.stdout, True), daemon=True),
+            threading.Thread(target=self._read, args=(self.proc.stderr, self.stderr, False), daemon=True),
+        ]
         for reader in self._readers:
             reader.start()
         deadline = time.monotonic() + ready_timeout
@@ -82,5 +85,11 @@ class Sitl:
 
 def run_example(name: str, *args: str, timeout: float = 900.0) -> subprocess.CompletedProcess:
     """Run examples/<name>.py as a user would, with a wall-clock limit."""
-    return subprocess.run([sys.executable, str(ROOT / "examples" / f"{name}.py"), *args], cwd=ROOT, env=child_env(),
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, str(ROOT / "examples" / f"{name}.py"), *args],
+        cwd=ROOT,
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )

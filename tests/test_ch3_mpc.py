@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from refs import QuinticMove
 
 from controllers.ch3_mpc import LtiMpc, LtvMpc, riccati_terminal
 from controllers.ch3_tuning import Chapter3Tuning
 from controllers.condensed import condensed_cost, prediction_matrices
 from plant.coordinates import LOAD, Perspective
 from plant.sensors import SensorNoise, measure
-from refs import QuinticMove
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def test_prediction_matches_step_by_step_simulation(lti, rng):
         x0, z = rng.normal(size=28) * 0.01, rng.normal(size=N_c * 4) * 0.1
         x = x0.copy()
         for i in range(N_p):
-            du = (np.zeros(4) if K is None else K @ x) + (z[4 * i:4 * i + 4] if i < N_c else 0)
+            du = (np.zeros(4) if K is None else K @ x) + (z[4 * i : 4 * i + 4] if i < N_c else 0)
             assert np.allclose(pred.P_u[i] @ x0 + pred.H_u[i] @ z, du)
             x = lti.A_bar @ x + lti.B_bar @ du
             assert np.allclose(pred.P[i] @ x0 + pred.H[i] @ z, x, atol=1e-12)
@@ -35,20 +35,23 @@ def test_prediction_matches_step_by_step_simulation(lti, rng):
 
 def test_unconstrained_thesis_parametrisation_equals_closed_form(lti, rng):
     N_p, N_c = 20, 5
-    pred = prediction_matrices(np.broadcast_to(lti.A_bar, (N_p, 28, 28)),
-                               np.broadcast_to(lti.B_bar, (N_p, 28, 4)), N_c, None)
+    pred = prediction_matrices(
+        np.broadcast_to(lti.A_bar, (N_p, 28, 28)), np.broadcast_to(lti.B_bar, (N_p, 28, 4)), N_c, None
+    )
     Lambda, F = condensed_cost(pred, lti.Q, lti.R, lti.P_terminal)
     x0 = rng.normal(size=28) * 1e-3
     z_star = -np.linalg.solve(Lambda, F @ x0)
+
     # brute force: the cost as a function of z, minimised by least squares on its square-root form
     def cost(z):
         x, J = x0.copy(), 0.0
         for i in range(N_p):
-            du = z[4 * i:4 * i + 4] if i < N_c else np.zeros(4)
+            du = z[4 * i : 4 * i + 4] if i < N_c else np.zeros(4)
             J += du @ lti.R @ du
             x = lti.A_bar @ x + lti.B_bar @ du
             J += x @ (lti.P_terminal if i == N_p - 1 else lti.Q) @ x
         return J
+
     J_star = cost(z_star)
     for _ in range(5):
         assert cost(z_star + rng.normal(size=z_star.size) * 1e-4) > J_star
@@ -83,12 +86,14 @@ def test_riccati_terminal_cost_satisfies_lmi_3_16(lti):
     n, m = B.shape
     Qh, Rh = np.sqrt(Q), np.sqrt(R)  # diagonal weights
     Z = np.zeros
-    lmi = np.block([
-        [S, (A @ S + B @ Y).T, S @ Qh, Y.T @ Rh],
-        [A @ S + B @ Y, S, Z((n, n)), Z((n, m))],
-        [Qh @ S, Z((n, n)), np.eye(n), Z((n, m))],
-        [Rh @ Y, Z((m, n)), Z((m, n)), np.eye(m)],
-    ])
+    lmi = np.block(
+        [
+            [S, (A @ S + B @ Y).T, S @ Qh, Y.T @ Rh],
+            [A @ S + B @ Y, S, Z((n, n)), Z((n, m))],
+            [Qh @ S, Z((n, n)), np.eye(n), Z((n, m))],
+            [Rh @ Y, Z((m, n)), Z((m, n)), np.eye(m)],
+        ]
+    )
     eig = np.linalg.eigvalsh(0.5 * (lmi + lmi.T))
     assert eig.min() > -1e-7 * eig.max()
     # and it is tight: P is the smallest such matrix (a slightly smaller P violates (3.14))
@@ -100,6 +105,7 @@ def test_riccati_terminal_cost_satisfies_lmi_3_16(lti):
 def test_min_trace_lmi_solution_is_the_riccati_solution(rng):
     """(3.17) on a small system solved with an SDP solver equals the discrete Riccati solution."""
     import cvxpy as cp
+
     n, m = 4, 2
     A = np.eye(n) + 0.1 * rng.normal(size=(n, n))
     B = rng.normal(size=(n, m))
@@ -107,15 +113,19 @@ def test_min_trace_lmi_solution_is_the_riccati_solution(rng):
     P_are, _ = riccati_terminal(A, B, Q, R)
     S, Y = cp.Variable((n, n), symmetric=True), cp.Variable((m, n))
     Qh, Rh = np.sqrt(Q), np.sqrt(R)
-    lmi = cp.bmat([
-        [S, (A @ S + B @ Y).T, S @ Qh, Y.T @ Rh],
-        [A @ S + B @ Y, S, np.zeros((n, n)), np.zeros((n, m))],
-        [Qh @ S, np.zeros((n, n)), np.eye(n), np.zeros((n, m))],
-        [Rh @ Y, np.zeros((m, n)), np.zeros((m, n)), np.eye(m)],
-    ])
+    lmi = cp.bmat(
+        [
+            [S, (A @ S + B @ Y).T, S @ Qh, Y.T @ Rh],
+            [A @ S + B @ Y, S, np.zeros((n, n)), np.zeros((n, m))],
+            [Qh @ S, np.zeros((n, n)), np.eye(n), np.zeros((n, m))],
+            [Rh @ Y, np.zeros((m, n)), np.zeros((m, n)), np.eye(m)],
+        ]
+    )
     # min Tr(P) = min Tr(S^-1): maximise log det S is not the same; use the epigraph of Tr(S^-1)
     T = cp.Variable((n, n), symmetric=True)
-    problem = cp.Problem(cp.Minimize(cp.trace(T)), [0.5 * (lmi + lmi.T) >> 0, cp.bmat([[T, np.eye(n)], [np.eye(n), S]]) >> 0])
+    problem = cp.Problem(
+        cp.Minimize(cp.trace(T)), [0.5 * (lmi + lmi.T) >> 0, cp.bmat([[T, np.eye(n)], [np.eye(n), S]]) >> 0]
+    )
     problem.solve(solver="CLARABEL")
     assert problem.status == "optimal"
     assert np.allclose(np.linalg.inv(S.value), P_are, rtol=1e-3, atol=1e-4)
@@ -133,8 +143,9 @@ def test_constraints_hold_on_the_solution(vehicle, simulator):
     lo, hi = mpc.x_min, mpc.x_max
     assert np.all(predicted <= hi + 1e-6) and np.all(predicted >= lo - 1e-6)
     # the bound on the position error is active (the reference is 0.9 m away, the bound 1 m)
-    assert np.any(np.isclose(np.abs(predicted[:, LOAD.q("x_L")]), 1.0, atol=1e-3)) or \
-        np.abs(predicted[:, :3]).max() < 1.0
+    assert (
+        np.any(np.isclose(np.abs(predicted[:, LOAD.q("x_L")]), 1.0, atol=1e-3)) or np.abs(predicted[:, :3]).max() < 1.0
+    )
     assert np.all(command.u >= vehicle.limits.u_min - 1e-9) and np.all(command.u <= vehicle.limits.u_max + 1e-9)
 
 

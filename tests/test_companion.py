@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 import yaml
 
+from bridge.errors import UserError
 from bridge.flight import fly, mission_simulator, mission_vehicle, reset_to_initial
 from bridge.sitl import protocol
 from bridge.sitl.companion import Companion, HoldReference, Link, parse_udp_url, run
-from bridge.errors import UserError
 from controllers.metrics import mse
 from missions import load_mission
 from missions.catalog import resolve_mission
@@ -139,8 +139,16 @@ def test_bad_packets_do_not_stop_it_and_offboard_holds(short_square):
             bad = protocol.state_frame(state, protocol.FlightMode.OFFBOARD)
             x = bad.x_uav.copy()
             x[0] = np.nan
-            frame = protocol.StateFrame(bad.time_usec + 1, x, bad.x_load, bad.rope_length, bad.rope_tension,
-                                        bad.contact_mode, bad.flight_mode, bad.mission_time_s)
+            frame = protocol.StateFrame(
+                bad.time_usec + 1,
+                x,
+                bad.x_load,
+                bad.rope_length,
+                bad.rope_tension,
+                bad.contact_mode,
+                bad.flight_mode,
+                bad.mission_time_s,
+            )
             for msg in protocol.encode_state_frame(peer.mav, frame):
                 peer.send(msg)
         sent.append(state.t)
@@ -255,8 +263,11 @@ def test_a_controller_that_raises_does_not_stop_it(short_square, monkeypatch):
                 raise RuntimeError("solver failed")
             return super().update(t, measurement, reference)
 
-    monkeypatch.setitem(registry.REGISTRY, "flaky", dataclasses.replace(registry.REGISTRY["stabiliser"], name="flaky",
-                                                                        factory=lambda v, o: Flaky(v)))
+    monkeypatch.setitem(
+        registry.REGISTRY,
+        "flaky",
+        dataclasses.replace(registry.REGISTRY["stabiliser"], name="flaky", factory=lambda v, o: Flaky(v)),
+    )
     vehicle = mission_vehicle(short_square)
     peer = Peer()
     companion, stop, thread, _ = start_companion(peer, controller_name="flaky", mission=short_square)

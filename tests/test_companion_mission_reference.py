@@ -8,11 +8,17 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.sitl.mission_reference import (FENCE_CIRCLE_EXCLUSION, FENCE_POLYGON_EXCLUSION, FRAME_GLOBAL_INT,
-                                           MISSION_TYPE_FENCE, MissionItem, items_from_plan_file, mission_from_items,
-                                           mission_start)
+from bridge.sitl.mission_reference import (
+    FENCE_CIRCLE_EXCLUSION,
+    FENCE_POLYGON_EXCLUSION,
+    FRAME_GLOBAL_INT,
+    MISSION_TYPE_FENCE,
+    MissionItem,
+    items_from_plan_file,
+    mission_from_items,
+    mission_start,
+)
 from missions import Cylinder, MissionError, Prism, load_mission
-from missions.catalog import resolve_mission
 from missions.geodesy import LocalFrame
 
 PLAN_MISSION = "missions/examples/sample_plan.yaml"
@@ -33,8 +39,16 @@ def _wire(items):
 def test_plan_file_and_its_items_give_the_same_reference():
     from_file = load_mission(PLAN_MISSION)
     items, fence, home = items_from_plan_file(PLAN)
-    from_items = mission_from_items(_wire(items), _wire(fence), home=home, cruise_speed=0.6, climb_speed=0.4,
-                                    descent_speed=0.3, turn_rate=0.8, fence_d_star=0.5)
+    from_items = mission_from_items(
+        _wire(items),
+        _wire(fence),
+        home=home,
+        cruise_speed=0.6,
+        climb_speed=0.4,
+        descent_speed=0.3,
+        turn_rate=0.8,
+        fence_d_star=0.5,
+    )
     assert from_items.reference.duration == pytest.approx(from_file.reference.duration, abs=0.05)
     t = np.linspace(0.0, min(from_file.reference.duration, from_items.reference.duration), 400)
     a, b = from_file.reference.window(0.0, t[1], len(t)), from_items.reference.window(0.0, t[1], len(t))
@@ -59,8 +73,21 @@ def test_square_mission_from_the_air_and_a_polygon_fence(vehicle):
     fence = []
     for e, n in square:
         lat, lon, _ = frame.to_geodetic(e, n, 0.0)
-        fence.append(MissionItem(len(fence), FRAME_GLOBAL_INT, FENCE_POLYGON_EXCLUSION, 4, 0, 0, 0,
-                                 round(lat * 1e7), round(lon * 1e7), 0, MISSION_TYPE_FENCE))
+        fence.append(
+            MissionItem(
+                len(fence),
+                FRAME_GLOBAL_INT,
+                FENCE_POLYGON_EXCLUSION,
+                4,
+                0,
+                0,
+                0,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                0,
+                MISSION_TYPE_FENCE,
+            )
+        )
     start, psi0, on_ground = mission_start(np.r_[[0.0, 0.0, 2.5, 0, 0, 0.0], np.zeros(14)], vehicle)
     assert not on_ground and start == (0.0, 0.0, 2.5)
     m = mission_from_items(items, fence, home=home, start=start, psi0=psi0, on_ground=on_ground)
@@ -78,9 +105,15 @@ def test_bad_items_are_named(vehicle):
     with pytest.raises(MissionError, match="mission item 1.*command"):
         mission_from_items([MissionItem(0, 6, 22, z=2.0), MissionItem(1, 6, 999)], home=home)
     with pytest.raises(MissionError, match="fence item 0.*param1"):
-        mission_from_items([MissionItem(0, 6, 22, z=2.0)],
-                           [MissionItem(0, 5, FENCE_CIRCLE_EXCLUSION, -1.0, x=-198690000, y=-439640000,
-                                        mission_type=MISSION_TYPE_FENCE)], home=home)
+        mission_from_items(
+            [MissionItem(0, 6, 22, z=2.0)],
+            [
+                MissionItem(
+                    0, 5, FENCE_CIRCLE_EXCLUSION, -1.0, x=-198690000, y=-439640000, mission_type=MISSION_TYPE_FENCE
+                )
+            ],
+            home=home,
+        )
     with pytest.raises(MissionError, match="take-off needs an altitude"):
         mission_from_items([MissionItem(0, 6, 22, z=math.nan)], home=home)
 

@@ -11,23 +11,31 @@ import sys
 import time
 
 import pytest
-
 from sitl_process import FIRST_INSTANCE, ROOT, Sitl, child_env
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bridge.cli", *args], cwd=ROOT, env=child_env(),
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "bridge.cli", *args],
+        cwd=ROOT,
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
-@pytest.mark.parametrize("args, message", [
-    (("sitl", "--instance", "-1"), "--instance -1: must not be negative"),
-    (("sitl", "--controller", "nope"), "--controller 'nope': unknown"),
-    (("sitl", "--mission", "no/such/mission.yaml"), "no/such/mission.yaml"),
-    (("sitl", "--autostart"), "--autostart needs --mission"),
-    (("companion", "--connect", "tcp:1.2.3.4:5"), "expected udpout:HOST:PORT"),
-    (("companion", "--connect", "udpout:127.0.0.1:99999"), "port 99999 out of range"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("sitl", "--instance", "-1"), "--instance -1: must not be negative"),
+        (("sitl", "--controller", "nope"), "--controller 'nope': unknown"),
+        (("sitl", "--mission", "no/such/mission.yaml"), "no/such/mission.yaml"),
+        (("sitl", "--autostart"), "--autostart needs --mission"),
+        (("companion", "--connect", "tcp:1.2.3.4:5"), "expected udpout:HOST:PORT"),
+        (("companion", "--connect", "udpout:127.0.0.1:99999"), "port 99999 out of range"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(args, message):
     result = cli(*args)
     assert result.returncode == 2, result.stderr

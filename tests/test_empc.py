@@ -73,7 +73,9 @@ def test_model_and_weights_are_the_thesis(empc_free):
     assert c.trim.q[UAV.q("theta")] == pytest.approx(-0.0411, abs=5e-4)
     assert c.trim.u[:2] == pytest.approx([10.1838, 10.2197], abs=2e-3)
     # (4.108): x weight 10/2^2, gamma 30/(pi/2)^2, integrals 10, 10, 10, 5
-    assert c.Q[0, 0] == pytest.approx(2.5) and c.Q[UAV.q("gamma_1"), UAV.q("gamma_1")] == pytest.approx(30 / (np.pi / 2) ** 2)
+    assert c.Q[0, 0] == pytest.approx(2.5) and c.Q[UAV.q("gamma_1"), UAV.q("gamma_1")] == pytest.approx(
+        30 / (np.pi / 2) ** 2
+    )
     assert np.diag(c.Q)[-4:] == pytest.approx([10, 10, 10, 5])
     # the goal offsets enter only the integral rows, as -T_s (exact ZOH)
     assert c.B_eta[c.i_int] == pytest.approx(-0.012 * np.eye(3))
@@ -154,8 +156,10 @@ def test_summary_clearance_counts_steps_inside():
     x_load[:, 2] = [2.0, 0.2, 1.0]  # load: 0.5, 0.3, -0.5 (inside)
     out = obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, (sphere,))
     assert out == {"min_obstacle_clearance_m": pytest.approx(-0.5), "no_fly_violations": 2}
-    assert obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, ()) == \
-        {"min_obstacle_clearance_m": None, "no_fly_violations": 0}
+    assert obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, ()) == {
+        "min_obstacle_clearance_m": None,
+        "no_fly_violations": 0,
+    }
 
 
 def test_short_flight_of_the_obstacle_mission():

@@ -14,8 +14,18 @@ from bridge.flight import fly
 from controllers.base import Command, Controller
 from missions import load_mission, resolve_mission
 
-SUMMARY_KEYS = {"mission", "controller", "seed", "outcome", "duration_s", "mse", "iadu", "step_time_ms",
-                "input_limit_violations", "solver_failures"}
+SUMMARY_KEYS = {
+    "mission",
+    "controller",
+    "seed",
+    "outcome",
+    "duration_s",
+    "mse",
+    "iadu",
+    "step_time_ms",
+    "input_limit_violations",
+    "solver_failures",
+}
 
 
 def test_fly_default_mission_writes_summary(tmp_path, capsys):

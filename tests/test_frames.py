@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bridge.frames import (attitude_from_ned, attitude_to_ned, enu_to_ned, flu_to_frd, frd_to_flu, ned_to_enu,
-                           quaternion_ned, wrap_pi)
+from bridge.frames import (
+    attitude_from_ned,
+    attitude_to_ned,
+    enu_to_ned,
+    flu_to_frd,
+    frd_to_flu,
+    ned_to_enu,
+    quaternion_ned,
+    wrap_pi,
+)
 from plant.rotations import rot_zyx
 
 
@@ -44,7 +52,11 @@ def test_attitude_round_trip_and_quaternion(rng):
         back = attitude_from_ned(roll, pitch, yaw)
         assert np.allclose(wrap_pi(back - [phi, theta, psi]), 0, atol=1e-10)
         w, x, y, z = quaternion_ned(phi, theta, psi)
-        R_q = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        R_q = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
         assert np.allclose(R_q, rot_zyx(roll, pitch, yaw), atol=1e-10)

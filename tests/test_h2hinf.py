@@ -8,8 +8,16 @@ import logging
 import numpy as np
 import pytest
 
-from controllers.h2hinf import (LmiInfeasible, MixedProblem, MixedSolution, check_design, closed_loop_norms,
-                                lqr_gain, minimal_hinf_bound, solve_mixed)
+from controllers.h2hinf import (
+    LmiInfeasible,
+    MixedProblem,
+    MixedSolution,
+    check_design,
+    closed_loop_norms,
+    lqr_gain,
+    minimal_hinf_bound,
+    solve_mixed,
+)
 from controllers.inner_tuning import ChannelTuning, InnerLoopTuning, channel_problem, design_channel, inner_gains
 from plant.linearize import zoh
 
@@ -71,7 +79,7 @@ def test_inner_channel_designs_satisfy_their_lmis_and_regions(name, designs):
     assert min(check.min_eigenvalues.values()) > 5e-8, check.min_eigenvalues
     assert np.all(check.poles.real > problem.epsilon)
     assert np.all(np.abs(check.poles) < problem.varpi)
-    assert check.hinf_norm ** 2 <= problem.rho
+    assert check.hinf_norm**2 <= problem.rho
     assert check.h2_norm_sq <= sol.h2_bound * (1 + 1e-6)
     # X = T is symmetric positive definite (the merge of (B.22), (B.23))
     np.testing.assert_allclose(sol.X, sol.X.T, atol=1e-9 * np.max(np.abs(sol.X)))

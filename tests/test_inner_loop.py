@@ -33,7 +33,7 @@ def smoothstep(t: float, t0: float, duration: float, height: float) -> np.ndarra
     c = np.array([0, 0, 0, 0, 35, -84, 70, -20.0])
     out = []
     for k in range(5):
-        out.append(height * P.polyval(s, c) / duration ** k if (k == 0 or 0.0 < s < 1.0) else 0.0)
+        out.append(height * P.polyval(s, c) / duration**k if (k == 0 or 0.0 < s < 1.0) else 0.0)
         c = P.polyder(c)
     return np.array(out)
 
@@ -95,7 +95,10 @@ def test_decoupled_model_conserves_energy(vehicle):
     h = 1e-3
     f = lambda x: model.state_derivative(x, np.zeros(4))  # noqa: E731
     for _ in range(500):
-        k1 = f(x); k2 = f(x + h / 2 * k1); k3 = f(x + h / 2 * k2); k4 = f(x + h * k3)  # noqa: E702
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)  # noqa: E702
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     assert energy(x) == pytest.approx(e0, rel=1e-9)
 
@@ -108,8 +111,13 @@ def test_delta_and_b_give_the_fourth_derivative(inner, trim):
     rng = np.random.default_rng(7)
     q1 = trim.q[q1_indices()]
     for _ in range(3):
-        x_bar = np.concatenate([q1 + rng.normal(0, 0.05, 6), rng.normal(0, 0.3, 6),
-                                [10.0 + rng.normal(), rng.normal(), 10.0 + rng.normal(), rng.normal()]])
+        x_bar = np.concatenate(
+            [
+                q1 + rng.normal(0, 0.05, 6),
+                rng.normal(0, 0.3, 6),
+                [10.0 + rng.normal(), rng.normal(), 10.0 + rng.normal(), rng.normal()],
+            ]
+        )
         u_bar = np.array([rng.normal(0, 50), rng.normal(0, 50), rng.normal(0, 1e-3), rng.normal(0, 1e-3)])
         Y, Delta, b = fl.evaluate(x_bar)
         dx = np.asarray(fl.extended_dynamics(x_bar, u_bar, inner.delta_hat)).ravel()
@@ -149,15 +157,17 @@ def test_outputs_follow_the_designed_linear_error_dynamics(inner, trim):
         errors.append(command.diagnostics.extra["e_tilde"].copy())
         u_bar = command.diagnostics.extra["u_bar"]
         for _ in range(sub):
-            k1 = f(x_bar, u_bar); k2 = f(x_bar + h / 2 * k1, u_bar)  # noqa: E702
-            k3 = f(x_bar + h / 2 * k2, u_bar); k4 = f(x_bar + h * k3, u_bar)  # noqa: E702
+            k1 = f(x_bar, u_bar)
+            k2 = f(x_bar + h / 2 * k1, u_bar)  # noqa: E702
+            k3 = f(x_bar + h / 2 * k2, u_bar)
+            k4 = f(x_bar + h * k3, u_bar)  # noqa: E702
             x_bar = x_bar + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         # the controller's extension states are the plant's thrusts (exact integration)
         np.testing.assert_allclose(controller._f, x_bar[[12, 14]], atol=1e-9)
     errors = np.array(errors)
     A, B = controller.gains.A, controller.gains.B.reshape(-1, 1)
     for i in range(4):
-        A_cl = A - B @ controller.gains.K[i:i + 1]
+        A_cl = A - B @ controller.gains.K[i : i + 1]
         e = errors[0, i].copy()
         linear = [e]
         for _ in range(len(errors) - 1):
@@ -216,12 +226,16 @@ def test_hover_flight_on_the_full_plant(inner, simulator, trim):
     controller.reset(measure(state, noise, rng))
     limits = inner.vehicle.limits
     worst_tilt = 0.0
-    for k in range(int(6.0 / T_S)):
+    for _ in range(int(6.0 / T_S)):
         t = state.t
         z_r = smoothstep(t, 0.5, 2.0, 0.3)
         z_r[0] += 2.0
-        targets = InnerTargets(z=z_r, phi=np.array([phi_eq, 0, 0, 0, 0]), theta=np.array([theta_eq, 0, 0, 0, 0]),
-                               psi=smoothstep(t, 1.5, 2.0, 0.5))
+        targets = InnerTargets(
+            z=z_r,
+            phi=np.array([phi_eq, 0, 0, 0, 0]),
+            theta=np.array([theta_eq, 0, 0, 0, 0]),
+            psi=smoothstep(t, 1.5, 2.0, 0.5),
+        )
         command = controller.update(t, measure(state, noise, rng), targets)
         assert command.diagnostics.status == "optimal"
         assert np.all(command.u >= limits.u_min) and np.all(command.u <= limits.u_max)
@@ -294,12 +308,16 @@ def test_attitude_reference_steps_like_the_outer_loop_sends(inner, simulator, tr
     controller.reset(measure(state, SensorNoise(enabled=False), None))
     phi_eq, theta_eq = trim.q[UAV.q("phi")], trim.q[UAV.q("theta")]
     errors = []
-    for k in range(int(4.5 / T_S)):
+    for _ in range(int(4.5 / T_S)):
         t = state.t
         phi_r = phi_eq + (0.2 if 0.5 <= t < 2.0 else 0.0)
         theta_r = theta_eq + (0.2 if 2.5 <= t < 4.0 else 0.0)
-        targets = InnerTargets(z=np.array([2.0, 0, 0, 0, 0]), phi=np.array([phi_r, 0, 0, 0, 0]),
-                               theta=np.array([theta_r, 0, 0, 0, 0]), psi=np.zeros(5))
+        targets = InnerTargets(
+            z=np.array([2.0, 0, 0, 0, 0]),
+            phi=np.array([phi_r, 0, 0, 0, 0]),
+            theta=np.array([theta_r, 0, 0, 0, 0]),
+            psi=np.zeros(5),
+        )
         command = controller.update(t, measure(state, SensorNoise(enabled=False), None), targets)
         state = simulator.step(command.u, until_t=t + T_S)
         assert state.outcome is None, state.detail

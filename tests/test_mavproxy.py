@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from sitl_process import FIRST_INSTANCE, Sitl, child_env
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
@@ -24,10 +23,22 @@ class Console:
     """A MAVProxy process driven through stdin, its stdout searched like `expect`."""
 
     def __init__(self, port: int, state_dir: Path):
-        self.proc = subprocess.Popen([sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}",
-                                      f"--state-basedir={state_dir}", "--nowait"],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, bufsize=1, env=child_env(), cwd=state_dir)
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                str(MAVPROXY),
+                f"--master=udpin:127.0.0.1:{port}",
+                f"--state-basedir={state_dir}",
+                "--nowait",
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            env=child_env(),
+            cwd=state_dir,
+        )
         self.lines: queue.Queue[str] = queue.Queue()
         self.seen: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
@@ -76,8 +87,9 @@ class Console:
 
 @pytest.mark.skipif(not MAVPROXY.exists() and shutil.which("mavproxy.py") is None, reason="MAVProxy not installed")
 def test_mavproxy_sees_vehicle_mode_parameters_and_mission(tmp_path):
-    with Sitl(FIRST_INSTANCE, "--lockstep", "--mission", "missions/examples/sample_plan.yaml",
-              "--controller", "ltv-mpc") as sitl:
+    with Sitl(
+        FIRST_INSTANCE, "--lockstep", "--mission", "missions/examples/sample_plan.yaml", "--controller", "ltv-mpc"
+    ) as sitl:
         console = Console(sitl.gcs_port, tmp_path)
         try:
             console.expect(r"Detected vehicle 1:1")

@@ -31,7 +31,7 @@ def test_list_shows_every_shipped_mission_with_its_description(tiltrotor, capsys
     assert tiltrotor(["missions", "list"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert len(out) == len(shipped_missions())
-    for path, line in zip(shipped_missions(), out):
+    for path, line in zip(shipped_missions(), out, strict=False):
         assert line.split()[0] == path.stem
         assert load_mission(path).description in line
 
@@ -97,7 +97,12 @@ def test_import_writes_a_valid_mission_and_refuses_to_overwrite(tiltrotor, capsy
     assert data["reference"]["segments"][0]["kind"] == "takeoff"
     assert tiltrotor(["missions", "import", sample, "-o", str(out)]) == 2
     assert "exists; use --force" in capsys.readouterr().err
-    assert tiltrotor(["missions", "import", sample, "-o", str(out), "--force", "--tracks", "load", "--controller", "rempc"]) == 0
+    assert (
+        tiltrotor(
+            ["missions", "import", sample, "-o", str(out), "--force", "--tracks", "load", "--controller", "rempc"]
+        )
+        == 0
+    )
     assert load_mission(out).tracks == "load"
     assert tiltrotor(["missions", "validate", str(out)]) == 0
 
@@ -119,7 +124,17 @@ def test_import_refuses_bad_options(tiltrotor, capsys, tmp_path, args, words):
 
 def test_import_refuses_a_malformed_plan_without_writing(tiltrotor, capsys, tmp_path):
     bad = tmp_path / "bad.plan"
-    bad.write_text(json.dumps({"fileType": "Plan", "mission": {"items": [{"type": "SimpleItem", "command": 31, "frame": 3, "params": [0] * 7}], "plannedHomePosition": [0, 0, 0]}}))
+    bad.write_text(
+        json.dumps(
+            {
+                "fileType": "Plan",
+                "mission": {
+                    "items": [{"type": "SimpleItem", "command": 31, "frame": 3, "params": [0] * 7}],
+                    "plannedHomePosition": [0, 0, 0],
+                },
+            }
+        )
+    )
     assert tiltrotor(["missions", "import", str(bad), "-o", str(tmp_path / "o.yaml")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"tiltrotor: error: {bad}: mission.items[0].command: unsupported command 31")

@@ -111,12 +111,21 @@ def test_thesis_scenarios_have_the_thesis_features():
 
 
 def test_initial_positions_and_rope_length_override(tmp_path):
-    ground = load_mission(write(tmp_path, changed(initial={"ground": {"x": 1.0, "y": 2.0, "psi": 0.5}}, reference={
-        "segments": [{"kind": "takeoff", "altitude": 1.5, "speed": 0.5}]})))
+    ground = load_mission(
+        write(
+            tmp_path,
+            changed(
+                initial={"ground": {"x": 1.0, "y": 2.0, "psi": 0.5}},
+                reference={"segments": [{"kind": "takeoff", "altitude": 1.5, "speed": 0.5}]},
+            ),
+        )
+    )
     np.testing.assert_allclose(ground.initial.uav_position, [1.0, 2.0, 0.10])
     np.testing.assert_allclose(ground.initial.load_position, [1.0, 2.0, 0.0])
     assert ground.initial.on_ground and ground.initial.psi == 0.5
-    hover = load_mission(write(tmp_path, changed(tracks="load", rope_length=0.7, initial={"hover": {"position": [0.0, 0.0, 1.5]}})))
+    hover = load_mission(
+        write(tmp_path, changed(tracks="load", rope_length=0.7, initial={"hover": {"position": [0.0, 0.0, 1.5]}}))
+    )
     np.testing.assert_allclose(hover.initial.uav_position, [0.0, 0.0, 2.2])
     assert hover.rope_length == 0.7 and hover.vehicle == default_vehicle_path()
 
@@ -148,50 +157,190 @@ BAD_VEHICLE = "name: broken\ngravity: -9.81\n"
 BAD_CASES = {
     # name: (mission data or text, field path, words the problem must contain)
     "unknown top-level key": (changed(colour="red"), "colour", "unknown field (allowed: version, name"),
-    "unknown segment key": (changed(reference__segments__1__speedd=3.0), "reference.segments[1].speedd", "unknown field (allowed:"),
+    "unknown segment key": (
+        changed(reference__segments__1__speedd=3.0),
+        "reference.segments[1].speedd",
+        "unknown field (allowed:",
+    ),
     "unknown obstacle key": (changed(obstacles__0__colour="blue"), "obstacles[0].colour", "unknown field"),
-    "wrong type": (changed(reference__segments__0__duration="five"), "reference.segments[0].duration", "expected a number, got 'five'"),
-    "boolean for a number": (changed(reference__segments__0__duration=True), "reference.segments[0].duration", "expected a number"),
-    "negative duration": (changed(reference__segments__0__duration=-1.0), "reference.segments[0].duration", "must be greater than 0, got -1.0"),
-    "zero duration": (changed(reference__segments__1__duration=0), "reference.segments[1].duration", "must be greater than 0"),
+    "wrong type": (
+        changed(reference__segments__0__duration="five"),
+        "reference.segments[0].duration",
+        "expected a number, got 'five'",
+    ),
+    "boolean for a number": (
+        changed(reference__segments__0__duration=True),
+        "reference.segments[0].duration",
+        "expected a number",
+    ),
+    "negative duration": (
+        changed(reference__segments__0__duration=-1.0),
+        "reference.segments[0].duration",
+        "must be greater than 0, got -1.0",
+    ),
+    "zero duration": (
+        changed(reference__segments__1__duration=0),
+        "reference.segments[1].duration",
+        "must be greater than 0",
+    ),
     "zero mission duration": (changed(duration=0.0), "duration", "greater than 0"),
-    "negative speed": (changed(reference__segments__1={"kind": "line", "to": [2, 0, 1.5], "speed": -0.5}), "reference.segments[1].speed", "greater than 0"),
-    "NaN": (changed(initial={"hover": {"position": [0.0, 0.0, float("nan")]}}), "initial.hover.position[2]", "finite number"),
-    "infinite speed": (changed(reference__segments__1={"kind": "line", "to": [2, 0, 1.5], "speed": float("inf")}), "reference.segments[1].speed", "finite number"),
+    "negative speed": (
+        changed(reference__segments__1={"kind": "line", "to": [2, 0, 1.5], "speed": -0.5}),
+        "reference.segments[1].speed",
+        "greater than 0",
+    ),
+    "NaN": (
+        changed(initial={"hover": {"position": [0.0, 0.0, float("nan")]}}),
+        "initial.hover.position[2]",
+        "finite number",
+    ),
+    "infinite speed": (
+        changed(reference__segments__1={"kind": "line", "to": [2, 0, 1.5], "speed": float("inf")}),
+        "reference.segments[1].speed",
+        "finite number",
+    ),
     "zero radius": (changed(obstacles__0__radius=0.0), "obstacles[0].radius", "greater than 0"),
-    "negative radius": (changed(obstacles=[{"kind": "cylinder", "centre": [5, 5], "radius": -1.0}]), "obstacles[0].radius", "greater than 0"),
+    "negative radius": (
+        changed(obstacles=[{"kind": "cylinder", "centre": [5, 5], "radius": -1.0}]),
+        "obstacles[0].radius",
+        "greater than 0",
+    ),
     "zero d_star": (changed(obstacles__0__d_star=0.0), "obstacles[0].d_star", "greater than 0"),
-    "wrong vector length": (changed(obstacles__0__centre=[1.0, 1.0]), "obstacles[0].centre", "expected 3 numbers, got 2"),
+    "wrong vector length": (
+        changed(obstacles__0__centre=[1.0, 1.0]),
+        "obstacles[0].centre",
+        "expected 3 numbers, got 2",
+    ),
     "missing field": (changed(controller=DELETE), "controller", "missing (required)"),
-    "missing kind": (changed(reference__segments__0={"duration": 1.0}), "reference.segments[0]", "missing `kind` (one of: hold, takeoff"),
-    "unknown kind": (changed(reference__segments__0={"kind": "loop", "duration": 1.0}), "reference.segments[0]", "unknown kind 'loop'"),
-    "unknown yaw kind": (changed(reference__segments__0__yaw="spin"), "reference.segments[0].yaw", "unknown kind 'spin' (one of: constant, ramp, head_on)"),
-    "duration and speed": (changed(reference__segments__1={"kind": "line", "to": [2, 0, 1.5], "speed": 1.0, "duration": 2.0}), "reference.segments[1]", "give only one of duration, speed"),
-    "neither to nor by": (changed(reference__segments__1={"kind": "line", "duration": 2.0}), "reference.segments[1]", "give one of to, by"),
+    "missing kind": (
+        changed(reference__segments__0={"duration": 1.0}),
+        "reference.segments[0]",
+        "missing `kind` (one of: hold, takeoff",
+    ),
+    "unknown kind": (
+        changed(reference__segments__0={"kind": "loop", "duration": 1.0}),
+        "reference.segments[0]",
+        "unknown kind 'loop'",
+    ),
+    "unknown yaw kind": (
+        changed(reference__segments__0__yaw="spin"),
+        "reference.segments[0].yaw",
+        "unknown kind 'spin' (one of: constant, ramp, head_on)",
+    ),
+    "duration and speed": (
+        changed(reference__segments__1={"kind": "line", "to": [2, 0, 1.5], "speed": 1.0, "duration": 2.0}),
+        "reference.segments[1]",
+        "give only one of duration, speed",
+    ),
+    "neither to nor by": (
+        changed(reference__segments__1={"kind": "line", "duration": 2.0}),
+        "reference.segments[1]",
+        "give one of to, by",
+    ),
     "bad tracks": (changed(tracks="rope"), "tracks", "must be 'load' or 'uav', got 'rope'"),
     "two-line name": (changed(name="a\nb"), "name", "must be one line"),
     "empty description": (changed(description="  "), "description", "must not be empty"),
     "negative seed": (changed(seed=-1), "seed", "at least 0"),
     "no segments": (changed(reference={"segments": []}), "reference.segments", "needs at least 1 item"),
-    "both initial states": (changed(initial={"ground": {}, "hover": {"position": [0, 0, 1.5]}}), "initial", "give only one of ground, hover"),
-    "segments do not join": (changed(reference__segments__2={"kind": "sinusoid", "centre": [0, 0, 1.5], "amplitude": [1, 0, 0], "frequency": [0.1, 0, 0], "duration": 4, "ramp": 1}), "reference.segments[2].start", "but the previous segment ends at [2, 0, 1.5] m"),
-    "velocity jump at a joint": (changed(reference__segments__2={"kind": "sinusoid", "centre": [2, 0, 1.5], "amplitude": [1, 0, 0], "frequency": [0.1, 0, 0], "duration": 4}), "reference.segments[2].start", "velocity jumps"),
-    "start inside an obstacle": (changed(obstacles__0__centre=[0.1, 0.0, 1.5]), "initial", "the UAV starts at [0, 0, 1.5] m, inside obstacles[0]"),
-    "load starts inside an obstacle": (changed(obstacles__0__centre=[0.0, 0.0, 0.5]), "initial", "the load starts at [0, 0, 0.5] m, inside obstacles[0]"),
-    "load below the ground in hover": (changed(initial={"hover": {"position": [0, 0, 0.5]}}, reference={"segments": [{"kind": "hold", "duration": 1}]}), "initial.hover.position", "load below the ground"),
+    "both initial states": (
+        changed(initial={"ground": {}, "hover": {"position": [0, 0, 1.5]}}),
+        "initial",
+        "give only one of ground, hover",
+    ),
+    "segments do not join": (
+        changed(
+            reference__segments__2={
+                "kind": "sinusoid",
+                "centre": [0, 0, 1.5],
+                "amplitude": [1, 0, 0],
+                "frequency": [0.1, 0, 0],
+                "duration": 4,
+                "ramp": 1,
+            }
+        ),
+        "reference.segments[2].start",
+        "but the previous segment ends at [2, 0, 1.5] m",
+    ),
+    "velocity jump at a joint": (
+        changed(
+            reference__segments__2={
+                "kind": "sinusoid",
+                "centre": [2, 0, 1.5],
+                "amplitude": [1, 0, 0],
+                "frequency": [0.1, 0, 0],
+                "duration": 4,
+            }
+        ),
+        "reference.segments[2].start",
+        "velocity jumps",
+    ),
+    "start inside an obstacle": (
+        changed(obstacles__0__centre=[0.1, 0.0, 1.5]),
+        "initial",
+        "the UAV starts at [0, 0, 1.5] m, inside obstacles[0]",
+    ),
+    "load starts inside an obstacle": (
+        changed(obstacles__0__centre=[0.0, 0.0, 0.5]),
+        "initial",
+        "the load starts at [0, 0, 0.5] m, inside obstacles[0]",
+    ),
+    "load below the ground in hover": (
+        changed(
+            initial={"hover": {"position": [0, 0, 0.5]}}, reference={"segments": [{"kind": "hold", "duration": 1}]}
+        ),
+        "initial.hover.position",
+        "load below the ground",
+    ),
     "unknown controller": (changed(controller="pid"), "controller", "unknown controller 'pid' (known: lti-mpc"),
     "missing vehicle": (changed(vehicle="nowhere/vehicle.yaml"), "vehicle", "file not found"),
     "invalid vehicle": ("VEHICLE", "vehicle", "invalid vehicle file"),
     "missing plan": (changed(reference={"plan": "missing.plan"}), "reference.plan", "file not found"),
-    "prism crossing itself": (changed(obstacles=[{"kind": "prism", "vertices": [[5, 5], [6, 6], [6, 5], [5, 6]]}]), "obstacles[0].vertices", "cross"),
-    "z_min above z_max": (changed(obstacles=[{"kind": "cylinder", "centre": [5, 5], "radius": 1, "z_min": 2, "z_max": 1}]), "obstacles[0]", "z_min (2 m) must be below z_max (1 m)"),
-    "corner radius too big": (changed(reference__segments__1={"kind": "square", "side": 1.0, "corner_radius": 0.6, "speed": 1}), "reference.segments[1]", "corner_radius"),
-    "sinusoid ramp too long": (changed(reference__segments__1={"kind": "sinusoid", "centre": [0, 0, 1.5], "amplitude": [0, 0, 0], "frequency": [0, 0, 0], "duration": 2, "ramp": 1.5}), "reference.segments[1]", "at most half the duration"),
+    "prism crossing itself": (
+        changed(obstacles=[{"kind": "prism", "vertices": [[5, 5], [6, 6], [6, 5], [5, 6]]}]),
+        "obstacles[0].vertices",
+        "cross",
+    ),
+    "z_min above z_max": (
+        changed(obstacles=[{"kind": "cylinder", "centre": [5, 5], "radius": 1, "z_min": 2, "z_max": 1}]),
+        "obstacles[0]",
+        "z_min (2 m) must be below z_max (1 m)",
+    ),
+    "corner radius too big": (
+        changed(reference__segments__1={"kind": "square", "side": 1.0, "corner_radius": 0.6, "speed": 1}),
+        "reference.segments[1]",
+        "corner_radius",
+    ),
+    "sinusoid ramp too long": (
+        changed(
+            reference__segments__1={
+                "kind": "sinusoid",
+                "centre": [0, 0, 1.5],
+                "amplitude": [0, 0, 0],
+                "frequency": [0, 0, 0],
+                "duration": 2,
+                "ramp": 1.5,
+            }
+        ),
+        "reference.segments[1]",
+        "at most half the duration",
+    ),
     "non-plain override": ("DATE", "controller_overrides.when", "must be a plain value"),
-    "gust negative rise": (changed(disturbance=[{"kind": "gust", "body": "load", "force": [1, 0, 0], "rise": -1}]), "disturbance[0].rise", "greater than 0"),
-    "disturbance on an unknown body": (changed(disturbance=[{"kind": "constant", "body": "rope", "force": [1, 0, 0]}]), "disturbance[0].body", "must be 'uav' or 'load'"),
+    "gust negative rise": (
+        changed(disturbance=[{"kind": "gust", "body": "load", "force": [1, 0, 0], "rise": -1}]),
+        "disturbance[0].rise",
+        "greater than 0",
+    ),
+    "disturbance on an unknown body": (
+        changed(disturbance=[{"kind": "constant", "body": "rope", "force": [1, 0, 0]}]),
+        "disturbance[0].body",
+        "must be 'uav' or 'load'",
+    ),
     "noise not a boolean": (changed(noise={"enabled": "yes please"}), "noise.enabled", "expected true or false"),
-    "negative noise": (changed(noise={"enabled": True, "position_3sigma": -0.1}), "noise.position_3sigma", "at least 0"),
+    "negative noise": (
+        changed(noise={"enabled": True, "position_3sigma": -0.1}),
+        "noise.position_3sigma",
+        "at least 0",
+    ),
     "bad version": (changed(version=2), "version", "must be 1"),
     "top level is a list": ("- a\n- b\n", "(top level)", "expected a mapping of fields, got a list"),
     "YAML syntax": ("name: [unclosed\n", "line 2", "not valid YAML"),
@@ -236,7 +385,13 @@ def test_several_problems_are_reported_as_the_first_with_a_count(tmp_path):
 
 def test_missions_package_does_not_import_controllers_or_bridge():
     code = "import sys, missions, missions.plot, missions.qgc; bad = [m for m in sys.modules if m.split('.')[0] in ('controllers', 'bridge')]; print(bad); sys.exit(1 if bad else 0)"
-    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""}, capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=REPO,
+        env={"PYTHONPATH": str(REPO), "PATH": ""},
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     for source in (REPO / "missions").glob("*.py"):
         text = source.read_text()
@@ -260,6 +415,10 @@ def test_missions_pickle_for_worker_processes():
     for path in shipped_missions():
         mission = load_mission(path)
         copy_ = pickle.loads(pickle.dumps(mission))
-        np.testing.assert_array_equal(copy_.reference.window(1.0, 0.012, 100).p_d, mission.reference.window(1.0, 0.012, 100).p_d)
+        np.testing.assert_array_equal(
+            copy_.reference.window(1.0, 0.012, 100).p_d, mission.reference.window(1.0, 0.012, 100).p_d
+        )
         assert dict(copy_.controller_overrides) == dict(mission.controller_overrides)
-        np.testing.assert_array_equal(copy_.disturbance.sample(np.arange(0.0, 30.0)), mission.disturbance.sample(np.arange(0.0, 30.0)))
+        np.testing.assert_array_equal(
+            copy_.disturbance.sample(np.arange(0.0, 30.0)), mission.disturbance.sample(np.arange(0.0, 30.0))
+        )

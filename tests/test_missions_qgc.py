@@ -29,7 +29,14 @@ def latlon(x, y):
 
 
 def item(command, params, frame=3):
-    return {"type": "SimpleItem", "command": command, "frame": frame, "params": params, "autoContinue": True, "doJumpId": 1}
+    return {
+        "type": "SimpleItem",
+        "command": command,
+        "frame": frame,
+        "params": params,
+        "autoContinue": True,
+        "doJumpId": 1,
+    }
 
 
 def plan(items, circles=(), polygons=()):
@@ -37,7 +44,14 @@ def plan(items, circles=(), polygons=()):
         "fileType": "Plan",
         "version": 1,
         "groundStation": "QGroundControl",
-        "mission": {"version": 2, "firmwareType": 12, "cruiseSpeed": 15, "hoverSpeed": 5, "items": list(items), "plannedHomePosition": list(HOME)},
+        "mission": {
+            "version": 2,
+            "firmwareType": 12,
+            "cruiseSpeed": 15,
+            "hoverSpeed": 5,
+            "items": list(items),
+            "plannedHomePosition": list(HOME),
+        },
         "geoFence": {"version": 2, "circles": list(circles), "polygons": list(polygons)},
         "rallyPoints": {"version": 2, "points": []},
     }
@@ -97,7 +111,17 @@ def test_sample_plan_imports_and_gives_a_reference():
 
 def test_import_writes_a_self_contained_mission_equal_to_the_plan_reference(tmp_path):
     p = load_plan(SAMPLE)
-    data = mission_dict(p, name="imported", tracks="uav", z_ground=0.1, controller="empc", cruise_speed=0.6, climb_speed=0.4, descent_speed=0.3, turn_rate=0.8)
+    data = mission_dict(
+        p,
+        name="imported",
+        tracks="uav",
+        z_ground=0.1,
+        controller="empc",
+        cruise_speed=0.6,
+        climb_speed=0.4,
+        descent_speed=0.3,
+        turn_rate=0.8,
+    )
     text = dump_mission_yaml(data, ["test"])
     out = tmp_path / "imported.yaml"
     out.write_text(text)
@@ -125,7 +149,12 @@ def test_waypoint_on_the_ground_climbs_vertically_first(tmp_path):
 
 
 def test_hold_loiter_and_land_elsewhere(tmp_path):
-    items = [takeoff(1.5), waypoint(2.0, 0.0, 1.5, hold=4.0), item(19, [3.0, 0, 0, None, *latlon(2.0, 2.0), 1.5]), land(0.0, 2.0)]
+    items = [
+        takeoff(1.5),
+        waypoint(2.0, 0.0, 1.5, hold=4.0),
+        item(19, [3.0, 0, 0, None, *latlon(2.0, 2.0), 1.5]),
+        land(0.0, 2.0),
+    ]
     ref = load_mission(mission_with(tmp_path, plan(items))).reference
     labels = [p.label for p in ref.pieces if p.label != "turn"]
     assert labels == ["takeoff", "line", "hold", "line", "hold", "line", "land"]
@@ -135,7 +164,13 @@ def test_hold_loiter_and_land_elsewhere(tmp_path):
 
 
 def test_speed_changes_and_limits(tmp_path):
-    items = [takeoff(1.0), item(178, [2, 0.1, -1, 0, 0, 0, 0], 2), item(178, [1, 0.5, -1, 0, 0, 0, 0], 2), waypoint(3.0, 0.0, 2.0), land(3.0, 0.0)]
+    items = [
+        takeoff(1.0),
+        item(178, [2, 0.1, -1, 0, 0, 0, 0], 2),
+        item(178, [1, 0.5, -1, 0, 0, 0, 0], 2),
+        waypoint(3.0, 0.0, 2.0),
+        land(3.0, 0.0),
+    ]
     ref = load_mission(mission_with(tmp_path, plan(items), climb_speed=0.4, descent_speed=0.25)).reference
     line = next(p for p in ref.pieces if p.label == "line")
     w = ref.window(line.t0, line.T / 400, 401)
@@ -149,9 +184,14 @@ def test_speed_changes_and_limits(tmp_path):
 
 def test_polygon_exclusion_becomes_a_prism_and_inclusion_is_ignored(tmp_path):
     square = [list(latlon(x, y)) for x, y in ((5, 5), (7, 5), (7, 7), (5, 7))]
-    fences = [{"polygon": square, "inclusion": False, "version": 1}, {"polygon": square, "inclusion": True, "version": 1}]
+    fences = [
+        {"polygon": square, "inclusion": False, "version": 1},
+        {"polygon": square, "inclusion": True, "version": 1},
+    ]
     circles = [{"circle": {"center": list(latlon(-5, 0)), "radius": 1.0}, "inclusion": True, "version": 1}]
-    mission = load_mission(mission_with(tmp_path, plan([takeoff(), land()], circles=circles, polygons=fences), fence_d_star=0.8))
+    mission = load_mission(
+        mission_with(tmp_path, plan([takeoff(), land()], circles=circles, polygons=fences), fence_d_star=0.8)
+    )
     (prism,) = mission.obstacles
     assert isinstance(prism, Prism) and prism.d_star == 0.8
     assert prism.contains(np.array([6.0, 6.0, 100.0])) and not prism.contains(np.array([4.0, 6.0, 1.0]))
@@ -186,27 +226,70 @@ def _mutate(path: str, value):
 
 
 DELETE = object()
-GOOD = plan([takeoff(), waypoint(2.0, 0.0, 2.0), land()], circles=[{"circle": {"center": list(latlon(5, 5)), "radius": 1.0}, "inclusion": False, "version": 1}])
+GOOD = plan(
+    [takeoff(), waypoint(2.0, 0.0, 2.0), land()],
+    circles=[{"circle": {"center": list(latlon(5, 5)), "radius": 1.0}, "inclusion": False, "version": 1}],
+)
 
 MALFORMED = {
     "not JSON": ("{fileType: Plan", "line 1", "not valid JSON"),
     "not a plan": (_mutate("fileType", "Mission"), "fileType", 'expected "Plan"'),
     "no home": (_mutate("mission.plannedHomePosition", DELETE), "mission.plannedHomePosition", "expected 3 numbers"),
-    "home off the globe": (_mutate("mission.plannedHomePosition", [95.0, 0.0, 0.0]), "mission.plannedHomePosition", "latitude"),
+    "home off the globe": (
+        _mutate("mission.plannedHomePosition", [95.0, 0.0, 0.0]),
+        "mission.plannedHomePosition",
+        "latitude",
+    ),
     "items not a list": (_mutate("mission.items", {}), "mission.items", "expected a list"),
-    "unsupported command": (_mutate("mission.items.1.command", 20), "mission.items[1].command", "unsupported command 20 (supported: 16 NAV_WAYPOINT"),
-    "complex item": (_mutate("mission.items.1", {"type": "ComplexItem", "complexItemType": "survey"}), "mission.items[1].type", "only SimpleItems are supported, got 'survey'"),
-    "six params": (_mutate("mission.items.1.params", [0, 0, 0, 0, 0, 0]), "mission.items[1].params", "expected 7 numbers or nulls"),
-    "text param": (_mutate("mission.items.1.params.6", "high"), "mission.items[1].params[6]", "expected a number or null, got 'high'"),
+    "unsupported command": (
+        _mutate("mission.items.1.command", 20),
+        "mission.items[1].command",
+        "unsupported command 20 (supported: 16 NAV_WAYPOINT",
+    ),
+    "complex item": (
+        _mutate("mission.items.1", {"type": "ComplexItem", "complexItemType": "survey"}),
+        "mission.items[1].type",
+        "only SimpleItems are supported, got 'survey'",
+    ),
+    "six params": (
+        _mutate("mission.items.1.params", [0, 0, 0, 0, 0, 0]),
+        "mission.items[1].params",
+        "expected 7 numbers or nulls",
+    ),
+    "text param": (
+        _mutate("mission.items.1.params.6", "high"),
+        "mission.items[1].params[6]",
+        "expected a number or null, got 'high'",
+    ),
     "terrain frame": (_mutate("mission.items.1.frame", 10), "mission.items[1].frame", "terrain-relative altitude"),
     "local frame": (_mutate("mission.items.1.frame", 1), "mission.items[1].frame", "unsupported MAV_FRAME 1"),
-    "latitude only": (_mutate("mission.items.1.params.5", None), "mission.items[1].params", "both be given or both be null"),
+    "latitude only": (
+        _mutate("mission.items.1.params.5", None),
+        "mission.items[1].params",
+        "both be given or both be null",
+    ),
     "far away": (_mutate("mission.items.1.params.4", 0.0), "mission.items[1].params", "km from the origin"),
     "take-off downwards": (_mutate("mission.items.0.params.6", -1.0), "mission.items[0].params[6]", "is not above"),
-    "zero fence radius": (_mutate("geoFence.circles.0.circle.radius", 0), "geoFence.circles[0].circle.radius", "must be positive"),
-    "fence inclusion not boolean": (_mutate("geoFence.circles.0.inclusion", "no"), "geoFence.circles[0].inclusion", "expected true or false"),
-    "polygon of two points": (_mutate("geoFence.polygons", [{"polygon": [[0, 0], [0, 1]], "inclusion": False}]), "geoFence.polygons[0].polygon", "at least 3 vertices"),
-    "negative speed": (_mutate("mission.items", [takeoff(), item(178, [1, -3, -1, 0, 0, 0, 0], 2), land()]), "mission.items[1].params[1]", "speed must be positive"),
+    "zero fence radius": (
+        _mutate("geoFence.circles.0.circle.radius", 0),
+        "geoFence.circles[0].circle.radius",
+        "must be positive",
+    ),
+    "fence inclusion not boolean": (
+        _mutate("geoFence.circles.0.inclusion", "no"),
+        "geoFence.circles[0].inclusion",
+        "expected true or false",
+    ),
+    "polygon of two points": (
+        _mutate("geoFence.polygons", [{"polygon": [[0, 0], [0, 1]], "inclusion": False}]),
+        "geoFence.polygons[0].polygon",
+        "at least 3 vertices",
+    ),
+    "negative speed": (
+        _mutate("mission.items", [takeoff(), item(178, [1, -3, -1, 0, 0, 0, 0], 2), land()]),
+        "mission.items[1].params[1]",
+        "speed must be positive",
+    ),
     "nothing to fly": (_mutate("mission.items", []), "mission.items", "no item moves the vehicle"),
 }
 
@@ -217,7 +300,11 @@ def test_malformed_plan_is_refused_naming_the_plan_field(tmp_path, name):
     text = change if isinstance(change, str) else json.dumps(change(copy.deepcopy(GOOD)))
     (tmp_path / "p.plan").write_text(text)
     path = tmp_path / "m.yaml"
-    path.write_text(yaml.safe_dump({"name": "p", "description": "d", "tracks": "uav", "reference": {"plan": "p.plan"}, "controller": "empc"}))
+    path.write_text(
+        yaml.safe_dump(
+            {"name": "p", "description": "d", "tracks": "uav", "reference": {"plan": "p.plan"}, "controller": "empc"}
+        )
+    )
     with pytest.raises(MissionError) as info:
         load_mission(path)
     message = str(info.value)

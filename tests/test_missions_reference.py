@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from missions.errors import MissionError
-from missions.paths import heading_table, SineGeometry
+from missions.paths import SineGeometry, heading_table
 from missions.schema import SegmentsReferenceSpec
 from missions.segments import MIN_TURN_TIME, build_reference
 from missions.timing import (
     SMOOTHERSTEP_PEAK_RATE,
+    LinearTime,
     RampedTime,
     SmoothTime,
     UnitTime,
-    LinearTime,
     compose,
     smootherstep,
 )
@@ -53,16 +53,46 @@ KINDS = {
     "takeoff": [{"kind": "takeoff", "altitude": 2.5, "speed": 0.4}],
     "land": [{"kind": "land", "duration": 6.0}],
     "line": [{"kind": "line", "to": [2.0, 1.0, 2.0], "speed": 0.7, "yaw": "head_on"}],
-    "line_by": [{"kind": "line", "by": [-1.0, 0.5, 0.0], "duration": 4.0, "yaw": {"kind": "ramp", "target": -2.0, "duration": 2.5}}],
+    "line_by": [
+        {
+            "kind": "line",
+            "by": [-1.0, 0.5, 0.0],
+            "duration": 4.0,
+            "yaw": {"kind": "ramp", "target": -2.0, "duration": 2.5},
+        }
+    ],
     "polynomial_time": [
-        {"kind": "polynomial", "duration": 2.0, "coefficients": {"x": [0.0, 0.0, 0.0, 0.0, 0.8, -1.6, 1.2, -0.4, 0.05], "z": [1.5, 0, 0, 0, 0.4, -0.8, 0.6, -0.2, 0.025]}},
+        {
+            "kind": "polynomial",
+            "duration": 2.0,
+            "coefficients": {
+                "x": [0.0, 0.0, 0.0, 0.0, 0.8, -1.6, 1.2, -0.4, 0.05],
+                "z": [1.5, 0, 0, 0, 0.4, -0.8, 0.6, -0.2, 0.025],
+            },
+        },
     ],
     "polynomial_normalised": [
-        {"kind": "polynomial", "duration": 5.0, "parameter": "normalised", "coefficients": {"x": [0.0, 2.0, -0.5], "y": [0.0, 0.3, 0.6]}, "yaw": "head_on"},
+        {
+            "kind": "polynomial",
+            "duration": 5.0,
+            "parameter": "normalised",
+            "coefficients": {"x": [0.0, 2.0, -0.5], "y": [0.0, 0.3, 0.6]},
+            "yaw": "head_on",
+        },
     ],
     "sinusoid_ramped": [CIRCLE | {"yaw": "head_on"}],
     "square_sharp": [{"kind": "square", "side": [2.0, 1.0], "speed": 0.5, "direction": "cw", "yaw": "head_on"}],
-    "square_rounded": [{"kind": "square", "side": 2.0, "corner_radius": 0.4, "duration": 20.0, "heading": 0.3, "laps": 2, "yaw": "head_on"}],
+    "square_rounded": [
+        {
+            "kind": "square",
+            "side": 2.0,
+            "corner_radius": 0.4,
+            "duration": 20.0,
+            "heading": 0.3,
+            "laps": 2,
+            "yaw": "head_on",
+        }
+    ],
     "square_ramp_yaw": [{"kind": "square", "side": 1.5, "speed": 0.5, "yaw": {"kind": "ramp", "target": 3.0}}],
 }
 
@@ -88,25 +118,38 @@ def test_derivatives_match_finite_differences(kind):
 
 def _joints_ok(ref, orders=4, tol=1e-7):
     pieces = ref.pieces
-    for left, right in zip(pieces[:-1], pieces[1:]):
+    for left, right in zip(pieces[:-1], pieces[1:], strict=False):
         assert right.t0 == pytest.approx(left.t0 + left.T, abs=1e-12)
         p_l, psi_l = left.evaluate(np.array([left.T]))
         p_r, psi_r = right.evaluate(np.array([0.0]))
         for k in range(orders):
-            assert np.allclose(p_l[0, k], p_r[0, k], atol=tol * (1 + np.abs(p_l[0, k]).max())), (left.label, right.label, k)
+            assert np.allclose(p_l[0, k], p_r[0, k], atol=tol * (1 + np.abs(p_l[0, k]).max())), (
+                left.label,
+                right.label,
+                k,
+            )
             assert abs(psi_l[0, k] - psi_r[0, k]) < tol * (1 + abs(psi_l[0, k])), (left.label, right.label, k)
 
 
 def test_every_joint_is_smooth_up_to_the_snap():
-    segments = KINDS["hold"] + KINDS["takeoff"] + [
-        {"kind": "line", "to": [2.0, 1.0, 2.5], "speed": 0.7},
-        {"kind": "polynomial", "duration": 5.0, "parameter": "normalised", "coefficients": {"x": [2.0, 2.0, -0.5], "y": [1.0, 0.3, 0.6]}},
-        *KINDS["square_rounded"],
-        *KINDS["square_sharp"],
-        {"kind": "line", "to": [0.0, 0.0, 2.5], "speed": 0.6},
-        CIRCLE | {"centre": [1.0, 0.0, 2.5]},
-        {"kind": "land", "speed": 0.3},
-    ]
+    segments = (
+        KINDS["hold"]
+        + KINDS["takeoff"]
+        + [
+            {"kind": "line", "to": [2.0, 1.0, 2.5], "speed": 0.7},
+            {
+                "kind": "polynomial",
+                "duration": 5.0,
+                "parameter": "normalised",
+                "coefficients": {"x": [2.0, 2.0, -0.5], "y": [1.0, 0.3, 0.6]},
+            },
+            *KINDS["square_rounded"],
+            *KINDS["square_sharp"],
+            {"kind": "line", "to": [0.0, 0.0, 2.5], "speed": 0.6},
+            CIRCLE | {"centre": [1.0, 0.0, 2.5]},
+            {"kind": "land", "speed": 0.3},
+        ]
+    )
     ref = build(segments, yaw="head_on")
     assert len(ref.pieces) > 15
     _joints_ok(ref, orders=5)
@@ -125,10 +168,12 @@ def test_segments_may_join_moving_when_their_derivatives_match():
 
     whole = Polynomial(2.0 * SMOOTHERSTEP / 4.0 ** np.arange(SMOOTHERSTEP.size))
     second = whole(Polynomial([2.0, 1.0]))
-    split = build([
-        {"kind": "polynomial", "duration": 2.0, "coefficients": {"x": whole.coef.tolist()}},
-        {"kind": "polynomial", "duration": 2.0, "coefficients": {"x": second.coef.tolist()}},
-    ])
+    split = build(
+        [
+            {"kind": "polynomial", "duration": 2.0, "coefficients": {"x": whole.coef.tolist()}},
+            {"kind": "polynomial", "duration": 2.0, "coefficients": {"x": second.coef.tolist()}},
+        ]
+    )
     ref = build([{"kind": "polynomial", "duration": 4.0, "coefficients": {"x": whole.coef.tolist()}}])
     assert split.at(2.0).p_d[1, 0] > 0.5  # the joint is in full motion
     _joints_ok(split, orders=5, tol=1e-6)
@@ -138,7 +183,13 @@ def test_segments_may_join_moving_when_their_derivatives_match():
 
 def test_window_equals_repeated_at_including_outside_the_reference():
     ref = build(KINDS["hold"] + KINDS["line"] + KINDS["square_sharp"], yaw="head_on")
-    for t0, dt, n in ((-1.0, 0.012, 100), (3.5, 0.012, 100), (ref.duration - 0.6, 0.012, 100), (0.0, 0.37, 150), (5.0, 0.0, 3)):
+    for t0, dt, n in (
+        (-1.0, 0.012, 100),
+        (3.5, 0.012, 100),
+        (ref.duration - 0.6, 0.012, 100),
+        (0.0, 0.37, 150),
+        (5.0, 0.0, 3),
+    ):
         window = ref.window(t0, dt, n)
         assert window.p_d.shape == (n, 5, 3) and window.psi_d.shape == (n, 5) and window.t.shape == (n,)
         for k in range(n):
@@ -212,10 +263,14 @@ def test_compose_is_the_chain_rule():
     np.testing.assert_allclose(out[:, 2], (g(tau + step) - 2 * g(tau) + g(tau - step)) / step**2, rtol=1e-5, atol=1e-6)
     for k in (3, 4):  # higher orders: finite differences of the order below
         lower = lambda x, k=k: compose(  # noqa: E731
-            np.column_stack([np.sin(x) ** 5, 5 * np.sin(x) ** 4, 20 * np.sin(x) ** 3, 60 * np.sin(x) ** 2, 120 * np.sin(x)])[:, :, None],
+            np.column_stack(
+                [np.sin(x) ** 5, 5 * np.sin(x) ** 4, 20 * np.sin(x) ** 3, 60 * np.sin(x) ** 2, 120 * np.sin(x)]
+            )[:, :, None],
             np.column_stack([np.sin(x), np.cos(x), -np.sin(x), -np.cos(x), np.sin(x)]),
         )[:, k - 1, 0]
-        np.testing.assert_allclose(out[:, k], (lower(tau + step) - lower(tau - step)) / (2 * step), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(
+            out[:, k], (lower(tau + step) - lower(tau - step)) / (2 * step), rtol=1e-5, atol=1e-6
+        )
 
 
 # -------------------------------------------------------------------------------------- segments
@@ -227,7 +282,9 @@ def test_speed_is_the_peak_speed_and_duration_follows():
 
 
 def test_takeoff_and_land_are_vertical_and_land_ends_at_the_ground_height():
-    ref = build([{"kind": "takeoff", "altitude": 2.0, "duration": 5.0}, {"kind": "land", "speed": 0.5}], start=(1.0, 2.0, 0.1))
+    ref = build(
+        [{"kind": "takeoff", "altitude": 2.0, "duration": 5.0}, {"kind": "land", "speed": 0.5}], start=(1.0, 2.0, 0.1)
+    )
     p = ref.window(0.0, 0.05, int(ref.duration / 0.05) + 1).p
     np.testing.assert_allclose(p[:, :2], [[1.0, 2.0]] * len(p), atol=1e-12)
     assert p[:, 2].max() == pytest.approx(2.0)
@@ -239,7 +296,9 @@ def test_square_returns_to_its_start_through_its_corners():
     ref = build(KINDS["square_sharp"], start=(0.0, 0.0, 1.5))
     legs = [p for p in ref.pieces if p.label.startswith("square leg")]
     ends = [ref.at(p.t0 + p.T).p for p in legs]
-    np.testing.assert_allclose(ends, [[2, 0, 1.5], [2, -1, 1.5], [0, -1, 1.5], [0, 0, 1.5]], atol=1e-12)  # cw: right turns
+    np.testing.assert_allclose(
+        ends, [[2, 0, 1.5], [2, -1, 1.5], [0, -1, 1.5], [0, 0, 1.5]], atol=1e-12
+    )  # cw: right turns
 
 
 def test_rounded_square_corners_are_quarter_circles():
@@ -275,14 +334,18 @@ def test_head_on_turns_in_place_at_sharp_corners_within_the_turn_rate():
 
 def test_constant_yaw_away_from_the_current_yaw_inserts_a_turn_and_shortest_takes_the_short_way():
     long = build([{"kind": "hold", "duration": 1.0, "yaw": {"kind": "constant", "psi": 2 * math.pi - 0.5}}])
-    short = build([{"kind": "hold", "duration": 1.0, "yaw": {"kind": "constant", "psi": 2 * math.pi - 0.5, "shortest": True}}])
+    short = build(
+        [{"kind": "hold", "duration": 1.0, "yaw": {"kind": "constant", "psi": 2 * math.pi - 0.5, "shortest": True}}]
+    )
     assert long.pieces[0].label == "turn" and long.at(long.duration).psi == pytest.approx(2 * math.pi - 0.5)
     assert short.at(short.duration).psi == pytest.approx(-0.5)
     assert short.duration < long.duration
 
 
 def test_head_on_keeps_the_yaw_without_horizontal_motion():
-    ref = build([{"kind": "takeoff", "altitude": 3.0, "speed": 0.5}, {"kind": "hold", "duration": 2.0}], yaw="head_on", psi0=0.7)
+    ref = build(
+        [{"kind": "takeoff", "altitude": 3.0, "speed": 0.5}, {"kind": "hold", "duration": 2.0}], yaw="head_on", psi0=0.7
+    )
     w = ref.window(0.0, 0.1, int(ref.duration / 0.1))
     assert np.all(w.psi == 0.7) and np.all(w.psi_d[:, 1:] == 0.0)
 
@@ -292,7 +355,9 @@ def test_heading_table_refuses_cusps_and_vanishing_tangents():
     assert heading_table(along_x, (0.0, 6.0)).problem
     vertical = SineGeometry(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), np.zeros(3))
     assert not heading_table(vertical, (0.0, 6.0)).defined
-    circle = SineGeometry(np.zeros(3), np.array([1.0, 1.0, 0.0]), np.array([1.0, 1.0, 0.0]), np.array([math.pi / 2, 0.0, 0.0]))
+    circle = SineGeometry(
+        np.zeros(3), np.array([1.0, 1.0, 0.0]), np.array([1.0, 1.0, 0.0]), np.array([math.pi / 2, 0.0, 0.0])
+    )
     table = heading_table(circle, (0.0, 6.0))
     assert table.defined and not table.problem
 
@@ -300,18 +365,66 @@ def test_heading_table_refuses_cusps_and_vanishing_tangents():
 @pytest.mark.parametrize(
     "segments, field, text",
     [
-        ([{"kind": "sinusoid", "centre": [0, 0, 1.5], "amplitude": [1, 0, 0], "frequency": [0.1, 0, 0], "duration": 5}], "reference.segments[0].start", "must start at rest"),
+        (
+            [
+                {
+                    "kind": "sinusoid",
+                    "centre": [0, 0, 1.5],
+                    "amplitude": [1, 0, 0],
+                    "frequency": [0.1, 0, 0],
+                    "duration": 5,
+                }
+            ],
+            "reference.segments[0].start",
+            "must start at rest",
+        ),
         ([{"kind": "hold", "duration": 1}, CIRCLE | {"centre": [5, 0, 1.5]}], "reference.segments[1].start", "apart"),
         ([{"kind": "hold", "duration": 1}, CIRCLE | {"ramp": 0}], "reference.segments[1].start", "velocity jumps"),
-        ([{"kind": "polynomial", "duration": 2, "coefficients": {"x": [0, 1]}}], "reference.segments[0].start", "must start at rest"),
-        ([{"kind": "polynomial", "duration": 2, "coefficients": {"x": [0, 0, 0, 0, 1]}}], "reference.segments[0]", "must end at rest"),
+        (
+            [{"kind": "polynomial", "duration": 2, "coefficients": {"x": [0, 1]}}],
+            "reference.segments[0].start",
+            "must start at rest",
+        ),
+        (
+            [{"kind": "polynomial", "duration": 2, "coefficients": {"x": [0, 0, 0, 0, 1]}}],
+            "reference.segments[0]",
+            "must end at rest",
+        ),
         ([{"kind": "takeoff", "altitude": 1.0, "speed": 1}], "reference.segments[0].altitude", "not above"),
-        ([{"kind": "land", "speed": 1}, {"kind": "land", "speed": 1}], "reference.segments[1]", "already on the ground"),
+        (
+            [{"kind": "land", "speed": 1}, {"kind": "land", "speed": 1}],
+            "reference.segments[1]",
+            "already on the ground",
+        ),
         ([{"kind": "line", "by": [0, 0, -2], "speed": 1}], "reference.segments[0]", "below the ground"),
         ([{"kind": "line", "by": [0, 0, 0], "speed": 1}], "reference.segments[0].speed", "zero length"),
-        ([{"kind": "hold", "duration": 2, "yaw": {"kind": "ramp", "target": 1, "duration": 3}}], "reference.segments[0].yaw.duration", "longer than the segment"),
-        ([{"kind": "hold", "duration": 1}, {"kind": "sinusoid", "centre": [-1, 0, 1.5], "amplitude": [1, 0, 0], "frequency": [0.25, 0, 0], "phase": [1.5707963267948966, 0, 0], "duration": 8, "ramp": 1, "yaw": "head_on"}], "reference.segments[1].yaw", "head_on is undefined"),
-        ([{"kind": "line", "to": [1, 0, 1.5], "duration": 2, "start": [0, 1, 1.5]}], "reference.segments[0].start", "apart"),
+        (
+            [{"kind": "hold", "duration": 2, "yaw": {"kind": "ramp", "target": 1, "duration": 3}}],
+            "reference.segments[0].yaw.duration",
+            "longer than the segment",
+        ),
+        (
+            [
+                {"kind": "hold", "duration": 1},
+                {
+                    "kind": "sinusoid",
+                    "centre": [-1, 0, 1.5],
+                    "amplitude": [1, 0, 0],
+                    "frequency": [0.25, 0, 0],
+                    "phase": [1.5707963267948966, 0, 0],
+                    "duration": 8,
+                    "ramp": 1,
+                    "yaw": "head_on",
+                },
+            ],
+            "reference.segments[1].yaw",
+            "head_on is undefined",
+        ),
+        (
+            [{"kind": "line", "to": [1, 0, 1.5], "duration": 2, "start": [0, 1, 1.5]}],
+            "reference.segments[0].start",
+            "apart",
+        ),
     ],
 )
 def test_segments_that_do_not_fit_are_refused_naming_the_field(segments, field, text):
@@ -339,7 +452,10 @@ def test_compiled_table_agrees_with_the_exact_evaluators(kind):
 
 
 def test_polynomial_pieces_are_tabulated_exactly_on_one_interval_each():
-    for segments in (KINDS["hold"] + KINDS["takeoff"] + KINDS["line"] + [{"kind": "land", "speed": 0.4}], KINDS["polynomial_time"]):
+    for segments in (
+        KINDS["hold"] + KINDS["takeoff"] + KINDS["line"] + [{"kind": "land", "speed": 0.4}],
+        KINDS["polynomial_time"],
+    ):
         ref = build(segments)
         assert ref.intervals == len(ref.pieces)
         t = np.linspace(-1.0, ref.duration + 1.0, 3001)

@@ -105,7 +105,12 @@ def test_ramp_and_constant_pieces_and_superposition():
 
 def test_noise_defaults_are_the_thesis_3_sigma_values():
     noise = NoiseSpec(enabled=True)
-    assert (noise.position_3sigma, noise.angle_3sigma, noise.velocity_3sigma, noise.angular_rate_3sigma) == (0.15, 0.02, 0.01, 0.02)
+    assert (noise.position_3sigma, noise.angle_3sigma, noise.velocity_3sigma, noise.angular_rate_3sigma) == (
+        0.15,
+        0.02,
+        0.01,
+        0.02,
+    )
     assert noise.sigmas()["position"] == pytest.approx(0.05)
     assert all(v == 0.0 for v in NoiseSpec(enabled=False).sigmas().values())
 
@@ -124,7 +129,9 @@ def test_local_frame_is_enu_with_z_up():
     normal = WGS84_A / w  # east-west (prime vertical) [m]
     dlat, dlon = 1e-4, 1e-4
     x, y, z = frame.to_local(lat0 + dlat, lon0, 800.0)
-    assert float(x) == pytest.approx(0.0, abs=1e-6) and float(y) == pytest.approx((meridian + 800.0) * math.radians(dlat), rel=1e-6)  # at 800 m
+    assert float(x) == pytest.approx(0.0, abs=1e-6) and float(y) == pytest.approx(
+        (meridian + 800.0) * math.radians(dlat), rel=1e-6
+    )  # at 800 m
     x, y, z = frame.to_local(lat0, lon0 + dlon, 800.0)
     assert float(x) == pytest.approx((normal + 800.0) * math.cos(phi) * math.radians(dlon), rel=1e-6)
     x, y, z = frame.to_local(lat0, lon0, 812.5)

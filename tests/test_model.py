@@ -44,7 +44,7 @@ def test_mdot_minus_2c_is_skew_symmetric_and_coriolis_forms_agree(models, rng, n
     f_energy = ca.Function("ce", [model.q, model.qdot, model.l], [energy_form])
     for _ in range(5):
         x = random_state(rng, model.coords)
-        q, qd = x[: model.coords.n_q], x[model.coords.n_q:]
+        q, qd = x[: model.coords.n_q], x[model.coords.n_q :]
         C = np.asarray(model.C(q, qd, 1.0))
         N = np.asarray(model.M_dot(q, qd, 1.0)) - 2 * C
         assert np.abs(N + N.T).max() < 1e-12
@@ -64,10 +64,20 @@ def test_generalized_forces_reproduce_a27_as_printed(models, vehicle, rng):
         R, W = rot_zyx(phi, theta, psi), euler_rate_matrix(phi, theta)
         r_R = np.array([np.sin(aR), np.cos(aR) * sb, np.cos(aR) * cb])
         r_L = np.array([np.sin(aL), -np.cos(aL) * sb, np.cos(aL) * cb])
-        tau_R = np.array([-np.cos(aR) * cb * dy - k * np.sin(aR), np.sin(aR) * dz + k * np.cos(aR) * sb,
-                          np.sin(aR) * dy + k * np.cos(aR) * cb])
-        tau_L = np.array([np.cos(aL) * cb * dy + k * np.sin(aL), np.sin(aL) * dz - k * np.cos(aL) * sb,
-                          -np.sin(aL) * dy - k * np.cos(aL) * cb])
+        tau_R = np.array(
+            [
+                -np.cos(aR) * cb * dy - k * np.sin(aR),
+                np.sin(aR) * dz + k * np.cos(aR) * sb,
+                np.sin(aR) * dy + k * np.cos(aR) * cb,
+            ]
+        )
+        tau_L = np.array(
+            [
+                np.cos(aL) * cb * dy + k * np.sin(aL),
+                np.sin(aL) * dz - k * np.cos(aL) * sb,
+                -np.sin(aL) * dy - k * np.cos(aL) * cb,
+            ]
+        )
         B = np.zeros((10, 4))
         B[0:3, 0], B[0:3, 1] = R @ r_R, R @ r_L
         B[3:6, 0], B[3:6, 1] = W.T @ tau_R, W.T @ tau_L
@@ -90,8 +100,9 @@ def test_friction_and_disturbance_generalized_forces(models, rng):
     theta_dL = np.asarray(model.theta(q, qd, zero_u, np.r_[0, 0, 0, d_L], 1.0)).ravel() - theta0
     J_L = np.asarray(model.load_point_jacobian(q, 1.0))
     assert np.allclose(theta_dL, J_L.T @ d_L)
-    theta_dL_load = np.asarray(models["load"].theta(PerspectiveMap().to_load(x, 1.0)[:10], np.zeros(10),
-                                                    zero_u, np.r_[0, 0, 0, d_L], 1.0)).ravel()
+    theta_dL_load = np.asarray(
+        models["load"].theta(PerspectiveMap().to_load(x, 1.0)[:10], np.zeros(10), zero_u, np.r_[0, 0, 0, d_L], 1.0)
+    ).ravel()
     assert np.allclose(theta_dL_load[:3], d_L) and np.allclose(theta_dL_load[3:], 0, atol=1e-15)  # (A.48)
 
 
@@ -105,7 +116,10 @@ def test_energy_conserved_without_inputs_and_friction(vehicle, rng):
     integ = build_integrators(uav, Model(frictionless, LOAD), free, 12, compiled=False)
     x = random_state(rng, UAV, rate_scale=0.8)
     x[UAV.q("z")] = 100.0
-    energy = lambda x: float(np.sum(np.asarray(uav.energy(x[:10], x[10:], 1.0))))
+
+    def energy(x):
+        return float(np.sum(np.asarray(uav.energy(x[:10], x[10:], 1.0))))
+
     E0 = energy(x)
     for _ in range(int(2.0 / 0.012)):
         X, _ = integ.carried(x, np.zeros(4), np.zeros((6, 12)), 1.0, 0.001)
@@ -129,7 +143,7 @@ def test_jacobians_agree_with_finite_differences(models, rng, name):
     u = np.array([9.5, 10.5, 0.2, -0.1])
     d = rng.normal(size=N_DIST)
     lin = linearize(model, x, u, d)
-    f = lambda x_, u_, d_: model.state_derivative(x_, u_, d_)
+    f = model.state_derivative
     eps = 1e-6
     A_fd = np.column_stack([(f(x + eps * e, u, d) - f(x - eps * e, u, d)) / (2 * eps) for e in np.eye(x.size)])
     B_fd = np.column_stack([(f(x, u + eps * e, d) - f(x, u - eps * e, d)) / (2 * eps) for e in np.eye(4)])

@@ -131,10 +131,10 @@ def test_gamma_tilde_ignores_the_body_attitude(outer):
     pitched[UAV.q("gamma_2")] -= 0.1
     assert np.allclose(outer.measure(pitched)[0][2:], outer.measure(base)[0][2:], atol=1e-12)
     moving = x.copy()
-    moving[UAV.n_q:] = np.linspace(0.1, 0.5, UAV.n_q)
+    moving[UAV.n_q :] = np.linspace(0.1, 0.5, UAV.n_q)
     h = 1e-6
     later = moving.copy()
-    later[:UAV.n_q] += h * moving[UAV.n_q:]
+    later[: UAV.n_q] += h * moving[UAV.n_q :]
     rate_fd = (outer.measure(later)[0] - outer.measure(moving)[0]) / h
     assert np.allclose(outer.measure(moving)[1], rate_fd, atol=1e-5)
 
@@ -144,8 +144,10 @@ def test_hover_thrust_gives_the_hover_attitude(outer, vehicle):
     trim = outer.trim
     a_R, a_L = trim.q[UAV.q("alpha_R")], trim.q[UAV.q("alpha_L")]
     sb, cb = np.sin(vehicle.beta), np.cos(vehicle.beta)
-    f_B = (np.array([np.sin(a_R), np.cos(a_R) * sb, np.cos(a_R) * cb]) * trim.u[0]
-           + np.array([np.sin(a_L), -np.cos(a_L) * sb, np.cos(a_L) * cb]) * trim.u[1])
+    f_B = (
+        np.array([np.sin(a_R), np.cos(a_R) * sb, np.cos(a_R) * cb]) * trim.u[0]
+        + np.array([np.sin(a_L), -np.cos(a_L) * sb, np.cos(a_L) * cb]) * trim.u[1]
+    )
     q2, q2d = outer.measure(np.r_[trim.q, np.zeros(UAV.n_q)])
     n_xy = outer.n_xy(q2, q2d, f_B, outer.phi_eq, outer.theta_eq, 0.0)
     phi, theta = attitude_from_upsilon([0.0, 0.0], n_xy, f_B[2], 0.0)

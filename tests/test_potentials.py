@@ -35,9 +35,11 @@ def _fd_gradient(fun, p, h=1e-6):
 
 def _points_near(obstacle, rng, n=40):
     """Points around the obstacle, inside and outside, away from its kinks."""
-    centre = {"sphere": lambda: obstacle.centre,
-              "cylinder": lambda: np.r_[obstacle.centre_xy, 1.0],
-              "prism": lambda: np.r_[obstacle.vertices_xy.mean(axis=0), 1.0]}[obstacle.kind]()
+    centre = {
+        "sphere": lambda: obstacle.centre,
+        "cylinder": lambda: np.r_[obstacle.centre_xy, 1.0],
+        "prism": lambda: np.r_[obstacle.vertices_xy.mean(axis=0), 1.0],
+    }[obstacle.kind]()
     pts = centre + rng.uniform(-1.0, 1.0, size=(n, 3))
     return pts
 
@@ -66,7 +68,7 @@ def test_attractive_potential_and_gradient():
 @pytest.mark.parametrize("obstacle", OBSTACLES, ids=lambda o: o.kind)
 def test_distance_gradient_matches_finite_differences(obstacle, rng):
     for p in _points_near(obstacle, rng):
-        fd = _fd_gradient(lambda q: signed_distance(q, obstacle), p)
+        fd = _fd_gradient(lambda q, ob=obstacle: signed_distance(q, ob), p)
         if not np.all(np.isfinite(fd)) or abs(np.linalg.norm(fd) - 1.0) > 1e-3:
             continue  # on a kink (rim, medial axis): no gradient to compare
         assert distance_gradient(p, obstacle) == pytest.approx(fd, abs=1e-5)
@@ -80,7 +82,7 @@ def test_repulsive_gradient_matches_finite_differences(rng):
             if not 0.02 < d < 0.48:
                 continue
             fd = _fd_gradient(lambda q: repulsive_potential(q, OBSTACLES, lam=15.0), p, h=1e-7)
-            if abs(np.linalg.norm(_fd_gradient(lambda q: signed_distance(q, obstacle), p)) - 1) > 1e-3:
+            if abs(np.linalg.norm(_fd_gradient(lambda q, ob=obstacle: signed_distance(q, ob), p)) - 1) > 1e-3:
                 continue
             g = repulsive_gradient(p, OBSTACLES, lam=15.0)
             assert g == pytest.approx(fd, rel=1e-4, abs=1e-4)

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from refs import QuinticMove
 
 from controllers.reference import load_reference_states, uav_reference_states
 from plant.coordinates import LOAD, UAV
-from refs import QuinticMove
 
 
 def test_reference_states_take_positions_yaw_and_derivatives(models):

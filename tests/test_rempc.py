@@ -58,7 +58,7 @@ def test_affine_plan_is_the_nominal_simulation(rempc, rng):
     rempc._delta0 = np.array([0.02, -0.1])
     plan = rempc._affine_plan(x0, A, B, K[0])
     w = rng.normal(size=(Nc + N) * m)
-    c, delta = w[:Nc * m].reshape(Nc, m), w[Nc * m:].reshape(N, m)
+    c, delta = w[: Nc * m].reshape(Nc, m), w[Nc * m :].reshape(N, m)
     x, d = x0.copy(), rempc._delta0.copy()
     for i in range(N):
         xt = x.copy()
@@ -135,7 +135,7 @@ def test_ch4_obstacles_rempc(mission):
     assert s["input_limit_violations"] == 0
     x = np.array(result.log.x_uav)
     assert x[-1, 0] > 9.8 and abs(x[-1, 1]) < 0.15  # returned to the path at its end
-    assert np.ptp(x[int(5 / 0.012):, 2]) < 0.3  # in the plane: altitude held by the inner loop
+    assert np.ptp(x[int(5 / 0.012) :, 2]) < 0.3  # in the plane: altitude held by the inner loop
     assert "tube_containment" in s
 
 

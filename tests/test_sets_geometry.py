@@ -171,9 +171,11 @@ def test_chebyshev_ball_of_a_box_and_of_the_3_4_5_triangle():
 
 def test_emptiness():
     assert not HPolytope.from_box([0.0], [1.0]).is_empty()
-    assert HPolytope.from_box([0.0, 0.0], [1.0, 1.0]).intersect(
-        HPolytope(np.array([[1.0, 1.0]]), np.array([-0.5]))
-    ).is_empty()
+    assert (
+        HPolytope.from_box([0.0, 0.0], [1.0, 1.0])
+        .intersect(HPolytope(np.array([[1.0, 1.0]]), np.array([-0.5])))
+        .is_empty()
+    )
     assert HPolytope.empty(3).is_empty()
     assert HPolytope.empty(2).remove_redundancy().is_empty()
 
@@ -256,15 +258,19 @@ def test_polytope_minus_zonotope_equals_vertex_enumeration_in_2d(rng):
 def test_redundancy_removal_drops_known_rows_and_keeps_the_set():
     H_box = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
     b_box = np.ones(4)
-    redundant_H = np.array([
-        [2.0, 0.0],  # x ≤ 1 again, scaled
-        [1.0, 0.0],  # x ≤ 3: parallel and looser
-        [1.0, 1.0],  # x + y ≤ 2: touches the corner only
-        [1.0, -1.0],  # x - y ≤ 5: inactive
-        [0.0, 0.0],  # 0 ≤ 1
-    ])
+    redundant_H = np.array(
+        [
+            [2.0, 0.0],  # x ≤ 1 again, scaled
+            [1.0, 0.0],  # x ≤ 3: parallel and looser
+            [1.0, 1.0],  # x + y ≤ 2: touches the corner only
+            [1.0, -1.0],  # x - y ≤ 5: inactive
+            [0.0, 0.0],  # 0 ≤ 1
+        ]
+    )
     redundant_b = np.array([2.0, 3.0, 2.0, 5.0, 1.0])
-    P = HPolytope(np.vstack([redundant_H[:2], H_box, redundant_H[2:]]), np.concatenate([redundant_b[:2], b_box, redundant_b[2:]]))
+    P = HPolytope(
+        np.vstack([redundant_H[:2], H_box, redundant_H[2:]]), np.concatenate([redundant_b[:2], b_box, redundant_b[2:]])
+    )
     reduced = P.remove_redundancy()
     assert reduced.n_rows == 4
     assert reduced.equals(HPolytope(H_box, b_box), tol=1e-12)
@@ -293,4 +299,8 @@ def test_redundancy_removal_with_the_scipy_backend_matches(rng):
     P = random_polytope(3, 15, rng)
     extra = HPolytope(P.H[:5] * 0.5 + P.H[5:10] * 0.5, 0.5 * (P.b[:5] + P.b[5:10]) + 0.01)
     both = P.intersect(extra)
-    assert both.remove_redundancy(backend="scipy").n_rows == both.remove_redundancy().n_rows == P.remove_redundancy().n_rows
+    assert (
+        both.remove_redundancy(backend="scipy").n_rows
+        == both.remove_redundancy().n_rows
+        == P.remove_redundancy().n_rows
+    )

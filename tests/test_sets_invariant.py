@@ -184,7 +184,10 @@ def test_polytopic_rpi_is_invariant_for_every_vertex_and_their_convex_hull(rng):
 
 def test_polytopic_rpi_four_vertices_six_states(rng):
     base = random_closed_loop(6, 2, np.random.default_rng(4), open_loop_radius=1.0)
-    A_vertices = [base.A_K * s + 0.02 * np.random.default_rng(i).uniform(-1, 1, (6, 6)) for i, s in enumerate([0.95, 1.0, 1.02, 0.98])]
+    A_vertices = [
+        base.A_K * s + 0.02 * np.random.default_rng(i).uniform(-1, 1, (6, 6))
+        for i, s in enumerate([0.95, 1.0, 1.02, 0.98])
+    ]
     X = closed_loop_constraints(Box.symmetric(np.ones(6)), Box.symmetric(np.ones(2)), base.K)
     W = Box.symmetric(np.full(6, 0.01))
     result = maximal_robust_positively_invariant_polytopic(A_vertices, X, W)

@@ -34,7 +34,7 @@ class FreeAircraftLQR:
     def __call__(self, state, z_ref: float, vz_ref: float) -> np.ndarray:
         x_ref = self.trim.x.copy()
         x_ref[FREE_UAV.q("z")], x_ref[FREE_UAV.qdot("z")] = z_ref, vz_ref
-        x8 = np.concatenate([state.x_uav[:8], state.x_uav[UAV.n_q:UAV.n_q + 8]])
+        x8 = np.concatenate([state.x_uav[:8], state.x_uav[UAV.n_q : UAV.n_q + 8]])
         u_ff = self.trim.u * (1.0 if state.mode is ContactMode.SLACK else self.load_ratio)
         return u_ff - self.K @ (x8 - x_ref)
 
@@ -70,7 +70,7 @@ def test_disturbance_accelerates_the_centre_of_mass_by_newtons_law(vehicle, mode
     d = np.r_[force, 0, 0, 0] if where == "uav" else np.r_[0, 0, 0, force]
     model = models["uav"]
     trim = hover_trim(model, (0, 0, 2))
-    q_ddot = model.state_derivative(trim.x, trim.u, d)[UAV.n_q:]
+    q_ddot = model.state_derivative(trim.x, trim.u, d)[UAV.n_q :]
     _, J_com = model.centre_of_mass(trim.q, vehicle.l)
     assert np.allclose(np.asarray(J_com) @ q_ddot, force / vehicle.m_total, atol=1e-12)
     sim = Simulator(vehicle, disturbance=lambda t: d)
@@ -116,7 +116,10 @@ def test_take_off_lifts_the_load_only_when_the_rope_is_taut(simulator, vehicle):
     assert state.uav_on_ground and state.load_on_ground and state.mode is ContactMode.SLACK
     load_start = state.xi_L.copy()
     lift_t, lift_distance = None, None
-    energy = lambda s: float(np.sum(np.asarray(simulator.model_uav.energy(s.x_uav[:10], s.x_uav[10:], vehicle.l))))
+
+    def energy(s):
+        return float(np.sum(np.asarray(simulator.model_uav.energy(s.x_uav[:10], s.x_uav[10:], vehicle.l))))
+
     previous = state
     while state.t < 8.0:
         z_ref = min(0.1 + 0.3 * state.t, 2.0)
@@ -164,7 +167,7 @@ def test_landing_sets_the_load_down_first(simulator, vehicle):
 
 def test_rope_jerk_conserves_momentum_and_loses_energy(simulator, vehicle):
     """White-box: the inelastic jerk when the rope snaps taut (SLACK -> CARRIED)."""
-    state = simulator.reset_on_ground(0.0, 0.0, 0.0)
+    simulator.reset_on_ground(0.0, 0.0, 0.0)
     sim = simulator
     q8 = np.zeros(8)
     q8[FREE_UAV.qs("x", "y", "z", "theta")] = [0.2, 0.0, vehicle.l * 0.999, 0.1]

@@ -11,21 +11,19 @@
 from __future__ import annotations
 
 import json
-import math
 import signal
 import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 import yaml
 from pymavlink import mavutil
+from sitl_process import FIRST_INSTANCE, ROOT, Sitl, child_env, run_example
 
 from bridge.flight import fly
 from missions import load_mission
 from missions.catalog import resolve_mission
-from sitl_process import FIRST_INSTANCE, ROOT, Sitl, child_env, run_example
 
 pytestmark = pytest.mark.slow
 T_S = 0.012
@@ -35,7 +33,7 @@ def companion_summary(sitl: Sitl) -> dict:
     """The JSON the companion prints when it stops (forwarded by `tiltrotor sitl`)."""
     for line in reversed(sitl.stderr):
         if line.startswith("[companion] {"):
-            return json.loads(line[len("[companion] "):])
+            return json.loads(line[len("[companion] ") :])
     raise AssertionError(f"no companion summary:\n{sitl.log()}")
 
 
@@ -65,8 +63,7 @@ def noisy_square(tmp_path_factory):
 
 def test_mavsdk_mission_is_flown_by_the_companion_mpc_and_finished():
     with Sitl(FIRST_INSTANCE, "--lockstep", "--controller", "ltv-mpc") as sitl:
-        result = run_example("mission_square", "--url", sitl.api_url, "--side", "1.5", "--altitude", "2.0",
-                             timeout=900)
+        result = run_example("mission_square", "--url", sitl.api_url, "--side", "1.5", "--altitude", "2.0", timeout=900)
         assert result.returncode == 0, f"{result.stdout}\n{result.stderr}\n{sitl.log()}"
         assert "mission finished" in result.stdout and "landed" in result.stdout
         assert sitl.stop() == 0
@@ -80,8 +77,17 @@ def test_mavsdk_mission_is_flown_by_the_companion_mpc_and_finished():
 
 def test_sitl_lockstep_and_fly_give_the_same_mse(noisy_square):
     seed = 11
-    with Sitl(FIRST_INSTANCE + 1, "--lockstep", "--autostart", "--mission", str(noisy_square),
-              "--controller", "lti-mpc", "--seed", str(seed)) as sitl:
+    with Sitl(
+        FIRST_INSTANCE + 1,
+        "--lockstep",
+        "--autostart",
+        "--mission",
+        str(noisy_square),
+        "--controller",
+        "lti-mpc",
+        "--seed",
+        str(seed),
+    ) as sitl:
         wait_for_line(sitl, "MISSION ended", timeout=900)
         assert sitl.stop() == 0
     sitl_mse = companion_summary(sitl)["mse"]
@@ -134,13 +140,21 @@ def test_killing_the_companion_holds_then_lands_softly():
     mission = str(resolve_mission("ch3_square"))
     base = [sys.executable, "-m", "bridge.cli"]
     listener = Listener(14540 + instance)
-    companion = subprocess.Popen(base + ["companion", "--instance", str(instance), "--mission", mission,
-                                         "--controller", "lti-mpc"], cwd=ROOT, env=child_env(),
-                                 stderr=subprocess.PIPE, text=True)
+    companion = subprocess.Popen(
+        base + ["companion", "--instance", str(instance), "--mission", mission, "--controller", "lti-mpc"],
+        cwd=ROOT,
+        env=child_env(),
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert "companion ready" in companion.stderr.readline() + companion.stderr.readline()
-    autopilot = subprocess.Popen(base + ["autopilot", "--instance", str(instance), "--mission", mission,
-                                         "--lockstep", "--autostart"], cwd=ROOT, env=child_env(),
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    autopilot = subprocess.Popen(
+        base + ["autopilot", "--instance", str(instance), "--mission", mission, "--lockstep", "--autostart"],
+        cwd=ROOT,
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         while listener.sim_time() < 8.0:  # well into the square, flown by the companion
             listener.pump(0.1)
@@ -179,8 +193,10 @@ def test_killing_the_companion_holds_then_lands_softly():
 
 def test_two_instances_side_by_side():
     a, b = FIRST_INSTANCE + 3, FIRST_INSTANCE + 4
-    with Sitl(a, "--lockstep", "--controller", "stabiliser") as first, \
-            Sitl(b, "--lockstep", "--controller", "stabiliser") as second:
+    with (
+        Sitl(a, "--lockstep", "--controller", "stabiliser") as first,
+        Sitl(b, "--lockstep", "--controller", "stabiliser") as second,
+    ):
         for sitl, value in ((first, "3.1"), (second, "4.2")):
             result = run_example("parameters", "--url", sitl.api_url, "--value", value)
             assert result.returncode == 0, result.stdout + result.stderr

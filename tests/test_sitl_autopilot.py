@@ -8,13 +8,13 @@ import subprocess
 import sys
 
 import pytest
+from autopilot_process import FIRST_INSTANCE, ROOT, AutopilotProcess, child_env
+from mavlink_client import Client, statustext
 from pymavlink.dialects.v20 import common as M
 
-from autopilot_process import FIRST_INSTANCE, ROOT, AutopilotProcess, child_env
 from bridge.sitl.mission_reference import items_from_plan_file
 from bridge.sitl.params import decode_value, encode_value
-from bridge.sitl.protocol import custom_mode, FlightMode
-from mavlink_client import Client, statustext
+from bridge.sitl.protocol import FlightMode, custom_mode
 
 INSTANCE = FIRST_INSTANCE
 
@@ -43,9 +43,14 @@ def test_heartbeat_identity_and_version(api):
     ack = api.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     assert ack.result == M.MAV_RESULT_ACCEPTED and ack.target_system == 255 and ack.target_component == 190
     version = api.recv("AUTOPILOT_VERSION", 3)
-    for capability in (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
-                       M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
-                       M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY, M.MAV_PROTOCOL_CAPABILITY_MAVLINK2):
+    for capability in (
+        M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+        M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+        M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+        M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
+        M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+        M.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+    ):
         assert version.capabilities & capability
     assert api.command(M.MAV_CMD_GET_HOME_POSITION).result == M.MAV_RESULT_ACCEPTED
     home = api.recv("HOME_POSITION", 5)
@@ -54,8 +59,18 @@ def test_heartbeat_identity_and_version(api):
 
 def test_telemetry_streams_on_the_ground(api):
     seen = {}
-    wanted = {"SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
-              "GLOBAL_POSITION_INT", "ODOMETRY", "GPS_RAW_INT", "BATTERY_STATUS", "VFR_HUD"}
+    wanted = {
+        "SYS_STATUS",
+        "EXTENDED_SYS_STATE",
+        "ATTITUDE",
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+        "GLOBAL_POSITION_INT",
+        "ODOMETRY",
+        "GPS_RAW_INT",
+        "BATTERY_STATUS",
+        "VFR_HUD",
+    }
     while not wanted <= set(seen):
         msg = api.recv(tuple(wanted), 5)
         assert msg is not None, f"missing {wanted - set(seen)}"
@@ -76,16 +91,18 @@ def test_command_acks(api):
     assert api.command(M.MAV_CMD_DO_SET_SERVO, 1, 1500).result == M.MAV_RESULT_UNSUPPORTED
     assert api.command(M.MAV_CMD_DO_SET_SERVO, 1, 1500, use_int=True).result == M.MAV_RESULT_UNSUPPORTED
     # PX4 MANUAL is not a mode of this autopilot
-    assert api.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1, 0).result == \
-        M.MAV_RESULT_UNSUPPORTED
+    assert (
+        api.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1, 0).result == M.MAV_RESULT_UNSUPPORTED
+    )
     # take-off while disarmed, mission without a mission, offboard without setpoints: denied
     assert api.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7).result == M.MAV_RESULT_DENIED
     assert api.command(M.MAV_CMD_MISSION_START, 0, 0).result == M.MAV_RESULT_DENIED
-    assert api.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0).result == \
-        M.MAV_RESULT_DENIED
+    assert api.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0).result == M.MAV_RESULT_DENIED
     # HOLD is accepted and shows in the heartbeat
-    assert api.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3, use_int=True).result == \
-        M.MAV_RESULT_ACCEPTED
+    assert (
+        api.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3, use_int=True).result
+        == M.MAV_RESULT_ACCEPTED
+    )
     hb = api.recv("HEARTBEAT", 3, lambda m: m.custom_mode == custom_mode(FlightMode.HOLD))
     assert hb is not None
     # arm, the heartbeat says SAFETY_ARMED; disarm on the ground
@@ -172,7 +189,7 @@ def _download(client, mission_type):
     items = []
     for seq in range(count.count):
         client.send(client.mav.mission_request_int_encode(1, 1, seq, mission_type))
-        item = client.recv("MISSION_ITEM_INT", 3, lambda m: m.seq == seq)
+        item = client.recv("MISSION_ITEM_INT", 3, lambda m, seq=seq: m.seq == seq)
         assert item is not None and item.mission_type == mission_type
         items.append(item)
     client.send(client.mav.mission_ack_encode(1, 1, M.MAV_MISSION_ACCEPTED, mission_type))
@@ -188,13 +205,30 @@ def _clear(client, mission_type):
 def test_missions_fences_rally_upload_download_clear(api):
     mission, fence, _ = items_from_plan_file(ROOT / "missions" / "examples" / "sample.plan")
     assert mission and fence
-    rally = [api.mav.mission_item_int_encode(1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_RALLY_POINT,
-                                             0, 0, 0, 0, 0, 0, -198690000, -439640000, 5.0, M.MAV_MISSION_TYPE_RALLY)]
+    rally = [
+        api.mav.mission_item_int_encode(
+            1,
+            1,
+            0,
+            M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            M.MAV_CMD_NAV_RALLY_POINT,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -198690000,
+            -439640000,
+            5.0,
+            M.MAV_MISSION_TYPE_RALLY,
+        )
+    ]
     for items, mission_type in ((mission, 0), (fence, 1), (rally, 2)):
         assert _upload(api, items, mission_type) == M.MAV_MISSION_ACCEPTED
         down = _download(api, mission_type)
         assert len(down) == len(items)
-        for sent, got in zip(items, down):
+        for sent, got in zip(items, down, strict=False):
             sent_cmd = sent.command
             assert got.command == sent_cmd
             assert (got.x, got.y) == (sent.x, sent.y)
@@ -205,8 +239,11 @@ def test_missions_fences_rally_upload_download_clear(api):
     assert current is not None and current.total == len(mission)
     assert current.mission_state == M.MISSION_STATE_NOT_STARTED
     # a mission that does not convert is refused, the stored one stays
-    bad = [api.mav.mission_item_int_encode(1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_SET_SERVO,
-                                           0, 1, 1, 1500, 0, 0, 0, 0, 0.0, 0)]
+    bad = [
+        api.mav.mission_item_int_encode(
+            1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_SET_SERVO, 0, 1, 1, 1500, 0, 0, 0, 0, 0.0, 0
+        )
+    ]
     assert _upload(api, bad, 0) == M.MAV_MISSION_INVALID
     assert len(_download(api, 0)) == len(mission)
     # clear each type
@@ -226,7 +263,7 @@ def test_set_message_interval(api):
     stamps = []
     while len(stamps) < 11:
         stamps.append(api.recv("ATTITUDE", 5).time_boot_ms)
-    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+    gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
     # simulated ms: each gap a whole number of 12 ms periods within one period of 200 ms, 200 ms on average
     assert all(188 <= g <= 212 and g % 12 == 0 for g in gaps), gaps
     assert sum(gaps) / len(gaps) == pytest.approx(200, abs=6), gaps
@@ -238,8 +275,10 @@ def test_set_message_interval(api):
     a, b = api.recv("ATTITUDE", 3), api.recv("ATTITUDE", 3)
     assert b.time_boot_ms - a.time_boot_ms == 12
     # a message this autopilot does not stream
-    assert api.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_WIND_COV, 100_000).result == \
-        M.MAV_RESULT_UNSUPPORTED
+    assert (
+        api.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_WIND_COV, 100_000).result
+        == M.MAV_RESULT_UNSUPPORTED
+    )
 
 
 def test_timesync_ping_ftp_and_bad_packets(api, autopilot):
@@ -267,27 +306,42 @@ def test_timesync_ping_ftp_and_bad_packets(api, autopilot):
     assert autopilot.alive()
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--gcs-url", "nowhere"], "--gcs-url"),
-    (["--api-url", "127.0.0.1:99999"], "--api-url"),
-    (["--companion-url", "udp://127.0.0.1:notaport"], "--companion-url"),
-    (["--home", "95", "0", "0"], "--home"),
-    (["--autostart"], "--autostart"),
-    (["--mission", "/nonexistent/mission.yaml"], "/nonexistent/mission.yaml"),
-    (["--signed-links", "gcs,radio"], "--signed-links"),
-    (["--instance", "-3"], "--instance"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--gcs-url", "nowhere"], "--gcs-url"),
+        (["--api-url", "127.0.0.1:99999"], "--api-url"),
+        (["--companion-url", "udp://127.0.0.1:notaport"], "--companion-url"),
+        (["--home", "95", "0", "0"], "--home"),
+        (["--autostart"], "--autostart"),
+        (["--mission", "/nonexistent/mission.yaml"], "/nonexistent/mission.yaml"),
+        (["--signed-links", "gcs,radio"], "--signed-links"),
+        (["--instance", "-3"], "--instance"),
+    ],
+)
 def test_bad_arguments_one_line_exit_2(argv, needle):
-    out = subprocess.run([sys.executable, "-m", "bridge.cli", "autopilot", *argv], cwd=ROOT, env=child_env(),
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "bridge.cli", "autopilot", *argv],
+        cwd=ROOT,
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and lines[0].startswith("tiltrotor: error:"), out.stderr
 
 
 def test_port_in_use_one_line_exit_2(autopilot):
-    out = subprocess.run([sys.executable, "-m", "bridge.cli", "autopilot", "--instance", str(INSTANCE)], cwd=ROOT,
-                         env=child_env(), capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "bridge.cli", "autopilot", "--instance", str(INSTANCE)],
+        cwd=ROOT,
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 2 and "cannot listen" in out.stderr and len(out.stderr.strip().splitlines()) == 1
 
 
@@ -310,25 +364,54 @@ def test_two_instances_side_by_side(autopilot, api):
     assert autopilot.alive()
 
 
-FUZZED = ("COMMAND_LONG", "COMMAND_INT", "PARAM_SET", "PARAM_REQUEST_READ", "MISSION_COUNT", "MISSION_ITEM_INT",
-          "MISSION_ITEM", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_SET_CURRENT", "MISSION_CLEAR_ALL",
-          "MISSION_REQUEST_LIST", "SET_ACTUATOR_CONTROL_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_MODE",
-          "TIMESYNC", "PING", "FILE_TRANSFER_PROTOCOL", "HEARTBEAT")
-_INT_RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
-               "uint32_t": (0, 2**32 - 1), "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**62),
-               "int64_t": (-2**62, 2**62)}
+FUZZED = (
+    "COMMAND_LONG",
+    "COMMAND_INT",
+    "PARAM_SET",
+    "PARAM_REQUEST_READ",
+    "MISSION_COUNT",
+    "MISSION_ITEM_INT",
+    "MISSION_ITEM",
+    "MISSION_REQUEST_INT",
+    "MISSION_REQUEST",
+    "MISSION_SET_CURRENT",
+    "MISSION_CLEAR_ALL",
+    "MISSION_REQUEST_LIST",
+    "SET_ACTUATOR_CONTROL_TARGET",
+    "SET_POSITION_TARGET_LOCAL_NED",
+    "SET_MODE",
+    "TIMESYNC",
+    "PING",
+    "FILE_TRANSFER_PROTOCOL",
+    "HEARTBEAT",
+)
+_INT_RANGES = {
+    "uint8_t": (0, 255),
+    "int8_t": (-128, 127),
+    "uint16_t": (0, 65535),
+    "int16_t": (-32768, 32767),
+    "uint32_t": (0, 2**32 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**62),
+    "int64_t": (-(2**62), 2**62),
+}
 
 
 def _random_value(rng, fieldtype: str, length: int):
     if fieldtype == "char":
         return bytes(rng.integers(0, 128, size=length).tolist())
     if fieldtype in ("float", "double"):
-        pick = lambda: float(rng.choice([math.nan, math.inf, -math.inf, 1e30, -1.0, 0.0, 1.0,  # noqa: E731
-                                         float(rng.normal(0, 100))]))
+        specials = [math.nan, math.inf, -math.inf, 1e30, -1.0, 0.0, 1.0]
+
+        def pick():
+            return float(rng.choice([*specials, float(rng.normal(0, 100))]))
     else:
         lo, hi = _INT_RANGES[fieldtype]
         small = [0, 1, 2, 3, 4, 5, 6, 176, 400, 22, 21, 20, 300, 511, 512, 1, 255]
-        pick = lambda: int(rng.choice(small)) if rng.random() < 0.6 else int(rng.integers(lo, hi, endpoint=True))  # noqa: E731
+
+        def pick():
+            return int(rng.choice(small)) if rng.random() < 0.6 else int(rng.integers(lo, hi, endpoint=True))
+
     return [pick() for _ in range(length)] if length else pick()
 
 
@@ -345,7 +428,7 @@ def test_fuzzed_messages_never_stop_the_autopilot():
         for k in range(600):
             name = FUZZED[k % len(FUZZED)]
             cls = getattr(M, f"MAVLink_{name.lower()}_message")
-            values = [_random_value(rng, t, n) for t, n in zip(cls.fieldtypes, cls.array_lengths)]
+            values = [_random_value(rng, t, n) for t, n in zip(cls.fieldtypes, cls.array_lengths, strict=False)]
             ordered = [values[cls.fieldnames.index(f)] for f in cls.fieldnames]
             try:
                 msg = cls(*ordered)
@@ -385,8 +468,9 @@ def test_signed_gcs_link():
         gcs.mav.signing.sign_outgoing = True
         hb = gcs.recv("HEARTBEAT", 10)
         assert hb is not None and hb._signed
-        assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == \
-            M.MAV_RESULT_ACCEPTED
+        assert (
+            gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
+        )
         unsigned = Client("udpout", gcs.peer[1])
         try:
             assert unsigned.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=1.5) is None
@@ -394,8 +478,9 @@ def test_signed_gcs_link():
             unsigned.close()
         hb = api.recv("HEARTBEAT", 5)
         assert hb is not None and not hb._signed
-        assert api.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == \
-            M.MAV_RESULT_ACCEPTED
+        assert (
+            api.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
+        )
     finally:
         gcs.close()
         api.close()

@@ -14,14 +14,20 @@ import time
 
 import numpy as np
 import pytest
+from autopilot_process import FIRST_INSTANCE
+from mavlink_client import Client
 from pymavlink.dialects.v20 import common as M
 
-from autopilot_process import FIRST_INSTANCE
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig
-from bridge.sitl.protocol import (COMPANION_COMPONENT_ID, CONTROL_PERIOD_S, FlightMode, decode_state_frame,
-                                  encode_setpoint, is_state_array)
+from bridge.sitl.protocol import (
+    COMPANION_COMPONENT_ID,
+    CONTROL_PERIOD_S,
+    FlightMode,
+    decode_state_frame,
+    encode_setpoint,
+    is_state_array,
+)
 from controllers.stabiliser import Setpoint, Stabiliser
-from mavlink_client import Client
 from missions import load_mission, resolve_mission
 from plant.coordinates import UAV
 from plant.sensors import Measurement
@@ -46,8 +52,11 @@ class PymavlinkCompanion(threading.Thread):
         self.started = False
 
     def heartbeat(self) -> None:
-        self.client.send(self.client.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID,
-                                                          0, 0, M.MAV_STATE_ACTIVE))
+        self.client.send(
+            self.client.mav.heartbeat_encode(
+                M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
+            )
+        )
 
     def run(self) -> None:
         last_beat = 0.0

@@ -9,16 +9,15 @@ import asyncio
 import math
 
 import pytest
-
 from autopilot_process import FIRST_INSTANCE, AutopilotProcess
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
-from mavsdk.plugins.offboard import PositionNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+from mavsdk.plugins.offboard import PositionNedYaw  # noqa: E402
 
 INSTANCE = FIRST_INSTANCE + 2
 ALTITUDE = 1.5  # [m] above home
@@ -36,6 +35,7 @@ async def first(stream, predicate=lambda value: True, timeout: float = 30.0):
         async for value in stream:
             if predicate(value):
                 return value
+
     return await asyncio.wait_for(scan(), timeout)
 
 
@@ -46,9 +46,10 @@ async def _fly(url: str) -> dict:
         system = await sdk.first_autopilot(timeout_s=30.0)
         assert system is not None, f"no autopilot on {url}"
         telemetry, action, param = TelemetryAsync(system), ActionAsync(system), ParamAsync(system)
-        out["health"] = await first(telemetry.subscribe_health(),
-                                    lambda h: h.is_armable and h.is_home_position_ok and h.is_global_position_ok
-                                    and h.is_local_position_ok)
+        out["health"] = await first(
+            telemetry.subscribe_health(),
+            lambda h: h.is_armable and h.is_home_position_ok and h.is_global_position_ok and h.is_local_position_ok,
+        )
         out["battery"] = await first(telemetry.subscribe_battery())
         out["gps"] = await first(telemetry.subscribe_gps_info())
         out["home"] = await first(telemetry.subscribe_home())
@@ -74,8 +75,9 @@ async def _fly(url: str) -> dict:
         await offboard.set_position_ned(target)
         await offboard.start()
         out["offboard_mode"] = await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "OFFBOARD", 10)
-        out["offboard_reached"] = await first(telemetry.subscribe_position_velocity_ned(),
-                                              lambda pv: abs(pv.position.north_m - 1.0) < 0.1, 40)
+        out["offboard_reached"] = await first(
+            telemetry.subscribe_position_velocity_ned(), lambda pv: abs(pv.position.north_m - 1.0) < 0.1, 40
+        )
         out["offboard_heading"] = await first(telemetry.subscribe_attitude_euler(), lambda a: abs(a.yaw_deg) < 5, 20)
         await offboard.stop()
         out["after_offboard"] = await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 10)

@@ -12,16 +12,16 @@ import threading
 
 import numpy as np
 import pytest
-from pymavlink.dialects.v20 import common as M
-
 from autopilot_process import FIRST_INSTANCE, ROOT
+from mavlink_client import Client, statustext
+from pymavlink.dialects.v20 import common as M
+from test_sitl_autopilot import _download, _upload
+
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig
 from bridge.sitl.mission_reference import items_from_plan_file
 from bridge.sitl.protocol import FlightMode, custom_mode
-from mavlink_client import Client, statustext
 from missions.geodesy import LocalFrame
 from missions.obstacles import Cylinder
-from test_sitl_autopilot import _download, _upload
 
 INSTANCE = FIRST_INSTANCE + 3
 
@@ -85,7 +85,7 @@ def test_uploaded_fence_exclusions_become_obstacles():
     mission, fence, home = items_from_plan_file(ROOT / "missions" / "examples" / "sample.plan")
     frame = LocalFrame(*home)
     lat, lon, _ = frame.to_geodetic(np.array([3.0, 5.0, 5.0, 3.0]), np.array([3.0, 3.0, 4.0, 4.0]), np.zeros(4))
-    polygon = [(round(float(a) * 1e7), round(float(b) * 1e7)) for a, b in zip(lat, lon)]
+    polygon = [(round(float(a) * 1e7), round(float(b) * 1e7)) for a, b in zip(lat, lon, strict=False)]
     autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, home=home))
     autopilot.open_links()
     gcs = Client("udpin", autopilot.ports.gcs_remote.port)
@@ -100,13 +100,45 @@ def test_uploaded_fence_exclusions_become_obstacles():
     thread.start()
     try:
         assert gcs.recv("HEARTBEAT", 10) is not None
-        items = [gcs.mav.mission_item_int_encode(1, 1, k, M.MAV_FRAME_GLOBAL_INT,
-                                                 M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, 0, 1, 4, 0, 0, 0,
-                                                 x, y, 0.0, M.MAV_MISSION_TYPE_FENCE)
-                 for k, (x, y) in enumerate(polygon)]
-        items.append(gcs.mav.mission_item_int_encode(1, 1, 4, M.MAV_FRAME_GLOBAL_INT,
-                                                     M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1, 50.0, 0, 0, 0,
-                                                     fence[0].x, fence[0].y, 0.0, M.MAV_MISSION_TYPE_FENCE))
+        items = [
+            gcs.mav.mission_item_int_encode(
+                1,
+                1,
+                k,
+                M.MAV_FRAME_GLOBAL_INT,
+                M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+                0,
+                1,
+                4,
+                0,
+                0,
+                0,
+                x,
+                y,
+                0.0,
+                M.MAV_MISSION_TYPE_FENCE,
+            )
+            for k, (x, y) in enumerate(polygon)
+        ]
+        items.append(
+            gcs.mav.mission_item_int_encode(
+                1,
+                1,
+                4,
+                M.MAV_FRAME_GLOBAL_INT,
+                M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                0,
+                1,
+                50.0,
+                0,
+                0,
+                0,
+                fence[0].x,
+                fence[0].y,
+                0.0,
+                M.MAV_MISSION_TYPE_FENCE,
+            )
+        )
         items.append(fence[0].encode(gcs.mav))  # the plan's exclusion circle
         items[-1].seq = 5
         assert _upload(gcs, items, M.MAV_MISSION_TYPE_FENCE) == M.MAV_MISSION_ACCEPTED

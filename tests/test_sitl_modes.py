@@ -45,8 +45,10 @@ def test_takeoff_offboard_rtl_land_disarm():
 
     def streaming():  # MAVSDK streams its setpoint at 20 Hz: keep it fresh
         logic.position_setpoint((2.0, 1.0, 2.5, math.pi / 2), autopilot.state.t)
-        return np.linalg.norm(autopilot.state.xi_B - [2.0, 1.0, 2.5]) < 0.05 and \
-            abs(autopilot.state.x_uav[UAV.q("psi")] - math.pi / 2) < 0.02
+        return (
+            np.linalg.norm(autopilot.state.xi_B - [2.0, 1.0, 2.5]) < 0.05
+            and abs(autopilot.state.x_uav[UAV.q("psi")] - math.pi / 2) < 0.02
+        )
 
     _until(autopilot, streaming, 30)
     assert logic.mode is FlightMode.OFFBOARD
@@ -72,6 +74,7 @@ def test_takeoff_offboard_rtl_land_disarm():
 
 def test_mission_selected_disarmed_starts_at_arming():
     from autopilot_process import ROOT
+
     from bridge.sitl.mission_reference import items_from_plan_file
 
     mission, _, home = items_from_plan_file(ROOT / "missions" / "examples" / "sample.plan")
@@ -102,9 +105,18 @@ def test_rtl_goes_to_the_closest_rally_point():
     rally = []
     for seq, (east, north) in enumerate(((6.0, 0.0), (1.5, 1.5))):
         lat, lon, _ = frame.to_geodetic(east, north, 0.0)
-        rally.append(MissionItem(seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_RALLY_POINT,
-                                 param4=0.0, x=round(float(lat) * 1e7), y=round(float(lon) * 1e7), z=3.0,
-                                 mission_type=M.MAV_MISSION_TYPE_RALLY))
+        rally.append(
+            MissionItem(
+                seq,
+                M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                M.MAV_CMD_NAV_RALLY_POINT,
+                param4=0.0,
+                x=round(float(lat) * 1e7),
+                y=round(float(lon) * 1e7),
+                z=3.0,
+                mission_type=M.MAV_MISSION_TYPE_RALLY,
+            )
+        )
     assert autopilot._validate_upload(M.MAV_MISSION_TYPE_RALLY, tuple(rally)) is None
     bad = MissionItem(0, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_WAYPOINT, param4=0.0, x=1, y=1, z=0.0, mission_type=2)
     assert "NAV_RALLY_POINT" in autopilot._validate_upload(M.MAV_MISSION_TYPE_RALLY, (bad,))
@@ -139,9 +151,17 @@ def test_fence_upload_keeps_the_file_missions_obstacles():
     plan = autopilot.logic.plan
     assert plan.mission is mission and autopilot.logic.armed and autopilot.logic.mode is FlightMode.HOLD
     lat, lon, _ = autopilot.home.to_geodetic(3.0, 0.0, 0.0)
-    circle = MissionItem(0, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 1.0, param4=0.0,
-                         x=round(float(lat) * 1e7), y=round(float(lon) * 1e7), z=0.0,
-                         mission_type=M.MAV_MISSION_TYPE_FENCE)
+    circle = MissionItem(
+        0,
+        M.MAV_FRAME_GLOBAL_INT,
+        M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+        1.0,
+        param4=0.0,
+        x=round(float(lat) * 1e7),
+        y=round(float(lon) * 1e7),
+        z=0.0,
+        mission_type=M.MAV_MISSION_TYPE_FENCE,
+    )
     assert autopilot._validate_upload(M.MAV_MISSION_TYPE_FENCE, (circle,)) is None
     assert autopilot.logic.plan is plan and autopilot.obstacles == ()
     assert any("keeps its own obstacles" in e[2] for e in autopilot.logic.events if e[0] == "statustext")

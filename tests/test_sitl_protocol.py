@@ -7,8 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from bridge.frames import (body_rates_from_euler_rates, euler_rates_from_body_rates, quaternion_ned,
-                           quaternion_to_attitude, velocity_enu_to_frd, velocity_frd_to_enu, wrap_pi)
+from bridge.frames import (
+    body_rates_from_euler_rates,
+    euler_rates_from_body_rates,
+    quaternion_ned,
+    quaternion_to_attitude,
+    velocity_enu_to_frd,
+    velocity_frd_to_enu,
+    wrap_pi,
+)
 from bridge.sitl import protocol as p
 from plant.coordinates import LOAD, UAV
 from plant.rotations import euler_rate_matrix, rot_zyx
@@ -65,8 +72,13 @@ def test_custom_modes():
 
 def test_ports():
     ports = p.Ports.for_instance(2)
-    assert (ports.gcs_remote.port, ports.gcs_local.port, ports.api_remote.port, ports.api_local.port,
-            ports.companion.port) == (14552, 18572, 14542, 14582, 14602)
+    assert (
+        ports.gcs_remote.port,
+        ports.gcs_local.port,
+        ports.api_remote.port,
+        ports.api_local.port,
+        ports.companion.port,
+    ) == (14552, 18572, 14542, 14582, 14602)
 
 
 def _pack_unpack(mav, msg):

@@ -17,8 +17,15 @@ from bridge.reports import FIGURES
 from bridge.telemetry import messages as msg
 from bridge.telemetry.mcap_io import McapRecorder, read_messages, recover_messages
 from bridge.telemetry.publisher import TelemetryPublisher
-from bridge.telemetry.topics import (CONTROL_PERIOD_S, TOPICS, key_matches, schema_json, topic, topic_for_key,
-                                     vehicle_of_key)
+from bridge.telemetry.topics import (
+    CONTROL_PERIOD_S,
+    TOPICS,
+    key_matches,
+    schema_json,
+    topic,
+    topic_for_key,
+    vehicle_of_key,
+)
 from plant.rotations import rot_zyx
 
 DURATION = 3.0  # [s] of the recorded flights (250 control steps)
@@ -47,9 +54,13 @@ def test_key_expressions_match_like_zenoh():
 def test_quaternion_is_the_rotation_of_a12(angles):
     q = msg.quaternion_zyx(*angles)
     w, x, y, z = q["w"], q["x"], q["y"], q["z"]
-    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     assert np.allclose(R, rot_zyx(*angles), atol=1e-12) and w >= 0
 
 
@@ -99,8 +110,21 @@ def recorded(tmp_path_factory):
     text = resolve_mission("ch4_obstacles").read_text().replace("duration: 40.0", f"duration: {DURATION}")
     mission.write_text(text)
     path, summary = out / "flight.mcap", out / "summary.json"
-    code = main(["fly", str(mission), "--controller", "lti-mpc", "--quiet", "--record", str(path),
-                 "--summary", str(summary), "--vehicle-name", "rec"])
+    code = main(
+        [
+            "fly",
+            str(mission),
+            "--controller",
+            "lti-mpc",
+            "--quiet",
+            "--record",
+            str(path),
+            "--summary",
+            str(summary),
+            "--vehicle-name",
+            "rec",
+        ]
+    )
     assert code == 0
     return path, json.loads(summary.read_text()), out
 
@@ -202,10 +226,15 @@ def test_recorder_closes_a_complete_file_and_registers_unknown_keys_without_sche
     assert [(r.key, r.schema) for r in records] == [("tiltrotor/v/state/uav", "tiltrotor.UavState"), ("other/key", "")]
 
 
-@pytest.mark.parametrize("argv", [["report", "/nonexistent.mcap", "--out", "/tmp/x"],
-                                  ["replay", "/nonexistent.mcap"],
-                                  ["fly", "--record", "/nonexistent-dir/x.mcap", "--quiet"],
-                                  ["fly", "--zenoh", "--zenoh-connect", "nonsense", "--quiet"]])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["report", "/nonexistent.mcap", "--out", "/tmp/x"],
+        ["replay", "/nonexistent.mcap"],
+        ["fly", "--record", "/nonexistent-dir/x.mcap", "--quiet"],
+        ["fly", "--zenoh", "--zenoh-connect", "nonsense", "--quiet"],
+    ],
+)
 def test_bad_input_is_one_line_and_exit_code_2(argv, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -248,7 +277,9 @@ def test_sitl_adapters_record_a_flight_that_reports_like_fly(tmp_path):
     class Loop:
         def flight_started(self, mission, vehicle, controller, seed, state):
             nonlocal companion
-            companion = CompanionTelemetry(TelemetryPublisher("s0", sink, controller=controller.name, clock="wall"), vehicle)
+            companion = CompanionTelemetry(
+                TelemetryPublisher("s0", sink, controller=controller.name, clock="wall"), vehicle
+            )
             companion.started(state.t, mission, controller.name, seed, controller.period_s)
 
         def control_step(self, t, state, command, u_cmd, status):

@@ -36,9 +36,14 @@ def moving_recording(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("mav")
     text = resolve_mission("ch4_obstacles").read_text()
-    text = text.replace("duration: 40.0", "duration: 6.0").replace("      duration: 3.0                 # [s]\n    - kind: line",
-                                                                   "      duration: 0.5                 # [s]\n    - kind: line")
-    text = text.replace("to: [10.0, 0.0, 1.5]          # [m]\n      duration: 30.0", "to: [1.0, 0.0, 1.5]          # [m]\n      duration: 5.0")
+    text = text.replace("duration: 40.0", "duration: 6.0").replace(
+        "      duration: 3.0                 # [s]\n    - kind: line",
+        "      duration: 0.5                 # [s]\n    - kind: line",
+    )
+    text = text.replace(
+        "to: [10.0, 0.0, 1.5]          # [m]\n      duration: 30.0",
+        "to: [1.0, 0.0, 1.5]          # [m]\n      duration: 5.0",
+    )
     (out / "m.yaml").write_text(text)
     path = out / "flight.mcap"
     assert main(["fly", str(out / "m.yaml"), "--controller", "lti-mpc", "--quiet", "--record", str(path)]) == 0
@@ -50,14 +55,38 @@ def test_replay_to_mavlink_is_a_moving_vehicle_for_mavproxy(moving_recording, tm
         pytest.skip("mavproxy.py is not installed")
     master, out_port = _free_udp_port(), _free_udp_port()
     listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{out_port}", dialect="common")
-    mavproxy = subprocess.Popen([MAVPROXY, f"--master=udpin:127.0.0.1:{master}", f"--out=udp:127.0.0.1:{out_port}",
-                                 "--daemon", "--non-interactive", "--default-modules=", f"--state-basedir={tmp_path}"],
-                                cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    mavproxy = subprocess.Popen(
+        [
+            MAVPROXY,
+            f"--master=udpin:127.0.0.1:{master}",
+            f"--out=udp:127.0.0.1:{out_port}",
+            "--daemon",
+            "--non-interactive",
+            "--default-modules=",
+            f"--state-basedir={tmp_path}",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         time.sleep(2.0)  # MAVProxy listening
-        replay = subprocess.Popen([sys.executable, "-m", "bridge.cli", "replay", str(moving_recording), "--speed", "2",
-                                   "--to-mavlink", f"udp:127.0.0.1:{master}"],
-                                  cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        replay = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "bridge.cli",
+                "replay",
+                str(moving_recording),
+                "--speed",
+                "2",
+                "--to-mavlink",
+                f"udp:127.0.0.1:{master}",
+            ],
+            cwd=ROOT,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
         positions, kinds = [], set()
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and (replay.poll() is None or positions == []):

@@ -26,10 +26,30 @@ INSTANCE = 38  # ports + 38: away from the other SITL tests' instances
 @pytest.mark.slow
 def test_sitl_record_has_every_topic_at_its_rate(tmp_path):
     out = tmp_path / "sitl.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "bridge.cli", "sitl", "--mission", "ch3_square", "--controller", "lti-mpc",
-                             "--autostart", "--lockstep", "--instance", str(INSTANCE), "--record", str(out)],
-                            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"},
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bridge.cli",
+            "sitl",
+            "--mission",
+            "ch3_square",
+            "--controller",
+            "lti-mpc",
+            "--autostart",
+            "--lockstep",
+            "--instance",
+            str(INSTANCE),
+            "--record",
+            str(out),
+        ],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 240
         flown = 0.0
@@ -67,9 +87,19 @@ def test_sitl_record_has_every_topic_at_its_rate(tmp_path):
         expected = span / t.period_s + 1
         assert abs(n - expected) <= max(2, 0.02 * expected), (key, n, expected)
     ts = [json.loads(r.data)["t"] for r in states]
-    assert all(b - a == pytest.approx(CONTROL_PERIOD_S, abs=1e-6) for a, b in zip(ts, ts[1:]))  # lockstep: no gap
+    assert all(
+        b - a == pytest.approx(CONTROL_PERIOD_S, abs=1e-6) for a, b in zip(ts, ts[1:], strict=False)
+    )  # lockstep: no gap
 
     report = tmp_path / "report"
-    assert subprocess.run([sys.executable, "-m", "bridge.cli", "report", str(out), "--out", str(report)], cwd=ROOT,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, timeout=300).returncode == 0
+    assert (
+        subprocess.run(
+            [sys.executable, "-m", "bridge.cli", "report", str(out), "--out", str(report)],
+            cwd=ROOT,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+            capture_output=True,
+            timeout=300,
+        ).returncode
+        == 0
+    )
     assert (report / "metrics.md").read_text().count("MSE") == 1

@@ -54,9 +54,13 @@ class Recorder:
 
     def __init__(self, out: Path, vehicle: str, port: int):
         self.port = port
-        self.proc = subprocess.Popen(_cli("record", str(out), "--keys", f"tiltrotor/{vehicle}/**",
-                                          "--zenoh-listen", f"tcp/127.0.0.1:{port}"),
-                                     cwd=ROOT, env=_env(), stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            _cli("record", str(out), "--keys", f"tiltrotor/{vehicle}/**", "--zenoh-listen", f"tcp/127.0.0.1:{port}"),
+            cwd=ROOT,
+            env=_env(),
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         line = self.proc.stderr.readline()  # "recording ... (Ctrl-C to stop)" once subscribed
         assert line.startswith("recording"), line
 
@@ -78,7 +82,6 @@ def _wait_matched(publishers, timeout_s: float = 20.0) -> None:
 def _short_flight(seconds: float):
     mission = load_mission(resolve_mission("ch3_square"))
     return dataclasses.replace(mission, duration=seconds)
-
 
 
 def _fly_published(vehicle: str, port: int, tmp_path: Path, seconds: float = 3.0):
@@ -122,9 +125,21 @@ def test_zenoh_publish_record_round_trip_equals_the_local_recording(tmp_path):
 
 
 def test_record_with_a_bad_key_expression_is_a_user_error(tmp_path):
-    done = subprocess.run(_cli("record", str(tmp_path / "x.mcap"), "--keys", "tiltrotor//x",
-                               "--zenoh-listen", f"tcp/127.0.0.1:{_free_port()}"),
-                          cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        _cli(
+            "record",
+            str(tmp_path / "x.mcap"),
+            "--keys",
+            "tiltrotor//x",
+            "--zenoh-listen",
+            f"tcp/127.0.0.1:{_free_port()}",
+        ),
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2 and done.stderr.strip().startswith("tiltrotor: error: --keys"), done.stderr
 
 
@@ -147,8 +162,11 @@ def test_sigkill_leaves_a_file_whose_completed_chunks_are_readable(tmp_path):
         zsink = ZenohSink(session)
         publisher = TelemetryPublisher(vehicle, zsink, controller="lti-mpc")
         _wait_matched(zsink._publishers)
-        flight = threading.Thread(target=fly, args=(_short_flight(30.0), "lti-mpc"),
-                                  kwargs={"observer": FlightTelemetry(publisher), "wall_limit_s": 7.0})
+        flight = threading.Thread(
+            target=fly,
+            args=(_short_flight(30.0), "lti-mpc"),
+            kwargs={"observer": FlightTelemetry(publisher), "wall_limit_s": 7.0},
+        )
         flight.start()
         time.sleep(4.0)  # a few flushes (every second) while the flight goes on
         recorder.proc.kill()
@@ -180,8 +198,11 @@ def test_replay_to_zenoh_reproduces_order_and_timing_at_speed_1(tmp_path):
     port = _free_port()
     listener = open_session(listen=[f"tcp/127.0.0.1:{port}"])
     arrivals = []
-    sub = subscribe(listener, f"tiltrotor/{vehicle}/**",
-                    lambda key, data, stamp: arrivals.append((time.perf_counter_ns(), key, data, stamp)))
+    sub = subscribe(
+        listener,
+        f"tiltrotor/{vehicle}/**",
+        lambda key, data, stamp: arrivals.append((time.perf_counter_ns(), key, data, stamp)),
+    )
     sender = open_session(connect=[f"tcp/127.0.0.1:{port}"])
     try:
         output = ZenohOutput(sender)
@@ -215,9 +236,14 @@ def test_replay_command_into_the_record_command(tmp_path):
     out = tmp_path / "again.mcap"
     recorder = Recorder(out, vehicle, port)
     try:
-        done = subprocess.run(_cli("replay", str(recording), "--speed", "4", "--wait", "20",
-                                   "--zenoh-connect", f"tcp/127.0.0.1:{port}"),
-                              cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+        done = subprocess.run(
+            _cli("replay", str(recording), "--speed", "4", "--wait", "20", "--zenoh-connect", f"tcp/127.0.0.1:{port}"),
+            cwd=ROOT,
+            env=_env(),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert done.returncode == 0, done.stderr
         time.sleep(1.0)
     finally:
@@ -235,9 +261,27 @@ def test_fly_zenoh_command_into_the_record_command(tmp_path):
     assert load_mission(mission).duration == pytest.approx(1.2)
     recorder = Recorder(out, vehicle, port)
     try:
-        done = subprocess.run(_cli("fly", str(mission), "--controller", "lti-mpc", "--quiet", "--zenoh", "--zenoh-wait", "20",
-                                   "--vehicle-name", vehicle, "--zenoh-connect", f"tcp/127.0.0.1:{port}"),
-                              cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+        done = subprocess.run(
+            _cli(
+                "fly",
+                str(mission),
+                "--controller",
+                "lti-mpc",
+                "--quiet",
+                "--zenoh",
+                "--zenoh-wait",
+                "20",
+                "--vehicle-name",
+                vehicle,
+                "--zenoh-connect",
+                f"tcp/127.0.0.1:{port}",
+            ),
+            cwd=ROOT,
+            env=_env(),
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert done.returncode == 0, done.stderr
         time.sleep(1.0)
     finally:

@@ -34,9 +34,10 @@ def test_terminal_set_is_invariant_and_admissible(mpc, rng):
 
 
 def test_lti_mpc_uses_the_terminal_constraint(mpc, simulator):
+    from refs import QuinticMove
+
     from plant.coordinates import Perspective
     from plant.sensors import SensorNoise, measure
-    from refs import QuinticMove
 
     rows = mpc.constraints.A.shape[0]
     assert rows > len(mpc.terminal_set[1])

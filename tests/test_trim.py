@@ -12,8 +12,15 @@ from plant.coordinates import LOAD, UAV
 from plant.perspectives import PerspectiveMap
 from plant.trim import feedforward_input, hover_trim
 
-THESIS_4_86 = {"phi": -0.000154, "theta": -0.0411, "alpha_R": 0.0411, "alpha_L": 0.0409, "gamma_1": 0.000153,
-               "f_R": 10.1838, "f_L": 10.2197}
+THESIS_4_86 = {
+    "phi": -0.000154,
+    "theta": -0.0411,
+    "alpha_R": 0.0411,
+    "alpha_L": 0.0409,
+    "gamma_1": 0.000153,
+    "f_R": 10.1838,
+    "f_L": 10.2197,
+}
 
 
 def test_printed_model_reproduces_equilibrium_4_86(models):

@@ -79,7 +79,7 @@ def test_omega_is_robust_invariant_under_every_vertex_and_w(outer, tuning, desig
     corners = W.lower + (W.upper - W.lower) * rng.integers(0, 2, (200, W.dim))  # vertices of W
     ws = np.vstack([corners, rng.uniform(W.lower, W.upper, (200, W.dim))])
     assert np.all(X.contains(points, tol=1e-7))
-    for v, K in zip(outer.vertices, design.K_vertex):
+    for v, K in zip(outer.vertices, design.K_vertex, strict=False):
         nxt = points @ (v.A + v.B @ K).T
         for w in ws[::10]:
             assert np.all(Omega.contains(nxt + w, tol=1e-7))
@@ -95,7 +95,7 @@ def test_tightened_bounds_equal_the_worst_case_disturbance(outer, tuning, design
     zetas = rng.uniform(-1, 1, (N, 2))
     models = [outer.discrete(z) for z in zetas]
     K = np.array([adaptive_gain(m.A, m.B, design.P, tuning.R) for m in models])
-    A_K = np.array([m.A + m.B @ k for m, k in zip(models, K)])
+    A_K = np.array([m.A + m.B @ k for m, k in zip(models, K, strict=False)])
     tight = tightened_bounds(A_K, K, W, E, V)
     r = W.half_widths
     for i in range(1, N + 1):  # R_i = sum_{l < i} Phi_{i,l} W, Phi_{i,l} = A_K,i-1 ... A_K,l+1

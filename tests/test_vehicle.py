@@ -40,14 +40,22 @@ BAD = {
     "zero rope": (lambda d: d["rope"].__setitem__("length", 0.0), "rope.length: must be positive"),
     "nan": (lambda d: d["rotors"].__setitem__("k_tau", float("nan")), "rotors.k_tau: expected a finite number"),
     "text number": (lambda d: d.__setitem__("gravity", "9.81"), "gravity: expected a number"),
-    "asymmetric inertia": (lambda d: d["main_body"]["inertia"][0].__setitem__(1, 1e-3),
-                           "main_body.inertia: must be symmetric"),
-    "indefinite inertia": (lambda d: d["load"].__setitem__("inertia", [[1, 0, 0], [0, -1, 0], [0, 0, 1]]),
-                           "load.inertia: must be positive definite"),
-    "wrong shape": (lambda d: d["right_thruster"].__setitem__("d_B", [0, 1]),
-                    "right_thruster.d_B: expected shape (3,)"),
-    "bad moments": (lambda d: d["rotors"].__setitem__("thrust_moments", "approximate"),
-                    "rotors.thrust_moments: must be one of printed, exact"),
+    "asymmetric inertia": (
+        lambda d: d["main_body"]["inertia"][0].__setitem__(1, 1e-3),
+        "main_body.inertia: must be symmetric",
+    ),
+    "indefinite inertia": (
+        lambda d: d["load"].__setitem__("inertia", [[1, 0, 0], [0, -1, 0], [0, 0, 1]]),
+        "load.inertia: must be positive definite",
+    ),
+    "wrong shape": (
+        lambda d: d["right_thruster"].__setitem__("d_B", [0, 1]),
+        "right_thruster.d_B: expected shape (3,)",
+    ),
+    "bad moments": (
+        lambda d: d["rotors"].__setitem__("thrust_moments", "approximate"),
+        "rotors.thrust_moments: must be one of printed, exact",
+    ),
     "bad limits": (lambda d: d["limits"].__setitem__("f_R", [15, 0]), "limits.f_R: lower bound"),
     "bad spin": (lambda d: d["rotors"].__setitem__("spin_L", 2), "rotors.spin_L: must be +1 or -1"),
 }

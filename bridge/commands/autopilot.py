@@ -16,33 +16,64 @@ LOG = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "autopilot", help="run the plant as a MAVLink autopilot (PX4-style UDP ports)",
+        "autopilot",
+        help="run the plant as a MAVLink autopilot (PX4-style UDP ports)",
         description="Run the simulator as a MAVLink 2 autopilot: GCS link to 14550+I, API link to 14540+I, "
-                    "companion link on 14600+I. Stops on Ctrl-C or SIGTERM.")
-    p.add_argument("--mission", metavar="FILE", help="mission file or shipped mission name (plant, disturbance, reference)")
+        "companion link on 14600+I. Stops on Ctrl-C or SIGTERM.",
+    )
+    p.add_argument(
+        "--mission", metavar="FILE", help="mission file or shipped mission name (plant, disturbance, reference)"
+    )
     stepping = p.add_mutually_exclusive_group()
-    stepping.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                          help="advance the plant one period per companion setpoint (default)")
-    stepping.add_argument("--realtime", dest="lockstep", action="store_false",
-                          help="pace the plant by the wall clock, holding the last setpoint")
+    stepping.add_argument(
+        "--lockstep",
+        dest="lockstep",
+        action="store_true",
+        default=True,
+        help="advance the plant one period per companion setpoint (default)",
+    )
+    stepping.add_argument(
+        "--realtime",
+        dest="lockstep",
+        action="store_false",
+        help="pace the plant by the wall clock, holding the last setpoint",
+    )
     p.add_argument("--instance", type=int, default=0, metavar="I", help="add I to every port (default 0)")
-    p.add_argument("--home", nargs=3, type=float, metavar=("LAT", "LON", "ALT"),
-                   help="home [deg deg m AMSL] (default: the mission's origin, else UFMG, Belo Horizonte)")
+    p.add_argument(
+        "--home",
+        nargs=3,
+        type=float,
+        metavar=("LAT", "LON", "ALT"),
+        help="home [deg deg m AMSL] (default: the mission's origin, else UFMG, Belo Horizonte)",
+    )
     p.add_argument("--gcs-url", metavar="HOST:PORT", help="where GCS traffic goes (default 127.0.0.1:14550+I)")
     p.add_argument("--gcs-local", metavar="HOST:PORT", help="local address of the GCS link (default 0.0.0.0:18570+I)")
     p.add_argument("--api-url", metavar="HOST:PORT", help="where API traffic goes (default 127.0.0.1:14540+I)")
     p.add_argument("--api-local", metavar="HOST:PORT", help="local address of the API link (default 0.0.0.0:14580+I)")
-    p.add_argument("--companion-url", metavar="HOST:PORT",
-                   help="address the companion link listens on (default 127.0.0.1:14600+I)")
+    p.add_argument(
+        "--companion-url", metavar="HOST:PORT", help="address the companion link listens on (default 127.0.0.1:14600+I)"
+    )
     p.add_argument("--autostart", action="store_true", help="start armed in MISSION mode at t = 0 (needs --mission)")
     p.add_argument("--seed", type=int, help="seed of the run (default: the mission's)")
-    p.add_argument("--lockstep-timeout", type=float, default=0.5, metavar="S",
-                   help="wall time to wait for a setpoint in lockstep [s] (default 0.5)")
-    p.add_argument("--signing-key", metavar="PASSPHRASE",
-                   help="sign the links of --signed-links with MAVLink 2 signing (key: SHA-256 of the passphrase, "
-                        "as MAVProxy's 'signing setup'); unsigned messages are then refused there")
-    p.add_argument("--signed-links", default="gcs", metavar="LIST",
-                   help="comma-separated links to sign: gcs, api, companion (default gcs; MAVSDK cannot sign)")
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="wall time to wait for a setpoint in lockstep [s] (default 0.5)",
+    )
+    p.add_argument(
+        "--signing-key",
+        metavar="PASSPHRASE",
+        help="sign the links of --signed-links with MAVLink 2 signing (key: SHA-256 of the passphrase, "
+        "as MAVProxy's 'signing setup'); unsigned messages are then refused there",
+    )
+    p.add_argument(
+        "--signed-links",
+        default="gcs",
+        metavar="LIST",
+        help="comma-separated links to sign: gcs, api, companion (default gcs; MAVSDK cannot sign)",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
     from bridge.telemetry import sitl as sitl_telemetry
 
@@ -94,14 +125,21 @@ def config_from_args(args: argparse.Namespace):
         return parse_address(value, option, "0.0.0.0") if value else Endpoint("0.0.0.0", default_port)
 
     return AutopilotConfig(
-        mission=mission, lockstep=args.lockstep, instance=args.instance, home=home,
+        mission=mission,
+        lockstep=args.lockstep,
+        instance=args.instance,
+        home=home,
         gcs_remote=parse_address(args.gcs_url, "--gcs-url") if args.gcs_url else ports.gcs_remote,
         gcs_local=local("--gcs-local", args.gcs_local, ports.gcs_local.port),
         api_remote=parse_address(args.api_url, "--api-url") if args.api_url else ports.api_remote,
         api_local=local("--api-local", args.api_local, ports.api_local.port),
         companion=parse_address(args.companion_url, "--companion-url") if args.companion_url else ports.companion,
-        autostart=args.autostart, seed=args.seed, lockstep_timeout_s=args.lockstep_timeout,
-        signing_key=key, signed_links=signed)
+        autostart=args.autostart,
+        seed=args.seed,
+        lockstep_timeout_s=args.lockstep_timeout,
+        signing_key=key,
+        signed_links=signed,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -126,17 +164,25 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     p = autopilot.ports
     mode = "lockstep" if config.lockstep else "realtime"
-    print(f"tiltrotor autopilot (instance {config.instance}, {mode}, system 1 component 1, home "
-          f"{autopilot.home.lat0:.6f} {autopilot.home.lon0:.6f} {autopilot.home.alt0:.1f} m)", flush=True)
+    print(
+        f"tiltrotor autopilot (instance {config.instance}, {mode}, system 1 component 1, home "
+        f"{autopilot.home.lat0:.6f} {autopilot.home.lon0:.6f} {autopilot.home.alt0:.1f} m)",
+        flush=True,
+    )
     print(f"  MAVSDK:            udpin://0.0.0.0:{p.api_remote.port}   (API link, sent from {p.api_local})", flush=True)
-    print(f"  QGC / MAVProxy:    udpin:{p.gcs_remote.host}:{p.gcs_remote.port}   (GCS link, sent from {p.gcs_local})",
-          flush=True)
+    print(
+        f"  QGC / MAVProxy:    udpin:{p.gcs_remote.host}:{p.gcs_remote.port}   (GCS link, sent from {p.gcs_local})",
+        flush=True,
+    )
     print(f"  companion:         udpout:{p.companion.host}:{p.companion.port}", flush=True)
     if config.signing_key is not None:
         print(f"  signed links:      {', '.join(config.signed_links)} (MAVLink 2 signing)", flush=True)
     if config.mission is not None:
-        print(f"  mission:           {config.mission.name} ({config.mission.source})"
-              f"{', autostart' if config.autostart else ''}", flush=True)
+        print(
+            f"  mission:           {config.mission.name} ({config.mission.source})"
+            f"{', autostart' if config.autostart else ''}",
+            flush=True,
+        )
     try:
         stats = autopilot.run(stop, until_t=args.duration)
         bad = stats.bad_packets(autopilot.links)
@@ -146,6 +192,10 @@ def run(args: argparse.Namespace) -> int:
             autopilot.telemetry.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    print(f"autopilot stopped at t = {autopilot.state.t:.3f} s: {stats.steps} steps, {stats.lockstep_steps} in "
-          f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets", file=sys.stderr, flush=True)
+    print(
+        f"autopilot stopped at t = {autopilot.state.t:.3f} s: {stats.steps} steps, {stats.lockstep_steps} in "
+        f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets",
+        file=sys.stderr,
+        flush=True,
+    )
     return 0

@@ -34,15 +34,31 @@ NO_QP = frozenset({"inner-loop"})  # controllers without a QP back-end (no --bac
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="measure step times and real-time factors",
-                              description="Benchmarks; report medians and p99 with the machine noted.")
-    p.add_argument("target", nargs="?", choices=["plant", "telemetry", "autopilot"],
-                   help="plant: the simulator alone (RK4 at 1 kHz, 12 ms steps); telemetry: publishing cost per "
-                        "control step; autopilot: one SITL autopilot period")
-    p.add_argument("--sink", choices=["zenoh", "mcap", "both"], default="zenoh",
-                   help="telemetry benchmark: where the messages go (default zenoh: the default loopback peer)")
-    p.add_argument("--controller", nargs="+", metavar="NAME", choices=controller_names(),
-                   help=f"controllers to time on recorded states: {', '.join(controller_names())}")
+    p = subparsers.add_parser(
+        "bench",
+        help="measure step times and real-time factors",
+        description="Benchmarks; report medians and p99 with the machine noted.",
+    )
+    p.add_argument(
+        "target",
+        nargs="?",
+        choices=["plant", "telemetry", "autopilot"],
+        help="plant: the simulator alone (RK4 at 1 kHz, 12 ms steps); telemetry: publishing cost per "
+        "control step; autopilot: one SITL autopilot period",
+    )
+    p.add_argument(
+        "--sink",
+        choices=["zenoh", "mcap", "both"],
+        default="zenoh",
+        help="telemetry benchmark: where the messages go (default zenoh: the default loopback peer)",
+    )
+    p.add_argument(
+        "--controller",
+        nargs="+",
+        metavar="NAME",
+        choices=controller_names(),
+        help=f"controllers to time on recorded states: {', '.join(controller_names())}",
+    )
     p.add_argument("--mission", default="ch3_square", help="mission to record the states from (default ch3_square)")
     p.add_argument("--steps", type=int, default=1500, help="controller steps to time (default 1500)")
     p.add_argument("--backend", choices=["daqp", "osqp"], help="QP back-end of the MPCs (default: each one's own)")
@@ -81,8 +97,12 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
         times[k] = time.perf_counter() - t0
     median = float(np.median(times))
     return {
-        "target": "plant", "machine": machine(), "period_s": sim.period, "integration_step_s": sim.dt,
-        "steps": n, "step_time_ms": timing(times),
+        "target": "plant",
+        "machine": machine(),
+        "period_s": sim.period,
+        "integration_step_s": sim.dt,
+        "steps": n,
+        "step_time_ms": timing(times),
         "real_time_factor_median": sim.period / median,
         "real_time_factor_overall": n * sim.period / float(np.sum(times)),
     }
@@ -96,9 +116,17 @@ def bench_autopilot(seconds: float) -> dict:
     from missions import load_mission, resolve_mission
 
     nowhere, any_port = Endpoint("127.0.0.1", 9), Endpoint("127.0.0.1", 0)
-    autopilot = Autopilot(AutopilotConfig(mission=load_mission(resolve_mission("hover")), lockstep=False,
-                                          gcs_remote=nowhere, gcs_local=any_port, api_remote=nowhere,
-                                          api_local=any_port, companion=any_port))
+    autopilot = Autopilot(
+        AutopilotConfig(
+            mission=load_mission(resolve_mission("hover")),
+            lockstep=False,
+            gcs_remote=nowhere,
+            gcs_local=any_port,
+            api_remote=nowhere,
+            api_local=any_port,
+            companion=any_port,
+        )
+    )
     autopilot.open_links()
     try:
         for _ in range(WARM_UP):
@@ -113,11 +141,18 @@ def bench_autopilot(seconds: float) -> dict:
     finally:
         autopilot.close()
     median = float(np.median(times))
-    return {"target": "autopilot", "machine": machine(), "period_s": 0.012, "steps": n, "step_time_ms": timing(times),
-            "messages_per_step": sent / (n + WARM_UP), "real_time_factor_median": 0.012 / median,
-            "real_time_factor_overall": n * 0.012 / float(np.sum(times)),
-            "mode": autopilot.logic.mode.name, "outcome": None if autopilot.state.outcome is None else
-            autopilot.state.outcome.value}
+    return {
+        "target": "autopilot",
+        "machine": machine(),
+        "period_s": 0.012,
+        "steps": n,
+        "step_time_ms": timing(times),
+        "messages_per_step": sent / (n + WARM_UP),
+        "real_time_factor_median": 0.012 / median,
+        "real_time_factor_overall": n * 0.012 / float(np.sum(times)),
+        "mode": autopilot.logic.mode.name,
+        "outcome": None if autopilot.state.outcome is None else autopilot.state.outcome.value,
+    }
 
 
 def bench_controllers(names: list[str], mission_name: str, steps: int, backend: str | None = None) -> dict:
@@ -133,8 +168,10 @@ def bench_controllers(names: list[str], mission_name: str, steps: int, backend: 
 
     recorded = fly(dataclasses.replace(mission, duration=duration), names[0])
     log = recorded.log
-    measurements = [Measurement(t=t, x_uav=xu, x_load=xl, rope_length=l)
-                    for t, xu, xl, l in zip(log.t, log.x_uav, log.x_load, log.rope_length)]
+    measurements = [
+        Measurement(t=t, x_uav=xu, x_load=xl, rope_length=l)
+        for t, xu, xl, l in zip(log.t, log.x_uav, log.x_load, log.rope_length, strict=False)
+    ]
     results = {}
     for name in names:
         overrides = {"backend": backend} if backend and name not in NO_QP else None
@@ -156,15 +193,25 @@ def bench_controllers(names: list[str], mission_name: str, steps: int, backend: 
                     if value is not None:
                         loops[loop].append(value)
         # wall-clock times, and the thread's CPU time (without the time other processes ran)
-        results[name] = {**timing(np.array(times)), "steps": len(times), "solver_failures": failures,
-                         "budget_ms": controller.period_s * 1e3, "cpu_ms": timing(np.array(cpu_times))}
+        results[name] = {
+            **timing(np.array(times)),
+            "steps": len(times),
+            "solver_failures": failures,
+            "budget_ms": controller.period_s * 1e3,
+            "cpu_ms": timing(np.array(cpu_times)),
+        }
         outer = getattr(controller, "outer", None)
         for loop, values in loops.items():
             if values:
                 budget = outer.period_s if loop.startswith("outer") and outer is not None else controller.period_s
                 results[name][loop] = {**timing(np.array(values)), "steps": len(values), "budget_ms": budget * 1e3}
-    return {"target": "controllers", "machine": machine(), "mission": mission.name, "backend": backend or "default",
-            "controllers": results}
+    return {
+        "target": "controllers",
+        "machine": machine(),
+        "mission": mission.name,
+        "backend": backend or "default",
+        "controllers": results,
+    }
 
 
 def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: str = "lti-mpc") -> dict:
@@ -196,12 +243,23 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
     cpu = np.array(observer.publish_cpu_s[WARM_UP:])
     step = timing(np.array(result.log.step_time_s[WARM_UP:]))
     counts = dict(publisher.counts)
-    return {"target": "telemetry", "machine": machine(), "mission": mission.name, "controller": controller,
-            "sink": sink_kind, "steps": len(times), "publish_time_ms": timing(times), "publish_cpu_ms": timing(cpu),
-            "budget_ms": period * 1e3, "p50_fraction_of_budget": float(np.median(times)) / period,
-            "p99_fraction_of_budget": float(np.percentile(times, 99)) / period, "controller_step_time_ms": step,
-            "messages": int(sum(counts.values())), "messages_per_step": sum(counts.values()) / max(1, len(result.log.t)),
-            "errors": publisher.errors}
+    return {
+        "target": "telemetry",
+        "machine": machine(),
+        "mission": mission.name,
+        "controller": controller,
+        "sink": sink_kind,
+        "steps": len(times),
+        "publish_time_ms": timing(times),
+        "publish_cpu_ms": timing(cpu),
+        "budget_ms": period * 1e3,
+        "p50_fraction_of_budget": float(np.median(times)) / period,
+        "p99_fraction_of_budget": float(np.percentile(times, 99)) / period,
+        "controller_step_time_ms": step,
+        "messages": int(sum(counts.values())),
+        "messages_per_step": sum(counts.values()) / max(1, len(result.log.t)),
+        "errors": publisher.errors,
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -211,15 +269,21 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(result))
             return 0
         s = result["publish_time_ms"]
-        print(f"telemetry publishing ({result['sink']}) per control step, {result['steps']} steps of {result['mission']} "
-              f"with {result['controller']}, {result['messages_per_step']:.1f} messages per step, on {result['machine']}")
-        print(f"  mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms  = "
-              f"{100 * result['p50_fraction_of_budget']:.1f} % (p50), {100 * result['p99_fraction_of_budget']:.1f} % (p99) "
-              f"of the {result['budget_ms']:.0f} ms budget; {result['errors']} errors")
+        print(
+            f"telemetry publishing ({result['sink']}) per control step, {result['steps']} steps of {result['mission']} "
+            f"with {result['controller']}, {result['messages_per_step']:.1f} messages per step, on {result['machine']}"
+        )
+        print(
+            f"  mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms  = "
+            f"{100 * result['p50_fraction_of_budget']:.1f} % (p50), {100 * result['p99_fraction_of_budget']:.1f} % (p99) "
+            f"of the {result['budget_ms']:.0f} ms budget; {result['errors']} errors"
+        )
         c = result["publish_cpu_ms"]
-        print(f"  thread CPU time: mean {c['mean']:.3f}  p50 {c['p50']:.3f}  p99 {c['p99']:.3f}  max {c['max']:.3f} ms"
-              f"  (wall time above includes time descheduled on a busy machine); "
-              f"controller step p50 {result['controller_step_time_ms']['p50']:.3f} ms")
+        print(
+            f"  thread CPU time: mean {c['mean']:.3f}  p50 {c['p50']:.3f}  p99 {c['p99']:.3f}  max {c['max']:.3f} ms"
+            f"  (wall time above includes time descheduled on a busy machine); "
+            f"controller step p50 {result['controller_step_time_ms']['p50']:.3f} ms"
+        )
         return 0
     if args.controller:
         result = bench_controllers(args.controller, args.mission, args.steps, args.backend)
@@ -236,30 +300,44 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if result["target"] == "autopilot":
         s = result["step_time_ms"]
-        print(f"autopilot: {result['steps']} periods of 12 ms in {result['mode']} (stabiliser, plant, telemetry "
-              f"{result['messages_per_step']:.1f} messages per period) on {result['machine']}")
+        print(
+            f"autopilot: {result['steps']} periods of 12 ms in {result['mode']} (stabiliser, plant, telemetry "
+            f"{result['messages_per_step']:.1f} messages per period) on {result['machine']}"
+        )
         print(f"  step time mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms")
-        print(f"  real-time factor {result['real_time_factor_median']:.0f}x (median step), "
-              f"{result['real_time_factor_overall']:.0f}x overall")
+        print(
+            f"  real-time factor {result['real_time_factor_median']:.0f}x (median step), "
+            f"{result['real_time_factor_overall']:.0f}x overall"
+        )
         return 0
     if result["target"] == "plant":
         s = result["step_time_ms"]
-        print(f"plant: {result['steps']} steps of {result['period_s'] * 1e3:.0f} ms "
-              f"(RK4 at {1 / result['integration_step_s']:.0f} Hz) on {result['machine']}")
+        print(
+            f"plant: {result['steps']} steps of {result['period_s'] * 1e3:.0f} ms "
+            f"(RK4 at {1 / result['integration_step_s']:.0f} Hz) on {result['machine']}"
+        )
         print(f"  step time mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms")
-        print(f"  real-time factor {result['real_time_factor_median']:.0f}x (median step), "
-              f"{result['real_time_factor_overall']:.0f}x overall")
+        print(
+            f"  real-time factor {result['real_time_factor_median']:.0f}x (median step), "
+            f"{result['real_time_factor_overall']:.0f}x overall"
+        )
         return 0
-    print(f"controller steps on states recorded from {result['mission']} (QP back-end: {result['backend']}), "
-          f"on {result['machine']}")
+    print(
+        f"controller steps on states recorded from {result['mission']} (QP back-end: {result['backend']}), "
+        f"on {result['machine']}"
+    )
     for name, s in result["controllers"].items():
-        print(f"  {name:<14} mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms"
-              f"  (budget {s['budget_ms']:.0f} ms, {s['steps']} steps, {s['solver_failures']} solver failures)")
+        print(
+            f"  {name:<14} mean {s['mean']:.3f}  p50 {s['p50']:.3f}  p99 {s['p99']:.3f}  max {s['max']:.3f} ms"
+            f"  (budget {s['budget_ms']:.0f} ms, {s['steps']} steps, {s['solver_failures']} solver failures)"
+        )
         c = s["cpu_ms"]
         print(f"  {'':<14} CPU  p50 {c['p50']:.3f}  p99 {c['p99']:.3f}  max {c['max']:.3f} ms (this thread only)")
         for loop in ("inner", "outer", "outer_cpu"):
             if loop in s:
                 q = s[loop]
-                print(f"    {loop:<12} mean {q['mean']:.3f}  p50 {q['p50']:.3f}  p99 {q['p99']:.3f}  max {q['max']:.3f} ms"
-                      f"  (budget {q['budget_ms']:.0f} ms, {q['steps']} steps)")
+                print(
+                    f"    {loop:<12} mean {q['mean']:.3f}  p50 {q['p50']:.3f}  p99 {q['p99']:.3f}  max {q['max']:.3f} ms"
+                    f"  (budget {q['budget_ms']:.0f} ms, {q['steps']} steps)"
+                )
     return 0

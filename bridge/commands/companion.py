@@ -18,13 +18,20 @@ READY_LINE = "companion ready:"
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "companion", help="run a controller as a MAVLink companion computer (component 191)",
+        "companion",
+        help="run a controller as a MAVLink companion computer (component 191)",
         description="Connect to a `tiltrotor autopilot` companion link, download its mission and fence (or "
-                    "use --mission), and answer every state frame with SET_ACTUATOR_CONTROL_TARGET.")
-    p.add_argument("--mission", metavar="FILE", help="mission file or shipped mission name (the same the autopilot "
-                   "flies); default: download the autopilot's mission when MISSION mode starts")
-    p.add_argument("--controller", help=f"controller name (default: the mission's, else ltv-mpc): "
-                   f"{', '.join(controller_names())}")
+        "use --mission), and answer every state frame with SET_ACTUATOR_CONTROL_TARGET.",
+    )
+    p.add_argument(
+        "--mission",
+        metavar="FILE",
+        help="mission file or shipped mission name (the same the autopilot "
+        "flies); default: download the autopilot's mission when MISSION mode starts",
+    )
+    p.add_argument(
+        "--controller", help=f"controller name (default: the mission's, else ltv-mpc): {', '.join(controller_names())}"
+    )
     p.add_argument("--connect", metavar="URL", help="autopilot companion link (default udpout:127.0.0.1:14600+I)")
     p.add_argument("--instance", type=int, default=0, metavar="I", help="instance number: ports + I (default 0)")
     p.add_argument("--seed", type=int, help="seed of the measurement noise (default: the mission's, else 0)")
@@ -37,7 +44,8 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bridge.sitl import protocol
-    from bridge.sitl.companion import Companion, Link, run as serve
+    from bridge.sitl.companion import Companion, Link
+    from bridge.sitl.companion import run as serve
     from missions import KNOWN_CONTROLLERS, MissionError, load_mission, resolve_mission
 
     if args.instance < 0:
@@ -53,8 +61,10 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(str(exc)) from None
     name = args.controller or (mission.controller if mission is not None else None)
     if name is not None and name not in controller_names():
-        raise UserError(f"{args.mission}: controller {name!r} is not available here (available: "
-                        f"{', '.join(controller_names())}); choose one with --controller")
+        raise UserError(
+            f"{args.mission}: controller {name!r} is not available here (available: "
+            f"{', '.join(controller_names())}); choose one with --controller"
+        )
     url = args.connect or f"udpout:127.0.0.1:{protocol.COMPANION_PORT + args.instance}"
     link = Link(url)
     logging.getLogger("bridge.sitl.companion").setLevel(logging.INFO)
@@ -71,10 +81,18 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    LOG.info("companion %s on %s (controller %s, seed %d)", protocol.COMPANION_COMPONENT_ID, url,
-             companion.controller_name, companion.seed)
-    print(f"companion ready: {url}, controller {companion.controller_name}, seed {companion.seed}",
-          file=sys.stderr, flush=True)  # `tiltrotor sitl` waits for this line (READY_LINE)
+    LOG.info(
+        "companion %s on %s (controller %s, seed %d)",
+        protocol.COMPANION_COMPONENT_ID,
+        url,
+        companion.controller_name,
+        companion.seed,
+    )
+    print(
+        f"companion ready: {url}, controller {companion.controller_name}, seed {companion.seed}",
+        file=sys.stderr,
+        flush=True,
+    )  # `tiltrotor sitl` waits for this line (READY_LINE)
     try:
         stats = serve(companion, stop)
     finally:

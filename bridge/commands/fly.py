@@ -12,21 +12,40 @@ from controllers.registry import controller_names
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("fly", help="fly a mission in-process (plant + controller, lockstep)",
-                              description="Fly a mission file in lockstep and print MSE, IADU, step times and the outcome.")
-    p.add_argument("mission", nargs="?", default=None,
-                   help="mission file or shipped mission name (default: the shipped hover mission)")
+    p = subparsers.add_parser(
+        "fly",
+        help="fly a mission in-process (plant + controller, lockstep)",
+        description="Fly a mission file in lockstep and print MSE, IADU, step times and the outcome.",
+    )
+    p.add_argument(
+        "mission",
+        nargs="?",
+        default=None,
+        help="mission file or shipped mission name (default: the shipped hover mission)",
+    )
     p.add_argument("--controller", help=f"controller name (default: the mission's): {', '.join(controller_names())}")
     p.add_argument("--seed", type=int, help="seed of the run's random generator (default: the mission's)")
     p.add_argument("--summary", metavar="OUT.json", help="write the summary as one JSON object")
-    p.add_argument("--plot", metavar="OUT.png", help="write a figure of the flight (the overview of `tiltrotor report`)")
+    p.add_argument(
+        "--plot", metavar="OUT.png", help="write a figure of the flight (the overview of `tiltrotor report`)"
+    )
     p.add_argument("--report", metavar="DIR", help="write the figures and metrics.md of `tiltrotor report` to DIR")
-    p.add_argument("--record", metavar="OUT.mcap", help="write the telemetry (every topic of the table) to an MCAP file")
+    p.add_argument(
+        "--record", metavar="OUT.mcap", help="write the telemetry (every topic of the table) to an MCAP file"
+    )
     p.add_argument("--zenoh", action="store_true", help="publish the telemetry on Zenoh while flying")
-    p.add_argument("--zenoh-wait", type=float, default=1.0, metavar="S",
-                   help="with --zenoh: wait up to S seconds for subscribers (a recorder) before flying (default 1)")
-    p.add_argument("--vehicle-name", metavar="NAME",
-                   help="the {vehicle} chunk of the telemetry keys (default: the vehicle file's name)")
+    p.add_argument(
+        "--zenoh-wait",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="with --zenoh: wait up to S seconds for subscribers (a recorder) before flying (default 1)",
+    )
+    p.add_argument(
+        "--vehicle-name",
+        metavar="NAME",
+        help="the {vehicle} chunk of the telemetry keys (default: the vehicle file's name)",
+    )
     p.add_argument("--timeout", type=float, metavar="S", help="wall-clock limit [s]; the run ends as timeout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     zenoh_pub.add_arguments(p)
@@ -45,6 +64,7 @@ def _progress_bar(stream):
             stream.flush()
             if percent == 100:
                 stream.write("\n")
+
     return show
 
 
@@ -56,17 +76,28 @@ def print_table(summary: dict, out=None) -> None:
     print("  MSE   " + "  ".join(f"{k} {v:.3e}" for k, v in summary["mse"].items()), file=out)
     print("  IADU  " + "  ".join(f"{k} {v:.4g}" for k, v in summary["iadu"].items()), file=out)
     for loop, stats in summary["step_time_ms"].items():
-        print(f"  step time {loop:<14} mean {stats['mean']:.3f}  p50 {stats['p50']:.3f}  p99 {stats['p99']:.3f}"
-              f"  max {stats['max']:.3f} ms", file=out)
-    print(f"  input limit violations {summary['input_limit_violations']}, solver failures "
-          f"{summary['solver_failures']}, controller errors {summary['controller_errors']}, "
-          f"real-time factor {summary['real_time_factor']:.1f}x", file=out)
+        print(
+            f"  step time {loop:<14} mean {stats['mean']:.3f}  p50 {stats['p50']:.3f}  p99 {stats['p99']:.3f}"
+            f"  max {stats['max']:.3f} ms",
+            file=out,
+        )
+    print(
+        f"  input limit violations {summary['input_limit_violations']}, solver failures "
+        f"{summary['solver_failures']}, controller errors {summary['controller_errors']}, "
+        f"real-time factor {summary['real_time_factor']:.1f}x",
+        file=out,
+    )
     if summary.get("tube_containment") is not None:
-        print(f"  tube containment {summary['tube_containment']:.3f} (outer steps with the mismatch in its reachable set)",
-              file=out)
+        print(
+            f"  tube containment {summary['tube_containment']:.3f} (outer steps with the mismatch in its reachable set)",
+            file=out,
+        )
     if summary.get("min_obstacle_clearance_m") is not None:
-        print(f"  obstacle clearance (B and load) {summary['min_obstacle_clearance_m']:.3f} m, "
-              f"no-fly violations {summary['no_fly_violations']}", file=out)
+        print(
+            f"  obstacle clearance (B and load) {summary['min_obstacle_clearance_m']:.3f} m, "
+            f"no-fly violations {summary['no_fly_violations']}",
+            file=out,
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,14 +110,20 @@ def run(args: argparse.Namespace) -> int:
     except MissionError as exc:
         raise UserError(str(exc)) from None
     if args.controller and args.controller not in controller_names():
-        raise UserError(f"--controller: unknown controller {args.controller!r}; available: {', '.join(controller_names())}")
+        raise UserError(
+            f"--controller: unknown controller {args.controller!r}; available: {', '.join(controller_names())}"
+        )
     if not args.controller and mission.controller not in controller_names():
-        raise UserError(f"{mission.source}: controller: {mission.controller!r} is not available yet; "
-                        f"choose one with --controller ({', '.join(controller_names())})")
+        raise UserError(
+            f"{mission.source}: controller: {mission.controller!r} is not available yet; "
+            f"choose one with --controller ({', '.join(controller_names())})"
+        )
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     observer = _telemetry(args, mission)
     try:
-        result = fly(mission, args.controller, args.seed, progress=progress, wall_limit_s=args.timeout, observer=observer)
+        result = fly(
+            mission, args.controller, args.seed, progress=progress, wall_limit_s=args.timeout, observer=observer
+        )
     except ValueError as exc:  # e.g. an unknown controller override in the mission
         raise UserError(f"{mission.source}: {exc}") from None
     finally:
@@ -114,7 +151,9 @@ def vehicle_name(mission, override: str | None) -> str:
     name = override or Path(str(mission.vehicle)).stem
     bad = set("/*?#$ ") & set(name)
     if not name or bad:
-        raise UserError(f"--vehicle-name {name!r}: must be one non-empty Zenoh key chunk (no {' '.join(sorted(bad)) or '/'})")
+        raise UserError(
+            f"--vehicle-name {name!r}: must be one non-empty Zenoh key chunk (no {' '.join(sorted(bad)) or '/'})"
+        )
     return name
 
 

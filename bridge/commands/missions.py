@@ -49,12 +49,27 @@ def register(subparsers) -> None:
     p = actions.add_parser("import", help="convert a QGroundControl .plan into a mission YAML file")
     p.add_argument("plan", metavar="FILE.plan", help="QGroundControl plan file")
     p.add_argument("-o", "--output", required=True, metavar="OUT.yaml", help="mission file to write")
-    p.add_argument("--tracks", choices=("uav", "load"), default="uav", help="which point the plan's positions are for (default uav)")
+    p.add_argument(
+        "--tracks",
+        choices=("uav", "load"),
+        default="uav",
+        help="which point the plan's positions are for (default uav)",
+    )
     p.add_argument("--controller", default="empc", help="controller of the mission (default empc)")
-    p.add_argument("--cruise-speed", type=float, default=1.0, metavar="M_S", help="peak horizontal speed [m/s] (default 1.0)")
+    p.add_argument(
+        "--cruise-speed", type=float, default=1.0, metavar="M_S", help="peak horizontal speed [m/s] (default 1.0)"
+    )
     p.add_argument("--climb-speed", type=float, default=0.5, metavar="M_S", help="peak climb speed [m/s] (default 0.5)")
-    p.add_argument("--descent-speed", type=float, default=0.3, metavar="M_S", help="peak descent speed [m/s] (default 0.3)")
-    p.add_argument("--fence-d-star", type=float, default=0.5, metavar="M", help="safe distance d* of fence obstacles [m] (default 0.5)")
+    p.add_argument(
+        "--descent-speed", type=float, default=0.3, metavar="M_S", help="peak descent speed [m/s] (default 0.3)"
+    )
+    p.add_argument(
+        "--fence-d-star",
+        type=float,
+        default=0.5,
+        metavar="M",
+        help="safe distance d* of fence obstacles [m] (default 0.5)",
+    )
     p.add_argument("--vehicle", metavar="FILE", help="vehicle YAML for the ground clearance (default: the shipped one)")
     p.add_argument("--force", action="store_true", help="overwrite OUT.yaml if it exists")
     p.set_defaults(handler=run_import)
@@ -95,8 +110,10 @@ def run_validate(args: argparse.Namespace) -> int:
             status = EXIT_USER_ERROR
             continue
         pieces = mission.reference.pieces
-        print(f"ok {mission.source}: {mission.name}, {len(pieces)} reference pieces, {mission.reference.duration:.6g} s, "
-              f"{len(mission.obstacles)} obstacles, controller {mission.controller}")
+        print(
+            f"ok {mission.source}: {mission.name}, {len(pieces)} reference pieces, {mission.reference.duration:.6g} s, "
+            f"{len(mission.obstacles)} obstacles, controller {mission.controller}"
+        )
     return status
 
 
@@ -168,6 +185,8 @@ def run_import(args: argparse.Namespace) -> int:
     finally:
         if tmp.exists():
             tmp.unlink()
-    print(f"wrote {out}: {len(mission.reference.pieces)} reference pieces, {mission.reference.duration:.6g} s, "
-          f"{len(mission.obstacles)} obstacles")
+    print(
+        f"wrote {out}: {len(mission.reference.pieces)} reference pieces, {mission.reference.duration:.6g} s, "
+        f"{len(mission.obstacles)} obstacles"
+    )
     return 0

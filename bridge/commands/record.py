@@ -21,14 +21,22 @@ from bridge.telemetry.topics import ROOT, markdown_table
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("record", help="record the Zenoh telemetry to an MCAP file",
-                              description="Subscribe to the telemetry over Zenoh and write an MCAP file "
-                                          "(Ctrl-C or SIGTERM to stop).")
+    p = subparsers.add_parser(
+        "record",
+        help="record the Zenoh telemetry to an MCAP file",
+        description="Subscribe to the telemetry over Zenoh and write an MCAP file (Ctrl-C or SIGTERM to stop).",
+    )
     p.add_argument("out", nargs="?", help="the MCAP file to write")
-    p.add_argument("--keys", default=f"{ROOT}/**", metavar="EXPR",
-                   help=f"Zenoh key expression to record (default {ROOT}/**, every vehicle)")
+    p.add_argument(
+        "--keys",
+        default=f"{ROOT}/**",
+        metavar="EXPR",
+        help=f"Zenoh key expression to record (default {ROOT}/**, every vehicle)",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
-    p.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd", help="chunk compression (default zstd)")
+    p.add_argument(
+        "--compression", choices=["zstd", "lz4", "none"], default="zstd", help="chunk compression (default zstd)"
+    )
     p.add_argument("--chunk-size", type=int, default=256 * 1024, metavar="BYTES", help="chunk size (default 262144)")
     p.add_argument("--list-topics", action="store_true", help="print the topic table (Markdown) and exit")
     zenoh_pub.add_arguments(p)
@@ -50,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     recorder = McapRecorder(args.out, chunk_size=args.chunk_size, compression=args.compression, register_table=True)
     try:
         subscriber = zenoh_pub.subscribe(
-            session, args.keys, lambda key, data, stamp: recorder.write(key, data, time.time_ns(), stamp))
+            session, args.keys, lambda key, data, stamp: recorder.write(key, data, time.time_ns(), stamp)
+        )
         print(f"recording {args.keys} to {args.out} (Ctrl-C to stop)", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while not stop.is_set():

@@ -16,15 +16,27 @@ from bridge.telemetry import zenoh_pub
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("replay", help="republish a recorded MCAP file (Zenoh, MAVLink)",
-                              description="Republish an MCAP recording with its recorded timing.")
+    p = subparsers.add_parser(
+        "replay",
+        help="republish a recorded MCAP file (Zenoh, MAVLink)",
+        description="Republish an MCAP recording with its recorded timing.",
+    )
     p.add_argument("recording", help="MCAP file (a truncated one is read up to its last complete chunk)")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="time scale (2 = twice as fast; default 1)")
     p.add_argument("--to-zenoh", action="store_true", help="republish on Zenoh (the default output)")
-    p.add_argument("--to-mavlink", metavar="URL", help="send MAVLink telemetry of the vehicle, e.g. udp:127.0.0.1:14550")
-    p.add_argument("--keys", metavar="EXPR", help="only the keys matching this expression (e.g. 'tiltrotor/*/state/**')")
-    p.add_argument("--wait", type=float, default=0.0, metavar="S",
-                   help="with Zenoh output: wait up to S seconds for a subscriber before starting (default 0)")
+    p.add_argument(
+        "--to-mavlink", metavar="URL", help="send MAVLink telemetry of the vehicle, e.g. udp:127.0.0.1:14550"
+    )
+    p.add_argument(
+        "--keys", metavar="EXPR", help="only the keys matching this expression (e.g. 'tiltrotor/*/state/**')"
+    )
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="with Zenoh output: wait up to S seconds for a subscriber before starting (default 0)",
+    )
     zenoh_pub.add_arguments(p)
     p.set_defaults(handler=run)
 
@@ -59,7 +71,11 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     span = (records[-1].log_time - records[0].log_time) * 1e-9
-    print(f"replaying {len(records)} messages ({span:.1f} s recorded) at speed {args.speed:g}", file=sys.stderr, flush=True)
+    print(
+        f"replaying {len(records)} messages ({span:.1f} s recorded) at speed {args.speed:g}",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         sent = replay(records, outputs, args.speed, stop)
     finally:

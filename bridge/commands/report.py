@@ -9,9 +9,12 @@ from bridge.errors import UserError
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("report", help="figures and metrics table of a recorded flight",
-                              description="Write PNG figures (3-D trajectory with obstacles, regulated variables, "
-                                          "errors, remaining degrees of freedom, inputs) and metrics.md of a recording.")
+    p = subparsers.add_parser(
+        "report",
+        help="figures and metrics table of a recorded flight",
+        description="Write PNG figures (3-D trajectory with obstacles, regulated variables, "
+        "errors, remaining degrees of freedom, inputs) and metrics.md of a recording.",
+    )
     p.add_argument("recording", help="MCAP file written by `tiltrotor fly --record`, `record` or `sitl --record`")
     p.add_argument("--out", required=True, metavar="DIR", help="directory for the figures and metrics.md")
     p.add_argument("--vehicle", metavar="NAME", help="the vehicle of the recording to report (default: the first)")

@@ -17,7 +17,6 @@ process, which stops them in order.
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import subprocess
 import sys
@@ -34,19 +33,32 @@ READY_TIMEOUT_S = 300.0  # first run: compiling a controller can take minutes
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "sitl", help="run the autopilot and the companion (two processes) for MAVSDK / QGC / MAVProxy",
+        "sitl",
+        help="run the autopilot and the companion (two processes) for MAVSDK / QGC / MAVProxy",
         description="Start `tiltrotor autopilot` and `tiltrotor companion` as separate processes, print the "
-                    "connection strings, stop both on Ctrl-C.")
+        "connection strings, stop both on Ctrl-C.",
+    )
     p.add_argument("--mission", metavar="FILE", help="mission file or shipped mission name for both processes")
     p.add_argument("--controller", help=f"the companion's controller: {', '.join(controller_names())}")
     pace = p.add_mutually_exclusive_group()
-    pace.add_argument("--lockstep", dest="pace", action="store_const", const="lockstep",
-                      help="advance the plant one period per setpoint (deterministic; default)")
-    pace.add_argument("--realtime", dest="pace", action="store_const", const="realtime",
-                      help="pace the plant by the wall clock, holding the last setpoint")
+    pace.add_argument(
+        "--lockstep",
+        dest="pace",
+        action="store_const",
+        const="lockstep",
+        help="advance the plant one period per setpoint (deterministic; default)",
+    )
+    pace.add_argument(
+        "--realtime",
+        dest="pace",
+        action="store_const",
+        const="realtime",
+        help="pace the plant by the wall clock, holding the last setpoint",
+    )
     p.add_argument("--instance", type=int, default=0, metavar="I", help="instance number: every port + I")
-    p.add_argument("--autostart", action="store_true",
-                   help="start at the mission's initial state, armed, in MISSION mode at t = 0")
+    p.add_argument(
+        "--autostart", action="store_true", help="start at the mission's initial state, armed, in MISSION mode at t = 0"
+    )
     p.add_argument("--seed", type=int, help="seed of the measurement noise (default: the mission's)")
     from bridge.telemetry import sitl as sitl_telemetry
 
@@ -102,8 +114,20 @@ def _telemetry(args: argparse.Namespace, stop: threading.Event) -> tuple[_Child 
         endpoints = []
     if not args.record:
         return None, argv
-    recorder = _Child("recorder", [sys.executable, "-m", "bridge.cli", "record", str(args.record),
-                                   "--keys", f"tiltrotor/{vehicle}/**", *endpoints], "recording")
+    recorder = _Child(
+        "recorder",
+        [
+            sys.executable,
+            "-m",
+            "bridge.cli",
+            "record",
+            str(args.record),
+            "--keys",
+            f"tiltrotor/{vehicle}/**",
+            *endpoints,
+        ],
+        "recording",
+    )
     deadline = time.monotonic() + 60
     while not recorder.ready.wait(0.2):
         if stop.is_set() or recorder.poll() is not None or time.monotonic() > deadline:
@@ -124,11 +148,20 @@ class _Child:
     def __init__(self, name: str, argv: list[str], ready_line: str):
         self.name = name
         self.ready = threading.Event()
-        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, start_new_session=True, bufsize=1)
+        self.proc = subprocess.Popen(
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            bufsize=1,
+        )
         self._ready_line = ready_line
-        self._threads = [threading.Thread(target=self._forward, args=(self.proc.stdout, sys.stdout), daemon=True),
-                         threading.Thread(target=self._forward, args=(self.proc.stderr, sys.stderr), daemon=True)]
+        self._threads = [
+            threading.Thread(target=self._forward, args=(self.proc.stdout, sys.stdout), daemon=True),
+            threading.Thread(target=self._forward, args=(self.proc.stderr, sys.stderr), daemon=True),
+        ]
         for thread in self._threads:
             thread.start()
 
@@ -173,8 +206,10 @@ def run(args: argparse.Namespace) -> int:
         except MissionError as exc:
             raise UserError(str(exc)) from None
         if args.controller is None and mission.controller not in controller_names():
-            raise UserError(f"{path}: controller {mission.controller!r} is not available here (available: "
-                            f"{', '.join(controller_names())}); choose one with --controller")
+            raise UserError(
+                f"{path}: controller {mission.controller!r} is not available here (available: "
+                f"{', '.join(controller_names())}); choose one with --controller"
+            )
         args.mission = str(path.resolve())
     if args.autostart and args.mission is None:
         raise UserError("--autostart needs --mission FILE (the mission whose initial state it starts from)")
@@ -204,12 +239,19 @@ def run(args: argparse.Namespace) -> int:
             autopilot = _Child("autopilot", autopilot_argv, AUTOPILOT_READY_LINE)
             children.append(autopilot)
             while not autopilot.ready.wait(0.2):
-                if stop.is_set() or autopilot.poll() is not None or companion.poll() is not None \
-                        or time.monotonic() > deadline:
+                if (
+                    stop.is_set()
+                    or autopilot.poll() is not None
+                    or companion.poll() is not None
+                    or time.monotonic() > deadline
+                ):
                     break
         if len(children) == 2 and children[1].ready.is_set() and not stop.is_set():
-            print(f"tiltrotor sitl: instance {args.instance}, {args.pace}, pids companion {companion.proc.pid} "
-                  f"autopilot {children[1].proc.pid}", flush=True)
+            print(
+                f"tiltrotor sitl: instance {args.instance}, {args.pace}, pids companion {companion.proc.pid} "
+                f"autopilot {children[1].proc.pid}",
+                flush=True,
+            )
             for who, url in connection_strings(args.instance).items():
                 print(f"  {who}: {url}", flush=True)
             print("  Ctrl-C stops both", flush=True)

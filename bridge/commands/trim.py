@@ -14,13 +14,26 @@ UNITS = {"f_R": "N", "f_L": "N", "tau_alpha_R": "N m", "tau_alpha_L": "N m"}
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("trim", help="print the hover equilibrium (state and input) of a vehicle",
-                              description="Hover equilibrium of the Euler-Lagrange model at rest, (4.86).")
+    p = subparsers.add_parser(
+        "trim",
+        help="print the hover equilibrium (state and input) of a vehicle",
+        description="Hover equilibrium of the Euler-Lagrange model at rest, (4.86).",
+    )
     p.add_argument("--vehicle", metavar="FILE", help="vehicle YAML (default: the shipped PROVANT-2 with load)")
-    p.add_argument("--perspective", choices=[p.value for p in Perspective], default="uav",
-                   help="coordinates of the answer: uav (A.11) or load (A.31) (default uav)")
-    p.add_argument("--position", nargs=3, type=float, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
-                   help="position of B (uav) or of the load (load) [m] (default 0 0 0)")
+    p.add_argument(
+        "--perspective",
+        choices=[p.value for p in Perspective],
+        default="uav",
+        help="coordinates of the answer: uav (A.11) or load (A.31) (default uav)",
+    )
+    p.add_argument(
+        "--position",
+        nargs=3,
+        type=float,
+        default=(0.0, 0.0, 0.0),
+        metavar=("X", "Y", "Z"),
+        help="position of B (uav) or of the load (load) [m] (default 0 0 0)",
+    )
     p.add_argument("--psi", type=float, default=0.0, help="yaw [rad] (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run)
@@ -35,9 +48,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result))
         return 0
     fixed = FIXED_COORDINATES[trim.coords.name]
-    print(f"hover equilibrium of {vehicle.name} ({vehicle.thrust_moments.value} thrust moments), "
-          f"{perspective.value} perspective")
-    print("  fixed: " + ", ".join(f"{n} = {v:g}" for n, v in zip(fixed, (*args.position, args.psi))))
+    print(
+        f"hover equilibrium of {vehicle.name} ({vehicle.thrust_moments.value} thrust moments), "
+        f"{perspective.value} perspective"
+    )
+    print("  fixed: " + ", ".join(f"{n} = {v:g}" for n, v in zip(fixed, (*args.position, args.psi), strict=False)))
     for name, value in result["q"].items():
         print(f"  {name:<12} {value:+.6f} rad")
     for name in INPUT_NAMES:

@@ -41,16 +41,27 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.flight import mission_simulator, mission_vehicle, reset_to_initial
+from bridge.frames import ned_to_enu, psi_from_yaw_ned
 from bridge.sitl import telemetry
 from bridge.sitl.commands import CommandHandler, autopilot_version
 from bridge.sitl.links import Link
 from bridge.sitl.mission_protocol import MissionItem, MissionServer
 from bridge.sitl.modes import Decision, FlightLogic, MissionPlan, Source, item_end_times
 from bridge.sitl.params import ParamStore, autopilot_params, decode_value, param_name
-from bridge.frames import ned_to_enu, psi_from_yaw_ned
-from bridge.sitl.protocol import (COMPANION_COMPONENT_ID, COMPANION_TIMEOUT_S, CONTROL_PERIOD_S, LOCKSTEP_TIMEOUT_S,
-                                  BadPacket, Endpoint, FlightMode, Ports, decode_setpoint, encode_state_frame,
-                                  state_frame, time_usec_of)
+from bridge.sitl.protocol import (
+    COMPANION_COMPONENT_ID,
+    COMPANION_TIMEOUT_S,
+    CONTROL_PERIOD_S,
+    LOCKSTEP_TIMEOUT_S,
+    BadPacket,
+    Endpoint,
+    FlightMode,
+    Ports,
+    decode_setpoint,
+    encode_state_frame,
+    state_frame,
+    time_usec_of,
+)
 from missions.geodesy import LocalFrame, psi_to_heading
 from plant.coordinates import UAV
 from plant.sensors import SensorNoise, measure
@@ -64,8 +75,8 @@ NO_NOISE = SensorNoise(enabled=False)
 FTP_NAK = 129  # MAVLink FTP: 128 is ACK, 129 NAK (MAVProxy reads a 128 as success)
 FTP_ERROR_FILE_NOT_FOUND = 10
 AUTOSTART_WAIT_S = 120.0  # --autostart --lockstep: wait this long [wall s] at t = 0 for the companion
-REALTIME_SLACK_S = 0.25
-REALTIME_ANSWER_FRACTION = 0.75  # real time: the share of a period the companion has to answer its frame  # behind the wall clock by more than this: re-anchor instead of rushing
+REALTIME_SLACK_S = 0.25  # real time: behind the wall clock by more than this [s], re-anchor instead of rushing
+REALTIME_ANSWER_FRACTION = 0.75  # real time: the share of a period the companion has to answer its frame
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,8 +100,13 @@ class AutopilotConfig:
 
     def ports(self) -> Ports:
         p = Ports.for_instance(self.instance)
-        return Ports(self.gcs_remote or p.gcs_remote, self.gcs_local or p.gcs_local, self.api_remote or p.api_remote,
-                     self.api_local or p.api_local, self.companion or p.companion)
+        return Ports(
+            self.gcs_remote or p.gcs_remote,
+            self.gcs_local or p.gcs_local,
+            self.api_remote or p.api_remote,
+            self.api_local or p.api_local,
+            self.companion or p.companion,
+        )
 
 
 @dataclasses.dataclass
@@ -129,14 +145,20 @@ class Autopilot:
         self._geodesy = telemetry.GeodeticConverter(self.home)
         from controllers.registry import controller_names
 
-        self.params = ParamStore(autopilot_params(self.vehicle, controller_names(),
-                                                  self.mission.controller if self.mission is not None else None),
-                                 on_change={"TR_ROPE_LEN": self._set_rope_length, "MPC_LAND_SPEED": self._set_land_speed})
+        self.params = ParamStore(
+            autopilot_params(
+                self.vehicle, controller_names(), self.mission.controller if self.mission is not None else None
+            ),
+            on_change={"TR_ROPE_LEN": self._set_rope_length, "MPC_LAND_SPEED": self._set_land_speed},
+        )
         self.stabiliser = self._build_stabiliser(self.vehicle)
         self.logic = FlightLogic(self.params)
-        self.missions = MissionServer(validate=self._validate_upload, on_set_current=self.logic.set_current,
-                                      on_rejected=lambda text: self.logic.say(text, M.MAV_SEVERITY_WARNING),
-                                      mission_state=lambda: self.logic.mission_state)
+        self.missions = MissionServer(
+            validate=self._validate_upload,
+            on_set_current=self.logic.set_current,
+            on_rejected=lambda text: self.logic.say(text, M.MAV_SEVERITY_WARNING),
+            mission_state=lambda: self.logic.mission_state,
+        )
         self.commands = CommandHandler(self)
         self.stats = AutopilotStats()
         self.ports = config.ports()
@@ -217,8 +239,11 @@ class Autopilot:
     # ------------------------------------------------------------------ missions
     def _yaml_plan(self) -> MissionPlan:
         items = self.missions.lists[M.MAV_MISSION_TYPE_MISSION]
-        return MissionPlan(self.mission, _fill_times(item_end_times(self.mission, len(items))),
-                           bool(items) and items[-1].command == M.MAV_CMD_NAV_LAND)
+        return MissionPlan(
+            self.mission,
+            _fill_times(item_end_times(self.mission, len(items))),
+            bool(items) and items[-1].command == M.MAV_CMD_NAV_LAND,
+        )
 
     def _uploaded_plan_at(self, state, mission_items, fence_items) -> MissionPlan:
         """The MissionPlan of uploaded items, the reference starting at `state` (as the companion builds it)."""
@@ -229,13 +254,26 @@ class Autopilot:
         names = controller_names()
         controller = names[int(self.params["TR_CTRL"])] if names else "stabiliser"
         home = (self.home.lat0, self.home.lon0, self.home.alt0)
-        mission = mr.mission_from_items(mission_items, fence_items, home=home, start=start, psi0=psi0,
-                                        on_ground=on_ground, vehicle=self.vehicle, controller=controller,
-                                        seed=self._seed())
+        mission = mr.mission_from_items(
+            mission_items,
+            fence_items,
+            home=home,
+            start=start,
+            psi0=psi0,
+            on_ground=on_ground,
+            vehicle=self.vehicle,
+            controller=controller,
+            seed=self._seed(),
+        )
         plan = mr.plan_from_items(mission_items, fence_items, home=home)
-        _, origins = plan.segments(plan.home_frame(), start=np.array(start, dtype=float),
-                                   z_ground=float(self.vehicle.ground.clearance), cruise_speed=mr.DEFAULT_CRUISE_SPEED,
-                                   climb_speed=mr.DEFAULT_CLIMB_SPEED, descent_speed=mr.DEFAULT_DESCENT_SPEED)
+        _, origins = plan.segments(
+            plan.home_frame(),
+            start=np.array(start, dtype=float),
+            z_ground=float(self.vehicle.ground.clearance),
+            cruise_speed=mr.DEFAULT_CRUISE_SPEED,
+            climb_speed=mr.DEFAULT_CLIMB_SPEED,
+            descent_speed=mr.DEFAULT_DESCENT_SPEED,
+        )
         n = len(mission_items)
         ends = [math.nan] * n
         for piece in mission.reference.pieces:
@@ -277,7 +315,8 @@ class Autopilot:
         self._uploaded_plan = True
         self.logic.set_plan(plan)
         self.logic.plan_factory = lambda state: self._uploaded_plan_at(
-            state, self.missions.lists[M.MAV_MISSION_TYPE_MISSION], self.missions.lists[M.MAV_MISSION_TYPE_FENCE])
+            state, self.missions.lists[M.MAV_MISSION_TYPE_MISSION], self.missions.lists[M.MAV_MISSION_TYPE_FENCE]
+        )
         return None
 
     def _set_rally(self, items: tuple[MissionItem, ...]) -> str | None:
@@ -288,8 +327,12 @@ class Autopilot:
                 return f"rally item {item.seq}: command {item.command} is not NAV_RALLY_POINT (5100)"
             if item.x == 0 and item.y == 0:
                 return f"rally item {item.seq}: no position"
-            if item.frame not in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            if item.frame not in (
+                M.MAV_FRAME_GLOBAL,
+                M.MAV_FRAME_GLOBAL_INT,
+                M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ):
                 return f"rally item {item.seq}: frame {item.frame} is not a global frame"
             east, north, _ = self.home.to_local(item.lat, item.lon, self.home.alt0)
             if math.hypot(float(east), float(north)) > 20_000:
@@ -395,10 +438,16 @@ class Autopilot:
             self.stats.bad_setpoints += 1
             return
         mask = msg.type_mask
-        position_given = not mask & (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
-                                     | M.POSITION_TARGET_TYPEMASK_Z_IGNORE)
-        velocity_given = not mask & (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                                     | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+        position_given = not mask & (
+            M.POSITION_TARGET_TYPEMASK_X_IGNORE
+            | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+            | M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+        )
+        velocity_given = not mask & (
+            M.POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        )
         values = np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.yaw], dtype=float)
         if not np.all(np.isfinite(values[:6][[position_given] * 3 + [velocity_given] * 3])):
             self.stats.bad_setpoints += 1
@@ -430,8 +479,9 @@ class Autopilot:
     def _param_read(self, link: Link, msg) -> None:
         name = self.params.name_at(msg.param_index) if msg.param_index >= 0 else param_name(msg.param_id)
         if name is None or name not in self.params:
-            LOG.debug("%s link: PARAM_REQUEST_READ of unknown %r / %d", link.kind, param_name(msg.param_id),
-                      msg.param_index)
+            LOG.debug(
+                "%s link: PARAM_REQUEST_READ of unknown %r / %d", link.kind, param_name(msg.param_id), msg.param_index
+            )
             return
         link.send(self.params.param_value(link.mav, name))
 
@@ -471,9 +521,17 @@ class Autopilot:
     def _snapshot(self) -> telemetry.Snapshot:
         u = self.state.u
         f_max = self.vehicle.limits.u_max[:2].sum()
-        return telemetry.Snapshot(self.state, self.logic.mode, self.logic.armed, self.logic.landed_state(self.state),
-                                  self.home, self._geodesy, self.logic.prearm_problem(self.state) is None, self.logic.armed_time_s,
-                                  float(np.clip((u[0] + u[1]) / f_max, 0, 1)))
+        return telemetry.Snapshot(
+            self.state,
+            self.logic.mode,
+            self.logic.armed,
+            self.logic.landed_state(self.state),
+            self.home,
+            self._geodesy,
+            self.logic.prearm_problem(self.state) is None,
+            self.logic.armed_time_s,
+            float(np.clip((u[0] + u[1]) / f_max, 0, 1)),
+        )
 
     def _heartbeat(self, link: Link):
         return telemetry.heartbeat(link.mav, self.logic.mode, self.logic.armed, self.state.uav_on_ground)
@@ -558,8 +616,11 @@ class Autopilot:
                 self.stats.lockstep_timeouts += 1
                 self._degraded = True
                 self._anchor = None
-                LOG.warning("lockstep: no setpoint for t = %.3f s within %.2f s; pacing in real time",
-                            self.state.t, self.config.lockstep_timeout_s)
+                LOG.warning(
+                    "lockstep: no setpoint for t = %.3f s within %.2f s; pacing in real time",
+                    self.state.t,
+                    self.config.lockstep_timeout_s,
+                )
                 return self._held_setpoint_fresh()
             self.poll(remaining)
         self.stats.lockstep_steps += 1
@@ -578,8 +639,9 @@ class Autopilot:
 
     def _held_setpoint_fresh(self) -> bool:
         """The last setpoint is held while younger than COM_OF_LOSS_T (simulated)."""
-        return self._u_companion is not None and \
-            self.state.t - self._u_companion_usec * 1e-6 <= float(self.params["COM_OF_LOSS_T"])
+        return self._u_companion is not None and self.state.t - self._u_companion_usec * 1e-6 <= float(
+            self.params["COM_OF_LOSS_T"]
+        )
 
     def step(self) -> None:
         """One control period (module docstring)."""
@@ -592,16 +654,21 @@ class Autopilot:
         self.stats.steps += 1
         if self.state.outcome is not None and not self._outcome_announced:
             self._outcome_announced = True
-            LOG.warning("plant run ended at t = %.3f s: %s (%s)", self.state.t, self.state.outcome.value,
-                        self.state.detail)
-            self.logic.say(f"Plant: {self.state.outcome.value} at t = {self.state.t:.2f} s ({self.state.detail})",
-                           M.MAV_SEVERITY_EMERGENCY)
+            LOG.warning(
+                "plant run ended at t = %.3f s: %s (%s)", self.state.t, self.state.outcome.value, self.state.detail
+            )
+            self.logic.say(
+                f"Plant: {self.state.outcome.value} at t = {self.state.t:.2f} s ({self.state.detail})",
+                M.MAV_SEVERITY_EMERGENCY,
+            )
             if self.logic.armed:
                 self.logic.force_disarm("Disarmed: the plant run ended")
         self.logic.observe(self.state)
         if self.mode_changes[-1][1:] != (self.logic.mode, self.logic.armed):
             self.mode_changes.append((self.state.t, self.logic.mode, self.logic.armed))
-            LOG.info("t = %.3f s: %s, %s", self.state.t, self.logic.mode.name, "armed" if self.logic.armed else "disarmed")
+            LOG.info(
+                "t = %.3f s: %s, %s", self.state.t, self.logic.mode.name, "armed" if self.logic.armed else "disarmed"
+            )
         self._publish()
 
     def _command(self, decision: Decision) -> np.ndarray:
@@ -635,8 +702,13 @@ class Autopilot:
             self._anchor = None
             self.poll(CONTROL_PERIOD_S)
             return
-        lockstepping = self.config.lockstep and not self._degraded and self.companion_connected() \
-            and self.companion_link is not None and self.companion_link.remote is not None
+        lockstepping = (
+            self.config.lockstep
+            and not self._degraded
+            and self.companion_connected()
+            and self.companion_link is not None
+            and self.companion_link.remote is not None
+        )
         if lockstepping:
             self._anchor = None
             return
@@ -678,8 +750,9 @@ class Autopilot:
             self._publish()
             if self.config.autostart and self.config.lockstep:
                 self._await_companion(stop, AUTOSTART_WAIT_S)
-            while not stop.is_set() and (until_t is None or (self.state.t < until_t - 1e-9
-                                                             and self.state.outcome is None)):
+            while not stop.is_set() and (
+                until_t is None or (self.state.t < until_t - 1e-9 and self.state.outcome is None)
+            ):
                 self.step()
                 self._pace()
         return self.stats
@@ -691,7 +764,7 @@ def statustext_chunks(mav, severity: int, text: str, text_id: int) -> list:
     data = text.encode("utf-8", errors="replace")
     if len(data) <= 50:
         return [mav.statustext_encode(severity, data)]
-    chunks = [data[k:k + 50] for k in range(0, len(data), 50)]
+    chunks = [data[k : k + 50] for k in range(0, len(data), 50)]
     if len(chunks[-1]) == 50:
         chunks.append(b"")
     return [mav.statustext_encode(severity, chunk, text_id, seq) for seq, chunk in enumerate(chunks)]
@@ -722,7 +795,16 @@ def yaml_mission_items(mission, home: LocalFrame) -> tuple[MissionItem, ...]:
         lat, lon, _ = home.to_geodetic(x, y, z)
         command = {"takeoff": M.MAV_CMD_NAV_TAKEOFF, "land": M.MAV_CMD_NAV_LAND}.get(label, M.MAV_CMD_NAV_WAYPOINT)
         yaw = psi_to_heading(float(sample.psi_d[0]))  # param4: compass heading [deg], as in a .plan
-        items.append(MissionItem(seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, param4=yaw,
-                                 x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7)), z=z,
-                                 mission_type=M.MAV_MISSION_TYPE_MISSION))
+        items.append(
+            MissionItem(
+                seq,
+                M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                command,
+                param4=yaw,
+                x=int(round(float(lat) * 1e7)),
+                y=int(round(float(lon) * 1e7)),
+                z=z,
+                mission_type=M.MAV_MISSION_TYPE_MISSION,
+            )
+        )
     return tuple(items)

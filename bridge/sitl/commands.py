@@ -32,17 +32,23 @@ from bridge.sitl.telemetry import STREAM_IDS
 LOG = logging.getLogger(__name__)
 M = mavlink2
 
-CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+)
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reported like PX4 v1.15.0 release (MAVSDK parses it)
 
 
 def autopilot_version(mav):
     """AUTOPILOT_VERSION with the capabilities MAVSDK and QGC check."""
-    return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                        0, 0, 0x54494C54524F5452)  # uid: "TILTROTR"
+    return mav.autopilot_version_encode(
+        CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x54494C54524F5452
+    )  # uid: "TILTROTR"
 
 
 class CommandHandler:
@@ -63,7 +69,8 @@ class CommandHandler:
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._capabilities,
             M.MAV_CMD_GET_HOME_POSITION: lambda link, p: self._request_message(
-                link, [M.MAVLINK_MSG_ID_HOME_POSITION] + p[1:]),
+                link, [M.MAVLINK_MSG_ID_HOME_POSITION] + p[1:]
+            ),
         }
 
     def handle(self, link, msg) -> None:
@@ -109,8 +116,10 @@ class CommandHandler:
             return M.MAV_RESULT_UNSUPPORTED, "only PX4 custom modes are supported"
         mode = flight_mode_of_px4(int(p[1]), int(p[2]) if math.isfinite(p[2]) else 0)
         if mode is None:
-            self.ap.logic.say(f"Mode {int(p[1])}/{int(p[2])} not supported (hold, mission, offboard, land, RTL, takeoff)",
-                              M.MAV_SEVERITY_WARNING)
+            self.ap.logic.say(
+                f"Mode {int(p[1])}/{int(p[2])} not supported (hold, mission, offboard, land, RTL, takeoff)",
+                M.MAV_SEVERITY_WARNING,
+            )
             return M.MAV_RESULT_UNSUPPORTED, "mode not supported"
         return self.ap.logic.set_mode(mode)
 

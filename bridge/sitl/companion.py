@@ -51,16 +51,22 @@ import select
 import socket
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.errors import UserError
 from bridge.sitl import protocol
+from bridge.sitl.mission_reference import (
+    MISSION_TYPE_FENCE,
+    MISSION_TYPE_MISSION,
+    MissionItem,
+    mission_from_items,
+    mission_start,
+)
 from bridge.sitl.params import CONTROLLER_OVERRIDES, controller_overrides
-from bridge.sitl.mission_reference import (MISSION_TYPE_FENCE, MISSION_TYPE_MISSION, MissionItem, mission_from_items,
-                                           mission_start)
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.sensors import Measurement, SensorNoise
 
@@ -216,9 +222,14 @@ class CompanionStats:
         return {
             "mse": mse(np.array(self.tracked), np.array(self.reference)) if self.tracked else {},
             "mission_frames": len(self.tracked),
-            "frames": self.frames, "setpoints": self.setpoints, "bad_frames": self.bad_frames,
-            "bad_packets": bad_packets, "controller_errors": self.controller_errors, "downloads": self.downloads,
-            "download_failures": self.download_failures, "controller_steps": int(times.size),
+            "frames": self.frames,
+            "setpoints": self.setpoints,
+            "bad_frames": self.bad_frames,
+            "bad_packets": bad_packets,
+            "controller_errors": self.controller_errors,
+            "downloads": self.downloads,
+            "download_failures": self.download_failures,
+            "controller_steps": int(times.size),
             "step_time_ms_p50": float(np.median(times)) if times.size else None,
             "step_time_ms_p99": float(np.percentile(times, 99)) if times.size else None,
             "frame_time_ms_p50": float(np.median(frames)) if frames.size else None,
@@ -229,8 +240,16 @@ class CompanionStats:
 class Companion:
     """The companion's state machine, fed messages by `run` (module docstring)."""
 
-    def __init__(self, link: Link, *, controller_name: str | None = None, mission=None, seed: int | None = None,
-                 overrides: dict | None = None, vehicle=None):
+    def __init__(
+        self,
+        link: Link,
+        *,
+        controller_name: str | None = None,
+        mission=None,
+        seed: int | None = None,
+        overrides: dict | None = None,
+        vehicle=None,
+    ):
         from bridge.flight import mission_noise, mission_vehicle
         from plant.model import Model
         from plant.trim import hover_trim
@@ -245,8 +264,9 @@ class Companion:
         self._overrides = dict(overrides or {})
         self._explicit_controller = controller_name is not None
         self._obstacles: tuple = tuple(mission.obstacles) if mission is not None else ()
-        self.controller = make_controller_with_obstacles(self.controller_name, self.vehicle, self._overrides,
-                                                         self._obstacles)
+        self.controller = make_controller_with_obstacles(
+            self.controller_name, self.vehicle, self._overrides, self._obstacles
+        )
         self.params: dict[str, float] = {}  # the autopilot's TR_* controller parameters, as last seen
         self._params_requested = False
         self._rebuild: tuple[str, dict] | None = None
@@ -274,9 +294,11 @@ class Companion:
 
     # ------------------------------------------------------------------ messages
     def heartbeat(self) -> None:
-        self.link.send(self.link.mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
-                                                      mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                      mavlink2.MAV_STATE_ACTIVE))
+        self.link.send(
+            self.link.mav.heartbeat_encode(
+                mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE
+            )
+        )
 
     def handle(self, msg) -> None:
         """Act on one message from the autopilot."""
@@ -305,8 +327,11 @@ class Companion:
             if not self._params_requested:
                 self._params_requested = True
                 for name in CONTROLLER_PARAMS:
-                    self.link.send(self.link.mav.param_request_read_encode(
-                        protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID, name.encode(), -1))
+                    self.link.send(
+                        self.link.mav.param_request_read_encode(
+                            protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID, name.encode(), -1
+                        )
+                    )
         elif kind == "PARAM_VALUE" and msg.get_srcComponent() == protocol.AUTOPILOT_COMPONENT_ID:
             self._param_value(msg)
 
@@ -353,8 +378,15 @@ class Companion:
         if self.controller_name not in names or names.index(self.controller_name) == index:
             return
         mine = names.index(self.controller_name)
-        self.link.send(self.link.mav.param_set_encode(protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID,
-                                                      b"TR_CTRL", encode_value(mine, param_type), param_type))
+        self.link.send(
+            self.link.mav.param_set_encode(
+                protocol.SYSTEM_ID,
+                protocol.AUTOPILOT_COMPONENT_ID,
+                b"TR_CTRL",
+                encode_value(mine, param_type),
+                param_type,
+            )
+        )
         self.params["TR_CTRL"] = mine
         self._announced = mine  # its PARAM_VALUE echo is no change, or a refusal
 
@@ -379,8 +411,9 @@ class Companion:
         from controllers.registry import controller_names
 
         specs = autopilot_params(self.vehicle, controller_names(), None)
-        return {spec.name: float(np.float32(spec.default)) if spec.param_type == REAL32 else spec.default
-                for spec in specs}
+        return {
+            spec.name: float(np.float32(spec.default)) if spec.param_type == REAL32 else spec.default for spec in specs
+        }
 
     def _apply_rebuild(self) -> None:
         from plant.model import Model
@@ -422,8 +455,15 @@ class Companion:
         self.stats.setpoints += 1
         if self.telemetry is not None and mode.flown_by_companion:  # never raises
             updated, self._command_obj = self._command_obj, None
-            self.telemetry.step(frame.t, self._reference, self._time(frame), getattr(self._reference, "tracks", "uav"),
-                                u, updated if updated is not True else None, error=updated is True)
+            self.telemetry.step(
+                frame.t,
+                self._reference,
+                self._time(frame),
+                getattr(self._reference, "tracks", "uav"),
+                u,
+                updated if updated is not True else None,
+                error=updated is True,
+            )
         for hook in self._on_frame_hooks:
             hook(frame, u)
 
@@ -447,8 +487,12 @@ class Companion:
         return frame.t - self._t_start
 
     def _measure(self, frame: protocol.StateFrame, t: float) -> Measurement:
-        return Measurement(t=t, x_uav=self.noise.corrupt(frame.x_uav, UAV, self.rng),
-                           x_load=self.noise.corrupt(frame.x_load, LOAD, self.rng), rope_length=frame.rope_length)
+        return Measurement(
+            t=t,
+            x_uav=self.noise.corrupt(frame.x_uav, UAV, self.rng),
+            x_load=self.noise.corrupt(frame.x_load, LOAD, self.rng),
+            rope_length=frame.rope_length,
+        )
 
     def _start(self, mode: protocol.FlightMode, frame: protocol.StateFrame) -> None:
         """Entering MISSION or OFFBOARD: build the reference and reset the controller."""
@@ -507,11 +551,17 @@ class Companion:
             fence = self.download(MISSION_TYPE_FENCE)
             home = self.request_home()
             start, psi0, on_ground = mission_start(frame.x_uav, self.vehicle)
-            mission = mission_from_items(items, fence, home=home, start=start, psi0=psi0, on_ground=on_ground,
-                                         vehicle=self.vehicle)
+            mission = mission_from_items(
+                items, fence, home=home, start=start, psi0=psi0, on_ground=on_ground, vehicle=self.vehicle
+            )
             self.stats.downloads += 1
-            LOG.info("mission downloaded: %d items, %d fence items, %.1f s of reference, %d obstacles",
-                     len(items), len(fence), mission.reference.duration, len(mission.obstacles))
+            LOG.info(
+                "mission downloaded: %d items, %d fence items, %.1f s of reference, %d obstacles",
+                len(items),
+                len(fence),
+                mission.reference.duration,
+                len(mission.obstacles),
+            )
             self._use_obstacles(tuple(mission.obstacles))
             self._flown_mission = mission
             return mission.reference
@@ -532,8 +582,9 @@ class Companion:
             LOG.warning("cannot rebuild %s with %d obstacles (%s)", self.controller_name, len(obstacles), exc)
             return
         self.controller, self._obstacles = controller, obstacles
-        LOG.info("%s rebuilt with %d obstacles in %.2f s", self.controller_name, len(obstacles),
-                 time.perf_counter() - start)
+        LOG.info(
+            "%s rebuilt with %d obstacles in %.2f s", self.controller_name, len(obstacles), time.perf_counter() - start
+        )
 
     def _await(self, match: Callable[[Any], bool], timeout: float):
         """The first message `match` accepts within `timeout` [wall s]; others are handled as usual
@@ -575,13 +626,17 @@ class Companion:
         count = self._request(
             lambda: self.link.send(mav.mission_request_list_encode(*target, mission_type)),
             lambda m: m.get_type() == "MISSION_COUNT" and m.mission_type == mission_type,
-            f"MISSION_REQUEST_LIST (type {mission_type})").count
+            f"MISSION_REQUEST_LIST (type {mission_type})",
+        ).count
         items = []
         for seq in range(count):
             msg = self._request(
-                lambda: self.link.send(mav.mission_request_int_encode(*target, seq, mission_type)),
-                lambda m: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq and m.mission_type == mission_type,
-                f"MISSION_REQUEST_INT {seq} (type {mission_type})")
+                lambda seq=seq: self.link.send(mav.mission_request_int_encode(*target, seq, mission_type)),
+                lambda m, seq=seq: (
+                    m.get_type() == "MISSION_ITEM_INT" and m.seq == seq and m.mission_type == mission_type
+                ),
+                f"MISSION_REQUEST_INT {seq} (type {mission_type})",
+            )
             items.append(MissionItem.of(msg))
         self.link.send(mav.mission_ack_encode(*target, mavlink2.MAV_MISSION_ACCEPTED, mission_type))
         return items
@@ -592,10 +647,24 @@ class Companion:
             return self.home
         mav = self.link.mav
         msg = self._request(
-            lambda: self.link.send(mav.command_long_encode(
-                protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0,
-                mavlink2.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)),
-            lambda m: m.get_type() == "HOME_POSITION", "REQUEST_MESSAGE(HOME_POSITION)")
+            lambda: self.link.send(
+                mav.command_long_encode(
+                    protocol.SYSTEM_ID,
+                    protocol.AUTOPILOT_COMPONENT_ID,
+                    mavlink2.MAV_CMD_REQUEST_MESSAGE,
+                    0,
+                    mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            ),
+            lambda m: m.get_type() == "HOME_POSITION",
+            "REQUEST_MESSAGE(HOME_POSITION)",
+        )
         self.handle(msg)
         return self.home
 

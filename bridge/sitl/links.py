@@ -41,7 +41,7 @@ def parse_address(text: str, option: str, default_host: str = "127.0.0.1") -> En
     body = raw
     for prefix in _PREFIXES:
         if body.startswith(prefix):
-            body = body[len(prefix):]
+            body = body[len(prefix) :]
             break
     host, sep, port_text = body.rpartition(":")
     if not sep:
@@ -83,8 +83,9 @@ class Link:
             self.sock.bind((local.host, local.port))
         except OSError as exc:
             self.sock.close()
-            raise UserError(f"{option or kind}: cannot listen on {local} ({exc.strerror}; "
-                            "another autopilot on this instance?)") from None
+            raise UserError(
+                f"{option or kind}: cannot listen on {local} ({exc.strerror}; another autopilot on this instance?)"
+            ) from None
         self.sock.setblocking(False)
         self.bad_packets = 0
         self.received = 0
@@ -148,8 +149,13 @@ class Link:
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
                     self.bad_packets += 1
-                    LOG.warning("%s link: bad data from %s:%d (%s), %d so far", self.kind, *addr,
-                                getattr(msg, "reason", "?"), self.bad_packets)
+                    LOG.warning(
+                        "%s link: bad data from %s:%d (%s), %d so far",
+                        self.kind,
+                        *addr,
+                        getattr(msg, "reason", "?"),
+                        self.bad_packets,
+                    )
                 else:
                     good.append(msg)
             if good:

@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -35,8 +35,11 @@ from bridge.sitl.protocol import SYSTEM_ID
 LOG = logging.getLogger(__name__)
 M = mavlink2
 MISSION_TYPES = (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY)
-TYPE_NAMES = {M.MAV_MISSION_TYPE_MISSION: "mission", M.MAV_MISSION_TYPE_FENCE: "fence",
-              M.MAV_MISSION_TYPE_RALLY: "rally"}
+TYPE_NAMES = {
+    M.MAV_MISSION_TYPE_MISSION: "mission",
+    M.MAV_MISSION_TYPE_FENCE: "fence",
+    M.MAV_MISSION_TYPE_RALLY: "rally",
+}
 UPLOAD_TIMEOUT_S = 5.0
 RETRY_S = 0.25
 MAX_ITEMS = 1000
@@ -55,10 +58,14 @@ class _Upload:
 class MissionServer:
     """Stored lists and the per-link transactions; `handle(link, msg)` answers on `link`."""
 
-    def __init__(self, validate: Callable[[int, tuple[MissionItem, ...]], str | None] | None = None,
-                 on_set_current: Callable[[int], bool] | None = None,
-                 on_rejected: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic,
-                 mission_state: Callable[[], int] | None = None):
+    def __init__(
+        self,
+        validate: Callable[[int, tuple[MissionItem, ...]], str | None] | None = None,
+        on_set_current: Callable[[int], bool] | None = None,
+        on_rejected: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        mission_state: Callable[[], int] | None = None,
+    ):
         self.lists: dict[int, tuple[MissionItem, ...]] = {t: () for t in MISSION_TYPES}
         self.validate = validate
         self.on_set_current = on_set_current
@@ -68,13 +75,23 @@ class MissionServer:
         self.current = 0
         self._uploads: dict[int, _Upload] = {}  # by id(link)
 
-    HANDLED = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
-               "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK")
+    HANDLED = (
+        "MISSION_COUNT",
+        "MISSION_ITEM_INT",
+        "MISSION_ITEM",
+        "MISSION_REQUEST_LIST",
+        "MISSION_REQUEST_INT",
+        "MISSION_REQUEST",
+        "MISSION_CLEAR_ALL",
+        "MISSION_SET_CURRENT",
+        "MISSION_ACK",
+    )
 
     def set_list(self, mission_type: int, items: tuple[MissionItem, ...]) -> None:
         """Store a list without the protocol (the `--mission FILE` at start-up)."""
-        self.lists[mission_type] = tuple(dataclasses.replace(it, seq=k, mission_type=mission_type)
-                                         for k, it in enumerate(items))
+        self.lists[mission_type] = tuple(
+            dataclasses.replace(it, seq=k, mission_type=mission_type) for k, it in enumerate(items)
+        )
 
     def handle(self, link, msg) -> None:
         kind = msg.get_type()
@@ -101,8 +118,13 @@ class MissionServer:
             return
         now = self.clock()
         if now - up.last_activity > UPLOAD_TIMEOUT_S:
-            LOG.warning("%s link: %s upload timed out at item %d of %d", link.kind, TYPE_NAMES[up.mission_type],
-                        len(up.items), up.count)
+            LOG.warning(
+                "%s link: %s upload timed out at item %d of %d",
+                link.kind,
+                TYPE_NAMES[up.mission_type],
+                len(up.items),
+                up.count,
+            )
             del self._uploads[id(link)]
             link.send(link.mav.mission_ack_encode(*up.source, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type))
         elif now - up.last_request > RETRY_S:
@@ -204,8 +226,12 @@ class MissionServer:
         link.send(self.mission_current(link.mav, state))
 
     def _mission_ack(self, link, msg, src, mission_type):
-        LOG.debug("%s link: client acknowledged the %s download (%d)", link.kind,
-                  TYPE_NAMES.get(mission_type, mission_type), msg.type)
+        LOG.debug(
+            "%s link: client acknowledged the %s download (%d)",
+            link.kind,
+            TYPE_NAMES.get(mission_type, mission_type),
+            msg.type,
+        )
 
     def mission_current(self, mav, mission_state: int):
         """MISSION_CURRENT with the current item, the total and `mission_state`."""

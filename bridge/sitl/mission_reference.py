@@ -28,17 +28,26 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from missions.errors import MissionError
+from missions.geodesy import check_geodetic
 from missions.loader import mission_from_data
 from missions.mission import Mission
-from missions.qgc import (SUPPORTED, FenceCircle, FencePolygon, PlanItem, PlanMission, check_item, load_plan,
-                          mission_dict)
-from missions.geodesy import check_geodetic
+from missions.qgc import (
+    SUPPORTED,
+    FenceCircle,
+    FencePolygon,
+    PlanItem,
+    PlanMission,
+    check_item,
+    load_plan,
+    mission_dict,
+)
 from plant.coordinates import UAV
 from plant.vehicle import Vehicle, load_vehicle
 
@@ -81,7 +90,7 @@ class MissionItem:
     current: int = 0
 
     @classmethod
-    def of(cls, item: Any) -> "MissionItem":
+    def of(cls, item: Any) -> MissionItem:
         """From a pymavlink MISSION_ITEM_INT (or legacy MISSION_ITEM, float lat/lon [deg]), a MissionItem,
         or a tuple in field order."""
         if isinstance(item, MissionItem):
@@ -92,10 +101,21 @@ class MissionItem:
             x, y = int(round(item.x * DEG_E7)), int(round(item.y * DEG_E7))
         else:
             x, y = int(item.x), int(item.y)
-        return cls(int(item.seq), int(item.frame), int(item.command), float(item.param1), float(item.param2),
-                   float(item.param3), float(item.param4), x, y, float(item.z),
-                   int(getattr(item, "mission_type", MISSION_TYPE_MISSION)), int(getattr(item, "autocontinue", 1)),
-                   int(getattr(item, "current", 0)))
+        return cls(
+            int(item.seq),
+            int(item.frame),
+            int(item.command),
+            float(item.param1),
+            float(item.param2),
+            float(item.param3),
+            float(item.param4),
+            x,
+            y,
+            float(item.z),
+            int(getattr(item, "mission_type", MISSION_TYPE_MISSION)),
+            int(getattr(item, "autocontinue", 1)),
+            int(getattr(item, "current", 0)),
+        )
 
     @property
     def lat(self) -> float:
@@ -116,19 +136,38 @@ class MissionItem:
 
     def plan_item(self) -> PlanItem:
         """The `.plan` form of this item (index = seq, params[4..6] = lat, lon, alt, NaN -> null)."""
+
         def value(v: float) -> float | None:
             return None if not math.isfinite(v) else float(v)
 
         lat_lon = self.lat_lon
         lat, lon = (None, None) if lat_lon is None else lat_lon
-        params = (value(self.param1), value(self.param2), value(self.param3), value(self.param4), lat, lon,
-                  value(self.z))
+        params = (
+            value(self.param1),
+            value(self.param2),
+            value(self.param3),
+            value(self.param4),
+            lat,
+            lon,
+            value(self.z),
+        )
         return PlanItem(index=self.seq, command=self.command, frame=self.frame, params=params)
 
     def encode(self, mav, target_system: int = 1, target_component: int = 1, legacy: bool = False):
         """The MISSION_ITEM_INT message of this item (MISSION_ITEM with float lat/lon [deg] if `legacy`)."""
-        args = (target_system, target_component, self.seq, self.frame, self.command, self.current, self.autocontinue,
-                self.param1, self.param2, self.param3, self.param4)
+        args = (
+            target_system,
+            target_component,
+            self.seq,
+            self.frame,
+            self.command,
+            self.current,
+            self.autocontinue,
+            self.param1,
+            self.param2,
+            self.param3,
+            self.param4,
+        )
         if legacy:
             return mav.mission_item_encode(*args, self.x / DEG_E7, self.y / DEG_E7, self.z, self.mission_type)
         return mav.mission_item_int_encode(*args, self.x, self.y, self.z, self.mission_type)
@@ -139,8 +178,9 @@ def items_of(items: Iterable[Any]) -> list[MissionItem]:
     return [MissionItem.of(i) for i in items]
 
 
-def fences_from_items(items: Sequence[Any], source: str = "uploaded fence") -> tuple[tuple[FenceCircle, ...],
-                                                                                        tuple[FencePolygon, ...]]:
+def fences_from_items(
+    items: Sequence[Any], source: str = "uploaded fence"
+) -> tuple[tuple[FenceCircle, ...], tuple[FencePolygon, ...]]:
     """(circles, polygons) of a fence item list; MissionError names the item at fault."""
     items = items_of(items)
     circles: list[FenceCircle] = []
@@ -164,26 +204,39 @@ def fences_from_items(items: Sequence[Any], source: str = "uploaded fence") -> t
         elif item.command in (FENCE_POLYGON_INCLUSION, FENCE_POLYGON_EXCLUSION):
             n = int(item.param1) if math.isfinite(item.param1) else 0
             if n < 3 or k + n > len(items):
-                raise MissionError(source, f"{field}.param1",
-                                   f"polygon vertex count {item.param1!r} needs at least 3 vertices, "
-                                   f"{len(items) - k} items left")
+                raise MissionError(
+                    source,
+                    f"{field}.param1",
+                    f"polygon vertex count {item.param1!r} needs at least 3 vertices, {len(items) - k} items left",
+                )
             vertices = []
-            for vertex in items[k:k + n]:
+            for vertex in items[k : k + n]:
                 if vertex.command != item.command or vertex.lat_lon is None:
-                    raise MissionError(source, f"fence item {vertex.seq}",
-                                       f"vertex {len(vertices) + 1} of {n} of the polygon starting at item {item.seq} "
-                                       f"must be command {item.command} with a position")
+                    raise MissionError(
+                        source,
+                        f"fence item {vertex.seq}",
+                        f"vertex {len(vertices) + 1} of {n} of the polygon starting at item {item.seq} "
+                        f"must be command {item.command} with a position",
+                    )
                 vertices.append(vertex.lat_lon)
             polygons.append(FencePolygon(tuple(vertices), item.command == FENCE_POLYGON_INCLUSION))
             k += n
         else:
-            raise MissionError(source, f"{field}.command", f"unsupported fence command {item.command} "
-                               "(supported: 5001-5004 polygon/circle inclusion/exclusion)")
+            raise MissionError(
+                source,
+                f"{field}.command",
+                f"unsupported fence command {item.command} (supported: 5001-5004 polygon/circle inclusion/exclusion)",
+            )
     return tuple(circles), tuple(polygons)
 
 
-def plan_from_items(mission_items: Sequence[Any], fence_items: Sequence[Any] = (), *,
-                    home: tuple[float, float, float], source: str = "uploaded mission") -> PlanMission:
+def plan_from_items(
+    mission_items: Sequence[Any],
+    fence_items: Sequence[Any] = (),
+    *,
+    home: tuple[float, float, float],
+    source: str = "uploaded mission",
+) -> PlanMission:
     """The `PlanMission` of MISSION_ITEM_INT lists, checked like a .plan's items.
 
     home: (lat deg, lon deg, alt m AMSL) of the autopilot (HOME_POSITION), the origin of the ENU frame.
@@ -202,11 +255,18 @@ def plan_from_items(mission_items: Sequence[Any], fence_items: Sequence[Any] = (
         check_item(plan_item, f"mission item {item.seq}", fail)
         plan_items.append(plan_item)
     circles, polygons = fences_from_items(fence_items, source)
-    return PlanMission(source=Path(source), home=tuple(float(v) for v in home), items=tuple(plan_items),
-                       circles=circles, polygons=polygons)
+    return PlanMission(
+        source=Path(source),
+        home=tuple(float(v) for v in home),
+        items=tuple(plan_items),
+        circles=circles,
+        polygons=polygons,
+    )
 
 
-def mission_start(x_uav, vehicle: Vehicle, ground_height: float = 0.0) -> tuple[tuple[float, float, float], float, bool]:
+def mission_start(
+    x_uav, vehicle: Vehicle, ground_height: float = 0.0
+) -> tuple[tuple[float, float, float], float, bool]:
     """(start position of B [m], yaw [rad], on the ground) of a reference starting at state x_uav,
     quantised (module docstring) so both processes agree."""
     x_uav = np.asarray(x_uav, dtype=float)
@@ -220,22 +280,46 @@ def mission_start(x_uav, vehicle: Vehicle, ground_height: float = 0.0) -> tuple[
     return tuple(float(v) for v in start), float(psi_q), on_ground
 
 
-def mission_from_items(mission_items: Sequence[Any], fence_items: Sequence[Any] = (), *,
-                       home: tuple[float, float, float], start: tuple[float, float, float] | None = None,
-                       psi0: float = 0.0, on_ground: bool = True, vehicle: Vehicle | None = None,
-                       name: str = "uploaded", controller: str = "ltv-mpc", seed: int = 0,
-                       noise: dict | None = None, cruise_speed: float = DEFAULT_CRUISE_SPEED,
-                       climb_speed: float = DEFAULT_CLIMB_SPEED, descent_speed: float = DEFAULT_DESCENT_SPEED,
-                       turn_rate: float = DEFAULT_TURN_RATE, fence_d_star: float = DEFAULT_FENCE_D_STAR,
-                       source: str = "uploaded mission") -> Mission:
+def mission_from_items(
+    mission_items: Sequence[Any],
+    fence_items: Sequence[Any] = (),
+    *,
+    home: tuple[float, float, float],
+    start: tuple[float, float, float] | None = None,
+    psi0: float = 0.0,
+    on_ground: bool = True,
+    vehicle: Vehicle | None = None,
+    name: str = "uploaded",
+    controller: str = "ltv-mpc",
+    seed: int = 0,
+    noise: dict | None = None,
+    cruise_speed: float = DEFAULT_CRUISE_SPEED,
+    climb_speed: float = DEFAULT_CLIMB_SPEED,
+    descent_speed: float = DEFAULT_DESCENT_SPEED,
+    turn_rate: float = DEFAULT_TURN_RATE,
+    fence_d_star: float = DEFAULT_FENCE_D_STAR,
+    source: str = "uploaded mission",
+) -> Mission:
     """The Mission of MISSION_ITEM_INT lists: the reference of B from `start` (default home on the
     ground; see `mission_start`), exclusion fences as obstacles. MissionError names the bad item."""
     vehicle = vehicle or load_vehicle()
     plan = plan_from_items(mission_items, fence_items, home=home, source=source)
     z_ground = float(vehicle.ground.clearance)
-    data = mission_dict(plan, name=name, tracks="uav", z_ground=z_ground, controller=controller,
-                        cruise_speed=cruise_speed, climb_speed=climb_speed, descent_speed=descent_speed,
-                        fence_d_star=fence_d_star, turn_rate=turn_rate, start=start, psi0=psi0, on_ground=on_ground)
+    data = mission_dict(
+        plan,
+        name=name,
+        tracks="uav",
+        z_ground=z_ground,
+        controller=controller,
+        cruise_speed=cruise_speed,
+        climb_speed=climb_speed,
+        descent_speed=descent_speed,
+        fence_d_star=fence_d_star,
+        turn_rate=turn_rate,
+        start=start,
+        psi0=psi0,
+        on_ground=on_ground,
+    )
     data["seed"] = int(seed)
     if noise is not None:
         data["noise"] = dict(noise)
@@ -254,19 +338,45 @@ def items_from_plan(plan: PlanMission) -> tuple[list[MissionItem], list[MissionI
         lat, lon, alt = p[4], p[5], p[6]
         x, y = (0, 0) if math.isnan(lat) else (round(lat * DEG_E7), round(lon * DEG_E7))
         frame = {0: FRAME_GLOBAL_INT, 3: FRAME_GLOBAL_RELATIVE_ALT_INT}.get(item.frame, item.frame)
-        mission.append(MissionItem(seq, frame, item.command, p[0], p[1], p[2], p[3], x, y,
-                                   0.0 if math.isnan(alt) else alt))
+        mission.append(
+            MissionItem(seq, frame, item.command, p[0], p[1], p[2], p[3], x, y, 0.0 if math.isnan(alt) else alt)
+        )
     fence: list[MissionItem] = []
     for circle in plan.circles:
         command = FENCE_CIRCLE_INCLUSION if circle.inclusion else FENCE_CIRCLE_EXCLUSION
-        fence.append(MissionItem(len(fence), FRAME_GLOBAL_INT, command, circle.radius, 0, 0, 0,
-                                 round(circle.centre[0] * DEG_E7), round(circle.centre[1] * DEG_E7), 0.0,
-                                 MISSION_TYPE_FENCE))
+        fence.append(
+            MissionItem(
+                len(fence),
+                FRAME_GLOBAL_INT,
+                command,
+                circle.radius,
+                0,
+                0,
+                0,
+                round(circle.centre[0] * DEG_E7),
+                round(circle.centre[1] * DEG_E7),
+                0.0,
+                MISSION_TYPE_FENCE,
+            )
+        )
     for polygon in plan.polygons:
         command = FENCE_POLYGON_INCLUSION if polygon.inclusion else FENCE_POLYGON_EXCLUSION
         for lat, lon in polygon.vertices:
-            fence.append(MissionItem(len(fence), FRAME_GLOBAL_INT, command, len(polygon.vertices), 0, 0, 0,
-                                     round(lat * DEG_E7), round(lon * DEG_E7), 0.0, MISSION_TYPE_FENCE))
+            fence.append(
+                MissionItem(
+                    len(fence),
+                    FRAME_GLOBAL_INT,
+                    command,
+                    len(polygon.vertices),
+                    0,
+                    0,
+                    0,
+                    round(lat * DEG_E7),
+                    round(lon * DEG_E7),
+                    0.0,
+                    MISSION_TYPE_FENCE,
+                )
+            )
     return mission, fence
 
 
@@ -277,5 +387,13 @@ def items_from_plan_file(path: str | Path) -> tuple[list[MissionItem], list[Miss
     return mission, fence, plan.home
 
 
-__all__ = ["SUPPORTED", "MissionItem", "fences_from_items", "items_from_plan", "items_from_plan_file",
-           "mission_from_items", "mission_start", "plan_from_items"]
+__all__ = [
+    "SUPPORTED",
+    "MissionItem",
+    "fences_from_items",
+    "items_from_plan",
+    "items_from_plan_file",
+    "mission_from_items",
+    "mission_start",
+    "plan_from_items",
+]

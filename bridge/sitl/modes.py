@@ -256,8 +256,11 @@ class FlightLogic:
         if not self.armed:
             self.say("Takeoff denied: disarmed", M.MAV_SEVERITY_WARNING)
             return M.MAV_RESULT_DENIED, "disarmed"
-        z = float(self.params["MIS_TAKEOFF_ALT"]) if altitude_amsl is None or not math.isfinite(altitude_amsl) \
+        z = (
+            float(self.params["MIS_TAKEOFF_ALT"])
+            if altitude_amsl is None or not math.isfinite(altitude_amsl)
             else float(altitude_amsl) - home_alt
+        )
         if z <= self.ground_height + 0.2:
             return M.MAV_RESULT_DENIED, f"take-off altitude {z:.2f} m above home is too low"
         x, y, _, psi = self._pose(self._state)
@@ -315,8 +318,11 @@ class FlightLogic:
         return None
 
     def _enter(self, mode: FlightMode) -> None:
-        if self.mode is FlightMode.MISSION and mode is not FlightMode.MISSION \
-                and self.mission_state == M.MISSION_STATE_ACTIVE:
+        if (
+            self.mode is FlightMode.MISSION
+            and mode is not FlightMode.MISSION
+            and self.mission_state == M.MISSION_STATE_ACTIVE
+        ):
             self.mission_state = M.MISSION_STATE_PAUSED
         self.mode = mode
         self._mode_entered_t = self._t
@@ -425,8 +431,7 @@ class FlightLogic:
         self.setpoint_received(t)
 
     def _position_fresh(self) -> bool:
-        return self._position_target is not None and \
-            self._t - self._position_t <= float(self.params["COM_OF_LOSS_T"])
+        return self._position_target is not None and self._t - self._position_t <= float(self.params["COM_OF_LOSS_T"])
 
     def observe(self, state) -> None:
         """The plant state at the start of a period (before `decide`)."""
@@ -446,11 +451,15 @@ class FlightLogic:
         if self.mode.flown_by_companion:
             if setpoint_fresh or position_fresh:
                 self._companion_flew = True
-            elif (self._companion_flew or self.mode is FlightMode.OFFBOARD) \
-                    and state.t - max(self._last_setpoint_t, self._mode_entered_t) > float(self.params["COM_OF_LOSS_T"]):
+            elif (self._companion_flew or self.mode is FlightMode.OFFBOARD) and state.t - max(
+                self._last_setpoint_t, self._mode_entered_t
+            ) > float(self.params["COM_OF_LOSS_T"]):
                 self._offboard_lost()
-        if self.mode is FlightMode.HOLD and self._failsafe_hold_t is not None \
-                and state.t - self._failsafe_hold_t >= float(self.params["COM_OBL_HOLD_T"]):
+        if (
+            self.mode is FlightMode.HOLD
+            and self._failsafe_hold_t is not None
+            and state.t - self._failsafe_hold_t >= float(self.params["COM_OBL_HOLD_T"])
+        ):
             self._failsafe_action()
         if self.mode is FlightMode.MISSION:
             self._advance_mission()
@@ -466,8 +475,11 @@ class FlightLogic:
             return Decision(Source.COMPANION, mission_time_s=self.mission_time_s)
         if self.mode is FlightMode.OFFBOARD and position_fresh:
             return Decision(Source.STABILISER, target=self._position_target)
-        if state.uav_on_ground and self.mode in (FlightMode.HOLD, FlightMode.READY, FlightMode.LAND) \
-                and not self._airborne_target():
+        if (
+            state.uav_on_ground
+            and self.mode in (FlightMode.HOLD, FlightMode.READY, FlightMode.LAND)
+            and not self._airborne_target()
+        ):
             return Decision(Source.IDLE)
         if self.mode is FlightMode.MISSION:
             return Decision(Source.STABILISER, follow_reference=True, mission_time_s=self.mission_time_s)
@@ -476,16 +488,22 @@ class FlightLogic:
         return Decision(Source.STABILISER, target=self._target, landing=self._landing)
 
     def _airborne_target(self) -> bool:
-        return self._target is not None and not self._landing and self._target[2] > self.ground_height + 0.3 \
+        return (
+            self._target is not None
+            and not self._landing
+            and self._target[2] > self.ground_height + 0.3
             and self.mode is not FlightMode.LAND
+        )
 
     def _advance_rtl(self, state) -> None:
         x, y, z, _ = self._pose(state)
         if self._rtl_phase is RtlPhase.CLIMB and abs(z - self._target[2]) < TAKEOFF_TOLERANCE_M:
             self._rtl_phase = RtlPhase.RETURN
             self._rtl_targets()
-        elif self._rtl_phase is RtlPhase.RETURN and \
-                math.hypot(x - self._rtl_xy[0], y - self._rtl_xy[1]) < RTL_TOLERANCE_M:
+        elif (
+            self._rtl_phase is RtlPhase.RETURN
+            and math.hypot(x - self._rtl_xy[0], y - self._rtl_xy[1]) < RTL_TOLERANCE_M
+        ):
             self._rtl_phase = RtlPhase.LAND
             where = "home" if self._rtl_xy == (0.0, 0.0) else "the rally point"
             self.say(f"RTL: landing at {where}")
@@ -493,8 +511,10 @@ class FlightLogic:
 
     def _offboard_lost(self) -> None:
         lost = self.mode.name.lower()
-        self.say(f"Failsafe: companion setpoints lost for {float(self.params['COM_OF_LOSS_T']):.2f} s in {lost}: holding",
-                 M.MAV_SEVERITY_CRITICAL)
+        self.say(
+            f"Failsafe: companion setpoints lost for {float(self.params['COM_OF_LOSS_T']):.2f} s in {lost}: holding",
+            M.MAV_SEVERITY_CRITICAL,
+        )
         self._enter(FlightMode.HOLD)
         self._hold_here()
         self._failsafe_hold_t = self._t

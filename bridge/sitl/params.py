@@ -17,7 +17,7 @@ import dataclasses
 import enum
 import math
 import struct
-from typing import Callable
+from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -129,8 +129,13 @@ class ParamStore:
     def param_value(self, mav, name: str):
         """PARAM_VALUE message of `name` (encoded with `mav`)."""
         spec = self.spec(name)
-        return mav.param_value_encode(name.encode(), encode_value(self._values[name], spec.param_type),
-                                      spec.param_type, len(self.specs), self._index[name])
+        return mav.param_value_encode(
+            name.encode(),
+            encode_value(self._values[name], spec.param_type),
+            spec.param_type,
+            len(self.specs),
+            self._index[name],
+        )
 
 
 def param_name(raw) -> str:
@@ -156,34 +161,87 @@ def autopilot_params(vehicle, controller_names: tuple[str, ...], controller: str
     listing = ", ".join(f"{k} {n}" for k, n in enumerate(controller_names))
     return (
         ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.3, 50.0, description="take-off altitude above home of B [m]"),
-        ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.05, 60.0,
-                  description="offboard/companion setpoint loss time-out [simulated s]"),
-        ParamSpec("COM_OBL_RC_ACT", INT32, OBL_LAND, allowed=(OBL_POSITION, OBL_RETURN, OBL_LAND, OBL_HOLD),
-                  description="after offboard loss and hold: 0 position (hold), 3 return, 4 land, 5 hold"),
-        ParamSpec("COM_OBL_HOLD_T", REAL32, 1.0, 0.0, 60.0,
-                  description="time in hold after offboard loss before COM_OBL_RC_ACT [simulated s]"),
+        ParamSpec(
+            "COM_OF_LOSS_T",
+            REAL32,
+            1.0,
+            0.05,
+            60.0,
+            description="offboard/companion setpoint loss time-out [simulated s]",
+        ),
+        ParamSpec(
+            "COM_OBL_RC_ACT",
+            INT32,
+            OBL_LAND,
+            allowed=(OBL_POSITION, OBL_RETURN, OBL_LAND, OBL_HOLD),
+            description="after offboard loss and hold: 0 position (hold), 3 return, 4 land, 5 hold",
+        ),
+        ParamSpec(
+            "COM_OBL_HOLD_T",
+            REAL32,
+            1.0,
+            0.0,
+            60.0,
+            description="time in hold after offboard loss before COM_OBL_RC_ACT [simulated s]",
+        ),
         ParamSpec("COM_DISARM_LAND", REAL32, 2.0, 0.1, 60.0, description="auto-disarm delay after landing [s]"),
         ParamSpec("RTL_RETURN_ALT", REAL32, 3.0, 0.5, 100.0, description="return altitude above home of B [m]"),
-        ParamSpec("MPC_LAND_SPEED", REAL32, 0.5, 0.1, 1.0,
-                  description="landing descent speed of B [m/s] (below the touchdown limit)"),
-        ParamSpec("TR_ROPE_LEN", REAL32, float(vehicle.l), 0.2, 5.0, apply=Apply.DISARMED,
-                  description="rope length l [m]; rebuilds the plant and the stabiliser"),
-        ParamSpec("TR_CTRL", INT32, ctrl_default, allowed=tuple(range(len(controller_names))),
-                  description=f"companion controller: {listing}"),
+        ParamSpec(
+            "MPC_LAND_SPEED",
+            REAL32,
+            0.5,
+            0.1,
+            1.0,
+            description="landing descent speed of B [m/s] (below the touchdown limit)",
+        ),
+        ParamSpec(
+            "TR_ROPE_LEN",
+            REAL32,
+            float(vehicle.l),
+            0.2,
+            5.0,
+            apply=Apply.DISARMED,
+            description="rope length l [m]; rebuilds the plant and the stabiliser",
+        ),
+        ParamSpec(
+            "TR_CTRL",
+            INT32,
+            ctrl_default,
+            allowed=tuple(range(len(controller_names))),
+            description=f"companion controller: {listing}",
+        ),
         ParamSpec("TR_MPC_NP", INT32, 100, 2, 400, description="chapter 3 MPC prediction horizon N_p [steps]"),
         ParamSpec("TR_MPC_NC", INT32, 10, 1, 50, description="chapter 3 MPC control horizon N_c [steps]"),
         ParamSpec("TR_MPC_POS_ERR", REAL32, 1.0, 0.05, 10.0, description="MPC position error bound (3.48) [m]"),
         ParamSpec("TR_MPC_ANG_ERR", REAL32, 0.8, 0.05, 1.5, description="MPC angle error bound (3.48) [rad]"),
-        ParamSpec("TR_MPC_QPOS", REAL32, 1.0, 0.01, 100.0,
-                  description="scale of the MPC position weights of Q (3.49) [-] (override position_weight)"),
-        ParamSpec("TR_MPC_R", REAL32, 1.0, 0.01, 100.0,
-                  description="scale of the MPC input weights R (3.50) [-] (override input_weight)"),
+        ParamSpec(
+            "TR_MPC_QPOS",
+            REAL32,
+            1.0,
+            0.01,
+            100.0,
+            description="scale of the MPC position weights of Q (3.49) [-] (override position_weight)",
+        ),
+        ParamSpec(
+            "TR_MPC_R",
+            REAL32,
+            1.0,
+            0.01,
+            100.0,
+            description="scale of the MPC input weights R (3.50) [-] (override input_weight)",
+        ),
     )
 
 
 # TR_* controller parameters -> Chapter3Tuning override fields
-CONTROLLER_OVERRIDES = {"TR_MPC_NP": "N_p", "TR_MPC_NC": "N_c", "TR_MPC_POS_ERR": "position_error",
-                        "TR_MPC_ANG_ERR": "angle_error", "TR_MPC_QPOS": "position_weight", "TR_MPC_R": "input_weight"}
+CONTROLLER_OVERRIDES = {
+    "TR_MPC_NP": "N_p",
+    "TR_MPC_NC": "N_c",
+    "TR_MPC_POS_ERR": "position_error",
+    "TR_MPC_ANG_ERR": "angle_error",
+    "TR_MPC_QPOS": "position_weight",
+    "TR_MPC_R": "input_weight",
+}
 
 
 def controller_overrides(values, defaults: dict | None = None) -> dict:
@@ -201,5 +259,11 @@ def controller_overrides(values, defaults: dict | None = None) -> dict:
     return out
 
 
-_DEFAULTS = {"TR_MPC_NP": 100, "TR_MPC_NC": 10, "TR_MPC_POS_ERR": 1.0, "TR_MPC_ANG_ERR": 0.8, "TR_MPC_QPOS": 1.0,
-             "TR_MPC_R": 1.0}
+_DEFAULTS = {
+    "TR_MPC_NP": 100,
+    "TR_MPC_NC": 10,
+    "TR_MPC_POS_ERR": 1.0,
+    "TR_MPC_ANG_ERR": 0.8,
+    "TR_MPC_QPOS": 1.0,
+    "TR_MPC_R": 1.0,
+}

@@ -58,8 +58,16 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.frames import (body_rates_from_euler_rates, enu_to_ned, euler_rates_from_body_rates, ned_to_enu,
-                           quaternion_ned, quaternion_to_attitude, velocity_enu_to_frd, velocity_frd_to_enu)
+from bridge.frames import (
+    body_rates_from_euler_rates,
+    enu_to_ned,
+    euler_rates_from_body_rates,
+    ned_to_enu,
+    quaternion_ned,
+    quaternion_to_attitude,
+    velocity_enu_to_frd,
+    velocity_frd_to_enu,
+)
 from plant.coordinates import LOAD, UAV
 
 SYSTEM_ID = 1
@@ -110,12 +118,16 @@ class Ports:
     companion: Endpoint
 
     @classmethod
-    def for_instance(cls, instance: int = 0, host: str = "127.0.0.1") -> "Ports":
+    def for_instance(cls, instance: int = 0, host: str = "127.0.0.1") -> Ports:
         """PX4-style ports + `instance`."""
         i = int(instance)
-        return cls(Endpoint(host, GCS_REMOTE_PORT + i), Endpoint(host, GCS_LOCAL_PORT + i),
-                   Endpoint(host, API_REMOTE_PORT + i), Endpoint(host, API_LOCAL_PORT + i),
-                   Endpoint(host, COMPANION_PORT + i))
+        return cls(
+            Endpoint(host, GCS_REMOTE_PORT + i),
+            Endpoint(host, GCS_LOCAL_PORT + i),
+            Endpoint(host, API_REMOTE_PORT + i),
+            Endpoint(host, API_LOCAL_PORT + i),
+            Endpoint(host, COMPANION_PORT + i),
+        )
 
     def connection_strings(self) -> dict[str, str]:
         """What a user types to connect (MAVSDK, QGC/MAVProxy, companion)."""
@@ -272,9 +284,16 @@ class StateFrame:
 
 def state_frame(state, flight_mode: FlightMode, mission_time_s: float = math.nan) -> StateFrame:
     """The frame of a `plant.simulator.State`."""
-    return StateFrame(time_usec_of(state.t), np.asarray(state.x_uav, dtype=float).copy(),
-                      np.asarray(state.x_load, dtype=float).copy(), float(state.rope_length),
-                      float(state.rope_tension), state.mode.value, FlightMode(flight_mode), float(mission_time_s))
+    return StateFrame(
+        time_usec_of(state.t),
+        np.asarray(state.x_uav, dtype=float).copy(),
+        np.asarray(state.x_load, dtype=float).copy(),
+        float(state.rope_length),
+        float(state.rope_tension),
+        state.mode.value,
+        FlightMode(flight_mode),
+        float(mission_time_s),
+    )
 
 
 def odometry_fields(x_uav) -> dict:
@@ -284,7 +303,12 @@ def odometry_fields(x_uav) -> dict:
     position = enu_to_ned(x_uav[UAV.qs("x", "y", "z")])
     velocity = velocity_enu_to_frd(phi, theta, psi, x_uav[UAV.qdots("x", "y", "z")])
     rates = body_rates_from_euler_rates(phi, theta, x_uav[UAV.qdots("phi", "theta", "psi")])
-    return {"position_ned": position, "q": quaternion_ned(phi, theta, psi), "velocity_frd": velocity, "rates_frd": rates}
+    return {
+        "position_ned": position,
+        "q": quaternion_ned(phi, theta, psi),
+        "velocity_frd": velocity,
+        "rates_frd": rates,
+    }
 
 
 def encode_state_frame(mav: mavlink2.MAVLink, frame: StateFrame):
@@ -292,11 +316,19 @@ def encode_state_frame(mav: mavlink2.MAVLink, frame: StateFrame):
     f = odometry_fields(frame.x_uav)
     nan21 = [math.nan] * 21
     odometry = mav.odometry_encode(
-        frame.time_usec, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
-        *map(float, f["position_ned"]), [float(v) for v in f["q"]], *map(float, f["velocity_frd"]),
-        *map(float, f["rates_frd"]), nan21, nan21, 0)
+        frame.time_usec,
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        mavlink2.MAV_FRAME_BODY_FRD,
+        *map(float, f["position_ned"]),
+        [float(v) for v in f["q"]],
+        *map(float, f["velocity_frd"]),
+        *map(float, f["rates_frd"]),
+        nan21,
+        nan21,
+        0,
+    )
     data = np.zeros(STATE_ARRAY_SIZE)
-    for name, i, j in zip(_ANGLES, _ANGLE_INDICES, _RATE_INDICES):
+    for name, i, j in zip(_ANGLES, _ANGLE_INDICES, _RATE_INDICES, strict=False):
         data[i] = frame.x_uav[UAV.q(name)]
         data[j] = frame.x_uav[UAV.qdot(name)]
     data[TrState.ROPE_LENGTH] = frame.rope_length
@@ -304,9 +336,10 @@ def encode_state_frame(mav: mavlink2.MAVLink, frame: StateFrame):
     data[TrState.CONTACT_MODE] = CONTACT_MODE_CODES[frame.contact_mode]
     data[TrState.FLIGHT_MODE] = int(frame.flight_mode)
     data[TrState.MISSION_TIME] = frame.mission_time_s
-    data[TrState.X_LOAD:TrState.X_LOAD + LOAD.n_x] = frame.x_load
-    debug = mav.debug_float_array_encode(frame.time_usec, STATE_ARRAY_NAME.encode(), STATE_ARRAY_ID,
-                                         [float(v) for v in data])
+    data[TrState.X_LOAD : TrState.X_LOAD + LOAD.n_x] = frame.x_load
+    debug = mav.debug_float_array_encode(
+        frame.time_usec, STATE_ARRAY_NAME.encode(), STATE_ARRAY_ID, [float(v) for v in data]
+    )
     return odometry, debug
 
 
@@ -319,8 +352,9 @@ def is_state_array(msg) -> bool:
 def decode_state_frame(odometry, debug) -> StateFrame:
     """The `StateFrame` of an ODOMETRY and a TR_STATE DEBUG_FLOAT_ARRAY of the same time_usec."""
     if odometry.time_usec != debug.time_usec:
-        raise BadPacket(f"state frame halves disagree: ODOMETRY at {odometry.time_usec} us, "
-                        f"TR_STATE at {debug.time_usec} us")
+        raise BadPacket(
+            f"state frame halves disagree: ODOMETRY at {odometry.time_usec} us, TR_STATE at {debug.time_usec} us"
+        )
     if not is_state_array(debug):
         raise BadPacket(f"DEBUG_FLOAT_ARRAY {debug.name!r} id {debug.array_id} is not {STATE_ARRAY_NAME}")
     data = np.asarray(debug.data, dtype=float)
@@ -330,8 +364,9 @@ def decode_state_frame(odometry, debug) -> StateFrame:
     x_uav[UAV.qs("phi", "theta", "psi")] = [phi, theta, psi]
     x_uav[UAV.qdots("x", "y", "z")] = velocity_frd_to_enu(phi, theta, psi, [odometry.vx, odometry.vy, odometry.vz])
     x_uav[UAV.qdots("phi", "theta", "psi")] = euler_rates_from_body_rates(
-        phi, theta, [odometry.rollspeed, odometry.pitchspeed, odometry.yawspeed])
-    for name, i, j in zip(_ANGLES, _ANGLE_INDICES, _RATE_INDICES):
+        phi, theta, [odometry.rollspeed, odometry.pitchspeed, odometry.yawspeed]
+    )
+    for name, i, j in zip(_ANGLES, _ANGLE_INDICES, _RATE_INDICES, strict=False):
         x_uav[UAV.q(name)] = data[i]
         x_uav[UAV.qdot(name)] = data[j]
     code = int(data[TrState.CONTACT_MODE])
@@ -341,9 +376,16 @@ def decode_state_frame(odometry, debug) -> StateFrame:
         flight_mode = FlightMode(int(data[TrState.FLIGHT_MODE]))
     except ValueError:
         raise BadPacket(f"TR_STATE flight mode code {data[TrState.FLIGHT_MODE]!r} is unknown") from None
-    return StateFrame(int(odometry.time_usec), x_uav, data[TrState.X_LOAD:TrState.X_LOAD + LOAD.n_x].copy(),
-                      float(data[TrState.ROPE_LENGTH]), float(data[TrState.ROPE_TENSION]), CONTACT_MODE_NAMES[code],
-                      flight_mode, float(data[TrState.MISSION_TIME]))
+    return StateFrame(
+        int(odometry.time_usec),
+        x_uav,
+        data[TrState.X_LOAD : TrState.X_LOAD + LOAD.n_x].copy(),
+        float(data[TrState.ROPE_LENGTH]),
+        float(data[TrState.ROPE_TENSION]),
+        CONTACT_MODE_NAMES[code],
+        flight_mode,
+        float(data[TrState.MISSION_TIME]),
+    )
 
 
 # ---------------------------------------------------------------------------------------- setpoint
@@ -360,8 +402,9 @@ def encode_setpoint(mav: mavlink2.MAVLink, time_usec: int, u, vehicle):
     """SET_ACTUATOR_CONTROL_TARGET of u = [f_R, f_L, tau_alpha_R, tau_alpha_L] (N, N, N m, N m)."""
     controls = np.zeros(8)
     controls[:4] = np.asarray(u, dtype=float) / actuator_scale(vehicle)
-    return mav.set_actuator_control_target_encode(int(time_usec), SETPOINT_GROUP, SYSTEM_ID, AUTOPILOT_COMPONENT_ID,
-                                                  [float(c) for c in controls])
+    return mav.set_actuator_control_target_encode(
+        int(time_usec), SETPOINT_GROUP, SYSTEM_ID, AUTOPILOT_COMPONENT_ID, [float(c) for c in controls]
+    )
 
 
 def decode_setpoint(msg, vehicle) -> np.ndarray:

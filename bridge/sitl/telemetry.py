@@ -29,25 +29,64 @@ BATTERY_ENDURANCE_S = 1200.0
 BATTERY_CELLS = 4
 CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
 
-SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-           | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
-           | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-           | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-           | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-           | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_BATTERY
+    | M.MAV_SYS_STATUS_PREARM_CHECK
+)
 
 # PX4's default stream rates [Hz]: "onboard" on the API link (14540), "normal" on the GCS link (14550).
 # Rates above the plant's 83 Hz (T_s = 12 ms) are sent once per control period.
-DEFAULT_RATES_HZ = MappingProxyType({
-    "api": MappingProxyType({"ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "GLOBAL_POSITION_INT": 50.0, "LOCAL_POSITION_NED": 30.0,
-            "ODOMETRY": 30.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
-            "GPS_RAW_INT": 5.0, "BATTERY_STATUS": 0.5, "VFR_HUD": 10.0, "MISSION_CURRENT": 1.0}),
-    "gcs": MappingProxyType({"ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 1.0, "GLOBAL_POSITION_INT": 5.0, "LOCAL_POSITION_NED": 1.0,
-            "ODOMETRY": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
-            "GPS_RAW_INT": 1.0, "BATTERY_STATUS": 0.5, "VFR_HUD": 4.0, "MISSION_CURRENT": 1.0}),
-    "companion": MappingProxyType({"SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
-                                   "MISSION_CURRENT": 1.0}),
-})
+DEFAULT_RATES_HZ = MappingProxyType(
+    {
+        "api": MappingProxyType(
+            {
+                "ATTITUDE": 100.0,
+                "ATTITUDE_QUATERNION": 50.0,
+                "GLOBAL_POSITION_INT": 50.0,
+                "LOCAL_POSITION_NED": 30.0,
+                "ODOMETRY": 30.0,
+                "SYS_STATUS": 5.0,
+                "EXTENDED_SYS_STATE": 5.0,
+                "HOME_POSITION": 0.5,
+                "GPS_RAW_INT": 5.0,
+                "BATTERY_STATUS": 0.5,
+                "VFR_HUD": 10.0,
+                "MISSION_CURRENT": 1.0,
+            }
+        ),
+        "gcs": MappingProxyType(
+            {
+                "ATTITUDE": 15.0,
+                "ATTITUDE_QUATERNION": 1.0,
+                "GLOBAL_POSITION_INT": 5.0,
+                "LOCAL_POSITION_NED": 1.0,
+                "ODOMETRY": 1.0,
+                "SYS_STATUS": 1.0,
+                "EXTENDED_SYS_STATE": 1.0,
+                "HOME_POSITION": 0.5,
+                "GPS_RAW_INT": 1.0,
+                "BATTERY_STATUS": 0.5,
+                "VFR_HUD": 4.0,
+                "MISSION_CURRENT": 1.0,
+            }
+        ),
+        "companion": MappingProxyType(
+            {"SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5, "MISSION_CURRENT": 1.0}
+        ),
+    }
+)
 STREAM_IDS = MappingProxyType({name: getattr(M, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_RATES_HZ["api"]})
 
 
@@ -119,8 +158,12 @@ class Snapshot:
 
 def heartbeat(mav, mode: FlightMode, armed: bool, landed: bool):
     """HEARTBEAT of the autopilot: PX4 autopilot, tilt-rotor, custom mode, SAFETY_ARMED when armed."""
-    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED \
+    base = (
+        M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        | M.MAV_MODE_FLAG_GUIDED_ENABLED
         | M.MAV_MODE_FLAG_AUTO_ENABLED
+    )
     if armed:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
     status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
@@ -168,9 +211,17 @@ def global_position_int(mav, snap: Snapshot):
     lat, lon, alt = geodetic(snap)
     vn, ve, vd = _velocity_ned(x)
     heading = psi_to_heading(float(x[UAV.q("psi")]))
-    return mav.global_position_int_encode(snap.time_boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                          int(round(alt * 1000)), int(round(x[UAV.q("z")] * 1000)),
-                                          _cm(vn), _cm(ve), _cm(vd), int(round(heading * 100)) % 36000)
+    return mav.global_position_int_encode(
+        snap.time_boot_ms,
+        int(round(lat * 1e7)),
+        int(round(lon * 1e7)),
+        int(round(alt * 1000)),
+        int(round(x[UAV.q("z")] * 1000)),
+        _cm(vn),
+        _cm(ve),
+        _cm(vd),
+        int(round(heading * 100)) % 36000,
+    )
 
 
 def _cm(v: float) -> int:
@@ -180,17 +231,37 @@ def _cm(v: float) -> int:
 def odometry(mav, snap: Snapshot):
     f = odometry_fields(snap.state.x_uav)
     nan21 = [math.nan] * 21
-    return mav.odometry_encode(snap.time_usec, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD,
-                               *map(float, f["position_ned"]), [float(v) for v in f["q"]],
-                               *map(float, f["velocity_frd"]), *map(float, f["rates_frd"]), nan21, nan21, 0,
-                               M.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+    return mav.odometry_encode(
+        snap.time_usec,
+        M.MAV_FRAME_LOCAL_NED,
+        M.MAV_FRAME_BODY_FRD,
+        *map(float, f["position_ned"]),
+        [float(v) for v in f["q"]],
+        *map(float, f["velocity_frd"]),
+        *map(float, f["rates_frd"]),
+        nan21,
+        nan21,
+        0,
+        M.MAV_ESTIMATOR_TYPE_NAIVE,
+        100,
+    )
 
 
 def home_position(mav, snap: Snapshot):
     home = snap.home
-    return mav.home_position_encode(int(round(home.lat0 * 1e7)), int(round(home.lon0 * 1e7)),
-                                    int(round(home.alt0 * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                    0.0, 0.0, 0.0, snap.time_usec)
+    return mav.home_position_encode(
+        int(round(home.lat0 * 1e7)),
+        int(round(home.lon0 * 1e7)),
+        int(round(home.alt0 * 1000)),
+        0.0,
+        0.0,
+        0.0,
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
+        snap.time_usec,
+    )
 
 
 def gps_raw_int(mav, snap: Snapshot):
@@ -198,9 +269,18 @@ def gps_raw_int(mav, snap: Snapshot):
     vn, ve, _ = _velocity_ned(snap.state.x_uav)
     speed = math.hypot(vn, ve)
     cog = (math.degrees(math.atan2(ve, vn)) % 360.0) if speed > 0.05 else 0.0
-    return mav.gps_raw_int_encode(snap.time_usec, M.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                  int(round(alt * 1000)), 80, 120, int(round(speed * 100)), int(round(cog * 100)) % 36000,
-                                  14)
+    return mav.gps_raw_int_encode(
+        snap.time_usec,
+        M.GPS_FIX_TYPE_3D_FIX,
+        int(round(lat * 1e7)),
+        int(round(lon * 1e7)),
+        int(round(alt * 1000)),
+        80,
+        120,
+        int(round(speed * 100)),
+        int(round(cog * 100)) % 36000,
+        14,
+    )
 
 
 def battery_fraction(snap: Snapshot) -> float:
@@ -212,16 +292,26 @@ def battery_status(mav, snap: Snapshot):
     cell_mv = int(1000 * (CELL_EMPTY_V + frac * (CELL_FULL_V - CELL_EMPTY_V)))
     voltages = [cell_mv] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS)
     current_ca = int(round(100 * 20.0 * snap.thrust_fraction)) if snap.armed else 0
-    return mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, voltages,
-                                     current_ca, -1, -1, int(round(100 * frac)))
+    return mav.battery_status_encode(
+        0,
+        M.MAV_BATTERY_FUNCTION_ALL,
+        M.MAV_BATTERY_TYPE_LIPO,
+        2500,
+        voltages,
+        current_ca,
+        -1,
+        -1,
+        int(round(100 * frac)),
+    )
 
 
 def sys_status(mav, snap: Snapshot):
     health = SENSORS if snap.prearm_ok else SENSORS & ~M.MAV_SYS_STATUS_PREARM_CHECK
     frac = battery_fraction(snap)
     voltage_mv = int(1000 * BATTERY_CELLS * (CELL_EMPTY_V + frac * (CELL_FULL_V - CELL_EMPTY_V)))
-    return mav.sys_status_encode(SENSORS, SENSORS, health, 100, voltage_mv, -1, int(round(100 * frac)),
-                                 0, 0, 0, 0, 0, 0)
+    return mav.sys_status_encode(
+        SENSORS, SENSORS, health, 100, voltage_mv, -1, int(round(100 * frac)), 0, 0, 0, 0, 0, 0
+    )
 
 
 def extended_sys_state(mav, snap: Snapshot):
@@ -237,19 +327,21 @@ def vfr_hud(mav, snap: Snapshot):
     return mav.vfr_hud_encode(ground, ground, heading, int(round(100 * snap.thrust_fraction)), alt, -vd)
 
 
-BUILDERS = MappingProxyType({
-    "ATTITUDE": attitude,
-    "ATTITUDE_QUATERNION": attitude_quaternion,
-    "GLOBAL_POSITION_INT": global_position_int,
-    "LOCAL_POSITION_NED": local_position_ned,
-    "ODOMETRY": odometry,
-    "SYS_STATUS": sys_status,
-    "EXTENDED_SYS_STATE": extended_sys_state,
-    "HOME_POSITION": home_position,
-    "GPS_RAW_INT": gps_raw_int,
-    "BATTERY_STATUS": battery_status,
-    "VFR_HUD": vfr_hud,
-})
+BUILDERS = MappingProxyType(
+    {
+        "ATTITUDE": attitude,
+        "ATTITUDE_QUATERNION": attitude_quaternion,
+        "GLOBAL_POSITION_INT": global_position_int,
+        "LOCAL_POSITION_NED": local_position_ned,
+        "ODOMETRY": odometry,
+        "SYS_STATUS": sys_status,
+        "EXTENDED_SYS_STATE": extended_sys_state,
+        "HOME_POSITION": home_position,
+        "GPS_RAW_INT": gps_raw_int,
+        "BATTERY_STATUS": battery_status,
+        "VFR_HUD": vfr_hud,
+    }
+)
 BUILDER_BY_ID = MappingProxyType({STREAM_IDS[name]: builder for name, builder in BUILDERS.items()})
 
 

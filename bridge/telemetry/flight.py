@@ -48,10 +48,18 @@ class FlightTelemetry:
         pub.publish_reference(t, mission.reference.at(t), mission.tracks)
         pub.publish_setpoint(t, u_cmd)
         diagnostics = None if command is None else command.diagnostics
-        pub.publish_controller(t, diagnostics, reference=mission.reference, tracks=mission.tracks,
-                               rope_length=float(self._vehicle.l), period_s=self._period, error=command is None)
-        if status != self._last_status and (command is None or not str(status).startswith("optimal")
-                                            or not str(self._last_status).startswith("optimal")):
+        pub.publish_controller(
+            t,
+            diagnostics,
+            reference=mission.reference,
+            tracks=mission.tracks,
+            rope_length=float(self._vehicle.l),
+            period_s=self._period,
+            error=command is None,
+        )
+        if status != self._last_status and (
+            command is None or not str(status).startswith("optimal") or not str(self._last_status).startswith("optimal")
+        ):
             level = "error" if command is None else ("info" if str(status).startswith("optimal") else "warning")
             pub.publish_status(t, level, f"controller status: {status}")
         self._last_status = status
@@ -60,7 +68,10 @@ class FlightTelemetry:
 
     def flight_ended(self, result) -> None:
         level = "info" if result.outcome.ok else "error"
-        self.publisher.publish_status(float(result.summary["duration_s"]), level,
-                                      f"flight ended: {result.outcome.value} ({result.summary['outcome_detail']})")
+        self.publisher.publish_status(
+            float(result.summary["duration_s"]),
+            level,
+            f"flight ended: {result.outcome.value} ({result.summary['outcome_detail']})",
+        )
         if self.close_on_end:
             self.publisher.close()

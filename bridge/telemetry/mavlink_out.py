@@ -85,7 +85,9 @@ class MavlinkOutput:
         elif row.name == "setpoint":
             applied = json.loads(record.data)["applied"]
             if self.u_max is not None:
-                self.thrust_fraction = float(np.clip((applied["f_R"] + applied["f_L"]) / (self.u_max[0] + self.u_max[1]), 0, 1))
+                self.thrust_fraction = float(
+                    np.clip((applied["f_R"] + applied["f_L"]) / (self.u_max[0] + self.u_max[1]), 0, 1)
+                )
         elif row.name == "status":
             log = json.loads(record.data)
             text = str(log.get("message", ""))[:50].encode()
@@ -113,8 +115,9 @@ class MavlinkOutput:
 
     def _state(self, message: dict) -> None:
         tm = self._telemetry
-        from bridge.sitl.protocol import FlightMode
         from pymavlink.dialects.v20 import common as M
+
+        from bridge.sitl.protocol import FlightMode
 
         t = float(message["t"])
         x = np.array([*message["q"].values(), *message["q_dot"].values()], dtype=float)
@@ -130,8 +133,9 @@ class MavlinkOutput:
         home = self._home()
         if self._geodesy is None:
             self._geodesy = tm.GeodeticConverter(home)
-        snap = tm.Snapshot(state, mode, not on_ground, landed, home, self._geodesy, True, self.armed_time_s,
-                           self.thrust_fraction)
+        snap = tm.Snapshot(
+            state, mode, not on_ground, landed, home, self._geodesy, True, self.armed_time_s, self.thrust_fraction
+        )
         wall = time.monotonic()
         if wall - self._beat_wall >= 1.0 or t - self._beat_sim >= 1.0 or self._beat_sim > t:
             self._beat_wall, self._beat_sim = wall, t

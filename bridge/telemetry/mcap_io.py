@@ -24,8 +24,8 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 from bridge.telemetry.topics import Topic, schema_text, topic_for_key
 
@@ -53,8 +53,14 @@ class Record:
 class McapRecorder:
     """Thread-safe MCAP writer keyed by key expression (channels registered on first use)."""
 
-    def __init__(self, path: str | Path, chunk_size: int = CHUNK_SIZE, flush_interval_s: float = 1.0,
-                 compression: str = "zstd", register_table: bool = False):
+    def __init__(
+        self,
+        path: str | Path,
+        chunk_size: int = CHUNK_SIZE,
+        flush_interval_s: float = 1.0,
+        compression: str = "zstd",
+        register_table: bool = False,
+    ):
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
@@ -142,8 +148,13 @@ class McapRecorder:
     def _write(self, cid: int, data: bytes, log_time: int, publish_time: int | None) -> None:
         seq = self._sequence[cid]
         self._sequence[cid] = seq + 1
-        self._writer.add_message(cid, log_time=int(log_time), data=data,
-                                 publish_time=int(log_time if publish_time is None else publish_time), sequence=seq)
+        self._writer.add_message(
+            cid,
+            log_time=int(log_time),
+            data=data,
+            publish_time=int(log_time if publish_time is None else publish_time),
+            sequence=seq,
+        )
         self.count += 1
         now = time.monotonic()
         if now - self._last_flush >= self._flush_interval:
@@ -239,8 +250,14 @@ class McapSink:
 
 
 def _record(schema, channel, message) -> Record:
-    return Record(channel.topic, schema.name if schema else "", bytes(message.data), message.log_time,
-                  message.publish_time, message.sequence)
+    return Record(
+        channel.topic,
+        schema.name if schema else "",
+        bytes(message.data),
+        message.log_time,
+        message.publish_time,
+        message.sequence,
+    )
 
 
 def read_messages(path: str | Path, keys=None) -> Iterator[Record]:

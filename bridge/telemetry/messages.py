@@ -9,7 +9,7 @@ so no conversion is needed here (MAVLink's NED/FRD lives in `bridge.frames` only
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -70,7 +70,7 @@ def _pose(p, q=None) -> dict:
 
 
 def _named(names: Sequence[str], values) -> dict:
-    return dict(zip(names, np.asarray(values, dtype=float).tolist()))
+    return dict(zip(names, np.asarray(values, dtype=float).tolist(), strict=False))
 
 
 def uav_pose(x_uav: np.ndarray) -> tuple[list, dict]:
@@ -82,8 +82,10 @@ def uav_pose(x_uav: np.ndarray) -> tuple[list, dict]:
 def load_pose(x_load: np.ndarray) -> tuple[list, dict]:
     """(position of the load, its quaternion) from a load-perspective state."""
     i = LOAD.q
-    return (x_load[LOAD.qs("x_L", "y_L", "z_L")].tolist(),
-            quaternion_zyx(x_load[i("phi_L")], x_load[i("theta_L")], x_load[i("psi_L")]))
+    return (
+        x_load[LOAD.qs("x_L", "y_L", "z_L")].tolist(),
+        quaternion_zyx(x_load[i("phi_L")], x_load[i("theta_L")], x_load[i("psi_L")]),
+    )
 
 
 # ------------------------------------------------------------------------------- plant (autopilot)
@@ -91,15 +93,24 @@ def uav_state(t: float, state) -> dict:
     """tiltrotor.UavState of a `plant.simulator.State`."""
     x = np.asarray(state.x_uav, dtype=float)
     d = np.asarray(state.d, dtype=float).tolist()
-    return {"t": float(t), "q": _named(UAV.q_names, x[:UAV.n_q]), "q_dot": _named(UAV_Q_DOT, x[UAV.n_q:]),
-            "mode": state.mode.value, "uav_on_ground": bool(state.uav_on_ground), "load_on_ground": bool(state.load_on_ground),
-            "rope_length": float(state.rope_length), "rope_tension": float(state.rope_tension), "d_B": d[:3], "d_L": d[3:6]}
+    return {
+        "t": float(t),
+        "q": _named(UAV.q_names, x[: UAV.n_q]),
+        "q_dot": _named(UAV_Q_DOT, x[UAV.n_q :]),
+        "mode": state.mode.value,
+        "uav_on_ground": bool(state.uav_on_ground),
+        "load_on_ground": bool(state.load_on_ground),
+        "rope_length": float(state.rope_length),
+        "rope_tension": float(state.rope_tension),
+        "d_B": d[:3],
+        "d_L": d[3:6],
+    }
 
 
 def load_state(t: float, state) -> dict:
     """tiltrotor.LoadState of a `plant.simulator.State`."""
     x = np.asarray(state.x_load, dtype=float)
-    return {"t": float(t), "q": _named(LOAD.q_names, x[:LOAD.n_q]), "q_dot": _named(LOAD_Q_DOT, x[LOAD.n_q:])}
+    return {"t": float(t), "q": _named(LOAD.q_names, x[: LOAD.n_q]), "q_dot": _named(LOAD_Q_DOT, x[LOAD.n_q :])}
 
 
 def pose_in_frame(position, orientation: dict) -> dict:
@@ -109,26 +120,73 @@ def pose_in_frame(position, orientation: dict) -> dict:
 
 def frame_transforms(ts: dict, uav: tuple, load: tuple) -> dict:
     """foxglove.FrameTransforms world -> uav, world -> load."""
-    return {"transforms": [
-        {"timestamp": ts, "parent_frame_id": WORLD, "child_frame_id": "uav", "translation": _xyz(uav[0]), "rotation": uav[1]},
-        {"timestamp": ts, "parent_frame_id": WORLD, "child_frame_id": "load", "translation": _xyz(load[0]), "rotation": load[1]},
-    ]}
+    return {
+        "transforms": [
+            {
+                "timestamp": ts,
+                "parent_frame_id": WORLD,
+                "child_frame_id": "uav",
+                "translation": _xyz(uav[0]),
+                "rotation": uav[1],
+            },
+            {
+                "timestamp": ts,
+                "parent_frame_id": WORLD,
+                "child_frame_id": "load",
+                "translation": _xyz(load[0]),
+                "rotation": load[1],
+            },
+        ]
+    }
 
 
 def _entity(ts: dict, entity_id: str, **primitives) -> dict:
-    return {"timestamp": ts, "frame_id": WORLD, "id": entity_id, "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False,
-            "metadata": [], **primitives}
+    return {
+        "timestamp": ts,
+        "frame_id": WORLD,
+        "id": entity_id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": False,
+        "metadata": [],
+        **primitives,
+    }
 
 
 def vehicle_scene(ts: dict, uav: tuple, load: tuple) -> dict:
     """foxglove.SceneUpdate: the aircraft (a flat box at B), the rope (B to the load) and the load (a ball)."""
-    return {"deletions": [], "entities": [
-        _entity(ts, "vehicle/uav", cubes=[{"pose": _pose(uav[0], uav[1]), "size": BODY_SIZE, "color": BODY}]),
-        _entity(ts, "vehicle/rope", lines=[{"type": 0, "pose": _pose((0, 0, 0)), "thickness": 0.01, "scale_invariant": False,
-                                             "points": [_xyz(uav[0]), _xyz(load[0])], "color": ROPE, "colors": [], "indices": []}]),
-        _entity(ts, "vehicle/load", spheres=[{"pose": _pose(load[0], load[1]),
-                                              "size": {"x": LOAD_DIAMETER, "y": LOAD_DIAMETER, "z": LOAD_DIAMETER}, "color": LOAD_COLOUR}]),
-    ]}
+    return {
+        "deletions": [],
+        "entities": [
+            _entity(ts, "vehicle/uav", cubes=[{"pose": _pose(uav[0], uav[1]), "size": BODY_SIZE, "color": BODY}]),
+            _entity(
+                ts,
+                "vehicle/rope",
+                lines=[
+                    {
+                        "type": 0,
+                        "pose": _pose((0, 0, 0)),
+                        "thickness": 0.01,
+                        "scale_invariant": False,
+                        "points": [_xyz(uav[0]), _xyz(load[0])],
+                        "color": ROPE,
+                        "colors": [],
+                        "indices": [],
+                    }
+                ],
+            ),
+            _entity(
+                ts,
+                "vehicle/load",
+                spheres=[
+                    {
+                        "pose": _pose(load[0], load[1]),
+                        "size": {"x": LOAD_DIAMETER, "y": LOAD_DIAMETER, "z": LOAD_DIAMETER},
+                        "color": LOAD_COLOUR,
+                    }
+                ],
+            ),
+        ],
+    }
 
 
 # ------------------------------------------------------------------------------- controller (companion)
@@ -136,41 +194,75 @@ def reference(t: float, sample, tracks: str) -> dict:
     """tiltrotor.Reference of a reference sample (`reference.at(t)`: p_d (n_der, 3), psi_d (n_der,))."""
     p_d = np.asarray(sample.p_d, dtype=float)
     psi_d = np.asarray(sample.psi_d, dtype=float)
-    return {"t": float(t), "tracks": tracks, "position": p_d[0].tolist(), "velocity": p_d[1].tolist() if len(p_d) > 1 else [0.0] * 3,
-            "psi": float(psi_d[0]), "psi_rate": float(psi_d[1]) if len(psi_d) > 1 else 0.0}
+    return {
+        "t": float(t),
+        "tracks": tracks,
+        "position": p_d[0].tolist(),
+        "velocity": p_d[1].tolist() if len(p_d) > 1 else [0.0] * 3,
+        "psi": float(psi_d[0]),
+        "psi_rate": float(psi_d[1]) if len(psi_d) > 1 else 0.0,
+    }
 
 
 def setpoint(t: float, u_cmd, u_min, u_max) -> dict:
     """tiltrotor.ActuatorSetpoint: the command and its saturation (the plant's `Simulator.saturate`).
     u_min, u_max: sequences of 4 floats."""
     u = np.asarray(u_cmd, dtype=float).tolist()
-    applied = [min(max(v, lo), hi) for v, lo, hi in zip(u, u_min, u_max)]
-    return {"t": float(t), "commanded": dict(zip(INPUT_NAMES, u)), "applied": dict(zip(INPUT_NAMES, applied)),
-            "saturated": applied != u}
+    applied = [min(max(v, lo), hi) for v, lo, hi in zip(u, u_min, u_max, strict=False)]
+    return {
+        "t": float(t),
+        "commanded": dict(zip(INPUT_NAMES, u, strict=False)),
+        "applied": dict(zip(INPUT_NAMES, applied, strict=False)),
+        "saturated": applied != u,
+    }
 
 
 def controller_stats(t: float, controller: str, diagnostics, error: bool = False) -> dict:
     """tiltrotor.ControllerStats of a `controllers.base.Diagnostics` (None: the controller raised)."""
     if diagnostics is None:
-        return {"t": float(t), "controller": controller, "status": "error", "iterations": 0, "step_time_ms": 0.0,
-                "qp_time_ms": None, "solver_failures": 0, "error": True}
+        return {
+            "t": float(t),
+            "controller": controller,
+            "status": "error",
+            "iterations": 0,
+            "step_time_ms": 0.0,
+            "qp_time_ms": None,
+            "solver_failures": 0,
+            "error": True,
+        }
     qp = diagnostics.extra.get("qp_time_s") if diagnostics.extra else None
-    return {"t": float(t), "controller": controller, "status": str(diagnostics.status), "iterations": int(diagnostics.iterations),
-            "step_time_ms": 1e3 * float(diagnostics.step_time_s), "qp_time_ms": None if qp is None else 1e3 * float(qp),
-            "solver_failures": int(diagnostics.solver_failures), "error": bool(error)}
+    return {
+        "t": float(t),
+        "controller": controller,
+        "status": str(diagnostics.status),
+        "iterations": int(diagnostics.iterations),
+        "step_time_ms": 1e3 * float(diagnostics.step_time_s),
+        "qp_time_ms": None if qp is None else 1e3 * float(qp),
+        "solver_failures": int(diagnostics.solver_failures),
+        "error": bool(error),
+    }
 
 
 def prediction(t: float, controller: str, positions: np.ndarray, dt: float, point: str) -> dict:
     """tiltrotor.ControllerPrediction."""
-    return {"t": float(t), "controller": controller, "point": point, "dt": float(dt),
-            "positions": np.asarray(positions, dtype=float).round(5).tolist()}
+    return {
+        "t": float(t),
+        "controller": controller,
+        "point": point,
+        "dt": float(dt),
+        "positions": np.asarray(positions, dtype=float).round(5).tolist(),
+    }
 
 
 def tube(t: float, controller: str, centres: np.ndarray, half_widths: np.ndarray, dt: float) -> dict:
     """tiltrotor.ControllerTube."""
-    return {"t": float(t), "controller": controller, "dt": float(dt),
-            "centres": np.asarray(centres, dtype=float).round(5).tolist(),
-            "half_widths": np.asarray(half_widths, dtype=float).round(5).tolist()}
+    return {
+        "t": float(t),
+        "controller": controller,
+        "dt": float(dt),
+        "centres": np.asarray(centres, dtype=float).round(5).tolist(),
+        "half_widths": np.asarray(half_widths, dtype=float).round(5).tolist(),
+    }
 
 
 def goal(t: float, controller: str, position) -> dict:
@@ -182,16 +274,44 @@ def controller_scene(ts: dict, positions=None, tube_boxes=None, goal_position=No
     """foxglove.SceneUpdate: the predicted path (line strip), the tube (translucent boxes), the goal (ball)."""
     entities = []
     if positions is not None and len(positions):
-        entities.append(_entity(ts, "controller/prediction", lines=[{
-            "type": 0, "pose": _pose((0, 0, 0)), "thickness": 0.02, "scale_invariant": False,
-            "points": _points(positions), "color": PREDICTION, "colors": [], "indices": []}]))
+        entities.append(
+            _entity(
+                ts,
+                "controller/prediction",
+                lines=[
+                    {
+                        "type": 0,
+                        "pose": _pose((0, 0, 0)),
+                        "thickness": 0.02,
+                        "scale_invariant": False,
+                        "points": _points(positions),
+                        "color": PREDICTION,
+                        "colors": [],
+                        "indices": [],
+                    }
+                ],
+            )
+        )
     if tube_boxes is not None:
         centres, half = tube_boxes
-        entities.append(_entity(ts, "controller/tube", cubes=[
-            {"pose": _pose(c), "size": _xyz(2 * np.asarray(h)), "color": TUBE} for c, h in zip(centres, half)]))
+        entities.append(
+            _entity(
+                ts,
+                "controller/tube",
+                cubes=[
+                    {"pose": _pose(c), "size": _xyz(2 * np.asarray(h)), "color": TUBE}
+                    for c, h in zip(centres, half, strict=False)
+                ],
+            )
+        )
     if goal_position is not None:
-        entities.append(_entity(ts, "controller/goal", spheres=[
-            {"pose": _pose(goal_position), "size": {"x": 0.15, "y": 0.15, "z": 0.15}, "color": GOAL}]))
+        entities.append(
+            _entity(
+                ts,
+                "controller/goal",
+                spheres=[{"pose": _pose(goal_position), "size": {"x": 0.15, "y": 0.15, "z": 0.15}, "color": GOAL}],
+            )
+        )
     return {"deletions": [], "entities": entities}
 
 
@@ -208,25 +328,56 @@ def _finite_or_none(z: float):
 def obstacle_record(o) -> dict:
     """One obstacle of `missions.obstacles` as a tiltrotor.Mission obstacle."""
     if o.kind == "sphere":
-        return {"kind": "sphere", "centre": np.asarray(o.centre, dtype=float).tolist(), "radius": float(o.radius), "d_star": float(o.d_star)}
+        return {
+            "kind": "sphere",
+            "centre": np.asarray(o.centre, dtype=float).tolist(),
+            "radius": float(o.radius),
+            "d_star": float(o.d_star),
+        }
     if o.kind == "cylinder":
-        return {"kind": "cylinder", "centre_xy": np.asarray(o.centre_xy, dtype=float).tolist(), "radius": float(o.radius),
-                "z_min": _finite_or_none(o.z_min), "z_max": _finite_or_none(o.z_max), "d_star": float(o.d_star)}
-    return {"kind": "prism", "vertices_xy": np.asarray(o.vertices_xy, dtype=float).tolist(),
-            "z_min": _finite_or_none(o.z_min), "z_max": _finite_or_none(o.z_max), "d_star": float(o.d_star)}
+        return {
+            "kind": "cylinder",
+            "centre_xy": np.asarray(o.centre_xy, dtype=float).tolist(),
+            "radius": float(o.radius),
+            "z_min": _finite_or_none(o.z_min),
+            "z_max": _finite_or_none(o.z_max),
+            "d_star": float(o.d_star),
+        }
+    return {
+        "kind": "prism",
+        "vertices_xy": np.asarray(o.vertices_xy, dtype=float).tolist(),
+        "z_min": _finite_or_none(o.z_min),
+        "z_max": _finite_or_none(o.z_max),
+        "d_star": float(o.d_star),
+    }
 
 
 def mission_record(mission, vehicle, controller: str, seed: int, control_period_s: float) -> dict:
     """tiltrotor.Mission of a `missions.Mission` flown by `controller` on `vehicle`."""
-    return {"t": 0.0, "name": mission.name, "description": mission.description, "mission_file": str(mission.source),
-            "vehicle": str(mission.vehicle), "controller": controller, "seed": int(seed), "tracks": mission.tracks,
-            "duration_s": float(mission.duration), "control_period_s": float(control_period_s),
-            "rope_length_m": float(vehicle.l), "input_names": list(INPUT_NAMES),
-            "u_min": np.asarray(vehicle.limits.u_min, dtype=float).tolist(),
-            "u_max": np.asarray(vehicle.limits.u_max, dtype=float).tolist(),
-            "obstacles": [obstacle_record(o) for o in mission.obstacles],
-            "origin": None if mission.origin is None else {"lat0": float(mission.origin.lat0), "lon0": float(mission.origin.lon0),
-                                                            "alt0": float(mission.origin.alt0)}}
+    return {
+        "t": 0.0,
+        "name": mission.name,
+        "description": mission.description,
+        "mission_file": str(mission.source),
+        "vehicle": str(mission.vehicle),
+        "controller": controller,
+        "seed": int(seed),
+        "tracks": mission.tracks,
+        "duration_s": float(mission.duration),
+        "control_period_s": float(control_period_s),
+        "rope_length_m": float(vehicle.l),
+        "input_names": list(INPUT_NAMES),
+        "u_min": np.asarray(vehicle.limits.u_min, dtype=float).tolist(),
+        "u_max": np.asarray(vehicle.limits.u_max, dtype=float).tolist(),
+        "obstacles": [obstacle_record(o) for o in mission.obstacles],
+        "origin": None
+        if mission.origin is None
+        else {
+            "lat0": float(mission.origin.lat0),
+            "lon0": float(mission.origin.lon0),
+            "alt0": float(mission.origin.alt0),
+        },
+    }
 
 
 def reference_path(mission, dt: float = 0.1) -> np.ndarray:
@@ -260,20 +411,64 @@ def world_scene(ts: dict, obstacles: list[dict], path: np.ndarray | None) -> dic
     for k, o in enumerate(obstacles):
         d = o["d_star"]
         if o["kind"] == "sphere":
-            prims = {"spheres": [{"pose": _pose(o["centre"]), "size": _xyz([2 * (o["radius"] + g)] * 3), "color": c}
-                                 for g, c in ((0.0, OBSTACLE), (d, SAFE_ZONE))]}
+            prims = {
+                "spheres": [
+                    {"pose": _pose(o["centre"]), "size": _xyz([2 * (o["radius"] + g)] * 3), "color": c}
+                    for g, c in ((0.0, OBSTACLE), (d, SAFE_ZONE))
+                ]
+            }
         elif o["kind"] == "cylinder":
             z0, z1 = _z_range(o)
-            prims = {"cylinders": [{"pose": _pose([*o["centre_xy"], (z0 + z1) / 2]), "bottom_scale": 1.0, "top_scale": 1.0,
-                                    "size": _xyz([2 * (o["radius"] + g), 2 * (o["radius"] + g), z1 - z0 + (2 * g if o.get("z_max") is not None else 0)]),
-                                    "color": c} for g, c in ((0.0, OBSTACLE), (d, SAFE_ZONE))]}
+            prims = {
+                "cylinders": [
+                    {
+                        "pose": _pose([*o["centre_xy"], (z0 + z1) / 2]),
+                        "bottom_scale": 1.0,
+                        "top_scale": 1.0,
+                        "size": _xyz(
+                            [
+                                2 * (o["radius"] + g),
+                                2 * (o["radius"] + g),
+                                z1 - z0 + (2 * g if o.get("z_max") is not None else 0),
+                            ]
+                        ),
+                        "color": c,
+                    }
+                    for g, c in ((0.0, OBSTACLE), (d, SAFE_ZONE))
+                ]
+            }
         else:
             z0, z1 = _z_range(o)
-            prims = {"triangles": [{"pose": _pose((0, 0, 0)), "points": _prism_walls(o["vertices_xy"], z0, z1, g), "color": c,
-                                    "colors": [], "indices": []} for g, c in ((0.0, OBSTACLE), (d, SAFE_ZONE))]}
+            prims = {
+                "triangles": [
+                    {
+                        "pose": _pose((0, 0, 0)),
+                        "points": _prism_walls(o["vertices_xy"], z0, z1, g),
+                        "color": c,
+                        "colors": [],
+                        "indices": [],
+                    }
+                    for g, c in ((0.0, OBSTACLE), (d, SAFE_ZONE))
+                ]
+            }
         entities.append(_entity(ts, f"world/obstacle/{k}", **prims))
     if path is not None and len(path):
-        entities.append(_entity(ts, "world/reference", lines=[{
-            "type": 0, "pose": _pose((0, 0, 0)), "thickness": 0.015, "scale_invariant": False,
-            "points": _points(path), "color": REFERENCE, "colors": [], "indices": []}]))
+        entities.append(
+            _entity(
+                ts,
+                "world/reference",
+                lines=[
+                    {
+                        "type": 0,
+                        "pose": _pose((0, 0, 0)),
+                        "thickness": 0.015,
+                        "scale_invariant": False,
+                        "points": _points(path),
+                        "color": REFERENCE,
+                        "colors": [],
+                        "indices": [],
+                    }
+                ],
+            )
+        )
     return {"deletions": [], "entities": entities}

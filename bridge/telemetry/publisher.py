@@ -43,7 +43,8 @@ from __future__ import annotations
 import logging
 import math
 import time
-from typing import Protocol, Sequence
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 import orjson
@@ -75,7 +76,7 @@ class TeeSink:
         return [s.register(topic, key) for s in self.sinks]
 
     def write(self, handle, payload: bytes, time_ns: int) -> None:
-        for s, h in zip(self.sinks, handle):
+        for s, h in zip(self.sinks, handle, strict=False):
             s.write(h, payload, time_ns)
 
     def close(self) -> None:
@@ -86,8 +87,17 @@ class TeeSink:
 class TelemetryPublisher:
     """Publishes the topics of the table for one vehicle (see the module docstring)."""
 
-    def __init__(self, vehicle_name: str, sink: Sink, *, controller: str = "controller", limits=None,
-                 clock: str = "simulated", epoch_ns: int | None = None, topics: Sequence[str] | None = None):
+    def __init__(
+        self,
+        vehicle_name: str,
+        sink: Sink,
+        *,
+        controller: str = "controller",
+        limits=None,
+        clock: str = "simulated",
+        epoch_ns: int | None = None,
+        topics: Sequence[str] | None = None,
+    ):
         if clock not in ("simulated", "wall"):
             raise ValueError(f"clock must be 'simulated' or 'wall', not {clock!r}")
         self.vehicle_name = vehicle_name
@@ -139,7 +149,9 @@ class TelemetryPublisher:
             self.errors += 1
             if name not in self._failed:
                 self._failed.add(name)
-                LOG.warning("telemetry topic %s: %s (further errors of this topic are only counted)", self.keys.get(name), exc)
+                LOG.warning(
+                    "telemetry topic %s: %s (further errors of this topic are only counted)", self.keys.get(name), exc
+                )
 
     def _tick(self, t: float) -> None:
         """Republish the latched topics (mission, world scene) when due: the same bytes as their first
@@ -177,7 +189,9 @@ class TelemetryPublisher:
     def publish_state(self, t: float, state) -> None:
         """The plant state (`plant.simulator.State`): state_uav, state_load, poses, tf, vehicle scene."""
         self._tick(t)
-        names = [n for n in ("state_uav", "state_load", "pose_uav", "pose_load", "tf", "scene_vehicle") if self.due(n, t)]
+        names = [
+            n for n in ("state_uav", "state_load", "pose_uav", "pose_load", "tf", "scene_vehicle") if self.due(n, t)
+        ]
         if not names:
             return
         ts_ns = self.time_ns(t)
@@ -219,8 +233,17 @@ class TelemetryPublisher:
             lo, hi = (np.asarray(v, dtype=float).tolist() for v in self.limits)
         self._send("setpoint", msg.setpoint(t, u, lo, hi), self.time_ns(t))
 
-    def publish_controller(self, t: float, diagnostics, *, reference=None, tracks: str = "load",
-                           rope_length: float | None = None, period_s: float = 0.012, error: bool = False) -> None:
+    def publish_controller(
+        self,
+        t: float,
+        diagnostics,
+        *,
+        reference=None,
+        tracks: str = "load",
+        rope_length: float | None = None,
+        period_s: float = 0.012,
+        error: bool = False,
+    ) -> None:
         """Controller step: stats every step; prediction, tube, goal and their scene when due and available.
 
         diagnostics: `controllers.base.Diagnostics` (None when the controller raised: error=True);
@@ -240,10 +263,17 @@ class TelemetryPublisher:
         if not (want_path or want_tube or want_goal):
             return
         try:
-            positions, point, path_dt = (_predicted_positions(diagnostics, reference, t, period_s, tracks, rope_length)
-                                         if want_path else (None, "", period_s))
+            positions, point, path_dt = (
+                _predicted_positions(diagnostics, reference, t, period_s, tracks, rope_length)
+                if want_path
+                else (None, "", period_s)
+            )
             boxes = extra.get("tube") if want_tube else None
-            boxes = None if boxes is None else (np.asarray(boxes["centres"], dtype=float), np.asarray(boxes["half_widths"], dtype=float))
+            boxes = (
+                None
+                if boxes is None
+                else (np.asarray(boxes["centres"], dtype=float), np.asarray(boxes["half_widths"], dtype=float))
+            )
             goal = extra.get("xi_goal") if want_goal else None
         except Exception as exc:  # noqa: BLE001
             self.errors += 1
@@ -255,7 +285,11 @@ class TelemetryPublisher:
             self._send("tube", msg.tube(t, self.controller, boxes[0], boxes[1], period_s), ts_ns)
         if goal is not None and self.due("goal", t):
             self._send("goal", msg.goal(t, self.controller, goal), ts_ns)
-        if scene_due and (positions is not None or boxes is not None or goal is not None) and self.due("scene_controller", t):
+        if (
+            scene_due
+            and (positions is not None or boxes is not None or goal is not None)
+            and self.due("scene_controller", t)
+        ):
             self._send("scene_controller", msg.controller_scene(msg.stamp(ts_ns), positions, boxes, goal), ts_ns)
 
     def publish_status(self, t: float, level: str, text: str) -> None:
@@ -282,7 +316,7 @@ def _predicted_positions(diagnostics, reference, t: float, period_s: float, trac
     if extra.get("predicted_xi") is not None:
         xi = np.asarray(extra["predicted_xi"], dtype=float)
         stride = max(1, math.ceil(len(xi) / MAX_PATH_POINTS))
-        return xi[stride - 1::stride], extra.get("predicted_point", tracks), stride * period_s
+        return xi[stride - 1 :: stride], extra.get("predicted_point", tracks), stride * period_s
     predicted = diagnostics.predicted
     if predicted is None or reference is None:
         return None, "", period_s
@@ -290,7 +324,7 @@ def _predicted_positions(diagnostics, reference, t: float, period_s: float, trac
     if predicted.ndim != 2 or predicted.shape[1] < LOAD.n_x:
         return None, "", period_s
     stride = max(1, math.ceil(predicted.shape[0] / MAX_PATH_POINTS))
-    kept = predicted[stride - 1::stride]
+    kept = predicted[stride - 1 :: stride]
     dt = stride * period_s
     p_ref = np.asarray(reference.window(t + dt, dt, len(kept)).p, dtype=float)
     if tracks == "uav":  # the chapter 3 reference of the load hangs the rope length below B (3.57)

@@ -12,7 +12,8 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Iterable, Protocol
+from collections.abc import Iterable
+from typing import Protocol
 
 from bridge.telemetry.mcap_io import Record
 from bridge.telemetry.publisher import ATTACHMENT_BYTES
@@ -62,8 +63,9 @@ class ZenohOutput:
         self._publishers.clear()
 
 
-def replay(records: Iterable[Record], outputs: list[Output], speed: float = 1.0,
-           stop: threading.Event | None = None) -> int:
+def replay(
+    records: Iterable[Record], outputs: list[Output], speed: float = 1.0, stop: threading.Event | None = None
+) -> int:
     """Send the records to every output with the recorded timing / speed; the number sent."""
     if speed <= 0:
         raise ValueError("speed must be positive")

@@ -32,7 +32,9 @@ def add_arguments(parser) -> None:
     """--zenoh, --record FILE, --vehicle-name NAME and the Zenoh endpoint options."""
     parser.add_argument("--zenoh", action="store_true", help="publish the telemetry on Zenoh (default: loopback peer)")
     parser.add_argument("--record", metavar="OUT.mcap", help="write this process's telemetry to an MCAP file")
-    parser.add_argument("--vehicle-name", metavar="NAME", help="the {vehicle} chunk of the telemetry keys (default sitl<I>)")
+    parser.add_argument(
+        "--vehicle-name", metavar="NAME", help="the {vehicle} chunk of the telemetry keys (default sitl<I>)"
+    )
     zenoh_pub.add_arguments(parser)
 
 
@@ -61,8 +63,10 @@ def child_arguments(args) -> list[str]:
     out = []
     if getattr(args, "zenoh", False):
         out.append("--zenoh")
-    for option, values in (("--zenoh-connect", getattr(args, "zenoh_connect", None)),
-                           ("--zenoh-listen", getattr(args, "zenoh_listen", None))):
+    for option, values in (
+        ("--zenoh-connect", getattr(args, "zenoh_connect", None)),
+        ("--zenoh-listen", getattr(args, "zenoh_listen", None)),
+    ):
         for v in values or []:
             out += [option, v]
     if getattr(args, "zenoh_config", None):
@@ -106,8 +110,9 @@ class CompanionTelemetry:
         self._period = period_s
         if mission is not None:
             self.publisher.publish_mission(t, mission, self.vehicle, controller_name, seed, period_s)
-        self.publisher.publish_status(t, "info", f"companion: {controller_name} flies"
-                                      + (f" {mission.name}" if mission is not None else ""))
+        self.publisher.publish_status(
+            t, "info", f"companion: {controller_name} flies" + (f" {mission.name}" if mission is not None else "")
+        )
 
     def step(self, t: float, reference, mission_t: float, tracks: str, u, command=None, error: bool = False) -> None:
         """One answered state frame at plant time t [s]; `reference` is sampled at mission time mission_t."""
@@ -120,8 +125,15 @@ class CompanionTelemetry:
         pub.publish_setpoint(t, u)
         diagnostics = None if command is None else command.diagnostics
         if command is not None or error:
-            pub.publish_controller(t, diagnostics, reference=_Shifted(reference, t - mission_t) if reference is not None else None,
-                                   tracks=tracks, rope_length=float(self.vehicle.l), period_s=self._period, error=error)
+            pub.publish_controller(
+                t,
+                diagnostics,
+                reference=_Shifted(reference, t - mission_t) if reference is not None else None,
+                tracks=tracks,
+                rope_length=float(self.vehicle.l),
+                period_s=self._period,
+                error=error,
+            )
 
     def close(self) -> None:
         self.publisher.close()

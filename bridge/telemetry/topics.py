@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import json
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 
 CONTROL_PERIOD_S = 0.012
@@ -66,38 +66,138 @@ class Topic:
 T = CONTROL_PERIOD_S
 
 TOPICS: tuple[Topic, ...] = (
-    Topic("state_uav", ROOT + "/{vehicle}/state/uav", "tiltrotor.UavState", T, "autopilot",
-          "true plant state in UAV coordinates (A.11): q_B and its rates, contact mode, rope length and tension"),
-    Topic("state_load", ROOT + "/{vehicle}/state/load", "tiltrotor.LoadState", T, "autopilot",
-          "true plant state in load coordinates (A.31): q_L and its rates"),
-    Topic("pose_uav", ROOT + "/{vehicle}/pose/uav", "foxglove.PoseInFrame", 2 * T, "autopilot",
-          "pose of the aircraft (point B, attitude of B) in frame world"),
-    Topic("pose_load", ROOT + "/{vehicle}/pose/load", "foxglove.PoseInFrame", 2 * T, "autopilot",
-          "pose of the load (centre of mass, attitude of the load) in frame world"),
-    Topic("tf", ROOT + "/{vehicle}/tf", "foxglove.FrameTransforms", 2 * T, "autopilot",
-          "frame transforms world -> uav and world -> load"),
-    Topic("scene_vehicle", ROOT + "/{vehicle}/scene/vehicle", "foxglove.SceneUpdate", 4 * T, "autopilot",
-          "3-D drawing of the aircraft, the rope and the load"),
-    Topic("reference", ROOT + "/{vehicle}/reference", "tiltrotor.Reference", T, "companion",
-          "the reference of the tracked point (load or B): position, yaw and their first derivatives"),
-    Topic("setpoint", ROOT + "/{vehicle}/setpoint/actuators", "tiltrotor.ActuatorSetpoint", T, "companion",
-          "commanded u = [f_R, f_L, tau_alpha_R, tau_alpha_L] and u saturated to the vehicle's limits"),
-    Topic("prediction", ROOT + "/{vehicle}/controller/{controller}/prediction", "tiltrotor.ControllerPrediction",
-          10 * T, "companion", "predicted path of the controlled point over the horizon (world frame)", True),
-    Topic("tube", ROOT + "/{vehicle}/controller/tube", "tiltrotor.ControllerTube", 10 * T, "companion",
-          "tube of the robust MPCs: box half-widths around the nominal predicted positions", True),
-    Topic("goal", ROOT + "/{vehicle}/controller/goal", "tiltrotor.ControllerGoal", 10 * T, "companion",
-          "the economic MPCs' goal point xi^goal (world frame)", True),
-    Topic("stats", ROOT + "/{vehicle}/controller/stats", "tiltrotor.ControllerStats", T, "companion",
-          "solver status, iterations, step time and failures of every controller step"),
-    Topic("scene_controller", ROOT + "/{vehicle}/scene/controller", "foxglove.SceneUpdate", 10 * T, "companion",
-          "3-D drawing of the predicted path, the tube and the goal", True),
-    Topic("scene_world", ROOT + "/{vehicle}/scene/world", "foxglove.SceneUpdate", 1.0, "companion",
-          "3-D drawing of the obstacles, their safe zones (radius + d*) and the reference path"),
-    Topic("mission", ROOT + "/{vehicle}/mission", "tiltrotor.Mission", 1.0, "companion",
-          "the flight's mission, controller, seed, obstacles and actuator limits (what reports need)"),
-    Topic("status", ROOT + "/{vehicle}/status", "foxglove.Log", None, "autopilot",
-          "events: flight start and end, controller errors, solver fallbacks, mode changes"),
+    Topic(
+        "state_uav",
+        ROOT + "/{vehicle}/state/uav",
+        "tiltrotor.UavState",
+        T,
+        "autopilot",
+        "true plant state in UAV coordinates (A.11): q_B and its rates, contact mode, rope length and tension",
+    ),
+    Topic(
+        "state_load",
+        ROOT + "/{vehicle}/state/load",
+        "tiltrotor.LoadState",
+        T,
+        "autopilot",
+        "true plant state in load coordinates (A.31): q_L and its rates",
+    ),
+    Topic(
+        "pose_uav",
+        ROOT + "/{vehicle}/pose/uav",
+        "foxglove.PoseInFrame",
+        2 * T,
+        "autopilot",
+        "pose of the aircraft (point B, attitude of B) in frame world",
+    ),
+    Topic(
+        "pose_load",
+        ROOT + "/{vehicle}/pose/load",
+        "foxglove.PoseInFrame",
+        2 * T,
+        "autopilot",
+        "pose of the load (centre of mass, attitude of the load) in frame world",
+    ),
+    Topic(
+        "tf",
+        ROOT + "/{vehicle}/tf",
+        "foxglove.FrameTransforms",
+        2 * T,
+        "autopilot",
+        "frame transforms world -> uav and world -> load",
+    ),
+    Topic(
+        "scene_vehicle",
+        ROOT + "/{vehicle}/scene/vehicle",
+        "foxglove.SceneUpdate",
+        4 * T,
+        "autopilot",
+        "3-D drawing of the aircraft, the rope and the load",
+    ),
+    Topic(
+        "reference",
+        ROOT + "/{vehicle}/reference",
+        "tiltrotor.Reference",
+        T,
+        "companion",
+        "the reference of the tracked point (load or B): position, yaw and their first derivatives",
+    ),
+    Topic(
+        "setpoint",
+        ROOT + "/{vehicle}/setpoint/actuators",
+        "tiltrotor.ActuatorSetpoint",
+        T,
+        "companion",
+        "commanded u = [f_R, f_L, tau_alpha_R, tau_alpha_L] and u saturated to the vehicle's limits",
+    ),
+    Topic(
+        "prediction",
+        ROOT + "/{vehicle}/controller/{controller}/prediction",
+        "tiltrotor.ControllerPrediction",
+        10 * T,
+        "companion",
+        "predicted path of the controlled point over the horizon (world frame)",
+        True,
+    ),
+    Topic(
+        "tube",
+        ROOT + "/{vehicle}/controller/tube",
+        "tiltrotor.ControllerTube",
+        10 * T,
+        "companion",
+        "tube of the robust MPCs: box half-widths around the nominal predicted positions",
+        True,
+    ),
+    Topic(
+        "goal",
+        ROOT + "/{vehicle}/controller/goal",
+        "tiltrotor.ControllerGoal",
+        10 * T,
+        "companion",
+        "the economic MPCs' goal point xi^goal (world frame)",
+        True,
+    ),
+    Topic(
+        "stats",
+        ROOT + "/{vehicle}/controller/stats",
+        "tiltrotor.ControllerStats",
+        T,
+        "companion",
+        "solver status, iterations, step time and failures of every controller step",
+    ),
+    Topic(
+        "scene_controller",
+        ROOT + "/{vehicle}/scene/controller",
+        "foxglove.SceneUpdate",
+        10 * T,
+        "companion",
+        "3-D drawing of the predicted path, the tube and the goal",
+        True,
+    ),
+    Topic(
+        "scene_world",
+        ROOT + "/{vehicle}/scene/world",
+        "foxglove.SceneUpdate",
+        1.0,
+        "companion",
+        "3-D drawing of the obstacles, their safe zones (radius + d*) and the reference path",
+    ),
+    Topic(
+        "mission",
+        ROOT + "/{vehicle}/mission",
+        "tiltrotor.Mission",
+        1.0,
+        "companion",
+        "the flight's mission, controller, seed, obstacles and actuator limits (what reports need)",
+    ),
+    Topic(
+        "status",
+        ROOT + "/{vehicle}/status",
+        "foxglove.Log",
+        None,
+        "autopilot",
+        "events: flight start and end, controller errors, solver fallbacks, mode changes",
+    ),
 )
 
 BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
@@ -116,7 +216,7 @@ def topic_for_key(key: str) -> Topic | None:
     parts = key.split("/")
     for t in TOPICS:
         tpl = t.key.split("/")
-        if len(tpl) == len(parts) and all(a.startswith("{") or a == b for a, b in zip(tpl, parts)):
+        if len(tpl) == len(parts) and all(a.startswith("{") or a == b for a, b in zip(tpl, parts, strict=False)):
             return t
     return None
 
@@ -127,7 +227,7 @@ def vehicle_of_key(key: str) -> str | None:
     return parts[1] if len(parts) > 2 and parts[0] == ROOT else None
 
 
-@lru_cache(maxsize=None)
+@cache
 def schema_text(schema: str) -> str:
     """The JSON Schema (text) of a schema name, from the package data."""
     return resources.files("bridge.telemetry").joinpath("schemas", f"{schema}.json").read_text()

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 from bridge.errors import UserError
 from bridge.telemetry.publisher import ATTACHMENT_BYTES
@@ -29,8 +29,9 @@ LOG = logging.getLogger(__name__)
 RENDEZVOUS = "tcp/127.0.0.1:7447"
 
 
-def make_config(connect: Sequence[str] | None = None, listen: Sequence[str] | None = None,
-                config_file: str | Path | None = None):
+def make_config(
+    connect: Sequence[str] | None = None, listen: Sequence[str] | None = None, config_file: str | Path | None = None
+):
     """A `zenoh.Config` (see the module docstring); UserError for a bad file or endpoint."""
     import zenoh
 
@@ -59,8 +60,9 @@ def make_config(connect: Sequence[str] | None = None, listen: Sequence[str] | No
     return config
 
 
-def open_session(connect: Sequence[str] | None = None, listen: Sequence[str] | None = None,
-                 config_file: str | Path | None = None):
+def open_session(
+    connect: Sequence[str] | None = None, listen: Sequence[str] | None = None, config_file: str | Path | None = None
+):
     """An open `zenoh.Session` (close it with `.close()`)."""
     import zenoh
 
@@ -74,11 +76,19 @@ def open_session(connect: Sequence[str] | None = None, listen: Sequence[str] | N
 
 def add_arguments(parser) -> None:
     """--zenoh-connect / --zenoh-listen / --zenoh-config for a command."""
-    parser.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
-                        help="join a Zenoh router or peer, e.g. tcp/192.168.1.10:7447 (repeatable; default: "
-                             f"loopback rendezvous {RENDEZVOUS}, multicast scouting off)")
-    parser.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
-                        help=f"listen on this endpoint (repeatable; default {RENDEZVOUS})")
+    parser.add_argument(
+        "--zenoh-connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="join a Zenoh router or peer, e.g. tcp/192.168.1.10:7447 (repeatable; default: "
+        f"loopback rendezvous {RENDEZVOUS}, multicast scouting off)",
+    )
+    parser.add_argument(
+        "--zenoh-listen",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"listen on this endpoint (repeatable; default {RENDEZVOUS})",
+    )
     parser.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file (replaces the defaults)")
 
 
@@ -120,8 +130,12 @@ class ZenohSink:
         """Publish on any key (replay) without declaring a publisher."""
         import zenoh
 
-        self.session.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON,
-                         attachment=int(time_ns).to_bytes(ATTACHMENT_BYTES, "little"))
+        self.session.put(
+            key,
+            payload,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            attachment=int(time_ns).to_bytes(ATTACHMENT_BYTES, "little"),
+        )
 
     def close(self) -> None:
         for p in self._publishers:

@@ -130,8 +130,14 @@ class HalfspaceLP:
         if self._model is not None:
             start, index, value = _columns(H)
             self._model.addCols(
-                b.size, b, np.zeros(b.size), np.full(b.size, _highs_core.kHighsInf),
-                value.size, start[:-1], index, value,
+                b.size,
+                b,
+                np.zeros(b.size),
+                np.full(b.size, _highs_core.kHighsInf),
+                value.size,
+                start[:-1],
+                index,
+                value,
             )
         self.H = np.vstack([self.H, H])
         self.b_upper = np.concatenate([self.b_upper, b])

@@ -57,8 +57,9 @@ def random_closed_loop(n: int, m: int, rng: np.random.Generator, open_loop_radiu
     return ClosedLoop(A, B, K, A + B @ K)
 
 
-def mechanical_closed_loop(n: int, m: int, rng: np.random.Generator, Ts: float = 0.05,
-                           input_scale: float = 1.0) -> ClosedLoop:
+def mechanical_closed_loop(
+    n: int, m: int, rng: np.random.Generator, Ts: float = 0.05, input_scale: float = 1.0
+) -> ClosedLoop:
     """A plant shaped like the thesis's models: n/2 weakly coupled, lightly damped second-order
     degrees of freedom (positions and velocities, like (4.104)) sampled at Ts seconds, m inputs
     acting on the accelerations, LQR closed loop with Q = I, R = I. Its slow poles (near 1)
@@ -99,9 +100,16 @@ def bench_tightened_bounds(n: int = 10, m: int = 4, N: int = 10, repeats: int = 
     return {"n": n, "m": m, "N": N, **_median_us(samples)}
 
 
-def bench_maximal_invariant(n: int = 28, m: int = 4, seed: int = 2, input_bound: float = 0.5,
-                            plant: str = "random", Ts: float = 0.05, max_iter: int = 500,
-                            max_rows: int | None = None) -> dict:
+def bench_maximal_invariant(
+    n: int = 28,
+    m: int = 4,
+    seed: int = 2,
+    input_bound: float = 0.5,
+    plant: str = "random",
+    Ts: float = 0.05,
+    max_iter: int = 500,
+    max_rows: int | None = None,
+) -> dict:
     """Ω (3.27) for an LQR closed loop in {|x| ≤ 1} ∩ {|K x| ≤ input_bound}.
 
     plant "random": `random_closed_loop` (fast poles); "mechanical": `mechanical_closed_loop`
@@ -128,9 +136,18 @@ def bench_maximal_invariant(n: int = 28, m: int = 4, seed: int = 2, input_bound:
     }
 
 
-def bench_polytopic_rpi(n: int = 10, m: int = 4, vertices: int = 4, seed: int = 3, spread: float = 0.1,
-                        disturbance: float = 0.002, plant: str = "random", Ts: float = 0.05,
-                        method: str = "exact", max_rows: int | None = 4000) -> dict:
+def bench_polytopic_rpi(
+    n: int = 10,
+    m: int = 4,
+    vertices: int = 4,
+    seed: int = 3,
+    spread: float = 0.1,
+    disturbance: float = 0.002,
+    plant: str = "random",
+    Ts: float = 0.05,
+    method: str = "exact",
+    max_rows: int | None = 4000,
+) -> dict:
     """Robust Ω of (4.50) for `vertices` plants around a nominal one: the input matrix scaled by
     (1 ± spread) (a payload mass change, like ζ in (4.101)-(4.102)) and the acceleration rows of
     A perturbed, each vertex with its gain (4.42) from the nominal Riccati matrix P, in
@@ -185,14 +202,19 @@ def main(argv: list[str] | None = None) -> None:
     for name, run in (
         ("tube tightening", lambda: bench_tightened_bounds(repeats=300 if args.quick else 2000)),
         ("polytopic RPI, random plant", lambda: bench_polytopic_rpi(n=6 if args.quick else 10)),
-        ("polytopic RPI, mechanical plant",
-         lambda: bench_polytopic_rpi(n=6 if args.quick else 10, plant="mechanical", spread=0.02)),
-        ("polytopic RPI by mismatch bound, mechanical plant",
-         lambda: bench_polytopic_rpi(n=6 if args.quick else 10, plant="mechanical", spread=0.005,
-                                     method="mismatch")),
+        (
+            "polytopic RPI, mechanical plant",
+            lambda: bench_polytopic_rpi(n=6 if args.quick else 10, plant="mechanical", spread=0.02),
+        ),
+        (
+            "polytopic RPI by mismatch bound, mechanical plant",
+            lambda: bench_polytopic_rpi(n=6 if args.quick else 10, plant="mechanical", spread=0.005, method="mismatch"),
+        ),
         ("maximal invariant, random plant", lambda: bench_maximal_invariant(n=n_big)),
-        ("maximal invariant, mechanical plant",
-         lambda: bench_maximal_invariant(n=n_big, plant="mechanical", max_rows=3000)),
+        (
+            "maximal invariant, mechanical plant",
+            lambda: bench_maximal_invariant(n=n_big, plant="mechanical", max_rows=3000),
+        ),
     ):
         print(f"{name}: {run()}")
 

@@ -56,8 +56,9 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -246,8 +247,9 @@ def _iterate(
         if screened is None:
             return result(HPolytope.empty(n), k, "empty")
         O, front_H, front_b = screened
-        log.debug("one-step %d: %d rows, %d new, %.2f s", k, O.H.shape[0], front_H.shape[0],
-                  time.perf_counter() - start)
+        log.debug(
+            "one-step %d: %d rows, %d new, %.2f s", k, O.H.shape[0], front_H.shape[0], time.perf_counter() - start
+        )
         if front_H.shape[0] == 0:  # O_{k+1} = O_k: finitely determined
             final = reduce_rows(O.H, O.b, tol, outer, backend)
             if final.empty:
@@ -285,8 +287,7 @@ MAX_WITNESSES = 256
 """Points of O_k kept to certify candidate rows as irredundant without an LP."""
 
 
-def _screen_candidates(O: _Iterate, H: np.ndarray, b: np.ndarray, outer: Box | None, tol: float,
-                       room: float = np.inf):
+def _screen_candidates(O: _Iterate, H: np.ndarray, b: np.ndarray, outer: Box | None, tol: float, room: float = np.inf):
     """Split candidate rows into those redundant for O_k (dropped) and the others (added).
 
     Cheap tests first: zero rows; rows parallel to a row of O_k or to an earlier candidate and
@@ -296,7 +297,6 @@ def _screen_candidates(O: _Iterate, H: np.ndarray, b: np.ndarray, outer: Box | N
     Stops early once more than `room` rows are accepted (the caller's max_rows guard).
     Returns (O_{k+1}, accepted H, accepted b), or None if O_k turned out empty.
     """
-    n = H.shape[1]
     norms = np.linalg.norm(H, axis=1)
     zero = norms <= 1e-14
     if np.any(b[zero] < -tol):

@@ -15,8 +15,8 @@ no LP: a few small matrix products per prediction step, which is what makes the 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -179,8 +179,9 @@ class Zonotope:
         eye = np.eye(p)
         A_ub = np.block([[eye, -np.ones((p, 1))], [-eye, -np.ones((p, 1))]])
         A_eq = np.hstack([self.generators, np.zeros((self.dim, 1))])
-        res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(2 * p), A_eq=A_eq, b_eq=offset,
-                      bounds=(None, None), method="highs")
+        res = linprog(
+            cost, A_ub=A_ub, b_ub=np.zeros(2 * p), A_eq=A_eq, b_eq=offset, bounds=(None, None), method="highs"
+        )
         return float(res.x[-1]) if res.status == 0 else np.inf
 
     # ------------------------------------------------------------------ small dimensions
