@@ -16,7 +16,12 @@ import sys
 from bridge.errors import EXIT_USER_ERROR, UserError
 from plant.vehicle import VehicleFileError
 
-ONE_TIME_WORK = ("plant.codegen", "controllers.terminal_set", "controllers.inner_tuning", "controllers.tube_design")
+ONE_TIME_WORK = (
+    "plant.codegen",
+    "controllers.linear.terminal_set",
+    "controllers.inner.tuning",
+    "controllers.tube.design",
+)
 
 COMMAND_MODULES = (
     "bridge.commands.trim",

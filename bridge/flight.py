@@ -9,7 +9,7 @@ is logged and counted. The run ends when the mission's duration is reached (COMP
 plant reports an outcome (ground impact, NaN, state bound) or when the wall-clock limit passes
 (TIMEOUT).
 
-An `observer` (`FlightObserver`, e.g. `bridge.telemetry.flight.FlightTelemetry`) sees the flight
+An `observer` (`FlightObserver`, e.g. `bridge.telemetry.fly_telemetry.FlightTelemetry`) sees the flight
 start, every control step (the state at t and the command for [t, t + T_s), before the plant
 steps) and the result; its time is not counted in the controller's step time.
 """

@@ -5,8 +5,8 @@ period T_s = 12 ms. At every step:
 
 1. The outer measurement q2 = [x, y, gamma_tilde_1, gamma_tilde_2] (`OuterModel.measure`) is
    filtered (see below).
-2. Every 10th step (the outer period, 120 ms) the outer policy (`controllers.rmpc.Rmpc` or
-   `controllers.rempc.Rempc`) returns Upsilon; (B.30) turns it into the roll and pitch references
+2. Every 10th step (the outer period, 120 ms) the outer policy (`controllers.tube.rmpc.Rmpc` or
+   `controllers.tube.rempc.Rempc`) returns Upsilon; (B.30) turns it into the roll and pitch references
    with the body thrust f^B of the inner loop (`InnerLoop.thrust_body()`), n_x, n_y of (B.27) and the
    measured yaw, saturated to +-0.5 rad about the hover attitude (4.4.2).
 3. The inner loop tracks z_r and psi_r of the mission reference (of B; a load reference is lifted by
@@ -44,9 +44,9 @@ import numpy as np
 from scipy.linalg import expm
 
 from controllers.base import Command, Controller, Diagnostics
-from controllers.inner_loop import InnerLoop, InnerTargets
-from controllers.outer_model import ATTITUDE_LIMIT, attitude_from_upsilon
-from controllers.outer_policy import OuterState
+from controllers.inner.loop import InnerLoop, InnerTargets
+from controllers.tube.outer_model import ATTITUDE_LIMIT, attitude_from_upsilon
+from controllers.tube.outer_policy import OuterState
 from plant.coordinates import UAV
 
 LOG = logging.getLogger(__name__)

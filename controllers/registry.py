@@ -2,8 +2,8 @@
 
 `make_controller(name, vehicle, overrides)` builds a fresh controller; `overrides` are plain values
 that replace the thesis defaults of the controller's tuning (for the chapter 3 MPCs the fields of
-`controllers.ch3_tuning.Chapter3Tuning`: N_p, N_c, backend, prestabilize, ...; for the EMPC those of
-`controllers.empc_tuning.EmpcTuning`). Controllers that avoid obstacles (`ControllerInfo.obstacles`)
+`controllers.tracking.tuning.Chapter3Tuning`: N_p, N_c, backend, prestabilize, ...; for the EMPC those of
+`controllers.economic.tuning.EmpcTuning`). Controllers that avoid obstacles (`ControllerInfo.obstacles`)
 also take the mission's obstacles: `make_controller(name, vehicle, overrides, obstacles=mission.obstacles)`.
 """
 
@@ -14,13 +14,13 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from controllers.base import Controller
-from controllers.ch3_mpc import LtiMpc, LtvMpc
-from controllers.ch3_tuning import Chapter3Tuning
-from controllers.empc import Empc
-from controllers.empc_tuning import EmpcTuning
-from controllers.inner_alone import InnerLoopAlone, inner_tuning_from
+from controllers.economic.empc import Empc
+from controllers.economic.tuning import EmpcTuning
+from controllers.inner.alone import InnerLoopAlone, inner_tuning_from
 from controllers.stabiliser import Stabiliser, StabiliserTuning
-from controllers.tube_design import TubeTuning
+from controllers.tracking.mpc import LtiMpc, LtvMpc
+from controllers.tracking.tuning import Chapter3Tuning
+from controllers.tube.design import TubeTuning
 from plant.vehicle import Vehicle
 
 
@@ -60,9 +60,9 @@ def _cascade(kind: str, vehicle: Vehicle, overrides: Mapping[str, Any], obstacle
     `InnerLoopTuning` overrides).
     """
     from controllers.cascade import CascadeController
-    from controllers.inner_loop import InnerLoop
-    from controllers.rempc import Rempc, RempcTuning
-    from controllers.rmpc import Rmpc
+    from controllers.inner.loop import InnerLoop
+    from controllers.tube.rempc import Rempc, RempcTuning
+    from controllers.tube.rmpc import Rmpc
 
     values = dict(overrides)
     inner = InnerLoop(vehicle, inner_tuning_from(values.pop("inner", {})))

@@ -57,8 +57,8 @@ def test_an_outer_error_holds_the_attitude_references_and_is_counted(vehicle):
     """Fault injection: the outer policy raises at its second step; the inner loop keeps flying on the
     held references, the error is counted, and the outer loop resumes at the next outer step."""
     from controllers.cascade import CascadeController
-    from controllers.inner_loop import InnerLoop
-    from controllers.rmpc import Rmpc
+    from controllers.inner.loop import InnerLoop
+    from controllers.tube.rmpc import Rmpc
     from missions import load_mission, resolve_mission
     from plant.sensors import SensorNoise, measure
     from plant.simulator import Simulator

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from refs import QuinticMove
+from support.refs import QuinticMove
 
-from controllers.ch3_mpc import LtiMpc, LtvMpc, riccati_terminal
-from controllers.ch3_tuning import Chapter3Tuning
-from controllers.condensed import condensed_cost, prediction_matrices
+from controllers.linear.condensed import condensed_cost, prediction_matrices
+from controllers.linear.riccati import riccati_terminal
+from controllers.tracking.mpc import LtiMpc, LtvMpc
+from controllers.tracking.tuning import Chapter3Tuning
 from plant.coordinates import LOAD, Perspective
 from plant.sensors import SensorNoise, measure
 

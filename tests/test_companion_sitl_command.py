@@ -11,7 +11,7 @@ import sys
 import time
 
 import pytest
-from sitl_process import FIRST_INSTANCE, ROOT, Sitl, child_env
+from support.sitl_process import FIRST_INSTANCE, ROOT, Sitl, child_env
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:

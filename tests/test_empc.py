@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bridge.flight import fly, obstacle_clearance
-from controllers.empc import Empc
+from controllers.economic.empc import Empc
 from controllers.registry import make_controller
 from missions import load_mission
 from missions.obstacles import Sphere

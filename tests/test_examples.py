@@ -7,7 +7,7 @@ flown by the companion's MPC, reported finished), with checks of what the compan
 from __future__ import annotations
 
 import pytest
-from sitl_process import FIRST_INSTANCE, Sitl, run_example
+from support.sitl_process import FIRST_INSTANCE, Sitl, run_example
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import logging
 import numpy as np
 import pytest
 
-from controllers.h2hinf import (
+from controllers.inner.h2hinf import (
     LmiInfeasible,
     MixedProblem,
     MixedSolution,
@@ -18,7 +18,7 @@ from controllers.h2hinf import (
     minimal_hinf_bound,
     solve_mixed,
 )
-from controllers.inner_tuning import ChannelTuning, InnerLoopTuning, channel_problem, design_channel, inner_gains
+from controllers.inner.tuning import ChannelTuning, InnerLoopTuning, channel_problem, design_channel, inner_gains
 from plant.linearize import zoh
 
 

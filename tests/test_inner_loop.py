@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.decoupled_model import Q1, DecoupledModel, assumption_one_vehicle, q1_indices
-from controllers.inner_loop import InnerLoop, InnerTargets
+from controllers.inner.decoupled_model import Q1, DecoupledModel, assumption_one_vehicle, q1_indices
+from controllers.inner.loop import InnerLoop, InnerTargets
 from plant.coordinates import UAV
 from plant.model import Model
 from plant.sensors import Measurement, SensorNoise, measure
@@ -288,7 +288,7 @@ def test_inner_loop_alone_tracks_z_and_head_on_yaw_of_the_square_with_gusts():
 
 def test_inner_loop_overrides():
     """Mission `controller_overrides` reach the tuning; unknown ones are refused by name."""
-    from controllers.inner_alone import inner_tuning_from
+    from controllers.inner.alone import inner_tuning_from
 
     tuning = inner_tuning_from({"theta": {"bandwidth": 14.0, "weights": [1, 2, 3, 2, 1]}, "compensate_hover": False})
     assert tuning.theta.bandwidth == 14.0 and tuning.theta.weights == (1, 2, 3, 2, 1)

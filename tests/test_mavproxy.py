@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from sitl_process import FIRST_INSTANCE, Sitl, child_env
+from support.sitl_process import FIRST_INSTANCE, Sitl, child_env
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 

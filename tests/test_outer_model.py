@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.outer_model import (
+from controllers.tube.outer_model import (
     OUTER_STATES,
     OuterModel,
     attitude_from_upsilon,

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from controllers.potentials import (
+from controllers.economic.potentials import (
     attractive_gradient,
     attractive_potential,
     distance_gradient,

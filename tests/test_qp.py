@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.qp import make_backend
+from controllers.linear.qp import make_backend
 
 
 def random_qp(rng, n=12, m=30):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from refs import QuinticMove
+from support.refs import QuinticMove
 
 from controllers.reference import load_reference_states, uav_reference_states
 from plant.coordinates import LOAD, UAV

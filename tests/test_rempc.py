@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers.outer_policy import OuterState
-from controllers.rempc import Disc, Rempc, _disc_residuals, planar_obstacles
+from controllers.tube.outer_policy import OuterState
+from controllers.tube.rempc import Disc, Rempc, _disc_residuals, planar_obstacles
 from missions import Cylinder, Prism, Sphere, load_mission, resolve_mission
 
 
@@ -142,7 +142,7 @@ def test_ch4_obstacles_rempc(mission):
 def test_ipopt_and_sqp_agree_where_the_problem_is_convex(vehicle, mission):
     """Far from the obstacles (no potential, no no-fly row) the REMPC problem is a QP: IPOPT on the
     CasADi NLP and the sequential QP give the same first input."""
-    from controllers.rempc import RempcTuning
+    from controllers.tube.rempc import RempcTuning
 
     commands = []
     for solver in ("sqp", "ipopt"):

@@ -8,11 +8,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from controllers.outer_model import OuterModel, ix
-from controllers.outer_policy import OuterState
-from controllers.qp import make_backend
-from controllers.rmpc import Rmpc
+from controllers.linear.qp import make_backend
 from controllers.sets import HPolytope
+from controllers.tube.outer_model import OuterModel, ix
+from controllers.tube.outer_policy import OuterState
+from controllers.tube.rmpc import Rmpc
 
 
 class StillReference:
@@ -137,8 +137,8 @@ def test_ch4_square_yaw_with_gusts():
 
 def test_fast_zonotope_membership_agrees_with_the_set_layer(rng):
     """The flight tube's feasibility LP decides x ∈ Z as `Zonotope.contains` does (inside and out)."""
-    from controllers.outer_policy import zonotope_contains
     from controllers.sets import Zonotope
+    from controllers.tube.outer_policy import zonotope_contains
 
     verdicts = []
     for _ in range(60):

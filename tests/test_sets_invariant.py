@@ -7,6 +7,7 @@ import itertools
 
 import numpy as np
 import pytest
+from support.closed_loops import mechanical_closed_loop, random_closed_loop
 
 from controllers.sets import (
     Box,
@@ -17,7 +18,6 @@ from controllers.sets import (
     minimal_rpi_outer,
     polytopic_rpi_by_mismatch_bound,
 )
-from controllers.sets.bench import mechanical_closed_loop, random_closed_loop
 from controllers.sets.invariant import closed_loop_constraints
 
 

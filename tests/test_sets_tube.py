@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from controllers.sets import Box, HPolytope, Zonotope, reachable_sets, tightened_bounds, tightened_terminal
-from controllers.sets.bench import bench_tightened_bounds
 
 
 def brute_force_reachable_points(A_sequence, W: Box) -> list[np.ndarray]:
@@ -105,12 +104,6 @@ def test_bad_shapes_are_rejected(rng):
         tightened_bounds(A_K, K, Box.symmetric([1.0, 1.0, 1.0]), E, V)
     with pytest.raises(ValueError):
         tightened_bounds(A_K, [np.ones((2, 2))] * 3, W, E, V)
-
-
-def test_the_10_state_benchmark_runs_and_reports_times():
-    report = bench_tightened_bounds(repeats=20)
-    assert report["n"] == 10 and report["N"] == 10
-    assert 0 < report["median_us"] <= report["max_us"]
 
 
 def test_zonotope_reachable_sets_hold_sampled_disturbed_trajectories(rng):

@@ -19,7 +19,7 @@ import time
 import pytest
 import yaml
 from pymavlink import mavutil
-from sitl_process import FIRST_INSTANCE, ROOT, Sitl, child_env, run_example
+from support.sitl_process import FIRST_INSTANCE, ROOT, Sitl, child_env, run_example
 
 from bridge.flight import fly
 from missions import load_mission

@@ -8,9 +8,9 @@ import subprocess
 import sys
 
 import pytest
-from autopilot_process import FIRST_INSTANCE, ROOT, AutopilotProcess, child_env
-from mavlink_client import Client, statustext
 from pymavlink.dialects.v20 import common as M
+from support.autopilot_process import FIRST_INSTANCE, ROOT, AutopilotProcess, child_env
+from support.mavlink_client import Client, statustext
 
 from bridge.sitl.mission_reference import items_from_plan_file
 from bridge.sitl.params import decode_value, encode_value

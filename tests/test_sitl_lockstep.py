@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 import pytest
-from autopilot_process import FIRST_INSTANCE
-from mavlink_client import Client
 from pymavlink.dialects.v20 import common as M
+from support.autopilot_process import FIRST_INSTANCE
+from support.mavlink_client import Client
 
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig
 from bridge.sitl.protocol import (

@@ -9,7 +9,7 @@ import asyncio
 import math
 
 import pytest
-from autopilot_process import FIRST_INSTANCE, AutopilotProcess
+from support.autopilot_process import FIRST_INSTANCE, AutopilotProcess
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402

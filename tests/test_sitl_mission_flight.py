@@ -12,9 +12,9 @@ import threading
 
 import numpy as np
 import pytest
-from autopilot_process import FIRST_INSTANCE, ROOT
-from mavlink_client import Client, statustext
 from pymavlink.dialects.v20 import common as M
+from support.autopilot_process import FIRST_INSTANCE, ROOT
+from support.mavlink_client import Client, statustext
 from test_sitl_autopilot import _download, _upload
 
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig

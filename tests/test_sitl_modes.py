@@ -73,7 +73,7 @@ def test_takeoff_offboard_rtl_land_disarm():
 
 
 def test_mission_selected_disarmed_starts_at_arming():
-    from autopilot_process import ROOT
+    from support.autopilot_process import ROOT
 
     from bridge.sitl.mission_reference import items_from_plan_file
 

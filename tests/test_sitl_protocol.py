@@ -117,7 +117,7 @@ def test_setpoint_round_trip():
 
 
 def test_fast_geodetic_matches_pymap3d(rng):
-    from bridge.sitl.telemetry import GeodeticConverter
+    from bridge.sitl.streams import GeodeticConverter
     from missions.geodesy import LocalFrame
 
     for home in ((-19.8697, -43.9640, 800.0), (52.0, 4.3, -3.0), (-89.0, 179.0, 4000.0)):
@@ -133,8 +133,8 @@ def test_controller_parameters_are_chapter3_overrides(vehicle):
     import dataclasses
 
     from bridge.sitl.params import ParamStore, autopilot_params, controller_overrides
-    from controllers.ch3_tuning import Chapter3Tuning
     from controllers.registry import controller_names
+    from controllers.tracking.tuning import Chapter3Tuning
 
     store = ParamStore(autopilot_params(vehicle, controller_names(), "lti-mpc"))
     assert controller_overrides(store) == {}
@@ -143,7 +143,7 @@ def test_controller_parameters_are_chapter3_overrides(vehicle):
     assert overrides == {"position_weight": 2.0, "N_p": 50}
     fields = {f.name for f in dataclasses.fields(Chapter3Tuning)}
     assert set(overrides) <= fields
-    from controllers.augmented import IncrementalLayout
+    from controllers.linear.augmented import IncrementalLayout
     from plant.coordinates import LOAD as LOAD_COORDS
 
     layout = IncrementalLayout(LOAD_COORDS, ("x_L", "y_L", "z_L", "psi_L"))

@@ -1,5 +1,5 @@
 """`tiltrotor replay --to-mavlink`: a recorded flight seen by MAVProxy (a real ground station) as a
-vehicle that moves, through the autopilot's own MAVLink builders (`bridge.sitl.telemetry`)."""
+vehicle that moves, through the autopilot's own MAVLink builders (`bridge.sitl.streams`)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("bridge.sitl.telemetry")
+pytest.importorskip("bridge.sitl.streams")
 from pymavlink import mavutil  # noqa: E402
 
 from bridge.cli import main  # noqa: E402

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from bridge.flight import fly
-from bridge.telemetry.flight import FlightTelemetry
+from bridge.telemetry.fly_telemetry import FlightTelemetry
 from bridge.telemetry.mcap_io import McapSink, read_messages, recover_messages, summary
 from bridge.telemetry.publisher import TeeSink, TelemetryPublisher
 from bridge.telemetry.replay import ZenohOutput, replay

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.ch3_mpc import LtiMpc
 from controllers.sets import HPolytope
+from controllers.tracking.mpc import LtiMpc
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def test_terminal_set_is_invariant_and_admissible(mpc, rng):
 
 
 def test_lti_mpc_uses_the_terminal_constraint(mpc, simulator):
-    from refs import QuinticMove
+    from support.refs import QuinticMove
 
     from plant.coordinates import Perspective
     from plant.sensors import SensorNoise, measure

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
-from controllers.outer_model import OuterModel
 from controllers.sets import HPolytope, closed_loop_constraints, tightened_bounds
-from controllers.tube_design import (
+from controllers.tube.design import (
     TubeTuning,
     adaptive_gain,
     decrease_residuals,
@@ -17,6 +16,7 @@ from controllers.tube_design import (
     lmi_residuals,
     tube_design,
 )
+from controllers.tube.outer_model import OuterModel
 
 
 @pytest.fixture(scope="module")

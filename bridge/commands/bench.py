@@ -220,7 +220,7 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
     import tempfile
 
     from bridge.flight import fly
-    from bridge.telemetry.flight import FlightTelemetry
+    from bridge.telemetry.fly_telemetry import FlightTelemetry
     from bridge.telemetry.mcap_io import McapSink
     from bridge.telemetry.publisher import TeeSink, TelemetryPublisher
     from bridge.telemetry.zenoh_pub import ZenohSink, open_session

@@ -161,7 +161,7 @@ def _telemetry(args, mission):
     """The FlightTelemetry observer for --record / --zenoh, or None."""
     if not (args.record or args.zenoh):
         return None
-    from bridge.telemetry.flight import FlightTelemetry
+    from bridge.telemetry.fly_telemetry import FlightTelemetry
     from bridge.telemetry.mcap_io import McapSink
     from bridge.telemetry.publisher import TeeSink, TelemetryPublisher
     from bridge.telemetry.zenoh_pub import ZenohSink

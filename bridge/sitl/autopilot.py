@@ -42,7 +42,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.flight import mission_simulator, mission_vehicle, reset_to_initial
 from bridge.frames import ned_to_enu, psi_from_yaw_ned
-from bridge.sitl import telemetry
+from bridge.sitl import streams
 from bridge.sitl.commands import CommandHandler, autopilot_version
 from bridge.sitl.links import Link
 from bridge.sitl.mission_protocol import MissionItem, MissionServer
@@ -142,7 +142,7 @@ class Autopilot:
             self.home = self.mission.origin
         else:
             self.home = LocalFrame(*DEFAULT_HOME)
-        self._geodesy = telemetry.GeodeticConverter(self.home)
+        self._geodesy = streams.GeodeticConverter(self.home)
         from controllers.registry import controller_names
 
         self.params = ParamStore(
@@ -223,7 +223,7 @@ class Autopilot:
             self.close()
             raise
         for link_id, link in enumerate(self.links):
-            link.schedule = telemetry.StreamSchedule(link.kind)
+            link.schedule = streams.StreamSchedule(link.kind)
             if self.config.signing_key is not None and link.kind in self.config.signed_links:
                 link.enable_signing(self.config.signing_key, link_id)
 
@@ -514,14 +514,14 @@ class Autopilot:
             return self.missions.mission_current(link.mav, self.logic.mission_state)
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             return self._heartbeat(link)
-        builder = telemetry.BUILDER_BY_ID.get(msg_id)
+        builder = streams.BUILDER_BY_ID.get(msg_id)
         return None if builder is None else builder(link.mav, self._snapshot())
 
     # ------------------------------------------------------------------ telemetry
-    def _snapshot(self) -> telemetry.Snapshot:
+    def _snapshot(self) -> streams.Snapshot:
         u = self.state.u
         f_max = self.vehicle.limits.u_max[:2].sum()
-        return telemetry.Snapshot(
+        return streams.Snapshot(
             self.state,
             self.logic.mode,
             self.logic.armed,
@@ -534,7 +534,7 @@ class Autopilot:
         )
 
     def _heartbeat(self, link: Link):
-        return telemetry.heartbeat(link.mav, self.logic.mode, self.logic.armed, self.state.uav_on_ground)
+        return streams.heartbeat(link.mav, self.logic.mode, self.logic.armed, self.state.uav_on_ground)
 
     def _publish(self) -> None:
         snap = None
@@ -570,7 +570,7 @@ class Autopilot:
                     link.send(self.missions.mission_current(link.mav, self.logic.mission_state))
                     continue
                 snap = snap or self._snapshot()
-                link.send(telemetry.BUILDER_BY_ID[msg_id](link.mav, snap))
+                link.send(streams.BUILDER_BY_ID[msg_id](link.mav, snap))
 
     # ------------------------------------------------------------------ the loop
     def companion_connected(self) -> bool:

@@ -27,7 +27,7 @@ import math
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, FlightMode, flight_mode_of_px4
-from bridge.sitl.telemetry import STREAM_IDS
+from bridge.sitl.streams import STREAM_IDS
 
 LOG = logging.getLogger(__name__)
 M = mavlink2

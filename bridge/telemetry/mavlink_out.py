@@ -2,11 +2,11 @@
 
 `MavlinkOutput(url)` is a `bridge.telemetry.replay.Output`. It reuses the autopilot's own pieces —
 `bridge.sitl.links.Link` (a UDP link of kind "gcs": PX4's GCS-link stream rates, following the
-ground station's address when it answers) and the message builders of `bridge.sitl.telemetry`
+ground station's address when it answers) and the message builders of `bridge.sitl.streams`
 (HEARTBEAT, ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ... through `bridge.frames`) — so a
 ground station sees the same vehicle as in a live SITL flight:
 
-- `state/uav` messages become the plant state of a `telemetry.Snapshot` (mode MISSION, armed while
+- `state/uav` messages become the plant state of a `streams.Snapshot` (mode MISSION, armed while
   the aircraft is off the ground, home = the mission's geodetic origin from the `mission` topic,
   else the autopilot's default home); the streams due at the recorded simulated time are sent;
 - `setpoint/actuators` gives the thrust fraction (VFR_HUD throttle, battery current);
@@ -50,13 +50,13 @@ class MavlinkOutput:
     """See the module docstring."""
 
     def __init__(self, url: str, vehicle: str | None = None):
-        from bridge.sitl import telemetry
+        from bridge.sitl import streams
         from bridge.sitl.links import Link, parse_address
         from bridge.sitl.protocol import Endpoint
 
         self._telemetry = telemetry
         self.link = Link("gcs", Endpoint("0.0.0.0", 0), parse_address(url, "--to-mavlink"), "--to-mavlink")
-        self.link.schedule = telemetry.StreamSchedule("gcs")
+        self.link.schedule = streams.StreamSchedule("gcs")
         self.vehicle = vehicle
         self.home = None
         self._geodesy = None

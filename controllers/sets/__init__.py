@@ -3,7 +3,7 @@
 - `Box`, `Zonotope`, `HPolytope`: the three set representations and their exact operations.
 - `invariant`: terminal sets Ω, maximal (robust) positively invariant sets (3.27), (4.50).
 - `tube`: reachable sets (4.43) and the tightened constraints (4.46), (4.47), (4.51) online.
-- `bench`: micro-benchmarks on thesis-shaped problems (`python -m controllers.sets.bench`).
+- micro-benchmarks on thesis-shaped problems: `python -m benchmarks.sets` (repository root, not shipped).
 
 Minkowski sums are done on zonotopes only; H-polytopes meet other sets through support
 functions (Pontryagin differences), never through vertex enumeration beyond 2-D/3-D.

@@ -40,7 +40,7 @@ Accepted rows join the LP model at once, so later candidates are tested against 
 rows that newer ones make redundant are pruned when the row count doubles (and no more once a
 pruning removes less than 10 %), and once at the end.
 
-Measured (2 cores, `controllers.sets.bench`): 10 states with slow poles (ρ = 0.97), 37
+Measured (2 cores, `python -m benchmarks.sets`): 10 states with slow poles (ρ = 0.97), 37
 one-steps, 402 rows, 1.1 s; 28 states with fast poles (ρ = 0.86), 6 one-steps, 258 rows, 0.6 s.
 The row count is intrinsic, not an artefact: for slow poles (ρ = 0.996, 28 states) the MPI set
 gains ~60 irredundant rows per one-step for hundreds of one-steps, and for a 10-state model with

@@ -70,7 +70,7 @@ def tightened_bounds(
         every step. W, E, V: boxes in R^n, R^n, R^m.
     Cost: one (n × n)·(n × i n) product per step, then one batched product for all the
     supports; O(N² n³) flops, no Python loop over rows or generators
-    (0.1-0.3 ms for 10 states and N = 10, see `controllers.sets.bench`).
+    (0.1-0.3 ms for 10 states and N = 10, see `python -m benchmarks.sets`).
     """
     A = _stack(A_K_sequence, "A_K_sequence")
     N, n = A.shape[0], A.shape[1]

@@ -15,7 +15,7 @@ import dataclasses
 
 import numpy as np
 
-from controllers.augmented import IncrementalLayout
+from controllers.linear.augmented import IncrementalLayout
 from plant.coordinates import LOAD
 
 HALF_PI_SQ = (np.pi / 2) ** 2
@@ -29,7 +29,7 @@ class Chapter3Tuning:
     N_c: int = 10  # control horizon [steps]
     Ts: float = 0.012  # sampling time [s]
     backend: str = "daqp"  # QP back-end
-    prestabilize: bool = True  # closed-loop parametrisation of the increments (see controllers.condensed)
+    prestabilize: bool = True  # closed-loop parametrisation of the increments (see controllers.linear.condensed)
     terminal_set: bool = True  # the LTI-MPC's terminal constraint x_bar_{k+N_p} in Omega (3.29)
     position_error: float = 1.0  # |x_L - x_tr| etc. bound (3.48) [m]
     angle_error: float = 0.8  # |phi - phi_eq| etc. bound (3.48) [rad]

@@ -1,7 +1,7 @@
 """The chapter 3 MPCs: LTI-MPC (3.1, 3.3.2, Algorithm 3.1) and LTV-MPC (3.2, 3.3.3, Algorithm 3.2).
 
 Both track the load's position and yaw from the load perspective (A.31) with the incremental,
-integral-augmented model (`controllers.augmented`) and the condensed QP (`controllers.condensed`):
+integral-augmented model (`controllers.linear.augmented`) and the condensed QP (`controllers.linear.condensed`):
 
     x_bar_k = [x_k - x_tr_k, int (xi_L - xi_tr, psi_L - psi_tr), du_{k-1}]          (3.53), (3.8)
     minimise (3.12) subject to (3.30) / (3.45)
@@ -34,15 +34,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
-from controllers.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.base import Command, Controller, Diagnostics
-from controllers.ch3_tuning import Chapter3Tuning
-from controllers.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
-from controllers.offline import cached_arrays
-from controllers.qp import make_backend
+from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
+from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
+from controllers.linear.qp import make_backend
+from controllers.linear.riccati import cached_riccati_terminal
 from controllers.reference import load_reference_states
+from controllers.tracking.tuning import Chapter3Tuning
 from plant.codegen import compile_function
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.linearize import linearize
@@ -56,24 +55,6 @@ BIG = 1e20  # stands for an infinite bound in the QP back-ends
 
 def _wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-def riccati_terminal(A_bar: np.ndarray, B_bar: np.ndarray, Q: np.ndarray, R: np.ndarray):
-    """(P, K): the discrete Riccati solution and the LQR gain with delta_u = K x_bar (3.14)-(3.17)."""
-    P = solve_discrete_are(A_bar, B_bar, Q, R)
-    K = -np.linalg.solve(R + B_bar.T @ P @ B_bar, B_bar.T @ P @ A_bar)
-    return 0.5 * (P + P.T), K
-
-
-def cached_riccati_terminal(A_bar, B_bar, Q, R, cache_dir: Path | None = None):
-    """`riccati_terminal`, computed once per (A_bar, B_bar, Q, R) and kept in the offline cache."""
-
-    def compute():
-        P, K = riccati_terminal(A_bar, B_bar, Q, R)
-        return {"P": P, "K": K}
-
-    terminal = cached_arrays("riccati", [A_bar, B_bar, Q, R], compute, cache_dir=cache_dir)
-    return terminal["P"], terminal["K"]
 
 
 class Chapter3Mpc(Controller):
@@ -228,7 +209,7 @@ class LtiMpc(Chapter3Mpc):
         return x_min, x_max
 
     def _terminal_set(self, cache_dir):
-        from controllers.terminal_set import terminal_constraint_set
+        from controllers.linear.terminal_set import terminal_constraint_set
 
         x_min, x_max = self.terminal_constraint_box()
         return terminal_constraint_set(

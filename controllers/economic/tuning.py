@@ -32,7 +32,7 @@ class EmpcTuning:
     angle_error: float = 0.5  # |phi - phi_eq| etc. bound (4.110) [rad]
     backend: str = "daqp"  # QP back-end of the sequential QP
     terminal_set: bool = True  # Delta x_tilde_{k+N_p} in Omega (4.18)
-    prestabilize: bool = True  # closed-loop parametrisation delta_u = K x + z (see controllers.condensed)
+    prestabilize: bool = True  # closed-loop parametrisation delta_u = K x + z (see controllers.linear.condensed)
     avoid_load: str = "load"  # no-fly rows and repulsion beyond B: "rope" (the vertical segment B..B - l e_z),
     #                          "load" (the load's predicted centre, exact kinematics), "off" (B only, as the thesis)
     no_fly_margin: float = 0.05  # the no-fly zones are the obstacles grown by this margin [m]

@@ -15,12 +15,12 @@ Every T_s = 120 ms, with zeta_k the reference acceleration of B (clipped to Delt
    c_i free for i < N_c and 0 after (the thesis's g = 0 after N_c would leave the nominal double
    integrators open over the tail); the tightened input set bounds every g_{k+i} of the horizon.
    The cost is (4.52) with the terminal weight P of the LMI, and R on the tail's g as well
-   (`controllers.condensed.condensed_cost`).
+   (`controllers.linear.condensed.condensed_cost`).
 5. Delta Upsilon_k = K(zeta_k) e_k + g_k (4.26); Upsilon_k = Upsilon_tr(zeta_k) + Delta Upsilon_k (4.100),
    saturated to V (4.114).
 
 If the QP fails, the shifted previous plan is used and counted (`solver_failures`). The flight tube
-(`controllers.outer_policy.FlightTube`) records whether e_k lies in the reachable set of the
+(`controllers.tube.outer_policy.FlightTube`) records whether e_k lies in the reachable set of the
 mismatch since the start: `diagnostics.extra["in_tube"]`, `["tube_containment"]`. The extra also
 carries the nominal error `nominal`, the measured error `error`, the mismatch `mismatch`, g_k,
 Delta Upsilon, zeta_k and the tightened state bounds of the horizon (`tube_lower`, `tube_upper`,
@@ -39,12 +39,12 @@ from pathlib import Path
 import numpy as np
 
 from controllers.base import Diagnostics
-from controllers.condensed import condensed_cost, prediction_matrices
-from controllers.outer_model import N_PHYSICAL, OUTER_STATES, OuterModel, ix
-from controllers.outer_policy import FlightTube, OuterCommand, OuterState, outer_reference
-from controllers.qp import make_backend
+from controllers.linear.condensed import condensed_cost, prediction_matrices
+from controllers.linear.qp import make_backend
 from controllers.sets import tightened_bounds
-from controllers.tube_design import TubeDesign, TubeTuning, adaptive_gain, tube_design
+from controllers.tube.design import TubeDesign, TubeTuning, adaptive_gain, tube_design
+from controllers.tube.outer_model import N_PHYSICAL, OUTER_STATES, OuterModel, ix
+from controllers.tube.outer_policy import FlightTube, OuterCommand, OuterState, outer_reference
 from plant.vehicle import Vehicle
 
 BIG = 1e20

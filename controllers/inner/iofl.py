@@ -13,7 +13,7 @@ no internal dynamics), and
 
 so u_bar = Delta^-1 (v - b) (B.11) gives y^(4) = v (+ pi, the model error) (B.13).
 
-Everything is built symbolically from `controllers.decoupled_model.DecoupledModel` and compiled to C
+Everything is built symbolically from `controllers.inner.decoupled_model.DecoupledModel` and compiled to C
 once (`plant.codegen.compile_function`, cached on disk): one native call per step returns the
 output derivatives Y = [y, y_dot, y_ddot, y_dddot] (4 x 4, columns by order) and Delta, b.
 """
@@ -23,7 +23,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from controllers.decoupled_model import N_Y, OUTPUT_NAMES, Q1, DecoupledModel
+from controllers.inner.decoupled_model import N_Y, OUTPUT_NAMES, Q1, DecoupledModel
 from plant.codegen import compile_function
 
 N_XBAR = 16
@@ -85,7 +85,7 @@ class FeedbackLinearization:
         self._evaluate = compile_function(self.symbolic) if compiled else None
 
     def control_law(self) -> ca.Function:
-        """The whole law of a step as one CasADi function (compiled by `controllers.inner_loop`):
+        """The whole law of a step as one CasADi function (compiled by `controllers.inner.loop`):
 
             (x_bar, R, I, K, A0, B0) -> (e~, u~, u_bar, |Delta columns|, hadamard, I+)
 

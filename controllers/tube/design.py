@@ -34,7 +34,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from controllers.offline import cached_arrays
-from controllers.outer_model import OUTER_STATES, T_S_OUTER, DiscreteOuterModel, OuterModel, zeta_vertices
+from controllers.tube.outer_model import OUTER_STATES, T_S_OUTER, DiscreteOuterModel, OuterModel, zeta_vertices
 
 LOG = logging.getLogger(__name__)
 

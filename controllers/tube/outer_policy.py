@@ -5,7 +5,7 @@ An outer policy runs every T_s = 120 ms inside `controllers.cascade.CascadeContr
     policy.reset(state, reference)
     command = policy.update(state, reference)      # -> OuterCommand(Upsilon [N], diagnostics)
 
-`OuterState` is the outer-loop measurement (q2, q2_dot) of `controllers.outer_model.OuterModel.measure`
+`OuterState` is the outer-loop measurement (q2, q2_dot) of `controllers.tube.outer_model.OuterModel.measure`
 at time t. `outer_reference` reads the planar reference of B (x, y with derivatives) from any
 `controllers.reference.ReferenceLike`. `FlightTube` follows the reachable set of the mismatch error
 along the flight, R_0 = {0}, R_{k+1} = A_K,k R_k ⊕ W (4.43) with the model used at each step, and

@@ -10,7 +10,7 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # Instances 45..49: their ports (14540/14550/14580/14600/18570 + I) meet neither each other's nor
 # those of instances 0..4 that other test modules and users run (the autopilot allows 0..50).
 FIRST_INSTANCE = 45

@@ -20,7 +20,7 @@ Decisions (README, "Tube-based MPC"):
 - **Planar obstacles.** Every obstacle is cut by the flight plane as a disc: spheres and cylinders by
   their radius (the largest cut, which also covers the hanging load), prisms by their circumscribed
   circle. chi_l looks at the reference over [k, k + c N_p] (not only its last point), so an obstacle
-  stays switched on while it is passed (as `controllers.empc`).
+  stays switched on while it is passed (as `controllers.economic.empc`).
 - **Solver.** The problem is nonconvex (potentials, no-fly zones). Default (`solver="sqp"`): a
   sequential QP on DAQP, at most `sqp_iterations` QPs per step, warm-started from the shifted plan:
   the quadratic cost exact, the repulsive potentials by Gauss-Newton, each no-fly zone by a
@@ -44,13 +44,13 @@ import casadi as ca
 import numpy as np
 
 from controllers.base import Diagnostics
-from controllers.outer_model import OuterModel, ix, vertex_weights
-from controllers.outer_policy import OuterCommand, OuterState, outer_reference
-from controllers.potentials import obstacle_switch, repulsive_potential
-from controllers.qp import make_backend
-from controllers.rmpc import TubeCore
+from controllers.economic.potentials import obstacle_switch, repulsive_potential
+from controllers.linear.qp import make_backend
 from controllers.sets import tightened_bounds
-from controllers.tube_design import TubeDesign, TubeTuning
+from controllers.tube.design import TubeDesign, TubeTuning
+from controllers.tube.outer_model import OuterModel, ix, vertex_weights
+from controllers.tube.outer_policy import OuterCommand, OuterState, outer_reference
+from controllers.tube.rmpc import TubeCore
 from plant.vehicle import Vehicle
 
 POS = [ix("x"), ix("y")]
@@ -60,7 +60,7 @@ INT = [ix("int_x"), ix("int_y")]
 @dataclasses.dataclass(frozen=True)
 class Disc:
     """A planar obstacle: centre_xy (2,) [m], radius [m], safe distance d_star [m] (a vertical
-    cylinder without ends, the shape `controllers.potentials` knows as "cylinder")."""
+    cylinder without ends, the shape `controllers.economic.potentials` knows as "cylinder")."""
 
     centre_xy: np.ndarray
     radius: float

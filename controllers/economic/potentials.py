@@ -16,7 +16,7 @@ xi^tr_{k + c N_p}, c N_p steps ahead, is within d_l^* of it (`obstacle_switch`).
 Every function takes the obstacle list as an argument (no globals) and works on numpy arrays
 (points (3,) or (n, 3); planar points (2,) or (n, 2)) and, for spheres and vertical cylinders, on
 CasADi symbols (SX/MX column vectors of 3 or 2 entries), so that the same formulas serve the
-whole-body EMPC (3-D, `controllers.empc`) and the planar REMPC (x-y only: pass 2-D points; an
+whole-body EMPC (3-D, `controllers.economic.empc`) and the planar REMPC (x-y only: pass 2-D points; an
 obstacle is then cut by the plane, a sphere being the disc of its radius, a cylinder or prism its
 footprint).
 
@@ -26,7 +26,7 @@ Decisions:
   constraints (4.19)-(4.20), not the potential, keep the robot out.
 - Gauss-Newton form: U_rep_l = 1/2 lambda r_l^2 with the residual r_l = (1/d_eff - 1/d^*) for
   d <= d^* and 0 beyond; `repulsive_residuals` returns r and its Jacobian, which is what a
-  sequential-QP solver needs (`controllers.empc`).
+  sequential-QP solver needs (`controllers.economic.empc`).
 - Prisms (geofence polygons) have a numpy distance only; their gradient is by central differences.
 """
 
@@ -257,7 +257,7 @@ def obstacle_switch(xi_tr_ahead: np.ndarray, obstacles: Sequence, d_star: float 
     """chi_l of (4.10)/(4.83): True for every obstacle within d_l^* of any of the points xi_tr_ahead.
 
     The thesis tests the one point xi^tr_{k + c N_p}; pass the reference from k to k + c N_p to
-    also keep an obstacle switched on while the vehicle passes it (our choice, see controllers.empc).
+    also keep an obstacle switched on while the vehicle passes it (our choice, see controllers.economic.empc).
     """
     pts, _ = _as_points(xi_tr_ahead)
     out = np.zeros(len(obstacles), dtype=bool)

@@ -5,11 +5,11 @@ Every T_s = 12 ms, from the measured UAV-perspective state (`measurement.x_uav`)
 1. x_bar = [q1, q1_dot, f_R, f_R_dot, f_L, f_L_dot]: q1 = [z, phi, theta, psi, alpha_R, alpha_L]
    and its rates measured, the thrusts and their rates the controller's own dynamic-extension
    states (B.9).
-2. Y, Delta, b = the IOFL functions (`controllers.iofl`): Y[:, j] is the j-th derivative of
+2. Y, Delta, b = the IOFL functions (`controllers.inner.iofl`): Y[:, j] is the j-th derivative of
    y = [z, phi, theta, psi] implied by the decoupled model (B.12). Steps 2-4 are one compiled
    native call (`FeedbackLinearization.control_law`); Python integrates and clips the thrusts.
 3. Per output (B.14): e~ = [int e, e, e', e'', e'''] with e^(j) = y^(j) - y_r^(j);
-   v = y_r'''' + u~, u~ = -K e~ (the gains of `controllers.inner_tuning`, mixed H2/H-inf).
+   v = y_r'''' + u~, u~ = -K e~ (the gains of `controllers.inner.tuning`, mixed H2/H-inf).
 4. u_bar = Delta^-1 (v - b) = [f_R'', f_L'', tau_alpha_R, tau_alpha_L] (B.11).
 5. The extension is integrated exactly over the period with f'' held:
    f+ = f + T f' + T^2/2 f'', f'+ = f' + T f''. The command holds the *mean* thrust of the period,
@@ -36,9 +36,9 @@ import casadi as ca
 import numpy as np
 
 from controllers.base import Command, Diagnostics
-from controllers.decoupled_model import Q1, DecoupledModel, q1_indices, x1_from_uav
-from controllers.inner_tuning import CHAIN, InnerGains, InnerLoopTuning, inner_gains
-from controllers.iofl import FeedbackLinearization
+from controllers.inner.decoupled_model import Q1, DecoupledModel, q1_indices, x1_from_uav
+from controllers.inner.iofl import FeedbackLinearization
+from controllers.inner.tuning import CHAIN, InnerGains, InnerLoopTuning, inner_gains
 from plant.codegen import compile_function
 from plant.coordinates import UAV
 

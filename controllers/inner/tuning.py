@@ -24,7 +24,14 @@ import logging
 
 import numpy as np
 
-from controllers.h2hinf import LmiInfeasible, MixedProblem, MixedSolution, check_design, minimal_hinf_bound, solve_mixed
+from controllers.inner.h2hinf import (
+    LmiInfeasible,
+    MixedProblem,
+    MixedSolution,
+    check_design,
+    minimal_hinf_bound,
+    solve_mixed,
+)
 from controllers.offline import cached_arrays
 from plant.linearize import zoh
 

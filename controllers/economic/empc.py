@@ -14,7 +14,7 @@ the integral rows see -T_s eta_i, so the prediction (4.107) is exact for any goa
     Delta x_tilde_i = Delta x_hat_i - E eta_i.
 As (4.13)-(4.14) say, eta_0 is not free: it is the goal stored from the previous step (Algorithm 4.1,
 step 11); eta_1..eta_{N_p} are decision variables. The increments follow the closed-loop
-parametrisation of chapter 3 (`controllers.condensed`): Delta u_i = K Delta x_tilde_i + z_i, z_i free
+parametrisation of chapter 3 (`controllers.linear.condensed`): Delta u_i = K Delta x_tilde_i + z_i, z_i free
 for i < N_c, zero after, K the LQR gain of the terminal cost P (Riccati, (3.17)).
 
 Cost (4.9) + (4.11) = (4.12):
@@ -65,7 +65,7 @@ applied, the failure counted in the diagnostics, and the command is clipped to t
 
 Yaw. The model is linearised at psi = 0; it is equivariant under rotations about z, so the
 prediction runs in the frame of the reference yaw psi^tr_k: horizontal position, velocity and
-integral errors (and eta) are rotated by -psi^tr_k, as in the LTV-MPC (`controllers.ch3_mpc`).
+integral errors (and eta) are rotated by -psi^tr_k, as in the LTV-MPC (`controllers.tracking.mpc`).
 
 Slack rope (take-off and landing from the ground): as in chapter 3, the controller sees a virtual
 load hanging plumb (gamma at their hover values, gamma rates zero) and holds its error integrals.
@@ -82,12 +82,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from controllers.augmented import REGULATED, IncrementalLayout, integral_augmentation
 from controllers.base import Command, Controller, Diagnostics
-from controllers.ch3_mpc import cached_riccati_terminal
-from controllers.empc_tuning import EmpcTuning
-from controllers.potentials import distance_gradient, obstacle_switch, residual_from_distance, signed_distance
+from controllers.economic.potentials import distance_gradient, obstacle_switch, residual_from_distance, signed_distance
+from controllers.economic.tuning import EmpcTuning
+from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
 from controllers.reference import uav_reference_states
+from controllers.linear.riccati import cached_riccati_terminal
 from plant.codegen import compile_function
 from plant.coordinates import UAV, Perspective
 from plant.linearize import linearize, zoh
@@ -283,7 +283,7 @@ class Empc(Controller):
     # ------------------------------------------------------------------ offline
     def _terminal_set(self, cache_dir):
         """Omega (4.18): the MPI set of A_d + B_d K in E (4.110) with |K x| within the input margins."""
-        from controllers.terminal_set import terminal_constraint_set
+        from controllers.linear.terminal_set import terminal_constraint_set
 
         limits = self.vehicle.limits
         margin = np.minimum(limits.u_max - self.trim.u, self.trim.u - limits.u_min)

@@ -1,6 +1,6 @@
 """The inner loop flown alone, as a `controllers.base.Controller` (`--controller inner-loop`).
 
-It tracks the mission reference's altitude and yaw with `controllers.inner_loop.InnerLoop` and holds
+It tracks the mission reference's altitude and yaw with `controllers.inner.loop.InnerLoop` and holds
 the roll and pitch references at the hover trim (4.86): there is no outer loop, so x and y are not
 controlled and drift. For benchmarks and for testing the inner loop on the full plant; the
 cascades (`rmpc`, `rempc`) give the inner loop its phi_r, theta_r instead.
@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from controllers.base import Command, Controller
-from controllers.inner_loop import InnerLoop, InnerTargets
-from controllers.inner_tuning import InnerLoopTuning
+from controllers.inner.loop import InnerLoop, InnerTargets
+from controllers.inner.tuning import InnerLoopTuning
 from plant.coordinates import UAV
 from plant.model import Model
 from plant.trim import hover_trim
