@@ -54,7 +54,7 @@ class MavlinkOutput:
         from bridge.sitl.links import Link, parse_address
         from bridge.sitl.protocol import Endpoint
 
-        self._telemetry = telemetry
+        self._streams = streams
         self.link = Link("gcs", Endpoint("0.0.0.0", 0), parse_address(url, "--to-mavlink"), "--to-mavlink")
         self.link.schedule = streams.StreamSchedule("gcs")
         self.vehicle = vehicle

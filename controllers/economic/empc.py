@@ -86,8 +86,8 @@ from controllers.base import Command, Controller, Diagnostics
 from controllers.economic.potentials import distance_gradient, obstacle_switch, residual_from_distance, signed_distance
 from controllers.economic.tuning import EmpcTuning
 from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
-from controllers.reference import uav_reference_states
 from controllers.linear.riccati import cached_riccati_terminal
+from controllers.reference import uav_reference_states
 from plant.codegen import compile_function
 from plant.coordinates import UAV, Perspective
 from plant.linearize import linearize, zoh
