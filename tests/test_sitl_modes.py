@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
+from support.autopilot_process import FIRST_INSTANCE
 
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig
 from bridge.sitl.protocol import FlightMode
@@ -26,7 +27,7 @@ def _until(autopilot, condition, limit_s: float, record=None):
 
 
 def test_takeoff_offboard_rtl_land_disarm():
-    autopilot = Autopilot(AutopilotConfig(instance=149))
+    autopilot = Autopilot(AutopilotConfig(instance=FIRST_INSTANCE + 9))
     logic = autopilot.logic
     home_alt = autopilot.home.alt0
     assert logic.takeoff(home_alt + 2.0, home_alt)[0] == M.MAV_RESULT_DENIED  # disarmed
@@ -78,7 +79,7 @@ def test_mission_selected_disarmed_starts_at_arming():
     from bridge.sitl.mission_reference import items_from_plan_file
 
     mission, _, home = items_from_plan_file(ROOT / "missions" / "examples" / "sample.plan")
-    autopilot = Autopilot(AutopilotConfig(instance=149, home=home))
+    autopilot = Autopilot(AutopilotConfig(instance=FIRST_INSTANCE + 9, home=home))
     logic = autopilot.logic
     assert autopilot._validate_upload(M.MAV_MISSION_TYPE_MISSION, tuple(mission)) is None  # as an upload does,
     autopilot.missions.set_list(M.MAV_MISSION_TYPE_MISSION, tuple(mission))  # then stores it
@@ -100,7 +101,7 @@ def test_mission_selected_disarmed_starts_at_arming():
 def test_rtl_goes_to_the_closest_rally_point():
     from bridge.sitl.mission_reference import MissionItem
 
-    autopilot = Autopilot(AutopilotConfig(instance=149))
+    autopilot = Autopilot(AutopilotConfig(instance=FIRST_INSTANCE + 9))
     frame = autopilot.home
     rally = []
     for seq, (east, north) in enumerate(((6.0, 0.0), (1.5, 1.5))):
@@ -147,7 +148,7 @@ def test_fence_upload_keeps_the_file_missions_obstacles():
     from missions import load_mission, resolve_mission
 
     mission = load_mission(resolve_mission("hover"))
-    autopilot = Autopilot(AutopilotConfig(instance=149, mission=mission))
+    autopilot = Autopilot(AutopilotConfig(instance=FIRST_INSTANCE + 9, mission=mission))
     plan = autopilot.logic.plan
     assert plan.mission is mission and autopilot.logic.armed and autopilot.logic.mode is FlightMode.HOLD
     lat, lon, _ = autopilot.home.to_geodetic(3.0, 0.0, 0.0)

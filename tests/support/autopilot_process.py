@@ -14,8 +14,10 @@ import threading
 import time
 from pathlib import Path
 
+from support.ports import instance_offset
+
 ROOT = Path(__file__).resolve().parents[2]
-FIRST_INSTANCE = 140
+FIRST_INSTANCE = 140 + instance_offset()
 
 
 def child_env() -> dict:

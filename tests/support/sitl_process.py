@@ -10,10 +10,12 @@ import threading
 import time
 from pathlib import Path
 
+from support.ports import instance_offset
+
 ROOT = Path(__file__).resolve().parents[2]
 # Instances 45..49: their ports (14540/14550/14580/14600/18570 + I) meet neither each other's nor
 # those of instances 0..4 that other test modules and users run (the autopilot allows 0..50).
-FIRST_INSTANCE = 45
+FIRST_INSTANCE = 45 + instance_offset()
 
 
 def child_env() -> dict:
