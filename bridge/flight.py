@@ -10,8 +10,10 @@ plant reports an outcome (ground impact, NaN, state bound) or when the wall-cloc
 (TIMEOUT).
 
 An `observer` (`FlightObserver`, e.g. `bridge.telemetry.fly_telemetry.FlightTelemetry`) sees the flight
-start, every control step (the state at t and the command for [t, t + T_s), before the plant
-steps) and the result; its time is not counted in the controller's step time.
+start, every control step (the state at t, the command for [t, t + T_s) and the step's
+`controllers.base.Diagnostics`, before the plant steps) and the result; its time is not counted in
+the controller's step time. A step where the controller raised has diagnostics with
+`Status.ERROR` and the exception as detail (and no command).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
-from controllers.base import Controller
+from controllers.base import Controller, Diagnostics, Status
 from controllers.metrics import iadu, mse, timing
 from controllers.registry import make_controller
 from plant.coordinates import LOAD, UAV, Perspective
@@ -52,11 +54,12 @@ class FlightLog:
     mode: list = dataclasses.field(default_factory=list)
     step_time_s: list = dataclasses.field(default_factory=list)
     plant_time_s: list = dataclasses.field(default_factory=list)
-    status: list = dataclasses.field(default_factory=list)
+    status: list = dataclasses.field(default_factory=list)  # controllers.base.Status of each step
+    detail: list = dataclasses.field(default_factory=list)  # its detail text ("" when none)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The numeric columns as numpy arrays."""
-        return {k: np.asarray(v) for k, v in dataclasses.asdict(self).items() if k not in ("mode", "status")}
+        return {k: np.asarray(v) for k, v in dataclasses.asdict(self).items() if k not in ("mode", "status", "detail")}
 
 
 class FlightObserver(Protocol):
@@ -64,8 +67,9 @@ class FlightObserver(Protocol):
 
     def flight_started(self, mission, vehicle: Vehicle, controller: Controller, seed: int, state: State) -> None: ...
 
-    def control_step(self, t: float, state: State, command, u_cmd: np.ndarray, status: str) -> None:
-        """command: the controller's `Command` (None when it raised and u_cmd is the held one)."""
+    def control_step(self, t: float, state: State, command, u_cmd: np.ndarray, diagnostics: Diagnostics) -> None:
+        """command: the controller's `Command` (None when it raised and u_cmd is the held one);
+        diagnostics: the command's, or Status.ERROR with the exception as detail when it raised."""
 
     def flight_ended(self, result: FlightResult) -> None: ...
 
@@ -168,15 +172,15 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         t0 = time.perf_counter()
         try:
             command = controller.update(state.t, meas, reference)
-            u_cmd, status = np.asarray(command.u, dtype=float), command.diagnostics.status
-            failures = command.diagnostics.solver_failures
+            u_cmd, diagnostics = np.asarray(command.u, dtype=float), command.diagnostics
+            failures = diagnostics.solver_failures
             if not np.all(np.isfinite(u_cmd)):
                 raise FloatingPointError("non-finite command")
         except Exception as exc:  # noqa: BLE001 - a controller error never ends the flight
             command = None
             errors += 1
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
-            u_cmd, status = u_prev, f"error: {exc}"
+            u_cmd, diagnostics = u_prev, Diagnostics(status=Status.ERROR, detail=str(exc) or type(exc).__name__)
         step_time = time.perf_counter() - t0
         if np.any(u_cmd < limits_min - 1e-9) or np.any(u_cmd > limits_max + 1e-9):
             violations += 1
@@ -191,9 +195,10 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         log.mode.append(state.mode.value)
         log.u_cmd.append(u_cmd)
         log.step_time_s.append(step_time)
-        log.status.append(status)
+        log.status.append(diagnostics.status)
+        log.detail.append(diagnostics.detail)
         if observer is not None:
-            observer.control_step(state.t, state, command, u_cmd, status)
+            observer.control_step(state.t, state, command, u_cmd, diagnostics)
         t1 = time.perf_counter()
         state = simulator.step(u_cmd, until_t=min(state.t + controller.period_s, mission.duration))
         log.plant_time_s.append(time.perf_counter() - t1)
@@ -255,10 +260,11 @@ def obstacle_clearance(arrays: dict, obstacles) -> dict:
 
 
 class CascadeRecord:
-    """Per-loop step times of cascade controllers (diagnostics.extra `step_time_inner_s`, and
-    `step_time_outer_s` at the outer steps) and the tube containment of the tube MPCs (`in_tube`
-    at each outer step): the summary's `step_time_ms` {"inner", "outer"} and `tube_containment`
-    (the fraction of outer steps at which the mismatch error lay in its reachable set)."""
+    """Per-loop step times of cascade controllers (`Diagnostics.loops`: the inner loop's every step,
+    the outer loop's at the outer steps) and the tube containment of the tube MPCs
+    (`Diagnostics.in_tube` at each outer step): the summary's `step_time_ms` {"inner", "outer"} and
+    `tube_containment` (the fraction of outer steps at which the mismatch error lay in its
+    reachable set)."""
 
     def __init__(self) -> None:
         self.inner: list[float] = []
@@ -266,13 +272,16 @@ class CascadeRecord:
         self.in_tube: list[bool] = []
 
     def record(self, command) -> None:
-        extra = command.diagnostics.extra if command is not None else {}
-        if extra.get("step_time_inner_s") is not None:
-            self.inner.append(float(extra["step_time_inner_s"]))
-        if extra.get("step_time_outer_s") is not None:
-            self.outer.append(float(extra["step_time_outer_s"]))
-        if extra.get("in_tube") is not None and extra.get("step_time_outer_s") is not None:
-            self.in_tube.append(bool(extra["in_tube"]))
+        if command is None:
+            return
+        diagnostics = command.diagnostics
+        loops = diagnostics.loops
+        if loops is not None:
+            self.inner.append(float(loops.inner_s))
+            if loops.outer_s is not None:
+                self.outer.append(float(loops.outer_s))
+        if diagnostics.in_tube is not None:
+            self.in_tube.append(bool(diagnostics.in_tube))
 
     def step_times(self) -> dict:
         out = {}

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.base import Status
 from controllers.metrics import REGULATED_NAMES, iadu, mse, timing
 from plant.coordinates import INPUT_NAMES, LOAD, UAV
 
@@ -54,7 +55,8 @@ class FlightData:
     x_uav, x_load: (n, 20) states (A.11), (A.31); ref_p (n, 3) [m], ref_psi (n,) [rad] of the tracked
     point; u_cmd, u (n, 4): commanded and applied inputs; step_time_s (n,) of the controller (NaN
     where unknown); rope_tension (n,) [N]; mission: a tiltrotor.Mission record (dict); outcome,
-    outcome_detail: how the flight ended ("" if unknown); status (n,) of the controller; errors (n,) bool.
+    outcome_detail: how the flight ended ("" if unknown); status (n,): the controller's
+    `controllers.base.Status` of each step (None where unknown); errors (n,) bool: the controller raised.
     """
 
     t: np.ndarray
@@ -120,7 +122,7 @@ class FlightData:
             outcome=result.outcome.value,
             outcome_detail=result.summary["outcome_detail"],
             status=list(result.log.status),
-            errors=np.array([str(s).startswith("error") for s in result.log.status]),
+            errors=np.array([s is Status.ERROR for s in result.log.status], dtype=bool),
             solver_failures=int(result.summary["solver_failures"]),
             source=str(result.mission.source),
         )
@@ -187,11 +189,19 @@ class FlightData:
             mission=mission,
             outcome=outcome,
             outcome_detail=detail,
-            status=[stats[k]["status"] if k in stats else "" for k in t],
+            status=[_status(stats[k].get("status")) if k in stats else None for k in t],
             errors=np.array([bool(stats[k].get("error")) if k in stats else False for k in t]),
             solver_failures=max((s.get("solver_failures", 0) for s in stats.values()), default=0),
             source=str(path),
         )
+
+
+def _status(value) -> Status | None:
+    """The `Status` of a tiltrotor.ControllerStats `status` (None for a value it does not name)."""
+    try:
+        return Status(value)
+    except ValueError:
+        return None
 
 
 def _by_time(messages: list[dict]) -> dict[float, dict]:

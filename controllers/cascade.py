@@ -26,13 +26,20 @@ Decisions (README, "Tube-based MPC"):
   standard deviation drops by sqrt(a / (2 - a)) (x4.4), with no lag on a consistent motion.
 
 An exception in the outer policy (or a non-finite attitude reference) never stops the inner loop:
-the previous attitude references are held, the error is logged and counted (`outer_errors` in
-diagnostics.extra, and in `solver_failures`).
+the previous attitude references are held, the error is logged and counted (status FALLBACK,
+`solver_failures`).
 
-diagnostics.extra: `step_time_inner_s` (every step), `step_time_outer_s` (outer steps only; None
-otherwise; wall clock) and `cpu_time_outer_s` (the same step's CPU time of this thread: on a shared
-machine, the part of the wall time that is computation), the outer policy's extra (`in_tube`, `tube_containment`, nominal, mismatch, ...)
-at outer steps, and `phi_r`, `theta_r`, `Upsilon`.
+Diagnostics (`controllers.base`): every step `loops` (`LoopTimes`: the inner loop's wall and CPU
+time; the outer loop's at the outer steps, without the flight tube's containment LP, a diagnostic),
+the inner loop's `saturated` and `raw_limit_violation` (the actuators are the inner loop's), and
+status OPTIMAL unless a loop fell back (the outer loop's status at its steps, with detail
+"outer: ..."). At the outer steps also the outer policy's plan lifted to 3-D (the outer loop is
+planar; z is the altitude the inner loop holds, the reference of B at each step's time):
+`prediction` (B's nominal, Point.AIRCRAFT, dt_s = the outer period), `tube` (boxes and zonotopes
+of R_i around it, z half-width 0: the planar tube does not bound the altitude), `goal` (the
+REMPC's xi^goal_k .. xi^goal_{k+N_p}) and `in_tube`; `solve_time_s` is the outer solver's there
+and None at the other steps (the inner loop has no solver). extra (private): `phi_r`, `theta_r`,
+`Upsilon`, `outer_errors` and the outer policy's extra at the outer steps.
 """
 
 from __future__ import annotations
@@ -43,10 +50,10 @@ import time
 import numpy as np
 from scipy.linalg import expm
 
-from controllers.base import Command, Controller, Diagnostics
+from controllers.base import Command, Controller, Diagnostics, LoopTimes, Point, Prediction, Status, Tube
 from controllers.inner.loop import InnerLoop, InnerTargets
 from controllers.tube.outer_model import ATTITUDE_LIMIT, attitude_from_upsilon
-from controllers.tube.outer_policy import OuterState
+from controllers.tube.outer_policy import OuterCommand, OuterPolicy, OuterState
 from plant.coordinates import UAV
 
 LOG = logging.getLogger(__name__)
@@ -88,7 +95,7 @@ class CascadeController(Controller):
     def __init__(
         self,
         inner: InnerLoop,
-        outer,
+        outer: OuterPolicy,
         vehicle,
         name: str = "cascade",
         filter_bandwidth: float = 25.0,
@@ -154,53 +161,91 @@ class CascadeController(Controller):
         self._outer_errors = 0
         self.outer.reset(OuterState(measurement.t, q2, q2_dot), reference)
 
+    def _altitude(self, reference, t: float, n: int) -> np.ndarray:
+        """(n + 1,): z [m] of B's reference at t + i T_outer, i = 0..n (the altitude the inner loop holds;
+        a load reference is lifted by the rope length, as `_inner_targets` does)."""
+        z = np.array(reference.window(t, self.outer.period_s, n + 1).p_d, dtype=float)[:, 0, 2]
+        return z + self.vehicle.l if reference.tracks == "load" else z
+
+    def _lifted(self, t: float, reference, command: OuterCommand) -> dict:
+        """The outer plan as the 3-D typed fields of `Diagnostics` (see the module docstring)."""
+        plan = command.plan
+        if plan is None:
+            return {}
+        n = len(plan.nominal_xy)
+        z = self._altitude(reference, t, n)  # z[i] at t + i T_outer
+        dt = self.outer.period_s
+        lifted = {"prediction": Prediction(np.column_stack([plan.nominal_xy, z[1:]]), Point.AIRCRAFT, dt)}
+        G = plan.tube_generators_xy
+        lifted["tube"] = Tube(
+            centres=np.column_stack([plan.tube_centres_xy, z[1:]]),
+            half_widths=np.column_stack([plan.tube_half_widths_xy, np.zeros(n)]),
+            generators=None if G is None else np.concatenate([G, np.zeros((n, 1, G.shape[2]))], axis=1),
+            point=Point.AIRCRAFT,
+            dt_s=dt,
+        )
+        if plan.goal_xy is not None:
+            lifted["goal"] = np.column_stack([plan.goal_xy, z[: len(plan.goal_xy)]])
+        return lifted
+
     def update(self, t: float, measurement, reference) -> Command:
         t0 = time.perf_counter()
         q2, q2_dot = self._estimate(measurement)
         outer_time = outer_cpu = None
-        outer_extra = {}
+        outer_command = None
+        outer_failure = ""
         if self._k % self.ratio == 0:
             t_outer, cpu_outer = time.perf_counter(), time.thread_time()
             try:
-                command = self._outer_step(t, q2, q2_dot, measurement, reference)
+                outer_command = self._outer_step(t, q2, q2_dot, measurement, reference)
             except Exception as exc:  # noqa: BLE001 - an outer-loop error never stops the inner loop
                 self._outer_errors += 1
                 LOG.warning("t=%.3f outer policy failed (%s); holding the attitude references", t, exc)
-                outer_extra = {"outer_status": f"error: {exc}"}
+                outer_failure = f"outer policy failed: {exc}; attitude references held"
             else:
-                self._last_outer = command
-                outer_extra = dict(command.diagnostics.extra)
-                outer_extra["outer_status"] = command.diagnostics.status
-                outer_extra["Upsilon"] = command.Upsilon
+                self._last_outer = outer_command
             # the outer step is the control law and (B.30); the tube check (an LP, diagnostics) is not in it
-            outer_time = time.perf_counter() - t_outer - float(outer_extra.get("tube_check_s", 0.0))
-            outer_cpu = time.thread_time() - cpu_outer - float(outer_extra.get("tube_check_cpu_s", 0.0))
+            check_s = outer_command.check_time_s if outer_command is not None else 0.0
+            check_cpu_s = outer_command.check_cpu_s if outer_command is not None else 0.0
+            outer_time = time.perf_counter() - t_outer - check_s
+            outer_cpu = time.thread_time() - cpu_outer - check_cpu_s
         self._k += 1
         phi_t, theta_t = self._phi_filter.derivatives(), self._theta_filter.derivatives()
-        t_inner = time.perf_counter()
+        t_inner, cpu_inner = time.perf_counter(), time.thread_time()
         inner_cmd = self.inner.update(t, measurement, self._inner_targets(reference, t, phi_t, theta_t))
-        inner_time = time.perf_counter() - t_inner
+        inner_time, inner_cpu = time.perf_counter() - t_inner, time.thread_time() - cpu_inner
         self._phi_filter.step()
         self._theta_filter.step()
+        inner_diag = inner_cmd.diagnostics
         outer_diag = self._last_outer.diagnostics if self._last_outer is not None else Diagnostics()
-        status = inner_cmd.diagnostics.status
-        if outer_time is not None and outer_extra.get("outer_status", "optimal") != "optimal":
-            status = f"outer {outer_extra['outer_status']}"
+        status, detail = inner_diag.status, inner_diag.detail
         extra = {
-            "step_time_inner_s": inner_time,
-            "step_time_outer_s": outer_time,
-            "cpu_time_outer_s": outer_cpu,
             "phi_r": float(phi_t[0]),
             "theta_r": float(theta_t[0]),
             "outer_errors": self._outer_errors,
-            **outer_extra,
         }
+        lifted = {}
+        if outer_failure:
+            status, detail = Status.FALLBACK, outer_failure
+        elif outer_command is not None:
+            od = outer_command.diagnostics
+            if od.status is not Status.OPTIMAL:
+                status, detail = od.status, f"outer: {od.detail}" if od.detail else "outer"
+            extra.update(od.extra)
+            extra["Upsilon"] = outer_command.Upsilon
+            lifted = self._lifted(t, reference, outer_command)
         diagnostics = Diagnostics(
             status=status,
-            iterations=inner_cmd.diagnostics.iterations,
+            detail=detail,
+            iterations=inner_diag.iterations if outer_command is None else outer_command.diagnostics.iterations,
             step_time_s=time.perf_counter() - t0,
-            solver_failures=(inner_cmd.diagnostics.solver_failures + outer_diag.solver_failures + self._outer_errors),
-            predicted=outer_diag.predicted if outer_time is not None else None,
+            solve_time_s=None if outer_command is None else outer_command.diagnostics.solve_time_s,
+            solver_failures=(inner_diag.solver_failures + outer_diag.solver_failures + self._outer_errors),
+            loops=LoopTimes(inner_s=inner_time, inner_cpu_s=inner_cpu, outer_s=outer_time, outer_cpu_s=outer_cpu),
+            saturated=inner_diag.saturated,
+            raw_limit_violation=inner_diag.raw_limit_violation,
+            in_tube=None if outer_command is None else outer_command.diagnostics.in_tube,
             extra=extra,
+            **lifted,
         )
         return Command(u=inner_cmd.u, diagnostics=diagnostics)

@@ -1,10 +1,12 @@
 """Controllers by name, as missions and the command line name them.
 
-`make_controller(name, vehicle, overrides)` builds a fresh controller; `overrides` are plain values
-that replace the thesis defaults of the controller's tuning (for the chapter 3 MPCs the fields of
-`controllers.tracking.tuning.Chapter3Tuning`: N_p, N_c, backend, prestabilize, ...; for the EMPC those of
-`controllers.economic.tuning.EmpcTuning`). Controllers that avoid obstacles (`ControllerInfo.obstacles`)
-also take the mission's obstacles: `make_controller(name, vehicle, overrides, obstacles=mission.obstacles)`.
+`make_controller(name, vehicle, overrides=None, obstacles=())` builds a fresh controller; `overrides`
+are plain values that replace the thesis defaults of the controller's tuning (for the chapter 3 MPCs
+the fields of `controllers.tracking.tuning.Chapter3Tuning`: N_p, N_c, backend, prestabilize, ...; for
+the EMPC those of `controllers.economic.tuning.EmpcTuning`); `obstacles` are the mission's
+(`missions.obstacles`). Every registered factory has the one signature
+`factory(vehicle, overrides, obstacles)`; the controllers that do not avoid obstacles
+(`ControllerInfo.avoids_obstacles` False) ignore them.
 """
 
 from __future__ import annotations
@@ -28,14 +30,15 @@ from plant.vehicle import Vehicle
 class ControllerInfo:
     """A registered controller: its one-line description and factory.
 
-    obstacles: True when the factory takes the mission's obstacles as a third argument
-    (factory(vehicle, overrides, obstacles)).
+    factory(vehicle, overrides, obstacles) -> Controller (overrides: a mapping of plain values,
+    obstacles: a tuple of `missions.obstacles`). avoids_obstacles: True when the controller uses
+    the obstacles (keeps its aircraft and load out of them); False when it ignores them.
     """
 
     name: str
     description: str
-    factory: Callable[..., Controller]
-    obstacles: bool = False
+    factory: Callable[[Vehicle, Mapping[str, Any], tuple], Controller]
+    avoids_obstacles: bool = False
 
 
 def _tuning(base, overrides: Mapping[str, Any]):
@@ -91,47 +94,47 @@ REGISTRY: dict[str, ControllerInfo] = {
         ControllerInfo(
             "lti-mpc",
             "LTI-MPC of section 3.1 (N_p = 100, N_c = 10), load perspective",
-            lambda v, o: LtiMpc(v, _tuning(Chapter3Tuning(), o), name="lti-mpc"),
+            lambda v, o, _obs: LtiMpc(v, _tuning(Chapter3Tuning(), o), name="lti-mpc"),
         ),
         ControllerInfo(
             "lti-mpc-short",
             "LTI-MPC with N_p = 2, N_c = 1 and terminal ingredients (scenario 3)",
-            lambda v, o: LtiMpc(v, _tuning(Chapter3Tuning(N_p=2, N_c=1), o), name="lti-mpc-short"),
+            lambda v, o, _obs: LtiMpc(v, _tuning(Chapter3Tuning(N_p=2, N_c=1), o), name="lti-mpc-short"),
         ),
         ControllerInfo(
             "ltv-mpc",
             "LTV-MPC of section 3.2 (N_p = 100, N_c = 10), linearised along the reference",
-            lambda v, o: LtvMpc(v, _tuning(Chapter3Tuning(), o), name="ltv-mpc"),
+            lambda v, o, _obs: LtvMpc(v, _tuning(Chapter3Tuning(), o), name="ltv-mpc"),
         ),
         ControllerInfo(
             "empc",
             "whole-body economic MPC of section 4.1 (N_p = 10, N_c = 5), UAV perspective, "
             "potentials and 3-D no-fly zones",
             lambda v, o, obs: Empc(v, _tuning(EmpcTuning(), o), obstacles=obs),
-            obstacles=True,
+            avoids_obstacles=True,
         ),
         ControllerInfo(
             "inner-loop",
             "Appendix B inner loop alone (IOFL + mixed H2/H-inf): z, psi tracked, phi, theta held at trim, x, y drift",
-            lambda v, o: InnerLoopAlone(v, inner_tuning_from(o)),
+            lambda v, o, _obs: InnerLoopAlone(v, inner_tuning_from(o)),
         ),
         ControllerInfo(
             "rmpc",
             "tube-based RMPC of section 4.2 (N_p = 5, N_c = 2) as outer loop over the "
             "Appendix B inner loop: x, y, load angles every 120 ms; z, psi at 12 ms",
-            lambda v, o: _cascade("rmpc", v, o),
+            lambda v, o, _obs: _cascade("rmpc", v, o),
         ),
         ControllerInfo(
             "rempc",
             "tube-based economic MPC of section 4.3 (N_p = 10, N_c = 5) as outer loop over the "
             "inner loop: planar obstacle avoidance",
             lambda v, o, obs: _cascade("rempc", v, o, obs),
-            obstacles=True,
+            avoids_obstacles=True,
         ),
         ControllerInfo(
             "stabiliser",
             "the autopilot's built-in LQR + integral about the hover trim, UAV perspective",
-            lambda v, o: Stabiliser(v, _stabiliser_tuning(o)),
+            lambda v, o, _obs: Stabiliser(v, _stabiliser_tuning(o)),
         ),
     )
 }
@@ -147,12 +150,19 @@ def make_controller(
 ) -> Controller:
     """A fresh controller `name` for `vehicle`; ValueError for an unknown name or override.
 
-    obstacles (missions.obstacles) go to the controllers that avoid them and are ignored by the others.
+    obstacles (missions.obstacles) go to every factory; the controllers that do not avoid them
+    (`ControllerInfo.avoids_obstacles` False) ignore them.
     """
     try:
         info = REGISTRY[name]
     except KeyError:
         raise ValueError(f"unknown controller {name!r}; available: {', '.join(REGISTRY)}") from None
-    if info.obstacles:
-        return info.factory(vehicle, overrides or {}, tuple(obstacles))
-    return info.factory(vehicle, overrides or {})
+    return info.factory(vehicle, overrides or {}, tuple(obstacles))
+
+
+def avoids_obstacles(name: str) -> bool:
+    """Whether registered controller `name` keeps out of the mission's obstacles (ValueError if unknown)."""
+    try:
+        return REGISTRY[name].avoids_obstacles
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; available: {', '.join(REGISTRY)}") from None

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from controllers.base import Command, Controller, Diagnostics
+from controllers.base import Command, Controller, Diagnostics, Status, saturation
 from controllers.offline import cached_arrays
 from plant.coordinates import FREE_UAV, UAV, Perspective
 from plant.linearize import discretize_zoh, linearize
@@ -309,6 +309,11 @@ class Stabiliser(Controller):
         u_eq = self._u_carried if hangs else self._u_free
         u = u_eq + self.K @ np.concatenate([e, s])
         extra = {"load_hangs": hangs, "xi_r": self._p_r.copy(), "psi_r": self._psi_r}
-        return Command(
-            u=u, diagnostics=Diagnostics(status="optimal", step_time_s=time.perf_counter() - start, extra=extra)
+        limits = self.vehicle.limits
+        diagnostics = Diagnostics(
+            status=Status.OPTIMAL,
+            step_time_s=time.perf_counter() - start,
+            saturated=saturation(u, limits.u_min, limits.u_max),
+            extra=extra,
         )
+        return Command(u=u, diagnostics=diagnostics)

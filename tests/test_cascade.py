@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.base import Status
 from controllers.cascade import ReferenceFilter
 
 
@@ -44,9 +45,14 @@ def test_cascade_runs_the_outer_loop_every_tenth_step(vehicle):
     outer_steps = []
     for k in range(30):
         command = controller.update(state.t, measure(state, noise, rng), mission.reference)
-        if command.diagnostics.extra["step_time_outer_s"] is not None:
+        loops = command.diagnostics.loops
+        if loops.outer_s is not None:
             outer_steps.append(k)
-        assert command.diagnostics.extra["step_time_inner_s"] > 0
+            assert loops.outer_cpu_s > 0 and command.diagnostics.in_tube is not None
+            assert command.diagnostics.prediction.dt_s == pytest.approx(0.12)
+        else:
+            assert loops.outer_cpu_s is None and command.diagnostics.prediction is None
+        assert loops.inner_s > 0 and loops.inner_cpu_s > 0
         state = sim.step(command.u)
     assert outer_steps == [0, 10, 20]
     # at hover the attitude references are the hover attitude (4.86)
@@ -79,11 +85,13 @@ def test_an_outer_error_holds_the_attitude_references_and_is_counted(vehicle):
     rng = np.random.default_rng(0)
     noise = SensorNoise(enabled=False)
     controller.reset(measure(state, noise, rng), mission.reference)
-    statuses = []
+    statuses, details = [], []
     for _ in range(35):
         command = controller.update(state.t, measure(state, noise, rng), mission.reference)
         statuses.append(command.diagnostics.status)
+        details.append(command.diagnostics.detail)
         assert np.all(np.isfinite(command.u))
         state = sim.step(command.u)
-    assert statuses[10].startswith("outer error") and statuses[20] == "optimal"
+    assert statuses[10] is Status.FALLBACK and "injected" in details[10]
+    assert statuses[20] is Status.OPTIMAL and statuses[:10] == [Status.OPTIMAL] * 10
     assert command.diagnostics.extra["outer_errors"] == 1 and command.diagnostics.solver_failures >= 1

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from support.refs import QuinticMove
 
+from controllers.base import Status
 from controllers.linear.condensed import condensed_cost, prediction_matrices
 from controllers.linear.riccati import riccati_terminal
 from controllers.tracking.mpc import LtiMpc, LtvMpc
@@ -72,7 +73,7 @@ def test_unconstrained_dual_mode_mpc_is_the_lqr(vehicle, lti, simulator):
         mpc = LtiMpc(vehicle, tuning)
         mpc.reset(meas, ref)
         command = mpc.update(meas.t, meas, ref)
-        assert command.diagnostics.status == "optimal"
+        assert command.diagnostics.status is Status.OPTIMAL
         x_bar = np.zeros(28)
         x_bar[:20] = x - np.concatenate([mpc.trim.q + np.r_[state.xi_L - mpc.trim.q[:3], np.zeros(7)], np.zeros(10)])
         u_lqr = mpc.trim.u + mpc.K @ x_bar
@@ -139,8 +140,8 @@ def test_constraints_hold_on_the_solution(vehicle, simulator):
     meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(0))
     mpc.reset(meas, ref)
     command = mpc.update(meas.t, meas, ref)
-    assert command.diagnostics.status == "optimal"
-    predicted = command.diagnostics.predicted
+    assert command.diagnostics.status is Status.OPTIMAL
+    predicted = command.diagnostics.extra["x_bar_predicted"]
     lo, hi = mpc.x_min, mpc.x_max
     assert np.all(predicted <= hi + 1e-6) and np.all(predicted >= lo - 1e-6)
     # the bound on the position error is active (the reference is 0.9 m away, the bound 1 m)

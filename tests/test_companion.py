@@ -266,7 +266,7 @@ def test_a_controller_that_raises_does_not_stop_it(short_square, monkeypatch):
     monkeypatch.setitem(
         registry.REGISTRY,
         "flaky",
-        dataclasses.replace(registry.REGISTRY["stabiliser"], name="flaky", factory=lambda v, o: Flaky(v)),
+        dataclasses.replace(registry.REGISTRY["stabiliser"], name="flaky", factory=lambda v, o, obs: Flaky(v)),
     )
     vehicle = mission_vehicle(short_square)
     peer = Peer()

@@ -126,8 +126,8 @@ def test_mission_start_rounds_so_both_processes_agree(vehicle):
 
 
 def test_an_obstacle_avoiding_controller_gets_the_fences(vehicle, monkeypatch):
-    """Fences downloaded with the mission reach a controller that avoids obstacles (its factory's
-    third argument); other controllers are built as usual."""
+    """Fences downloaded with the mission reach a controller that avoids obstacles (every factory
+    gets them as its third argument; `ControllerInfo.avoids_obstacles` says who uses them)."""
     import dataclasses
 
     from bridge.sitl import companion as companion_module
@@ -140,7 +140,7 @@ def test_an_obstacle_avoiding_controller_gets_the_fences(vehicle, monkeypatch):
     class AvoidingInfo:
         name: str = "avoiding"
         description: str = "a stabiliser that records its obstacles"
-        obstacles: bool = True
+        avoids_obstacles: bool = True
 
         @staticmethod
         def factory(v, overrides, obstacles):
@@ -149,10 +149,10 @@ def test_an_obstacle_avoiding_controller_gets_the_fences(vehicle, monkeypatch):
 
     monkeypatch.setitem(registry.REGISTRY, "avoiding", AvoidingInfo())
     fence = Cylinder(np.array([1.0, 2.0]), 0.5, -math.inf, math.inf, 0.5)
-    controller = companion_module.make_controller_with_obstacles("avoiding", vehicle, {}, (fence,))
+    controller = registry.make_controller("avoiding", vehicle, {}, (fence,))
     assert isinstance(controller, Stabiliser) and seen == [(fence,)]
-    assert not companion_module.takes_obstacles("ltv-mpc")
-    assert isinstance(companion_module.make_controller_with_obstacles("stabiliser", vehicle, {}, (fence,)), Stabiliser)
+    assert not registry.avoids_obstacles("ltv-mpc") and registry.avoids_obstacles("empc")
+    assert isinstance(registry.make_controller("stabiliser", vehicle, {}, (fence,)), Stabiliser)
     link = companion_module.Link("udpout:127.0.0.1:9")  # a discard port: nothing is sent here
     try:
         flying = companion_module.Companion(link, controller_name="avoiding")

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from bridge.flight import fly, obstacle_clearance
+from controllers.base import Point, Status
 from controllers.economic.empc import Empc
 from controllers.registry import make_controller
 from missions import load_mission
@@ -97,7 +98,7 @@ def test_without_obstacles_the_empc_is_the_lqr(vehicle, empc_free):
     reference = FixedPoint([0.0, 0.0, 1.5])
     c.reset(meas, reference)
     command = c.update(0.0, meas, reference)
-    assert command.diagnostics.status == "optimal"
+    assert command.diagnostics.status is Status.OPTIMAL and command.diagnostics.detail == ""
     assert not command.diagnostics.extra["avoiding"]
     dx_hat = np.concatenate([x - _trim_x(c), np.zeros(4)])
     u_lqr = c.trim.u + c.K @ dx_hat
@@ -107,10 +108,14 @@ def test_without_obstacles_the_empc_is_the_lqr(vehicle, empc_free):
     rollout = [dx_hat]
     for _ in range(c.L.N_p):
         rollout.append(A_K @ rollout[-1])
-    predicted = command.diagnostics.predicted - _trim_x(c)
+    predicted = command.diagnostics.extra["x_predicted"] - _trim_x(c)
     assert predicted == pytest.approx(np.array(rollout[1:])[:, :20], abs=1e-6)
+    # the typed prediction is B's positions of that rollout, one control period apart
+    prediction = command.diagnostics.prediction
+    assert prediction.point is Point.AIRCRAFT and prediction.dt_s == c.period_s
+    assert prediction.points == pytest.approx(predicted[:, UAV.qs("x", "y", "z")] + [0.0, 0.0, 1.5], abs=1e-9)
     # the goal is the path
-    assert command.diagnostics.extra["xi_goal"] == pytest.approx(np.tile([0.0, 0.0, 1.5], (11, 1)), abs=1e-12)
+    assert command.diagnostics.goal == pytest.approx(np.tile([0.0, 0.0, 1.5], (11, 1)), abs=1e-12)
 
 
 def _trim_x(c):
@@ -130,14 +135,14 @@ def test_no_fly_zones_hold_on_the_solution(vehicle):
     for k in range(150):
         command = c.update(state.t, meas, reference)
         d = command.diagnostics
-        assert d.status.startswith("optimal"), d.status
+        assert d.status is Status.OPTIMAL, d.status_text
         assert d.extra["avoiding"]
-        assert np.min(sphere.distance(d.predicted[:, :3])) >= margin - 1e-6
+        assert np.min(sphere.distance(d.prediction.points)) >= margin - 1e-6
         # the goal starts on the reference, deep inside; it moves out at the goal's speed bound (soft rows
         # relaxed meanwhile), and then stays out with every row satisfied
         if k >= 60:
-            assert d.status == "optimal", (k, d.status)
-            assert np.min(sphere.distance(d.extra["xi_goal"][1:])) >= margin - 1e-6
+            assert d.status is Status.OPTIMAL and d.detail == "", (k, d.status_text)
+            assert np.min(sphere.distance(d.goal[1:])) >= margin - 1e-6
         # the load's kinematics are linearised: its rows hold to second order
         assert np.min(sphere.distance(d.extra["predicted_load"])) >= margin - 0.01
         state = sim.step(command.u)

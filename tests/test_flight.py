@@ -11,7 +11,7 @@ import pytest
 import bridge.flight as flight_module
 from bridge.cli import main
 from bridge.flight import fly
-from controllers.base import Command, Controller
+from controllers.base import Command, Controller, Status
 from missions import load_mission, resolve_mission
 
 SUMMARY_KEYS = {
@@ -94,7 +94,8 @@ def test_a_failing_controller_does_not_end_the_flight(monkeypatch):
     result = fly(mission, "lti-mpc")
     assert result.outcome.ok
     assert result.summary["controller_errors"] == 16
-    assert result.log.status[2].startswith("error: solver exploded")
+    assert result.log.status[2] is Status.ERROR and result.log.detail[2] == "solver exploded"
+    assert result.log.status[:2] == [Status.OPTIMAL] * 2
 
 
 def test_fly_refuses_bad_input_with_exit_2(tmp_path, capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.base import Status
 from controllers.inner.decoupled_model import Q1, DecoupledModel, assumption_one_vehicle, q1_indices
 from controllers.inner.loop import InnerLoop, InnerTargets
 from plant.coordinates import UAV
@@ -153,7 +154,7 @@ def test_outputs_follow_the_designed_linear_error_dynamics(inner, trim):
     h = T_S / sub
     for k in range(int(2.5 / T_S)):
         command = controller.update(k * T_S, embedded_measurement(k * T_S, x_bar), targets)
-        assert command.diagnostics.status == "optimal"
+        assert command.diagnostics.status is Status.OPTIMAL
         errors.append(command.diagnostics.extra["e_tilde"].copy())
         u_bar = command.diagnostics.extra["u_bar"]
         for _ in range(sub):
@@ -190,14 +191,14 @@ def test_singular_delta_falls_back_and_counts(inner, trim):
     controller.reset_state(f=[0.0, 0.0])
     targets = InnerTargets(z=np.array([2.0, 0, 0, 0, 0]), phi=np.zeros(5), theta=np.zeros(5), psi=np.zeros(5))
     command = controller.update(0.0, meas, targets)
-    assert command.diagnostics.status == "fallback"
+    assert command.diagnostics.status is Status.FALLBACK
     assert command.diagnostics.solver_failures == 1
     assert np.all(np.isfinite(command.u))
     assert np.all(command.u >= inner.vehicle.limits.u_min) and np.all(command.u <= inner.vehicle.limits.u_max)
     bad = Measurement(t=0.0, x_uav=np.full(20, np.nan), x_load=np.zeros(20), rope_length=1.0)
     controller.reset_state(f=[10.0, 10.0])
     command = controller.update(0.0, bad, targets)
-    assert command.diagnostics.status == "fallback" and np.all(np.isfinite(command.u))
+    assert command.diagnostics.status is Status.FALLBACK and np.all(np.isfinite(command.u))
 
 
 def test_thrust_body_at_hover_carries_the_weight(inner, trim, models):
@@ -237,7 +238,7 @@ def test_hover_flight_on_the_full_plant(inner, simulator, trim):
             psi=smoothstep(t, 1.5, 2.0, 0.5),
         )
         command = controller.update(t, measure(state, noise, rng), targets)
-        assert command.diagnostics.status == "optimal"
+        assert command.diagnostics.status is Status.OPTIMAL
         assert np.all(command.u >= limits.u_min) and np.all(command.u <= limits.u_max)
         state = simulator.step(command.u, until_t=t + T_S)
         assert state.outcome is None, state.detail

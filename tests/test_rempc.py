@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from controllers.base import Status
 from controllers.tube.outer_policy import OuterState
 from controllers.tube.rempc import Disc, Rempc, _disc_residuals, planar_obstacles
 from missions import Cylinder, Prism, Sphere, load_mission, resolve_mission
@@ -85,7 +86,7 @@ def _fly_outer_model(policy, mission, seconds):
     for k in range(int(seconds / 0.12)):
         cmd = policy.update(OuterState(0.12 * k, X[:4], X[4:]), mission.reference)
         statuses.append(cmd.diagnostics.status)
-        goals.append(cmd.diagnostics.extra["xi_goal"])
+        goals.append(cmd.plan.goal_xy[0])  # xi^goal_k, world x, y
         h = 0.01
         for _ in range(12):
             k1 = f(X, cmd.Upsilon)
@@ -108,7 +109,7 @@ def test_rempc_avoids_the_obstacles_on_the_outer_model(vehicle, mission):
         assert np.min(np.linalg.norm(goals - ob.centre_xy, axis=1)) > ob.radius - 1e-6
     assert path[-1, 0] > 9.9 and abs(path[-1, 1]) < 0.1  # at the end of the line, back on the path
     assert np.max(np.abs(path[:, 1])) > 0.4  # it did go round
-    assert statuses.count("optimal") == len(statuses)
+    assert statuses.count(Status.OPTIMAL) == len(statuses)
 
 
 def test_rempc_short_flight_on_the_plant(vehicle, mission):
@@ -151,7 +152,7 @@ def test_ipopt_and_sqp_agree_where_the_problem_is_convex(vehicle, mission):
         policy.reset(OuterState(0.0, X[:4], X[4:]), mission.reference)
         policy._nominal[[0, 4]] = 0.05, -0.1  # a nominal off the reference: the QP has work to do
         cmd = policy.update(OuterState(4.0, X[:4], X[4:]), mission.reference)
-        assert cmd.diagnostics.status == "optimal"
+        assert cmd.diagnostics.status is Status.OPTIMAL
         commands.append(cmd.Upsilon)
     assert np.abs(commands[0]).max() > 0.05  # not a trivial step
     assert np.allclose(commands[0], commands[1], atol=1e-4)

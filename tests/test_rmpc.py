@@ -8,6 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from controllers.base import Status
 from controllers.linear.qp import make_backend
 from controllers.sets import HPolytope
 from controllers.tube.outer_model import OuterModel, ix
@@ -91,7 +92,7 @@ def test_tube_contains_the_error_on_the_linear_model(vehicle, rng):
     W = policy.W
     for k in range(60):
         command = policy.update(_state(model, 0.12 * k, dx), reference)
-        assert command.diagnostics.status == "optimal"
+        assert command.diagnostics.status is Status.OPTIMAL
         assert np.all(np.abs(command.Upsilon) <= np.array(policy.tuning.Upsilon_max) + 1e-9)
         w = rng.uniform(W.lower, W.upper)
         w[8:] = 0.0  # the integrals are the controller's own (computed by the model's rows)

@@ -282,7 +282,7 @@ def test_sitl_adapters_record_a_flight_that_reports_like_fly(tmp_path):
             )
             companion.started(state.t, mission, controller.name, seed, controller.period_s)
 
-        def control_step(self, t, state, command, u_cmd, status):
+        def control_step(self, t, state, command, u_cmd, diagnostics):
             autopilot.step(t, state, "MISSION", True)
             companion.step(t, mission.reference, t, mission.tracks, u_cmd, command, error=command is None)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.base import Status
 from controllers.sets import HPolytope
 from controllers.tracking.mpc import LtiMpc
 
@@ -46,6 +47,6 @@ def test_lti_mpc_uses_the_terminal_constraint(mpc, simulator):
     meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(0))
     mpc.reset(meas, ref)
     command = mpc.update(meas.t, meas, ref)
-    assert command.diagnostics.status == "optimal"
+    assert command.diagnostics.status is Status.OPTIMAL
     H, b = mpc.terminal_set
-    assert np.all(H @ command.diagnostics.predicted[-1] <= b + 1e-6)  # x_bar_{k+N_p} in Omega
+    assert np.all(H @ command.diagnostics.extra["x_bar_predicted"][-1] <= b + 1e-6)  # x_bar_{k+N_p} in Omega

@@ -187,11 +187,15 @@ def bench_controllers(names: list[str], mission_name: str, steps: int, backend: 
             if k >= WARM_UP:
                 times.append(elapsed)
                 cpu_times.append(cpu)
-                for loop in loops:
-                    key = "cpu_time_outer_s" if loop == "outer_cpu" else f"step_time_{loop}_s"
-                    value = command.diagnostics.extra.get(key)
-                    if value is not None:
-                        loops[loop].append(value)
+                step_loops = command.diagnostics.loops  # LoopTimes of a cascade, None otherwise
+                if step_loops is not None:
+                    for loop, value in (
+                        ("inner", step_loops.inner_s),
+                        ("outer", step_loops.outer_s),
+                        ("outer_cpu", step_loops.outer_cpu_s),
+                    ):
+                        if value is not None:
+                            loops[loop].append(value)
         # wall-clock times, and the thread's CPU time (without the time other processes ran)
         results[name] = {
             **timing(np.array(times)),

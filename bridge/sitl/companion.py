@@ -67,6 +67,7 @@ from bridge.sitl.mission_reference import (
     mission_start,
 )
 from bridge.sitl.params import CONTROLLER_OVERRIDES, controller_overrides
+from controllers.registry import avoids_obstacles, make_controller
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.sensors import Measurement, SensorNoise
 
@@ -264,9 +265,7 @@ class Companion:
         self._overrides = dict(overrides or {})
         self._explicit_controller = controller_name is not None
         self._obstacles: tuple = tuple(mission.obstacles) if mission is not None else ()
-        self.controller = make_controller_with_obstacles(
-            self.controller_name, self.vehicle, self._overrides, self._obstacles
-        )
+        self.controller = make_controller(self.controller_name, self.vehicle, self._overrides, self._obstacles)
         self.params: dict[str, float] = {}  # the autopilot's TR_* controller parameters, as last seen
         self._params_requested = False
         self._rebuild: tuple[str, dict] | None = None
@@ -423,7 +422,7 @@ class Companion:
         vehicle = self.vehicle if self._rope_l is None else self.vehicle.with_rope_length(self._rope_l)
         self._rebuild = self._rope_l = None
         try:
-            controller = make_controller_with_obstacles(name, vehicle, overrides, self._obstacles)
+            controller = make_controller(name, vehicle, overrides, self._obstacles)
             trim_u = hover_trim(Model(vehicle, Perspective.UAV), (0.0, 0.0, 0.0), 0.0).u.copy()
         except Exception as exc:  # noqa: BLE001 - a bad parameter combination keeps the old controller
             LOG.warning("cannot build controller %s %s (%s); keeping %s", name, overrides, exc, self.controller_name)
@@ -572,12 +571,12 @@ class Companion:
 
     def _use_obstacles(self, obstacles: tuple) -> None:
         """Rebuild an obstacle-avoiding controller (EMPC, REMPC) for the downloaded fences, if they changed."""
-        if obstacles == self._obstacles or not takes_obstacles(self.controller_name):
+        if obstacles == self._obstacles or not avoids_obstacles(self.controller_name):
             self._obstacles = obstacles
             return
         start = time.perf_counter()
         try:
-            controller = make_controller_with_obstacles(self.controller_name, self.vehicle, self._overrides, obstacles)
+            controller = make_controller(self.controller_name, self.vehicle, self._overrides, obstacles)
         except Exception as exc:  # noqa: BLE001 - keep flying with the previous obstacles
             LOG.warning("cannot rebuild %s with %d obstacles (%s)", self.controller_name, len(obstacles), exc)
             return
@@ -667,21 +666,6 @@ class Companion:
         )
         self.handle(msg)
         return self.home
-
-
-def takes_obstacles(name: str) -> bool:
-    """Whether registry controller `name` is built with the mission's obstacles (`ControllerInfo.obstacles`)."""
-    from controllers.registry import REGISTRY
-
-    info = REGISTRY.get(name)
-    return bool(getattr(info, "obstacles", False))
-
-
-def make_controller_with_obstacles(name: str, vehicle, overrides: dict, obstacles: tuple):
-    """`controllers.registry.make_controller` with the obstacles (used by the controllers that avoid them)."""
-    from controllers.registry import make_controller
-
-    return make_controller(name, vehicle, dict(overrides), obstacles=tuple(obstacles))
 
 
 def run(companion: Companion, stop: threading.Event, max_frames: int | None = None) -> CompanionStats:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 
 from bridge.telemetry.publisher import TelemetryPublisher
+from controllers.base import Status
 
 
 class FlightTelemetry:
@@ -30,38 +31,26 @@ class FlightTelemetry:
         self.publish_time_s: list[float] = []
         self.publish_cpu_s: list[float] = []
         self._mission = None
-        self._period = 0.012
-        self._last_status = "optimal"
+        self._last_status = Status.OPTIMAL
 
     def flight_started(self, mission, vehicle, controller, seed: int, state) -> None:
         self._mission = mission
-        self._vehicle = vehicle
-        self._period = controller.period_s
         self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
         self.publisher.publish_mission(state.t, mission, vehicle, controller.name, seed, controller.period_s)
         self.publisher.publish_status(state.t, "info", f"flight of {mission.name} with {controller.name}, seed {seed}")
 
-    def control_step(self, t: float, state, command, u_cmd, status: str) -> None:
+    def control_step(self, t: float, state, command, u_cmd, diagnostics) -> None:
+        """diagnostics: the step's `controllers.base.Diagnostics` (Status.ERROR when the controller raised)."""
         t0, c0 = time.perf_counter(), time.thread_time()
         pub, mission = self.publisher, self._mission
         pub.publish_state(t, state)
         pub.publish_reference(t, mission.reference.at(t), mission.tracks)
         pub.publish_setpoint(t, u_cmd)
-        diagnostics = None if command is None else command.diagnostics
-        pub.publish_controller(
-            t,
-            diagnostics,
-            reference=mission.reference,
-            tracks=mission.tracks,
-            rope_length=float(self._vehicle.l),
-            period_s=self._period,
-            error=command is None,
-        )
-        if status != self._last_status and (
-            command is None or not str(status).startswith("optimal") or not str(self._last_status).startswith("optimal")
-        ):
-            level = "error" if command is None else ("info" if str(status).startswith("optimal") else "warning")
-            pub.publish_status(t, level, f"controller status: {status}")
+        status = diagnostics.status
+        pub.publish_controller(t, diagnostics, error=status is Status.ERROR)
+        if status is not self._last_status:
+            level = {Status.OPTIMAL: "info", Status.FALLBACK: "warning", Status.ERROR: "error"}[status]
+            pub.publish_status(t, level, f"controller status: {diagnostics.status_text}")
         self._last_status = status
         self.publish_time_s.append(time.perf_counter() - t0)
         self.publish_cpu_s.append(time.thread_time() - c0)

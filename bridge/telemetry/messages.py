@@ -224,27 +224,37 @@ def controller_stats(t: float, controller: str, diagnostics, error: bool = False
             "t": float(t),
             "controller": controller,
             "status": "error",
+            "detail": "",
             "iterations": 0,
             "step_time_ms": 0.0,
             "qp_time_ms": None,
             "solver_failures": 0,
             "error": True,
         }
-    qp = diagnostics.extra.get("qp_time_s") if diagnostics.extra else None
-    return {
+    solve = diagnostics.solve_time_s
+    loops = diagnostics.loops
+    out = {
         "t": float(t),
         "controller": controller,
-        "status": str(diagnostics.status),
+        "status": diagnostics.status.value,
+        "detail": str(diagnostics.detail),
         "iterations": int(diagnostics.iterations),
         "step_time_ms": 1e3 * float(diagnostics.step_time_s),
-        "qp_time_ms": None if qp is None else 1e3 * float(qp),
+        "qp_time_ms": None if solve is None else 1e3 * float(solve),
         "solver_failures": int(diagnostics.solver_failures),
         "error": bool(error),
+        "saturated": [bool(s) for s in diagnostics.saturated],
+        "raw_limit_violation": diagnostics.raw_limit_violation,
+        "in_tube": diagnostics.in_tube,
     }
+    if loops is not None:
+        out["inner_ms"] = 1e3 * float(loops.inner_s)
+        out["outer_ms"] = None if loops.outer_s is None else 1e3 * float(loops.outer_s)
+    return out
 
 
 def prediction(t: float, controller: str, positions: np.ndarray, dt: float, point: str) -> dict:
-    """tiltrotor.ControllerPrediction."""
+    """tiltrotor.ControllerPrediction; point: a `controllers.base.Point` value ("aircraft", "load")."""
     return {
         "t": float(t),
         "controller": controller,
@@ -254,20 +264,24 @@ def prediction(t: float, controller: str, positions: np.ndarray, dt: float, poin
     }
 
 
-def tube(t: float, controller: str, centres: np.ndarray, half_widths: np.ndarray, dt: float) -> dict:
-    """tiltrotor.ControllerTube."""
+def tube(t: float, controller: str, centres: np.ndarray, half_widths: np.ndarray, dt: float, point: str) -> dict:
+    """tiltrotor.ControllerTube: the boxes of a `controllers.base.Tube`."""
     return {
         "t": float(t),
         "controller": controller,
+        "point": point,
         "dt": float(dt),
         "centres": np.asarray(centres, dtype=float).round(5).tolist(),
         "half_widths": np.asarray(half_widths, dtype=float).round(5).tolist(),
     }
 
 
-def goal(t: float, controller: str, position) -> dict:
-    """tiltrotor.ControllerGoal."""
-    return {"t": float(t), "controller": controller, "position": np.asarray(position, dtype=float).tolist()}
+def goal(t: float, controller: str, position, plan=None) -> dict:
+    """tiltrotor.ControllerGoal: xi^goal now (3,) [m] and, when known, over the horizon (n, 3) [m]."""
+    out = {"t": float(t), "controller": controller, "position": np.asarray(position, dtype=float).tolist()}
+    if plan is not None and len(plan):
+        out["plan"] = np.asarray(plan, dtype=float).round(5).tolist()
+    return out
 
 
 def controller_scene(ts: dict, positions=None, tube_boxes=None, goal_position=None) -> dict:

@@ -11,7 +11,7 @@
         pub.publish_state(t, state)                       # autopilot: plant.simulator.State
         pub.publish_reference(t, mission.reference.at(t), mission.tracks)      # companion
         pub.publish_setpoint(t, u_cmd)                    # companion: the command for [t, t + T_s)
-        pub.publish_controller(t, command.diagnostics, reference=mission.reference)  # companion
+        pub.publish_controller(t, command.diagnostics)    # companion: controllers.base.Diagnostics
     pub.publish_status(t, "warning", "switched to HOLD")  # any time
     pub.close()                                           # closes the sink
 
@@ -26,13 +26,11 @@ than the wall); `clock="wall"` stamps them with the wall clock at publication (r
 both processes then agree without sharing an epoch). The stamp is the payload's `timestamp`, the
 MCAP publish/log time of `McapSink`, and the 8-byte little-endian attachment of Zenoh samples.
 
-Controller diagnostics understood by `publish_controller` (all optional, in `Diagnostics.extra`):
-- "predicted_xi": (N, 3) predicted positions [m] of the controlled point in the world frame;
-  without it, `Diagnostics.predicted` (N, >= 20) is read as load-perspective state deviations from
-  the load reference (the chapter 3 MPCs' x_bar (3.53)) when `reference` is given;
-- "tube": {"centres": (N, 3), "half_widths": (N, 3)} [m]: the robust MPCs' position boxes;
-- "xi_goal": (3,) [m]: the economic MPCs' goal point;
-- "qp_time_s": time in the QP solver [s].
+`publish_controller` reads the typed fields of `controllers.base.Diagnostics` and nothing else:
+status, detail, iterations, step and solve times, failures, saturation, loop times and `in_tube`
+(the stats topic, every step); `prediction` (world positions of B or the load, thinned to at most
+MAX_PATH_POINTS points), `tube` (its boxes) and `goal` (goal[0], the goal now, and the goal over the
+horizon) when due and present, and their 3-D scene.
 
 Sinks implement `register(topic, key) -> handle`, `write(handle, payload: bytes, time_ns: int)`
 and `close()`.
@@ -233,21 +231,11 @@ class TelemetryPublisher:
             lo, hi = (np.asarray(v, dtype=float).tolist() for v in self.limits)
         self._send("setpoint", msg.setpoint(t, u, lo, hi), self.time_ns(t))
 
-    def publish_controller(
-        self,
-        t: float,
-        diagnostics,
-        *,
-        reference=None,
-        tracks: str = "load",
-        rope_length: float | None = None,
-        period_s: float = 0.012,
-        error: bool = False,
-    ) -> None:
-        """Controller step: stats every step; prediction, tube, goal and their scene when due and available.
+    def publish_controller(self, t: float, diagnostics, *, error: bool = False) -> None:
+        """Controller step: stats every step; prediction, tube, goal and their scene when due and present.
 
-        diagnostics: `controllers.base.Diagnostics` (None when the controller raised: error=True);
-        reference/tracks/rope_length: to turn chapter 3 deviations into world positions (see module doc).
+        diagnostics: the step's `controllers.base.Diagnostics` (None, or Status.ERROR, when the
+        controller raised: error=True).
         """
         self._tick(t)
         ts_ns = self.time_ns(t)
@@ -255,42 +243,34 @@ class TelemetryPublisher:
             self._send("stats", msg.controller_stats(t, self.controller, diagnostics, error), ts_ns)
         if diagnostics is None:
             return
-        extra = diagnostics.extra or {}
         scene_due = self.is_due("scene_controller", t)
-        want_path = self.is_due("prediction", t) or scene_due
-        want_tube = extra.get("tube") is not None and (self.is_due("tube", t) or scene_due)
-        want_goal = extra.get("xi_goal") is not None and (self.is_due("goal", t) or scene_due)
-        if not (want_path or want_tube or want_goal):
+        prediction = diagnostics.prediction if (self.is_due("prediction", t) or scene_due) else None
+        tube = diagnostics.tube if (self.is_due("tube", t) or scene_due) else None
+        goal = diagnostics.goal if (self.is_due("goal", t) or scene_due) else None
+        if prediction is None and tube is None and goal is None:
             return
         try:
-            positions, point, path_dt = (
-                _predicted_positions(diagnostics, reference, t, period_s, tracks, rope_length)
-                if want_path
-                else (None, "", period_s)
-            )
-            boxes = extra.get("tube") if want_tube else None
-            boxes = (
-                None
-                if boxes is None
-                else (np.asarray(boxes["centres"], dtype=float), np.asarray(boxes["half_widths"], dtype=float))
-            )
-            goal = extra.get("xi_goal") if want_goal else None
+            path = None if prediction is None else thinned(prediction)
+            boxes = None if tube is None else (tube.centres, tube.half_widths)
+            goal = None if goal is None else np.atleast_2d(np.asarray(goal, dtype=float))
         except Exception as exc:  # noqa: BLE001
             self.errors += 1
             LOG.warning("telemetry: cannot read the controller's diagnostics at t = %.3f (%s)", t, exc)
             return
-        if positions is not None and self.due("prediction", t):
-            self._send("prediction", msg.prediction(t, self.controller, positions, path_dt, point), ts_ns)
-        if boxes is not None and self.due("tube", t):
-            self._send("tube", msg.tube(t, self.controller, boxes[0], boxes[1], period_s), ts_ns)
+        if path is not None and self.due("prediction", t):
+            points, dt = path
+            self._send("prediction", msg.prediction(t, self.controller, points, dt, prediction.point.value), ts_ns)
+        if tube is not None and self.due("tube", t):
+            self._send(
+                "tube", msg.tube(t, self.controller, tube.centres, tube.half_widths, tube.dt_s, tube.point.value), ts_ns
+            )
         if goal is not None and self.due("goal", t):
-            self._send("goal", msg.goal(t, self.controller, goal), ts_ns)
-        if (
-            scene_due
-            and (positions is not None or boxes is not None or goal is not None)
-            and self.due("scene_controller", t)
-        ):
-            self._send("scene_controller", msg.controller_scene(msg.stamp(ts_ns), positions, boxes, goal), ts_ns)
+            self._send("goal", msg.goal(t, self.controller, goal[0], goal[1:]), ts_ns)
+        if scene_due and self.due("scene_controller", t):
+            scene = msg.controller_scene(
+                msg.stamp(ts_ns), None if path is None else path[0], boxes, None if goal is None else goal[0]
+            )
+            self._send("scene_controller", scene, ts_ns)
 
     def publish_status(self, t: float, level: str, text: str) -> None:
         """A status line (foxglove.Log); level: debug, info, warning, error, fatal."""
@@ -304,29 +284,13 @@ class TelemetryPublisher:
             self.sink.close()
 
 
-def _predicted_positions(diagnostics, reference, t: float, period_s: float, tracks: str, rope_length):
-    """((n, 3) world positions, point, dt) of the controller's prediction, or (None, "", dt).
+def thinned(prediction) -> tuple[np.ndarray, float]:
+    """((n, 3) world positions [m], dt [s]) of a `controllers.base.Prediction`, at most MAX_PATH_POINTS.
 
-    At most MAX_PATH_POINTS points: a horizon of N steps is thinned to every ceil(N / MAX)-th point
-    (dt = that stride times the control period), which draws the same path for a fraction of the cost.
+    A horizon of N steps is thinned to every ceil(N / MAX)-th point (dt = that stride times the
+    prediction's dt_s; point k is still at t + (k + 1) dt), which draws the same path for a fraction
+    of the cost.
     """
-    from plant.coordinates import LOAD
-
-    extra = diagnostics.extra or {}
-    if extra.get("predicted_xi") is not None:
-        xi = np.asarray(extra["predicted_xi"], dtype=float)
-        stride = max(1, math.ceil(len(xi) / MAX_PATH_POINTS))
-        return xi[stride - 1 :: stride], extra.get("predicted_point", tracks), stride * period_s
-    predicted = diagnostics.predicted
-    if predicted is None or reference is None:
-        return None, "", period_s
-    predicted = np.asarray(predicted, dtype=float)
-    if predicted.ndim != 2 or predicted.shape[1] < LOAD.n_x:
-        return None, "", period_s
-    stride = max(1, math.ceil(predicted.shape[0] / MAX_PATH_POINTS))
-    kept = predicted[stride - 1 :: stride]
-    dt = stride * period_s
-    p_ref = np.asarray(reference.window(t + dt, dt, len(kept)).p, dtype=float)
-    if tracks == "uav":  # the chapter 3 reference of the load hangs the rope length below B (3.57)
-        p_ref = p_ref - np.array([0.0, 0.0, float(rope_length or 0.0)])
-    return p_ref + kept[:, LOAD.qs("x_L", "y_L", "z_L")], "load", dt
+    points = prediction.points
+    stride = max(1, math.ceil(len(points) / MAX_PATH_POINTS))
+    return points[stride - 1 :: stride], stride * prediction.dt_s

@@ -103,11 +103,9 @@ class CompanionTelemetry:
         self.publisher = publisher
         self.vehicle = vehicle
         self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
-        self._period = 0.012
 
     def started(self, t: float, mission, controller_name: str, seed: int, period_s: float) -> None:
         """A MISSION/OFFBOARD flight starts (mission None: an OFFBOARD hold has no mission record)."""
-        self._period = period_s
         if mission is not None:
             self.publisher.publish_mission(t, mission, self.vehicle, controller_name, seed, period_s)
         self.publisher.publish_status(
@@ -115,7 +113,8 @@ class CompanionTelemetry:
         )
 
     def step(self, t: float, reference, mission_t: float, tracks: str, u, command=None, error: bool = False) -> None:
-        """One answered state frame at plant time t [s]; `reference` is sampled at mission time mission_t."""
+        """One answered state frame at plant time t [s]; `reference` is sampled at mission time mission_t.
+        The command's prediction, tube and goal are world positions and are published as they are."""
         pub = self.publisher
         if reference is not None:
             try:
@@ -125,25 +124,7 @@ class CompanionTelemetry:
         pub.publish_setpoint(t, u)
         diagnostics = None if command is None else command.diagnostics
         if command is not None or error:
-            pub.publish_controller(
-                t,
-                diagnostics,
-                reference=_Shifted(reference, t - mission_t) if reference is not None else None,
-                tracks=tracks,
-                rope_length=float(self.vehicle.l),
-                period_s=self._period,
-                error=error,
-            )
+            pub.publish_controller(t, diagnostics, error=error)
 
     def close(self) -> None:
         self.publisher.close()
-
-
-class _Shifted:
-    """A reference read in plant time: window(t0) of the mission reference at t0 - offset."""
-
-    def __init__(self, reference, offset: float):
-        self.reference, self.offset = reference, offset
-
-    def window(self, t0: float, dt: float, n: int):
-        return self.reference.window(t0 - self.offset, dt, n)

@@ -82,7 +82,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics
+from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Status, saturation
 from controllers.economic.potentials import distance_gradient, obstacle_switch, residual_from_distance, signed_distance
 from controllers.economic.tuning import EmpcTuning
 from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
@@ -99,7 +99,7 @@ LOG = logging.getLogger(__name__)
 
 HARD, SOFT = 0, 8  # DAQP constraint senses
 ROPE_POINTS = (0.25, 0.5, 0.75, 1.0)  # points of the rope below B, as fractions of l (1.0: the load) [-]
-_DAQP_OK = {1: "optimal", 2: "optimal (soft constraints relaxed)"}
+_DAQP_OK = {1: "", 2: "soft constraints relaxed"}  # DAQP's success exit flags -> the detail of Status.OPTIMAL
 
 
 def _vertically_unbounded(obstacle) -> bool:
@@ -436,6 +436,7 @@ class Empc(Controller):
             eta_bar[1:] = rho ** np.arange(1, L.N_p + 1)[:, None] * eta_bar[0]
         v_bar[L.eta_block] = eta_bar.ravel()
         result = None
+        solve_time = 0.0  # [s] in DAQP over the step's QPs
         for _ in range(max(1, tun.sqp_iterations)):
             geometry = self._geometry(v_bar, Qr, R2, l)
             if self.obstacles:
@@ -453,21 +454,23 @@ class Empc(Controller):
                     v_bar[L.eta_block][3:] = eta_guess.ravel()
                     geometry = self._geometry(v_bar, Qr, R2, l)
             result = self._solve_qp(v_bar, u_tr, xi_tr, geometry, R3, chi, avoid)
+            solve_time += result.get("qp_time_s", 0.0)
             if result["ok"]:
                 v_bar = result["v"]
             else:
                 break
         if result["ok"]:
             v = result["v"]
-            status = result["status"]
+            status, detail = Status.OPTIMAL, result["detail"]
         else:
             self._failures += 1
             v = v_bar  # the shifted previous plan
-            status = f"fallback ({result['status']})"
+            status, detail = Status.FALLBACK, result["status"]
         u = u_tr[0] + pred.T_u[0] @ v
         limits = self.vehicle.limits
         u_sat = np.clip(u, limits.u_min, limits.u_max)
-        if np.any(u_sat != u):
+        clipped = bool(np.any(u_sat != u))
+        if clipped:
             self._clipped += 1
         # store the plan (world frame) and advance the goal (Algorithm 4.1, step 11)
         eta_world = v[L.eta_block].reshape(L.N_p + 1, 3) @ R3.T
@@ -488,16 +491,20 @@ class Empc(Controller):
         )
         diagnostics = Diagnostics(
             status=status,
+            detail=detail,
             iterations=int(result.get("iterations", 0)),
             step_time_s=time.perf_counter() - t0,
+            solve_time_s=solve_time,
             solver_failures=self._failures,
-            predicted=predicted,
+            prediction=Prediction(geometry["xi_B"], Point.AIRCRAFT, self.period_s),
+            goal=xi_goal,
+            saturated=saturation(u_sat, limits.u_min, limits.u_max),
+            raw_limit_violation=clipped,
             extra={
-                "xi_goal": xi_goal,
+                "x_predicted": predicted,
                 "xi_tr": xi_tr,
                 "avoiding": avoid,
                 "active_obstacles": np.flatnonzero(chi),
-                "qp_time_s": result.get("qp_time_s", 0.0),
                 "clipped_commands": self._clipped,
                 "no_fly_slack_m": result.get("no_fly_slack_m", 0.0),
                 "predicted_load": geometry["xi_L"],
@@ -755,7 +762,8 @@ class Empc(Controller):
 
 
 def _daqp_solve(H, f, A, lo, hi, sense, start) -> dict:
-    """One DAQP solve from the primal start; {"ok", "w", "status", "qp_time_s", "iterations"}."""
+    """One DAQP solve from the primal start; {"ok", "w", "detail", "qp_time_s", "iterations"} or, failed,
+    {"ok": False, "status", "qp_time_s"[, "iterations"]}."""
     import daqp
 
     t0 = time.perf_counter()
@@ -772,7 +780,7 @@ def _daqp_solve(H, f, A, lo, hi, sense, start) -> dict:
     return {
         "ok": True,
         "w": np.asarray(w, dtype=float),
-        "status": _DAQP_OK[int(exitflag)],
+        "detail": _DAQP_OK[int(exitflag)],
         "qp_time_s": qp_time,
         "iterations": iterations,
     }

@@ -35,7 +35,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from controllers.base import Command, Diagnostics
+from controllers.base import Command, Diagnostics, Status, saturation
 from controllers.inner.decoupled_model import Q1, DecoupledModel, q1_indices, x1_from_uav
 from controllers.inner.iofl import FeedbackLinearization
 from controllers.inner.tuning import CHAIN, InnerGains, InnerLoopTuning, inner_gains
@@ -139,7 +139,7 @@ class InnerLoop:
         """The command [f_R, f_L, tau_alpha_R, tau_alpha_L] to hold over [t, t + T_s)."""
         t0 = time.perf_counter()
         T = self.period_s
-        status = "optimal"
+        status = Status.OPTIMAL
         x1 = np.asarray(measurement.x_uav, dtype=float)[self._x1_idx]
         self._alpha = x1[self._alpha_idx]
         ref = targets.matrix()
@@ -162,9 +162,10 @@ class InnerLoop:
             u_bar = None
         if u_bar is None:
             self._failures += 1
-            status = "fallback"
+            status = Status.FALLBACK
             u_bar = np.array([-self._f_dot[0] / T, -self._f_dot[1] / T, 0.0, 0.0])
-        saturated = False
+        saturated = False  # anything clipped, the extension state included (anti-windup)
+        requested = False  # the command itself (the period's mean thrusts, the torques) was clipped
         f_cmd = np.empty(2)
         for i in range(2):
             f, f_dot, f_ddot = float(self._f[i]), float(self._f_dot[i]), float(u_bar[i])
@@ -173,7 +174,7 @@ class InnerLoop:
             f_next = f + T * f_dot + 0.5 * T * T * f_ddot
             f_dot_next = f_dot + T * f_ddot
             if f_mean < lo or f_mean > hi:
-                saturated = True
+                saturated = requested = True
                 f_mean = min(max(f_mean, lo), hi)
             if f_next < lo or f_next > hi:
                 saturated = True
@@ -185,19 +186,22 @@ class InnerLoop:
         tau = u_bar[2:]
         tau_cmd = np.minimum(np.maximum(tau, self._tau_lo), self._tau_hi)
         if tau_cmd[0] != tau[0] or tau_cmd[1] != tau[1]:
-            saturated = True
+            saturated = requested = True
         if saturated:
             self._saturations += 1
-        elif status == "optimal":
+        elif status is Status.OPTIMAL:
             # the integral state of the chain model: first row of e~+ = A e~ + B u~
             self._integral = integral_next
         self._f_cmd = f_cmd
         u = np.array([f_cmd[0], f_cmd[1], tau_cmd[0], tau_cmd[1]])
         diagnostics = Diagnostics(
             status=status,
+            detail="" if status is Status.OPTIMAL else "Delta singular or non-finite step: thrusts held",
             iterations=0,
             step_time_s=time.perf_counter() - t0,
             solver_failures=self._failures,
+            saturated=saturation(u, self._u_min, self._u_max),
+            raw_limit_violation=requested,
             extra={
                 "u_bar": u_bar.copy(),
                 "e_tilde": e_tilde,

@@ -32,6 +32,9 @@ class TightenedConstraints:
     state_lower, state_upper: (N, n); row i-1 bounds Δx^nom_{k+i}, i = 1..N (4.46).
     input_lower, input_upper: (N, m); row i bounds g_{k+i}, i = 0..N-1 (4.47).
     R_N: the reachable set at the end of the horizon, for the terminal set (4.51).
+    reach_centres (N, n), reach_generators (N, n, N n): R_i = ⟨reach_centres[i-1], reach_generators[i-1]⟩,
+    i = 1..N (columns of the disturbance blocks not yet reached are zero); reach_half_widths (N, n):
+    the half-widths of the boxes bounding them, h_{R_i}(e_j) - c_i,j (what (4.46) takes off E).
     A step whose lower bound exceeds its upper bound has an empty tightened set (W too large
     for the constraints): check `feasible` before handing the bounds to a QP.
     """
@@ -41,6 +44,9 @@ class TightenedConstraints:
     input_lower: np.ndarray
     input_upper: np.ndarray
     R_N: Zonotope
+    reach_centres: np.ndarray
+    reach_generators: np.ndarray
+    reach_half_widths: np.ndarray
 
     @property
     def feasible(self) -> bool:
@@ -114,13 +120,17 @@ def tightened_bounds(
         input_center[1:] = KS[:, :, 0]
         input_margin[1:] = np.abs(KS) @ weights
 
-    R_N = Zonotope.trusted(state_center[-1], S[-1, :, 1:] * weights[1:])
+    generators = S[:, :, 1:] * weights[1:]  # (N, n, N n): R_1 .. R_N
+    R_N = Zonotope.trusted(state_center[-1], generators[-1])
     return TightenedConstraints(
         state_lower=E.lower - state_center + state_margin,
         state_upper=E.upper - state_center - state_margin,
         input_lower=V.lower - input_center + input_margin,
         input_upper=V.upper - input_center - input_margin,
         R_N=R_N,
+        reach_centres=state_center,
+        reach_generators=generators,
+        reach_half_widths=state_margin,
     )
 
 

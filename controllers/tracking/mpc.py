@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics
+from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Status, saturation
 from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
 from controllers.linear.qp import make_backend
@@ -132,6 +132,23 @@ class Chapter3Mpc(Controller):
             return None
         return self.prediction.P @ x_bar + self.prediction.H @ result.z
 
+    def _load_prediction(self, t: float, reference, predicted: np.ndarray, l: float) -> Prediction:
+        """The predicted load positions in the world frame: the load reference xi_tr_{k+i} (3.57) (a
+        reference of B lowered by the rope length in use l [m], as `load_reference_states` does) plus
+        the predicted position deviations of x_bar_{k+i} (3.53), i = 1..N_p. Computed when read
+        (a reference window of N_p = 100 points costs about a fifth of an LTI-MPC step)."""
+        dt = self.period_s
+        deviation = predicted[:, LOAD.qs("x_L", "y_L", "z_L")]
+        lowered = reference.tracks == "uav"
+
+        def points() -> np.ndarray:
+            xi_tr = np.array(reference.window(t + dt, dt, len(deviation)).p_d, dtype=float)[:, 0, :]
+            if lowered:
+                xi_tr[:, 2] -= l
+            return xi_tr + deviation
+
+        return Prediction(points, Point.LOAD, dt)
+
     def update(self, t: float, measurement, reference) -> Command:
         t0 = time.perf_counter()
         l = float(measurement.rope_length)
@@ -145,23 +162,28 @@ class Chapter3Mpc(Controller):
         result, predicted = self._solve(t, x_bar, u_tr, measurement, reference)
         if result.ok:
             self._plan = result.z
-            status = "optimal"
+            status, detail = Status.OPTIMAL, ""
         else:
             self._failures += 1
             self._plan = np.concatenate([self._plan[self._m :], np.zeros(self._m)])
-            status = f"fallback ({result.status})"
+            status, detail = Status.FALLBACK, str(result.status)
         delta_u = self._first_increment(x_bar)
         self._du_prev = self._du_prev + delta_u
         u = u_tr[0] + self._du_prev
         if not slack:
             self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
+        limits = self.vehicle.limits
+        prediction = None if predicted is None else self._load_prediction(t, reference, predicted, l)
         diagnostics = Diagnostics(
             status=status,
+            detail=detail,
             iterations=result.iterations,
             step_time_s=time.perf_counter() - t0,
+            solve_time_s=result.solve_time_s,
             solver_failures=self._failures,
-            predicted=predicted,
-            extra={"qp_time_s": result.solve_time_s},
+            prediction=prediction,
+            saturated=saturation(u, limits.u_min, limits.u_max),
+            extra={"x_bar_predicted": predicted},
         )
         return Command(u=u, diagnostics=diagnostics)
 

@@ -43,7 +43,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from controllers.base import Diagnostics
+from controllers.base import Diagnostics, Status
 from controllers.economic.potentials import obstacle_switch, repulsive_potential
 from controllers.linear.qp import make_backend
 from controllers.sets import tightened_bounds
@@ -220,29 +220,30 @@ class Rempc(TubeCore):
         # no-fly (4.80) for the nominal, tightened by the tube's planar extent; (4.81) for the goal
         extent = np.linalg.norm(self.E.upper[POS] - tight.state_upper[:, POS], axis=1)  # |h_R_i| in x, y
         plan = self._affine_plan(x0, A, B, K[0])
-        t_solve = time.perf_counter()
         if tu.solver == "ipopt":
-            w, ok, detail, iterations = self._solve_ipopt(x0, zeta, K[0], ref, chi, tight, b_term, extent)
+            w, ok, detail, iterations, solve_time = self._solve_ipopt(x0, zeta, K[0], ref, chi, tight, b_term, extent)
         else:
-            w, ok, detail, iterations = self._solve_sqp(plan, ref, chi, tight, b_term, extent)
-        solve_time = time.perf_counter() - t_solve
+            w, ok, detail, iterations, solve_time = self._solve_sqp(plan, ref, chi, tight, b_term, extent)
         if ok:
-            status = "optimal"
+            status, detail = Status.OPTIMAL, ""
         else:
             self._failures += 1
             w = self._shifted(self._w)
-            status = f"fallback ({detail})"
+            status = Status.FALLBACK
         predicted = plan.states_a + plan.states_S @ w
         c = w[: tu.N_c * m]
         delta = w[tu.N_c * m :].reshape(N, m)
         x_t0 = self._nominal  # Delta x_tilde^nom_k (goal-relative positions)
         g0 = K[0] @ x_t0 + c[:m]
-        Upsilon, dU, e = self.finish(dx, g0, K[0], zeta[0])
+        Upsilon, dU, e, clipped = self.finish(dx, g0, K[0], zeta[0])
+        goal_now = ref[0, 0, :] + self._delta0
+        outer_plan = self.plan(
+            ref[1:, 0, :], plan.pos_a + plan.pos_S @ w, tight, goal_xy=np.vstack([goal_now, ref[1:, 0, :] + delta])
+        )
         step_time = time.perf_counter() - t0
         t_check, cpu_check = time.perf_counter(), time.thread_time()
         in_tube = self.tube.check(e)
         tube_check_s, tube_check_cpu_s = time.perf_counter() - t_check, time.thread_time() - cpu_check
-        goal_now = ref[0, 0, :] + self._delta0
         extra = {
             "nominal": x_t0.copy(),
             "error": dx,
@@ -250,17 +251,11 @@ class Rempc(TubeCore):
             "g": g0,
             "Delta_Upsilon": dU,
             "zeta": zeta[0],
-            "in_tube": in_tube,
             "tube_containment": self.tube.containment,
-            "tube_check_s": tube_check_s,
-            "tube_check_cpu_s": tube_check_cpu_s,
             "tube_lower": tight.state_lower,
             "tube_upper": tight.state_upper,
-            "xi_goal": goal_now,
-            "xi_goal_plan": ref[1:, 0, :] + delta,
+            "nominal_predicted": predicted,
             "chi": chi,
-            "nlp_time_s": solve_time,
-            "nlp_iterations": iterations,
             "saturations": self._saturations,
         }
         # end of step: nominal (in tr-relative coordinates), goal x_k^goal = x_{k+1}^goal, integrals
@@ -276,13 +271,22 @@ class Rempc(TubeCore):
         self._w = self._shifted(w)
         diagnostics = Diagnostics(
             status=status,
+            detail=detail,
             iterations=iterations,
             step_time_s=step_time,
+            solve_time_s=solve_time,
             solver_failures=self._failures,
-            predicted=predicted,
+            raw_limit_violation=clipped,
+            in_tube=in_tube,
             extra=extra,
         )
-        return OuterCommand(Upsilon=Upsilon, diagnostics=diagnostics)
+        return OuterCommand(
+            Upsilon=Upsilon,
+            diagnostics=diagnostics,
+            plan=outer_plan,
+            check_time_s=tube_check_s,
+            check_cpu_s=tube_check_cpu_s,
+        )
 
     # ------------------------------------------------------------------ the plan as affine maps of w
     def _affine_plan(self, x0: np.ndarray, A: np.ndarray, B: np.ndarray, K0: np.ndarray) -> AffinePlan:
@@ -331,7 +335,7 @@ class Rempc(TubeCore):
     def _solve_sqp(self, plan: AffinePlan, ref, chi, tight, b_term, extent):
         """Sequential QP on DAQP: quadratic cost exact, repulsive potentials by Gauss-Newton, no-fly
         zones by halfspaces outside each disc (see `_normals`; a convex inner approximation of the free
-        space near the obstacle). Returns (w, ok, detail, QP iterations)."""
+        space near the obstacle). Returns (w, ok, detail, QP iterations, time inside DAQP [s])."""
         tu = self.tuning
         N, Nc, m = tu.N_p, tu.N_c, self.m
         nw = self._n_w
@@ -366,7 +370,7 @@ class Rempc(TubeCore):
         for i in range(N):
             goal_S[i, :, (Nc + i) * m : (Nc + i + 1) * m] = np.eye(m)
         w_bar = self._shifted(self._w) if np.any(self._w) else np.zeros(nw)
-        ok_any, iterations, detail, w_best = False, 0, "", w_bar
+        ok_any, iterations, detail, w_best, solve_time = False, 0, "", w_bar, 0.0
         for _ in range(tu.sqp_iterations):
             xi_nom = xi_tr + plan.pos_a + plan.pos_S @ w_bar  # (N, 2)
             xi_goal = xi_tr + (goal_S @ w_bar)
@@ -398,6 +402,7 @@ class Rempc(TubeCore):
             qp.setup(0.5 * (H_k + H_k.T), A_qp, np.maximum(lo, -1e20), np.minimum(hi, 1e20))
             result = qp.solve(f_k, np.maximum(lo, -1e20), np.minimum(hi, 1e20))
             iterations += 1
+            solve_time += result.solve_time_s
             if not result.ok:
                 detail = result.status
                 break
@@ -405,7 +410,7 @@ class Rempc(TubeCore):
             w_bar, w_best, ok_any = result.z, result.z, True
             if not (nonlinear or extra_rows) or np.max(np.abs(step)) < 1e-4:
                 break  # a convex QP (nothing linearised) is solved exactly by one iteration
-        return w_best, ok_any, detail, iterations
+        return w_best, ok_any, detail, iterations, solve_time
 
     def _normals(self, points: np.ndarray, ob: Disc, velocity: np.ndarray, l: int):
         """(normals (N, 2), near (N,)): unit normals of the no-fly halfspaces n . (p - c) >= rho for
@@ -432,7 +437,8 @@ class Rempc(TubeCore):
         return normals, near
 
     def _solve_ipopt(self, x0, zeta, K0, ref, chi, tight, b_term, extent):
-        """IPOPT on the NLP built by `_build` (tuning.solver = "ipopt"). Returns (w, ok, detail, iterations)."""
+        """IPOPT on the NLP built by `_build` (tuning.solver = "ipopt").
+        Returns (w, ok, detail, iterations, time in the NLP solver [s])."""
         N = self.tuning.N_p
         lbg = np.concatenate(
             [
@@ -450,10 +456,13 @@ class Rempc(TubeCore):
         p = np.concatenate(
             [x0, self._delta0, iota.ravel(order="F"), K0.ravel(order="F"), ref[:, 0, :].ravel(order="F"), chi]
         )
+        t_solve = time.perf_counter()
         sol = self._solver(x0=self._w, p=p, lbg=lbg, ubg=ubg)
+        solve_time = time.perf_counter() - t_solve
         stats = self._solver.stats()
         ok = bool(stats.get("success")) or stats.get("return_status") == "Solved_To_Acceptable_Level"
-        return np.asarray(sol["x"]).ravel(), ok, str(stats.get("return_status")), int(stats.get("iter_count", 0))
+        detail = str(stats.get("return_status"))
+        return np.asarray(sol["x"]).ravel(), ok, detail, int(stats.get("iter_count", 0)), solve_time
 
     def _shifted(self, w: np.ndarray) -> np.ndarray:
         """The warm start / fallback: the plan shifted by one step (last entries repeated)."""

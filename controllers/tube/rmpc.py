@@ -21,10 +21,13 @@ Every T_s = 120 ms, with zeta_k the reference acceleration of B (clipped to Delt
 
 If the QP fails, the shifted previous plan is used and counted (`solver_failures`). The flight tube
 (`controllers.tube.outer_policy.FlightTube`) records whether e_k lies in the reachable set of the
-mismatch since the start: `diagnostics.extra["in_tube"]`, `["tube_containment"]`. The extra also
-carries the nominal error `nominal`, the measured error `error`, the mismatch `mismatch`, g_k,
-Delta Upsilon, zeta_k and the tightened state bounds of the horizon (`tube_lower`, `tube_upper`,
-E ⊖ R_i, i = 1..N_p).
+mismatch since the start: `diagnostics.in_tube`. The command's `plan` (`OuterPlan`) has the nominal
+positions of B over the horizon and the tube the constraints were tightened with (the boxes and
+zonotopes of R_i around the nominal, (4.43), R_0 = {0}); `diagnostics.raw_limit_violation` says
+whether Delta Upsilon was clipped to V. The private extra carries the nominal error `nominal`, the
+measured error `error`, the mismatch `mismatch`, g_k, Delta Upsilon, zeta_k, the flight's
+`tube_containment` so far and the tightened state bounds of the horizon (`tube_lower`,
+`tube_upper`, E ⊖ R_i, i = 1..N_p).
 
 With the nominal error starting at 0 and no constraint active, the nominal stays at 0 and g = 0:
 the RMPC then applies the tube law K(zeta) e on the tracking error, as the thesis's algorithm does;
@@ -38,16 +41,17 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.base import Diagnostics
+from controllers.base import Diagnostics, Status
 from controllers.linear.condensed import condensed_cost, prediction_matrices
 from controllers.linear.qp import make_backend
 from controllers.sets import tightened_bounds
 from controllers.tube.design import TubeDesign, TubeTuning, adaptive_gain, tube_design
 from controllers.tube.outer_model import N_PHYSICAL, OUTER_STATES, OuterModel, ix
-from controllers.tube.outer_policy import FlightTube, OuterCommand, OuterState, outer_reference
+from controllers.tube.outer_policy import FlightTube, OuterCommand, OuterPlan, OuterState, outer_reference
 from plant.vehicle import Vehicle
 
 BIG = 1e20
+POS = [ix("x"), ix("y")]  # the position rows of the outer state (B.24)
 
 
 class TubeCore:
@@ -107,15 +111,29 @@ class TubeCore:
         return zeta, A, B, np.broadcast_to(K0, (N,) + K0.shape)
 
     def finish(self, dx: np.ndarray, g0: np.ndarray, K0: np.ndarray, zeta0: np.ndarray):
-        """(Upsilon, Delta Upsilon, e): the mismatch (4.113), the law (4.26) saturated to V, and
-        Upsilon = Upsilon_tr(zeta_k) + Delta Upsilon (4.100)."""
+        """(Upsilon, Delta Upsilon, e, clipped): the mismatch (4.113), the law (4.26) saturated to V,
+        Upsilon = Upsilon_tr(zeta_k) + Delta Upsilon (4.100), and whether the saturation acted."""
         e = dx - self._nominal
         dU = K0 @ e + g0
-        clipped = np.clip(dU, self.V.lower, self.V.upper)
-        if np.any(clipped != dU):
+        dU_sat = np.clip(dU, self.V.lower, self.V.upper)
+        clipped = bool(np.any(dU_sat != dU))
+        if clipped:
             self._saturations += 1
-        Upsilon = self.model.upsilon_tr(zeta0) + clipped
-        return Upsilon, clipped, e
+        Upsilon = self.model.upsilon_tr(zeta0) + dU_sat
+        return Upsilon, dU_sat, e, clipped
+
+    @staticmethod
+    def plan(xi_tr: np.ndarray, nominal_xy: np.ndarray, tight, goal_xy: np.ndarray | None = None) -> OuterPlan:
+        """The `OuterPlan` of a step: xi_tr (N_p, 2) the reference of B at k+1..k+N_p, nominal_xy
+        (N_p, 2) the nominal's offsets from it [m], tight the step's `TightenedConstraints`."""
+        nominal = xi_tr + nominal_xy
+        return OuterPlan(
+            nominal_xy=nominal,
+            tube_centres_xy=nominal + tight.reach_centres[:, POS],
+            tube_half_widths_xy=tight.reach_half_widths[:, POS],
+            tube_generators_xy=tight.reach_generators[:, POS, :],
+            goal_xy=goal_xy,
+        )
 
     def integrate(self, dx: np.ndarray, dU: np.ndarray, A0: np.ndarray, B0: np.ndarray) -> np.ndarray:
         """The integrals of the x, y errors one step on, by the model's own integral rows (4.104)
@@ -183,14 +201,15 @@ class Rmpc(TubeCore):
         result = self._backend.solve(f, lower, upper)
         if result.ok and tight.feasible:
             self._plan = result.z
-            status = "optimal"
+            status, detail = Status.OPTIMAL, ""
         else:
             self._failures += 1
             self._plan = np.concatenate([self._plan[self.m :], np.zeros(self.m)])
-            status = f"fallback ({'empty tube' if not tight.feasible else result.status})"
+            status, detail = Status.FALLBACK, "empty tube" if not tight.feasible else str(result.status)
         g0 = pred.P_u[0] @ x0 + pred.H_u[0] @ self._plan
-        Upsilon, dU, e = self.finish(dx, g0, K[0], zeta[0])
+        Upsilon, dU, e, clipped = self.finish(dx, g0, K[0], zeta[0])
         predicted = pred.P @ x0 + pred.H @ self._plan
+        plan = self.plan(ref[1:, 0, :], predicted[:, POS], tight)
         step_time = time.perf_counter() - t0
         t_check, cpu_check = time.perf_counter(), time.thread_time()
         in_tube = self.tube.check(e)
@@ -202,22 +221,28 @@ class Rmpc(TubeCore):
             "g": g0,
             "Delta_Upsilon": dU,
             "zeta": zeta[0],
-            "in_tube": in_tube,
             "tube_containment": self.tube.containment,
-            "tube_check_s": tube_check_s,
-            "tube_check_cpu_s": tube_check_cpu_s,
             "tube_lower": tight.state_lower,
             "tube_upper": tight.state_upper,
-            "qp_time_s": result.solve_time_s,
+            "nominal_predicted": predicted,
             "saturations": self._saturations,
         }
         self.advance(dx, g0, dU, A[0], B[0], K[0])
         diagnostics = Diagnostics(
             status=status,
+            detail=detail,
             iterations=result.iterations,
             step_time_s=step_time,
+            solve_time_s=result.solve_time_s,
             solver_failures=self._failures,
-            predicted=predicted,
+            raw_limit_violation=clipped,
+            in_tube=in_tube,
             extra=extra,
         )
-        return OuterCommand(Upsilon=Upsilon, diagnostics=diagnostics)
+        return OuterCommand(
+            Upsilon=Upsilon,
+            diagnostics=diagnostics,
+            plan=plan,
+            check_time_s=tube_check_s,
+            check_cpu_s=tube_check_cpu_s,
+        )
