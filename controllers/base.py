@@ -76,7 +76,7 @@ class Prediction:
         setattr_ = object.__setattr__
         setattr_(self, "_make", make)
         setattr_(self, "_points", None if make is not None else _points("Prediction.points", points))
-        setattr_(self, "point", Point(point))
+        setattr_(self, "point", point)
         setattr_(self, "dt_s", float(dt_s))
 
     @property
@@ -192,10 +192,10 @@ class Command:
 
 
 def saturation(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, tol: float = 1e-6) -> tuple[bool, ...]:
-    """`Diagnostics.saturated` of a command u (4,): each actuator at or beyond its limit (within tol)."""
-    u = np.asarray(u, dtype=float)
-    at = (u <= np.asarray(u_min, dtype=float) + tol) | (u >= np.asarray(u_max, dtype=float) - tol)
-    return tuple(bool(a) for a in at)
+    """`Diagnostics.saturated` of a command u (4,): each actuator at or beyond its limit (within tol).
+    (Plain floats: for four numbers this is several times cheaper than numpy's elementwise calls.)"""
+    values, lows, highs = np.asarray(u).tolist(), np.asarray(u_min).tolist(), np.asarray(u_max).tolist()
+    return tuple([a <= lo + tol or a >= hi - tol for a, lo, hi in zip(values, lows, highs, strict=True)])
 
 
 def outside(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> bool:

@@ -12,6 +12,7 @@ are there and every message validates against its channel's JSON schema.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -23,7 +24,7 @@ from mcap.reader import make_reader
 
 from bridge.cli import main
 from bridge.flight import fly
-from controllers.base import LoopTimes, Point, Prediction, Status, Tube
+from controllers.base import Diagnostics, LoopTimes, Point, Prediction, Status, Tube, outside, saturation
 from controllers.registry import REGISTRY, avoids_obstacles, controller_names
 from missions import load_mission, resolve_mission
 from missions.loader import mission_from_data
@@ -102,6 +103,34 @@ def _at(result, t: float) -> int | None:
 def _positions(result, point: Point) -> np.ndarray:
     x = np.asarray(result.log.x_uav if point is Point.AIRCRAFT else result.log.x_load, dtype=float)
     return x[:, :3]  # B's (A.11) or the load's (A.31) position comes first in both perspectives
+
+
+def test_the_contract_types_check_their_shapes_and_compute_lazy_points_once():
+    calls = []
+
+    def points():
+        calls.append(1)
+        return np.zeros((4, 3))
+
+    lazy = Prediction(points, Point.LOAD, 0.012)
+    assert not calls and lazy.points.shape == (4, 3) and lazy.points is lazy.points and calls == [1]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        lazy.dt_s = 1.0
+    with pytest.raises(ValueError, match=r"Prediction.points must have shape \(N, 3\)"):
+        Prediction(np.zeros((4, 2)), Point.AIRCRAFT, 0.12)
+    with pytest.raises(ValueError, match="Prediction.points"):
+        _ = Prediction(lambda: np.zeros(3), Point.AIRCRAFT, 0.12).points
+    with pytest.raises(ValueError, match="differ"):
+        Tube(np.zeros((5, 3)), np.zeros((4, 3)), None, Point.AIRCRAFT, 0.12)
+    with pytest.raises(ValueError, match="generators"):
+        Tube(np.zeros((5, 3)), np.zeros((5, 3)), np.zeros((5, 2, 7)), Point.AIRCRAFT, 0.12)
+    lo, hi = np.array([0.0, 0.0, -2.0, -2.0]), np.array([15.0, 15.0, 2.0, 2.0])
+    assert saturation(np.array([0.0, 7.0, 2.0, 1.9999]), lo, hi) == (True, False, True, False)
+    assert saturation(np.array([-1.0, 16.0, 0.0, 0.0]), lo, hi) == (True, True, False, False)  # beyond is at
+    assert outside(np.array([0.0, 15.0, -2.0, 2.0]), lo, hi) is False
+    assert outside(np.array([0.0, 15.0, -2.0, 2.0 + 1e-9]), lo, hi) is True
+    assert Diagnostics(status=Status.FALLBACK, detail="iteration_limit").status_text == "fallback (iteration_limit)"
+    assert Diagnostics().status_text == "optimal"
 
 
 def test_the_registry_has_one_factory_signature_and_says_who_avoids_obstacles(vehicle):

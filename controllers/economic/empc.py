@@ -82,7 +82,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Status, saturation
+from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Status, outside, saturation
 from controllers.economic.potentials import distance_gradient, obstacle_switch, residual_from_distance, signed_distance
 from controllers.economic.tuning import EmpcTuning
 from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
@@ -469,7 +469,7 @@ class Empc(Controller):
         u = u_tr[0] + pred.T_u[0] @ v
         limits = self.vehicle.limits
         u_sat = np.clip(u, limits.u_min, limits.u_max)
-        clipped = bool(np.any(u_sat != u))
+        clipped = outside(u, limits.u_min, limits.u_max)
         if clipped:
             self._clipped += 1
         # store the plan (world frame) and advance the goal (Algorithm 4.1, step 11)

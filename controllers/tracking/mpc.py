@@ -138,14 +138,13 @@ class Chapter3Mpc(Controller):
         the predicted position deviations of x_bar_{k+i} (3.53), i = 1..N_p. Computed when read
         (a reference window of N_p = 100 points costs about a fifth of an LTI-MPC step)."""
         dt = self.period_s
-        deviation = predicted[:, LOAD.qs("x_L", "y_L", "z_L")]
         lowered = reference.tracks == "uav"
 
-        def points() -> np.ndarray:
-            xi_tr = np.array(reference.window(t + dt, dt, len(deviation)).p_d, dtype=float)[:, 0, :]
+        def points() -> np.ndarray:  # `predicted` is this step's own array, never changed afterwards
+            xi_tr = np.array(reference.window(t + dt, dt, len(predicted)).p_d, dtype=float)[:, 0, :]
             if lowered:
                 xi_tr[:, 2] -= l
-            return xi_tr + deviation
+            return xi_tr + predicted[:, LOAD.qs("x_L", "y_L", "z_L")]
 
         return Prediction(points, Point.LOAD, dt)
 

@@ -4,7 +4,7 @@ policies flown as the outer loop of the Appendix B cascade (`controllers.cascade
 
 from controllers.tube.design import TubeDesign, TubeTuning, tube_design
 from controllers.tube.outer_model import DiscreteOuterModel, OuterModel
-from controllers.tube.outer_policy import FlightTube, OuterCommand, OuterState, outer_reference
+from controllers.tube.outer_policy import FlightTube, OuterCommand, OuterPlan, OuterPolicy, OuterState, outer_reference
 from controllers.tube.rempc import Rempc, RempcTuning
 from controllers.tube.rmpc import Rmpc
 
@@ -13,6 +13,8 @@ __all__ = [
     "FlightTube",
     "OuterCommand",
     "OuterModel",
+    "OuterPlan",
+    "OuterPolicy",
     "OuterState",
     "Rempc",
     "RempcTuning",
