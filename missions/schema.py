@@ -104,7 +104,7 @@ class _Timed(SegmentBase):
 
 class HoldSpec(SegmentBase):
     kind: Literal["hold"]
-    duration: Positive
+    duration: Positive  # [s]
 
 
 class TakeoffSpec(_Timed):
@@ -128,15 +128,15 @@ class LineSpec(_Timed):
 
 
 class PolynomialCoefficients(Model):
-    x: list[Num] | None = Field(default=None, min_length=1, max_length=16)
-    y: list[Num] | None = Field(default=None, min_length=1, max_length=16)
-    z: list[Num] | None = Field(default=None, min_length=1, max_length=16)
+    x: list[Num] | None = Field(default=None, min_length=1, max_length=16)  # ascending powers [m]
+    y: list[Num] | None = Field(default=None, min_length=1, max_length=16)  # ascending powers [m]
+    z: list[Num] | None = Field(default=None, min_length=1, max_length=16)  # ascending powers [m]
 
 
 class PolynomialSpec(SegmentBase):
     kind: Literal["polynomial"]
-    duration: Positive
-    parameter: Literal["time", "normalised"] = "time"
+    duration: Positive  # [s]
+    parameter: Literal["time", "normalised"] = "time"  # powers of t [s] or of s in [0, 1] (rest to rest)
     coefficients: PolynomialCoefficients
 
 
@@ -160,9 +160,9 @@ class SquareSpec(SegmentBase):
     kind: Literal["square"]
     side: Positive | tuple[Positive, Positive]  # [m]
     corner_radius: NonNegative = 0.0  # [m]
-    direction: Literal["ccw", "cw"] = "ccw"
+    direction: Literal["ccw", "cw"] = "ccw"  # seen from above
     heading: Num = 0.0  # direction of the first leg [rad]
-    laps: Count = 1
+    laps: Count = 1  # [-]
     duration: Positive | None = None  # [s] per lap
     speed: Positive | None = None  # peak speed [m/s]
 
@@ -196,7 +196,7 @@ class SegmentsReferenceSpec(Model):
 class PlanReferenceSpec(Model):
     """A reference read from a QGroundControl .plan file."""
 
-    plan: str = Field(min_length=1)
+    plan: str = Field(min_length=1)  # .plan file, relative to the mission file
     cruise_speed: Positive = 1.0  # [m/s] peak horizontal speed (until a DO_CHANGE_SPEED)
     climb_speed: Positive = 0.5  # [m/s]
     descent_speed: Positive = 0.3  # [m/s]
@@ -218,18 +218,18 @@ ReferenceSpec = Annotated[
 # ------------------------------------------------------------------------------------------ obstacles
 class SphereSpec(Model):
     kind: Literal["sphere"]
-    centre: Vec3
-    radius: Positive
-    d_star: Positive = 0.5
+    centre: Vec3  # [m]
+    radius: Positive  # [m]
+    d_star: Positive = 0.5  # safe distance d* of the repulsive potential (4.7) [m]
 
 
 class CylinderSpec(Model):
     kind: Literal["cylinder"]
-    centre: Vec2
-    radius: Positive
-    z_min: Num | None = None
-    z_max: Num | None = None
-    d_star: Positive = 0.5
+    centre: Vec2  # [x, y] of the axis [m]
+    radius: Positive  # [m]
+    z_min: Num | None = None  # [m]; none: unbounded below
+    z_max: Num | None = None  # [m]; none: unbounded above
+    d_star: Positive = 0.5  # safe distance d* [m]
 
     @model_validator(mode="after")
     def _z(self):
@@ -239,10 +239,10 @@ class CylinderSpec(Model):
 
 class PrismSpec(Model):
     kind: Literal["prism"]
-    vertices: list[Vec2] = Field(min_length=3)
-    z_min: Num | None = None
-    z_max: Num | None = None
-    d_star: Positive = 0.5
+    vertices: list[Vec2] = Field(min_length=3)  # [x, y] corners of the footprint [m]
+    z_min: Num | None = None  # [m]; none: unbounded below
+    z_max: Num | None = None  # [m]; none: unbounded above
+    d_star: Positive = 0.5  # safe distance d* [m]
 
     @model_validator(mode="after")
     def _z(self):
@@ -261,10 +261,10 @@ ObstacleSpec = Annotated[SphereSpec | CylinderSpec | PrismSpec, Field(discrimina
 # ---------------------------------------------------------------------------------------- disturbance
 class ConstantForceSpec(Model):
     kind: Literal["constant"]
-    body: Body
+    body: Body  # where the force acts: B (uav) or the load's centre
     force: Vec3  # [N]
     start: Num = 0.0  # [s]
-    end: Num | None = None  # [s]
+    end: Num | None = None  # [s]; none: held to the end
 
     @model_validator(mode="after")
     def _order(self):
@@ -275,11 +275,11 @@ class ConstantForceSpec(Model):
 
 class RampForceSpec(Model):
     kind: Literal["ramp"]
-    body: Body
-    force: Vec3
-    start: Num = 0.0
-    duration: Positive
-    end: Num | None = None
+    body: Body  # where the force acts: B (uav) or the load's centre
+    force: Vec3  # inertial frame [N]
+    start: Num = 0.0  # [s]
+    duration: Positive  # of the ramp from 0 to force [s]
+    end: Num | None = None  # [s]; none: held to the end
 
     @model_validator(mode="after")
     def _order(self):
@@ -292,12 +292,12 @@ class RampForceSpec(Model):
 
 class GustForceSpec(Model):
     kind: Literal["gust"]
-    body: Body
-    force: Vec3
-    start: Num = 0.0
-    rise: Positive
-    hold: NonNegative = 0.0
-    fall: Positive | None = None
+    body: Body  # where the force acts: B (uav) or the load's centre
+    force: Vec3  # inertial frame [N]
+    start: Num = 0.0  # [s]
+    rise: Positive  # [s]
+    hold: NonNegative = 0.0  # [s]
+    fall: Positive | None = None  # [s]; none: as rise
 
 
 DisturbanceSpec = Annotated[ConstantForceSpec | RampForceSpec | GustForceSpec, Field(discriminator="kind")]
@@ -305,7 +305,7 @@ DisturbanceSpec = Annotated[ConstantForceSpec | RampForceSpec | GustForceSpec, F
 
 # --------------------------------------------------------------------------------------- the rest
 class NoiseFileSpec(Model):
-    enabled: Flag = False
+    enabled: Flag = False  # Gaussian measurement noise with these 3-sigma values
     position_3sigma: NonNegative = 0.15  # [m]
     angle_3sigma: NonNegative = 0.02  # [rad]
     velocity_3sigma: NonNegative = 0.01  # [m/s]
@@ -313,19 +313,19 @@ class NoiseFileSpec(Model):
 
 
 class GroundStartSpec(Model):
-    x: Num = 0.0
-    y: Num = 0.0
-    psi: Num = 0.0
+    x: Num = 0.0  # [m]
+    y: Num = 0.0  # [m]
+    psi: Num = 0.0  # [rad]
 
 
 class HoverStartSpec(Model):
-    position: Vec3
-    psi: Num = 0.0
+    position: Vec3  # of the tracked point [m]
+    psi: Num = 0.0  # [rad]
 
 
 class InitialSpec(Model):
-    ground: GroundStartSpec | None = None
-    hover: HoverStartSpec | None = None
+    ground: GroundStartSpec | None = None  # resting on the gear, the load on the ground
+    hover: HoverStartSpec | None = None  # hovering in trim
 
     @model_validator(mode="after")
     def _one(self):
@@ -350,22 +350,22 @@ def _one_line(value: str) -> str:
 class MissionFile(Model):
     """The top level of a mission YAML file."""
 
-    version: Literal[1] = 1
-    name: Annotated[str, Strict()]
-    description: Annotated[str, Strict()]
-    vehicle: str | None = None
-    rope_length: Positive | None = None  # [m]
-    origin: OriginSpec | None = None
-    initial: InitialSpec | None = None
-    duration: Positive | None = None  # [s]
-    tracks: Literal["load", "uav"]
+    version: Literal[1] = 1  # format version
+    name: Annotated[str, Strict()]  # short name
+    description: Annotated[str, Strict()]  # one line, shown by `missions list`
+    vehicle: str | None = None  # vehicle file, relative to the mission file; none: the shipped one
+    rope_length: Positive | None = None  # override of the vehicle's rope length l [m]
+    origin: OriginSpec | None = None  # geodetic origin of the local ENU frame
+    initial: InitialSpec | None = None  # none: on the ground at (0, 0), or at a plan's home
+    duration: Positive | None = None  # simulated time [s]; none: the end of the reference
+    tracks: Literal["load", "uav"]  # the point the reference is for: the load's centre or B
     reference: ReferenceSpec
-    obstacles: list[ObstacleSpec] = []
-    disturbance: list[DisturbanceSpec] = []
-    noise: NoiseFileSpec = NoiseFileSpec()
-    controller: Annotated[str, Strict()]
-    controller_overrides: dict[str, Any] = {}
-    seed: Annotated[int, Strict(), Field(ge=0)] = 0
+    obstacles: list[ObstacleSpec] = []  # no-fly zones
+    disturbance: list[DisturbanceSpec] = []  # external forces, summed
+    noise: NoiseFileSpec = NoiseFileSpec()  # measurement noise
+    controller: Annotated[str, Strict()]  # a registered controller name
+    controller_overrides: dict[str, Any] = {}  # plain values replacing the controller's tuning defaults
+    seed: Annotated[int, Strict(), Field(ge=0)] = 0  # seed of the run's random generator
 
     @field_validator("name", "description")
     @classmethod

@@ -28,10 +28,10 @@ SUMMARY_KEYS = {
 }
 
 
-def test_fly_default_mission_writes_summary(tmp_path, capsys):
+def test_fly_hover_mission_writes_summary(tmp_path, capsys):
     out = tmp_path / "s.json"
     plot = tmp_path / "f.png"
-    assert main(["fly", "--quiet", "--summary", str(out), "--plot", str(plot)]) == 0
+    assert main(["fly", "hover", "--quiet", "--summary", str(out), "--plot", str(plot)]) == 0
     summary = json.loads(out.read_text())
     assert SUMMARY_KEYS <= set(summary)
     assert summary["outcome"] == "completed" and summary["mission"] == "hover"
@@ -42,6 +42,37 @@ def test_fly_default_mission_writes_summary(tmp_path, capsys):
     assert plot.stat().st_size > 10_000
     table = capsys.readouterr().out
     assert "MSE" in table and "IADU" in table and "completed" in table
+    assert "report:" not in table and not list(tmp_path.glob("report-*"))  # a named mission writes no report
+
+
+def test_only_the_quick_start_writes_a_default_report():
+    from bridge.cli import build_parser
+    from bridge.commands.fly import DEFAULT_MISSION, _report_dir
+
+    mission = load_mission(resolve_mission(DEFAULT_MISSION))
+    parse = build_parser().parse_args
+    assert _report_dir(parse(["fly"]), mission) == f"report-{DEFAULT_MISSION}-{mission.controller}"
+    assert _report_dir(parse(["fly", "--controller", "rempc"]), mission) == f"report-{DEFAULT_MISSION}-rempc"
+    assert _report_dir(parse(["fly", "--no-report"]), mission) is None
+    assert _report_dir(parse(["fly", DEFAULT_MISSION]), mission) is None
+    assert _report_dir(parse(["fly", DEFAULT_MISSION, "--report", "r"]), mission) == "r"
+
+
+@pytest.mark.slow
+def test_quick_start_flies_the_obstacle_scenario_and_writes_its_figures(tmp_path, monkeypatch, capsys):
+    """`tiltrotor fly` without arguments: ch4_obstacles with the EMPC, figures in report-.../ (the README)."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["fly", "--quiet", "--summary", "s.json"]) == 0
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["mission"] == "ch4_obstacles" and summary["controller"] == "empc"
+    assert summary["outcome"] == "completed" and summary["no_fly_violations"] == 0
+    assert summary["min_obstacle_clearance_m"] > 0.0
+    report = tmp_path / "report-ch4_obstacles-empc"
+    for name in ("trajectory_3d.png", "regulated.png", "errors.png", "remaining_dof.png", "inputs.png", "overview.png"):
+        assert (report / name).stat().st_size > 10_000, name
+    assert "ch4_obstacles" in (report / "metrics.md").read_text()
+    out = capsys.readouterr().out
+    assert f"report: {report.resolve()}/" in out
 
 
 def test_square_start_tracks_with_both_chapter3_mpcs():

@@ -1,14 +1,25 @@
-"""`tiltrotor fly`: the in-process lockstep flight of a mission, with its metrics table."""
+"""`tiltrotor fly`: the in-process lockstep flight of a mission, with its metrics table.
+
+Without a MISSION, `tiltrotor fly` is the quick start: it flies the thesis's obstacle scenario
+(`DEFAULT_MISSION`, Figure 4.4, with the mission's own controller, the EMPC of section 4.1) and
+writes the report figures to `report-<mission>-<controller>/` in the current directory (or to
+`--report DIR`; `--no-report` skips them), then prints where they are. With a MISSION nothing is
+written unless asked (`--report`, `--plot`, `--summary`, `--record`).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from bridge.errors import UserError
 from bridge.telemetry import zenoh_pub
 from controllers.registry import controller_names
+
+#: The mission of `tiltrotor fly` without arguments (the quick start): obstacle avoidance, chapter 4.
+DEFAULT_MISSION = "ch4_obstacles"
 
 
 def register(subparsers) -> None:
@@ -21,7 +32,8 @@ def register(subparsers) -> None:
         "mission",
         nargs="?",
         default=None,
-        help="mission file or shipped mission name (default: the shipped hover mission)",
+        help=f"mission file or shipped mission name (default: {DEFAULT_MISSION}, the thesis's obstacle scenario, "
+        "with its report figures written to report-<mission>-<controller>/)",
     )
     p.add_argument("--controller", help=f"controller name (default: the mission's): {', '.join(controller_names())}")
     p.add_argument("--seed", type=int, help="seed of the run's random generator (default: the mission's)")
@@ -30,6 +42,11 @@ def register(subparsers) -> None:
         "--plot", metavar="OUT.png", help="write a figure of the flight (the overview of `tiltrotor report`)"
     )
     p.add_argument("--report", metavar="DIR", help="write the figures and metrics.md of `tiltrotor report` to DIR")
+    p.add_argument(
+        "--no-report",
+        action="store_true",
+        help="without MISSION: do not write the default report directory",
+    )
     p.add_argument(
         "--record", metavar="OUT.mcap", help="write the telemetry (every topic of the table) to an MCAP file"
     )
@@ -105,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     from missions import MissionError, load_mission, resolve_mission
 
     try:
-        path = resolve_mission(args.mission) if args.mission else resolve_mission("hover")
+        path = resolve_mission(args.mission or DEFAULT_MISSION)
         mission = load_mission(path)
     except MissionError as exc:
         raise UserError(str(exc)) from None
@@ -118,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
             f"{mission.source}: controller: {mission.controller!r} is not available yet; "
             f"choose one with --controller ({', '.join(controller_names())})"
         )
+    report_dir = _report_dir(args, mission)
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     observer = _telemetry(args, mission)
     try:
@@ -133,21 +151,32 @@ def run(args: argparse.Namespace) -> int:
     if args.summary:
         with open(args.summary, "w") as f:
             json.dump(result.summary, f, indent=2)
-    if args.plot or args.report:
+    if args.plot or report_dir:
         from bridge.reports import FlightData, overview_figure, write_report
 
         data = FlightData.from_result(result)
         if args.plot:
             overview_figure(data, args.plot)
-        if args.report:
-            write_report(data, args.report)
+        if report_dir:
+            try:
+                paths = write_report(data, report_dir)
+            except OSError as exc:
+                raise UserError(f"--report {report_dir}: cannot write the report ({exc.strerror or exc})") from None
+            print(f"report: {Path(report_dir).resolve()}/ ({', '.join(paths)}; start with overview.png)")
     return 0 if result.outcome.ok else 1
+
+
+def _report_dir(args: argparse.Namespace, mission) -> str | None:
+    """--report DIR; without MISSION (the quick start) report-<mission>-<controller>, unless --no-report."""
+    if args.report:
+        return args.report
+    if args.mission or args.no_report:
+        return None
+    return f"report-{mission.name}-{args.controller or mission.controller}"
 
 
 def vehicle_name(mission, override: str | None) -> str:
     """The {vehicle} key chunk: --vehicle-name, else the vehicle file's stem (e.g. provant2_load)."""
-    from pathlib import Path
-
     name = override or Path(str(mission.vehicle)).stem
     bad = set("/*?#$ ") & set(name)
     if not name or bad:
