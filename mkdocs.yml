@@ -76,6 +76,7 @@ nav:
       - Companion and tiltrotor sitl: sitl/companion.md
       - MAVSDK examples: sitl/examples.md
       - Ground stations: sitl/ground-stations.md
+      - Parameters: sitl/parameters.md
   - Telemetry:
       - telemetry/index.md
       - Recording, replay, reports: telemetry/recording.md

@@ -3,7 +3,8 @@
 Only the shape, types and ranges of fields are checked here (unknown keys, wrong types, NaN/inf,
 non-positive durations/speeds/radii, either-or choices). What needs the whole mission (segments
 joining, starts inside obstacles, the vehicle file, the controller name, referenced files) is
-checked by `missions.loader` and `missions.segments`. The README section documents the format.
+checked by `missions.loader` and `missions.segments`. docs/missions/ documents the format (its schema
+reference is generated from these models, with the comments beside the fields).
 
 Units: SI, angles in radians, times in seconds. Tags of the discriminated unions are the `kind`
 field; no field is named like a tag, so error paths can drop the tags (see `loader`).

@@ -399,8 +399,8 @@ def test_missions_package_does_not_import_controllers_or_bridge():
         assert "import bridge" not in text and "from bridge" not in text, source
 
 
-def test_the_readme_example_is_a_valid_mission(tmp_path):
-    text = (REPO / "README.md").read_text().split("## Missions", 1)[1]
+def test_the_documented_example_is_a_valid_mission(tmp_path):
+    text = (REPO / "docs" / "missions" / "index.md").read_text().split("## Example", 1)[1]
     block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
     path = tmp_path / "demo.yaml"
     path.write_text(block)

@@ -11,6 +11,7 @@ Nothing of what this hook writes is typed by hand, so the site cannot drift from
 - `topic-payloads`: the top-level fields of each project payload schema (`tiltrotor.*`).
 - `cli-reference`: the `--help` of every `tiltrotor` sub-command, from `bridge.cli.build_parser()`.
 - `controllers`: the controller registry (`controllers.registry`), name and description.
+- `sitl-parameters`: the autopilot's parameter list (`bridge.sitl.params.autopilot_params`).
 
 A marker that names no generator fails the build (a typo must not silently leave a hole).
 Registered in `mkdocs.yml` under `hooks:`; runs with the project installed (`pip install -e ".[docs]"`).
@@ -263,13 +264,23 @@ def cli_reference() -> str:
     from bridge.cli import build_parser
 
     parser = build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    helps = {choice.dest: choice.help for choice in sub._choices_actions}
-    parts = ["```text", parser.format_help().rstrip(), "```"]
-    for name, command in sub.choices.items():
-        parts += ["", f"## tiltrotor {name}", "", (helps.get(name) or "").capitalize() + ".", ""]
+    parts = ["```text", _plain_width(parser), "```"]
+    for name, command, help_text in _subcommands(parser):
+        parts += ["", f"## tiltrotor {name}", "", (help_text or "").capitalize() + ".", ""]
         parts += ["```text", _plain_width(command), "```"]
+        for sub_name, sub, sub_help in _subcommands(command):
+            parts += ["", f"### tiltrotor {name} {sub_name}", "", (sub_help or "").capitalize() + ".", ""]
+            parts += ["```text", _plain_width(sub), "```"]
     return "\n".join(parts)
+
+
+def _subcommands(parser: argparse.ArgumentParser):
+    """(name, parser, one-line help) of each sub-command of `parser`, in registration order."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {choice.dest: choice.help for choice in action._choices_actions}
+            for name, command in action.choices.items():
+                yield name, command, helps.get(name)
 
 
 def _plain_width(parser: argparse.ArgumentParser) -> str:
@@ -291,6 +302,24 @@ def controllers() -> str:
     return "\n".join(rows)
 
 
+def sitl_parameters() -> str:
+    from bridge.sitl.params import INT32, autopilot_params
+    from controllers.registry import controller_names
+    from plant.vehicle import load_vehicle
+
+    rows = ["| parameter | type | default | allowed | set | description |", "|---|---|---|---|---|---|"]
+    for spec in autopilot_params(load_vehicle(), controller_names(), None):
+        kind = "INT32" if spec.param_type == INT32 else "REAL32"
+        default = f"{int(spec.default)}" if spec.param_type == INT32 else f"{spec.default:g}"
+        if spec.allowed is not None:
+            allowed = ", ".join(map(str, spec.allowed))
+        else:
+            allowed = f"[{spec.minimum:g}, {spec.maximum:g}]"
+        when = "disarmed only" if spec.apply.value == "disarmed" else "any time"
+        rows.append(f"| `{spec.name}` | {kind} | {default} | {allowed} | {when} | {spec.description} |")
+    return "\n".join(rows)
+
+
 GENERATORS: dict[str, Callable[[], str]] = {
     "mission-schema": mission_schema,
     "segment-kinds": segment_kinds,
@@ -298,6 +327,7 @@ GENERATORS: dict[str, Callable[[], str]] = {
     "topic-payloads": topic_payloads,
     "cli-reference": cli_reference,
     "controllers": controllers,
+    "sitl-parameters": sitl_parameters,
 }
 
 

@@ -222,11 +222,21 @@ def plan(quick: bool) -> list[Run]:
 
 # ------------------------------------------------------------------------------------------ tables
 def sci(value) -> str:
+    """A number for a table: integers whole, others to three significant digits."""
     if value is None:
         return "–"
     if isinstance(value, str):
         return value
-    return f"{value:.3g}" if abs(value) >= 1e-2 or value == 0 else f"{value:.2e}"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, int):
+        return str(value)
+    return f"{value:.3g}" if 1e-2 <= abs(value) < 1e4 or value == 0 else f"{value:.2e}"
+
+
+def exp(value) -> str:
+    """An MSE: always in e-notation, so a column compares at a glance."""
+    return "–" if value is None else f"{value:.2e}"
 
 
 def ms(value) -> str:
@@ -275,8 +285,9 @@ def mse_table(columns: list[tuple[str, dict | None]], what: str = "mse", unit_ro
     units = unit_rows or {"x": "m²", "y": "m²", "z": "m²", "psi": "rad²"}
     rows = ["| " + what.upper() + " | " + " | ".join(c for c, _ in columns) + " |"]
     rows.append("|---" * (len(columns) + 1) + "|")
+    fmt = exp if what == "mse" else sci
     for name in names:
-        cells = [sci((values or {}).get(what, {}).get(name)) for _, values in columns]
+        cells = [fmt((values or {}).get(what, {}).get(name)) for _, values in columns]
         label = f"{'ψ' if name == 'psi' else name} [{units.get(name, '')}]" if units.get(name) else name
         rows.append(f"| {label} | " + " | ".join(cells) + " |")
     return rows + [""]
@@ -342,11 +353,9 @@ def chapter3(runs: dict[str, Run], stamp: dict) -> str:
     for name in AXES:
         unit = "rad²" if name == "psi" else "m²"
         label = "ψ" if name == "psi" else name
-        lines.append(
-            f"| MSE {label} [{unit}] | not given | {sci(ltv.get('mse', {}).get(name))} | "
-            f"{sci(lti.get('mse', {}).get(name))} |"
-        )
-    lines.append("")
+        cells = [exp(r.get("mse", {}).get(name)) if r.get("outcome") == "completed" else "–" for r in (ltv, lti)]
+        lines.append(f"| MSE {label} [{unit}] | not given | {cells[0]} | {cells[1]} |")
+    lines += ["", f"`lti-mpc`: {lti.get('outcome_detail', '–')}.", ""]
     for run in (*s1, *s3, *s2):
         if run.result is None:
             lines += failed(run)
@@ -369,7 +378,7 @@ def chapter4(runs: dict[str, Run], stamp: dict) -> str:
     e, r = empc.result or {}, rempc.result or {}
 
     def mse(summary: dict, name: str) -> str:
-        return sci(summary.get("mse", {}).get(name))
+        return exp(summary.get("mse", {}).get(name))
 
     lines += [
         "| | thesis EMPC (Fig. 4.7-4.13) | ours `empc` | thesis REMPC (Fig. 4.19-4.25) | ours `rempc` |",
@@ -443,7 +452,9 @@ def timing_page(runs: dict[str, Run], stamp: dict) -> str:
         "`tiltrotor bench --controller NAME ...` records the states of one flight of the mission with the first "
         "controller, then steps every controller along them open loop and times each `update` (the first 20 "
         "steps are warm-up). Wall-clock times on a shared machine have a tail that is the wait for a core; the "
-        "thread's CPU time (column CPU p99) is what the step costs. The thesis's times are MATLAB on its "
+        "thread's CPU time (column CPU p99) is what the step costs. The budget is the controller's period. For "
+        "the cascades the first row is every 12 ms step (the inner loop, and at every tenth step the outer "
+        "policy too); the outer and inner rows are each loop's own time. The thesis's times are MATLAB on its "
         'desktop (Table 3.3: 3000 steps); chapter 4 gives none ("computationally costly").',
         stamp,
     )
@@ -464,15 +475,11 @@ def timing_page(runs: dict[str, Run], stamp: dict) -> str:
             lines += failed(run)
             continue
         lines += table_head + bench_rows(run, THESIS_3_3 if key == "b_ch3" else None) + [""]
-    plant = runs["b_plant"]
-    lines += ["## The plant alone", "", f"`{plant.command}` — {plant.provenance()}.", ""]
-    if plant.result is None:
-        lines += failed(plant)
-    else:
-        lines += ["| quantity | value |", "|---|---|"]
-        lines += [f"| {k} | {sci(v) if not isinstance(v, dict) else json.dumps(v)} |" for k, v in plant.result.items()]
-        lines.append("")
-    for key, title in (("b_autopilot", "One SITL autopilot period"), ("b_telemetry", "Telemetry publishing")):
+    for key, title in (
+        ("b_plant", "The plant alone"),
+        ("b_autopilot", "One SITL autopilot period"),
+        ("b_telemetry", "Telemetry publishing"),
+    ):
         run = runs.get(key)
         if run is None:
             continue
@@ -484,41 +491,74 @@ def timing_page(runs: dict[str, Run], stamp: dict) -> str:
         for k, v in run.result.items():
             if isinstance(v, dict):
                 v = ", ".join(f"{kk} {sci(vv)}" for kk, vv in v.items())
-            lines.append(f"| {k} | {sci(v) if not isinstance(v, str) else v} |")
+            lines.append(f"| {k} | {sci(v)} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def from_raw() -> tuple[dict, dict[str, Run]]:
+    """The stamp and the runs of the last generation, from raw/provenance.json and raw/<key>.json."""
+    record = json.loads((RAW / "provenance.json").read_text())
+    runs = {}
+    for key, c in record["commands"].items():
+        raw = RAW / f"{key}.json"
+        runs[key] = Run(
+            key,
+            c["argv"],
+            c["json_out"],
+            result=json.loads(raw.read_text()) if raw.exists() and c["returncode"] in (0, 1) else None,
+            returncode=c["returncode"],
+            error=c.get("error", ""),
+            load_before=c["load_before"],
+            load_after=c["load_after"],
+            wall_s=c["wall_s"],
+        )
+    stamp = {k: record[k] for k in ("commit", "machine", "date", "quick")}
+    return stamp, runs
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="300 bench steps, no autopilot/telemetry benches")
+    parser.add_argument(
+        "--from-raw",
+        action="store_true",
+        help="run nothing: rewrite the pages from docs/results/raw/ (after a change of the page layout)",
+    )
     args = parser.parse_args(argv)
     os.chdir(ROOT)
     started = time.perf_counter()
-    stamp = {
-        "commit": commit(),
-        "machine": machine(),
-        "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "quick": args.quick,
-    }
-    runs = {run.key: execute(run) for run in plan(args.quick)}
+    if args.from_raw:
+        stamp, runs = from_raw()
+    else:
+        stamp = {
+            "commit": commit(),
+            "machine": machine(),
+            "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+            "quick": args.quick,
+        }
+        runs = {run.key: execute(run) for run in plan(args.quick)}
     (OUT / "chapter3.md").write_text(chapter3(runs, stamp) + "\n")
     (OUT / "chapter4.md").write_text(chapter4(runs, stamp) + "\n")
     (OUT / "timing.md").write_text(timing_page(runs, stamp) + "\n")
-    (RAW / "provenance.json").write_text(
-        json.dumps(
-            {
-                **stamp,
-                "total_wall_s": round(time.perf_counter() - started, 1),
-                "commands": {
-                    k: {"command": r.command, "returncode": r.returncode, "wall_s": round(r.wall_s, 1)}
-                    for k, r in runs.items()
-                },
+    if not args.from_raw:
+        record = {
+            **stamp,
+            "total_wall_s": round(time.perf_counter() - started, 1),
+            "commands": {
+                k: {
+                    "argv": r.argv,
+                    "json_out": r.json_out,
+                    "returncode": r.returncode,
+                    "error": r.error,
+                    "wall_s": round(r.wall_s, 1),
+                    "load_before": r.load_before,
+                    "load_after": r.load_after,
+                }
+                for k, r in runs.items()
             },
-            indent=2,
-        )
-        + "\n"
-    )
+        }
+        (RAW / "provenance.json").write_text(json.dumps(record, indent=2) + "\n")
     print(f"wrote docs/results/chapter3.md, chapter4.md, timing.md in {time.perf_counter() - started:.0f} s")
     return 0 if all(r.result is not None for r in runs.values()) else 1
 
