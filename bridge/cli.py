@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "bridge.commands.missions",
     "bridge.commands.fly",
     "bridge.commands.record",
+    "bridge.commands.foxglove",
     "bridge.commands.replay",
     "bridge.commands.report",
     "bridge.commands.autopilot",

@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
 
     publisher = sitl_telemetry.publisher_from_args(args)
     if publisher is not None:
-        autopilot.telemetry = sitl_telemetry.AutopilotTelemetry(publisher)
+        autopilot.telemetry = sitl_telemetry.AutopilotTelemetry(publisher, home=autopilot.home)
     autopilot.open_links()
     stop = threading.Event()
 

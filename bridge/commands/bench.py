@@ -48,9 +48,10 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--sink",
-        choices=["zenoh", "mcap", "both"],
+        choices=["zenoh", "mcap", "both", "foxglove"],
         default="zenoh",
-        help="telemetry benchmark: where the messages go (default zenoh: the default loopback peer)",
+        help="telemetry benchmark: where the messages go (default zenoh: the default loopback peer; foxglove: "
+        "a Foxglove WebSocket server on a free loopback port, no client)",
     )
     p.add_argument(
         "--controller",
@@ -235,6 +236,10 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
             sinks.append(ZenohSink(open_session(), owns_session=True))
         if sink_kind in ("mcap", "both"):
             sinks.append(McapSink(f"{tmp}/bench.mcap"))
+        if sink_kind == "foxglove":
+            from bridge.telemetry.foxglove_ws import FoxgloveSink
+
+            sinks.append(FoxgloveSink(port=0))
         sink = sinks[0] if len(sinks) == 1 else TeeSink(sinks)
         publisher = TelemetryPublisher(f"bench{os.getpid()}", sink, controller=controller)
         observer = FlightTelemetry(publisher)

@@ -46,6 +46,16 @@ def register(subparsers) -> None:
         metavar="NAME",
         help="the {vehicle} chunk of the telemetry keys (default: the vehicle file's name)",
     )
+    from bridge.telemetry import foxglove_ws
+
+    foxglove_ws.add_arguments(p)
+    p.add_argument(
+        "--foxglove-wait",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="with --foxglove: wait up to S seconds for a Foxglove client to subscribe before flying (default 0)",
+    )
     p.add_argument("--timeout", type=float, metavar="S", help="wall-clock limit [s]; the run ends as timeout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     zenoh_pub.add_arguments(p)
@@ -158,8 +168,9 @@ def vehicle_name(mission, override: str | None) -> str:
 
 
 def _telemetry(args, mission):
-    """The FlightTelemetry observer for --record / --zenoh, or None."""
-    if not (args.record or args.zenoh):
+    """The FlightTelemetry observer for --record / --zenoh / --foxglove, or None."""
+    foxglove_port = getattr(args, "foxglove", None)
+    if not (args.record or args.zenoh or foxglove_port is not None):
         return None
     from bridge.telemetry.fly_telemetry import FlightTelemetry
     from bridge.telemetry.mcap_io import McapSink
@@ -171,9 +182,25 @@ def _telemetry(args, mission):
         sinks.append(ZenohSink(zenoh_pub.session_from_args(args), owns_session=True))
     if args.record:
         sinks.append(McapSink(args.record))
+    if foxglove_port is not None:
+        sinks.append(_foxglove_sink(args, foxglove_port))
     sink = sinks[0] if len(sinks) == 1 else TeeSink(sinks)
     name = args.controller or mission.controller
     publisher = TelemetryPublisher(vehicle_name(mission, args.vehicle_name), sink, controller=name)
     if args.zenoh and args.zenoh_wait > 0 and not sinks[0].wait_for_subscribers(args.zenoh_wait):
         print(f"no Zenoh subscriber for every topic after {args.zenoh_wait:g} s; flying anyway", file=sys.stderr)
+    foxglove = sinks[-1] if foxglove_port is not None else None
+    if foxglove is not None and foxglove.server is not None and args.foxglove_wait > 0:
+        if not foxglove.wait_for_client(args.foxglove_wait):
+            print(f"no Foxglove client after {args.foxglove_wait:g} s; flying anyway", file=sys.stderr)
     return FlightTelemetry(publisher)
+
+
+def _foxglove_sink(args, port: int):
+    """The Foxglove WebSocket sink of --foxglove (one line on stderr: where to connect)."""
+    from bridge.telemetry.foxglove_ws import FoxgloveSink
+
+    sink = FoxgloveSink(port, args.foxglove_host)  # a server that cannot start logs one warning
+    if sink.server is not None:
+        print(f"Foxglove: open a connection to {sink.url} (Foxglove WebSocket)", file=sys.stderr, flush=True)
+    return sink

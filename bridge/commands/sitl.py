@@ -1,7 +1,7 @@
 """`tiltrotor sitl`: the autopilot and the companion as two separate processes, one command.
 
     tiltrotor sitl [--mission FILE] [--controller NAME] [--lockstep|--realtime] [--instance I]
-                   [--autostart] [--seed N]
+                   [--autostart] [--seed N] [--record OUT.mcap] [--zenoh] [--foxglove [PORT]]
 
 Starts `python -m bridge.cli companion ...` first and waits until it is ready (its controller
 built; it then says hello at 10 Hz), then `python -m bridge.cli autopilot ...` with the same
@@ -63,6 +63,9 @@ def register(subparsers) -> None:
     from bridge.telemetry import sitl as sitl_telemetry
 
     sitl_telemetry.add_arguments(p)  # --record OUT.mcap: a `tiltrotor record` process records both children
+    from bridge.telemetry import foxglove_ws
+
+    foxglove_ws.add_arguments(p)  # --foxglove [PORT]: a `tiltrotor foxglove` relay serves both children
     p.set_defaults(handler=run, pace="lockstep")
 
 
@@ -85,55 +88,63 @@ def child_commands(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     return companion, autopilot
 
 
-def _telemetry(args: argparse.Namespace, stop: threading.Event) -> tuple[_Child | None, list[str]]:
-    """(the recorder child or None, the telemetry options of both children) for --record / --zenoh.
+def _free_loopback_endpoint() -> str:
+    import socket
 
-    With --record, a `tiltrotor record` process listens on a free loopback port (or joins the
-    --zenoh-connect endpoints) and both children publish to it; it is ready before they start."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+
+
+def _telemetry(args: argparse.Namespace, stop: threading.Event) -> tuple[list[_Child], list[str]]:
+    """(the listener children, the telemetry options of both children) for --record / --zenoh / --foxglove.
+
+    With --record, a `tiltrotor record` process, and with --foxglove, a `tiltrotor foxglove` relay
+    (the one Foxglove server that shows both processes' topics), each listens on its own free
+    loopback port (or joins the --zenoh-connect / --zenoh-config endpoints) and both children
+    connect to every one of them; they are ready before the children start. A listener that ends
+    does not end the flight."""
     from bridge.telemetry import sitl as sitl_telemetry
 
-    if not (args.record or args.zenoh):
-        return None, []
+    foxglove_port = getattr(args, "foxglove", None)
+    if not (args.record or args.zenoh or foxglove_port is not None):
+        return [], []
     vehicle = sitl_telemetry.vehicle_name(args)
     argv = ["--zenoh", "--vehicle-name", vehicle]
+    shared: list[str] | None = None  # endpoints every process joins (an external router or config)
     if args.zenoh_config:
-        endpoints = ["--zenoh-config", args.zenoh_config]
-        argv += endpoints
+        shared = ["--zenoh-config", args.zenoh_config]
     elif args.zenoh_connect:
-        endpoints = [x for e in args.zenoh_connect for x in ("--zenoh-connect", e)]
-        argv += endpoints
-    elif args.record:
-        import socket
+        shared = [x for e in args.zenoh_connect for x in ("--zenoh-connect", e)]
+    if shared is not None:
+        argv += shared
+    keys = f"tiltrotor/{vehicle}/**"
+    wanted = []
+    if args.record:
+        wanted.append(("recorder", ["record", str(args.record), "--keys", keys], "recording"))
+    if foxglove_port is not None:
+        from bridge.commands.foxglove import READY_LINE
 
-        with socket.socket() as sock:
-            sock.bind(("127.0.0.1", 0))
-            port = sock.getsockname()[1]
-        endpoints = ["--zenoh-listen", f"tcp/127.0.0.1:{port}"]
-        argv += ["--zenoh-connect", f"tcp/127.0.0.1:{port}"]
-    else:
-        endpoints = []
-    if not args.record:
-        return None, argv
-    recorder = _Child(
-        "recorder",
-        [
-            sys.executable,
-            "-m",
-            "bridge.cli",
-            "record",
-            str(args.record),
-            "--keys",
-            f"tiltrotor/{vehicle}/**",
-            *endpoints,
-        ],
-        "recording",
-    )
+        fox = ["foxglove", "--port", str(foxglove_port), "--host", args.foxglove_host, "--keys", keys]
+        wanted.append(("foxglove", fox, READY_LINE))
+    listeners: list[_Child] = []
+    for name, command, ready in wanted:
+        if shared is not None:
+            endpoints = shared
+        else:
+            endpoint = _free_loopback_endpoint()
+            endpoints = ["--zenoh-listen", endpoint]
+            argv += ["--zenoh-connect", endpoint]
+        listeners.append(_Child(name, [sys.executable, "-m", "bridge.cli", *command, *endpoints], ready))
     deadline = time.monotonic() + 60
-    while not recorder.ready.wait(0.2):
-        if stop.is_set() or recorder.poll() is not None or time.monotonic() > deadline:
-            recorder.stop()
-            raise UserError(f"--record {args.record}: the recorder did not start (exit code {recorder.poll()})")
-    return recorder, argv
+    for child in listeners:
+        while not child.ready.wait(0.2):
+            if stop.is_set() or child.poll() is not None or time.monotonic() > deadline:
+                for other in listeners:
+                    other.stop()
+                what = f"--record {args.record}" if child.name == "recorder" else f"--foxglove {foxglove_port}"
+                raise UserError(f"{what}: the {child.name} did not start (exit code {child.poll()})")
+    return listeners, argv
 
 
 def connection_strings(instance: int) -> dict[str, str]:
@@ -224,9 +235,9 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     companion_argv, autopilot_argv = child_commands(args)
     children: list[_Child] = []
-    recorder = None
+    listeners: list[_Child] = []
     try:
-        recorder, telemetry_argv = _telemetry(args, stop)
+        listeners, telemetry_argv = _telemetry(args, stop)
         companion_argv += telemetry_argv
         autopilot_argv += telemetry_argv
         companion = _Child("companion", companion_argv, READY_LINE)
@@ -254,6 +265,8 @@ def run(args: argparse.Namespace) -> int:
             )
             for who, url in connection_strings(args.instance).items():
                 print(f"  {who}: {url}", flush=True)
+            if getattr(args, "foxglove", None) is not None:
+                print(f"  Foxglove (WebSocket): ws://{args.foxglove_host}:{args.foxglove}", flush=True)
             print("  Ctrl-C stops both", flush=True)
         while not stop.is_set():
             ended = [c for c in children if c.poll() is not None]
@@ -262,8 +275,8 @@ def run(args: argparse.Namespace) -> int:
             stop.wait(0.2)
     finally:
         codes = {c.name: c.stop() for c in reversed(children)}
-        if recorder is not None:  # last: it closes the file (summary section) on SIGTERM
-            recorder.stop()
+        for listener in listeners:  # last: the recorder closes the file (summary section) on SIGTERM
+            listener.stop()
         for s, handler in previous.items():
             signal.signal(s, handler)
     if received:

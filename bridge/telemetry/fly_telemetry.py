@@ -40,6 +40,7 @@ class FlightTelemetry:
         self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
         self.publisher.publish_mission(state.t, mission, vehicle, controller.name, seed, controller.period_s)
         self.publisher.publish_status(state.t, "info", f"flight of {mission.name} with {controller.name}, seed {seed}")
+        self.publisher.publish_mode(state.t, "MISSION", True)  # `fly` has no autopilot: the mission, armed throughout
 
     def control_step(self, t: float, state, command, u_cmd, status: str) -> None:
         t0, c0 = time.perf_counter(), time.thread_time()

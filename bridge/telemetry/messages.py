@@ -472,3 +472,122 @@ def world_scene(ts: dict, obstacles: list[dict], path: np.ndarray | None) -> dic
             )
         )
     return {"deletions": [], "entities": entities}
+
+
+# ------------------------------------------------------------------------------- map (geodetic)
+UAV_MAP_COLOUR = {"r": 0.2, "g": 0.2, "b": 0.9, "a": 1.0}
+LOAD_MAP_COLOUR = LOAD_COLOUR
+CIRCLE_SIDES = 48  # polygon sides of a circular obstacle or safe zone on the map
+ZERO_COVARIANCE = [0.0] * 9
+
+
+def location_fix(origin, position, frame_id: str, colour: dict | None = None) -> dict:
+    """foxglove.LocationFix of a world position (x east, y north, z up) [m] around `origin`
+    (`missions.geodesy.LocalFrame`): latitude, longitude [deg] and altitude alt0 + z [m]. The plant
+    state is exact, so the covariance is zero with type 0 (unknown) (the publisher adds the timestamp)."""
+    lat, lon, alt = origin.to_geodetic(float(position[0]), float(position[1]), float(position[2]))
+    out = {
+        "frame_id": frame_id,
+        "latitude": float(lat),
+        "longitude": float(lon),
+        "altitude": float(alt),
+        "position_covariance": ZERO_COVARIANCE,
+        "position_covariance_type": 0,
+    }
+    if colour is not None:
+        out["color"] = colour
+    return out
+
+
+def _hex(colour: dict) -> str:
+    return "#" + "".join(f"{round(255 * colour[c]):02x}" for c in "rgb")
+
+
+def _ring(origin, xy: np.ndarray) -> list[list[float]]:
+    """A closed GeoJSON linear ring [[lon, lat], ...] of local points xy (n, 2) [m], counter-clockwise
+    (RFC 7946 section 3.1.6: exterior rings are counter-clockwise)."""
+    xy = np.asarray(xy, dtype=float)
+    area2 = float(np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1]))
+    if area2 < 0:
+        xy = xy[::-1]
+    lat, lon, _ = origin.to_geodetic(xy[:, 0], xy[:, 1], np.zeros(len(xy)))
+    ring = [[float(a), float(b)] for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat), strict=True)]
+    return ring + [ring[0]]
+
+
+def _circle(centre_xy, radius: float) -> np.ndarray:
+    angle = np.linspace(0.0, 2 * np.pi, CIRCLE_SIDES, endpoint=False)
+    return np.column_stack([centre_xy[0] + radius * np.cos(angle), centre_xy[1] + radius * np.sin(angle)])
+
+
+def _grown_polygon(vertices, grow: float) -> np.ndarray:
+    """The prism's footprint pushed out by `grow` [m] along each vertex's direction from the centroid
+    (the drawing of the safe zone; the same construction as the 3-D scene's walls)."""
+    v = np.asarray(vertices, dtype=float)
+    if not grow:
+        return v
+    centre = v.mean(axis=0)
+    return v + grow * (v - centre) / np.maximum(np.linalg.norm(v - centre, axis=1, keepdims=True), 1e-9)
+
+
+def _z_extent(o: dict) -> tuple[float | None, float | None]:
+    """(z_min, z_max) [m] of an obstacle record (None: unbounded)."""
+    if o["kind"] == "sphere":
+        return o["centre"][2] - o["radius"], o["centre"][2] + o["radius"]
+    return o.get("z_min"), o.get("z_max")
+
+
+def _footprint(o: dict, grow: float) -> np.ndarray:
+    """The horizontal outline (n, 2) [m] of an obstacle record grown by `grow` [m]."""
+    if o["kind"] == "sphere":
+        return _circle(o["centre"][:2], o["radius"] + grow)
+    if o["kind"] == "cylinder":
+        return _circle(o["centre_xy"], o["radius"] + grow)
+    return _grown_polygon(o["vertices_xy"], grow)
+
+
+def obstacles_geojson(origin, obstacles: list[dict]) -> dict:
+    """foxglove.GeoJSON: a FeatureCollection of the obstacles' footprints (tiltrotor.Mission obstacle
+    records) and of their safe zones (footprint grown by d*), [lon, lat] around `origin`.
+
+    Footprints: a sphere's horizontal great circle (radius r), a cylinder's circle, a prism's
+    polygon. Vertically unbounded cylinders and prisms are the geofences (an uploaded exclusion fence
+    becomes one); `properties.fence` says so. Each feature's properties: name, kind, role
+    ("obstacle" or "safe zone"), d_star, z_min/z_max [m] (null: unbounded), and Leaflet-style
+    `style` hints (color, fillColor, fillOpacity) a map viewer may use."""
+    features = []
+    for k, o in enumerate(obstacles):
+        z_min, z_max = _z_extent(o)
+        fence = o["kind"] != "sphere" and (z_min is None or z_max is None)
+        for role, grow, colour in (("safe zone", o["d_star"], SAFE_ZONE), ("obstacle", 0.0, OBSTACLE)):
+            if role == "safe zone" and not o["d_star"]:
+                continue
+            features.append(
+                {
+                    "type": "Feature",
+                    "geometry": {"type": "Polygon", "coordinates": [_ring(origin, _footprint(o, grow))]},
+                    "properties": {
+                        "name": f"{'geofence' if fence else o['kind']} {k}" + (" safe zone" if grow else ""),
+                        "kind": o["kind"],
+                        "role": role,
+                        "fence": fence,
+                        "obstacle": k,
+                        "d_star": float(o["d_star"]),
+                        "z_min": z_min,
+                        "z_max": z_max,
+                        "style": {"color": _hex(colour), "fillColor": _hex(colour), "fillOpacity": colour["a"]},
+                    },
+                }
+            )
+    return {"geojson": _dumps({"type": "FeatureCollection", "features": features})}
+
+
+def _dumps(value) -> str:
+    import json
+
+    return json.dumps(value, separators=(",", ":"))
+
+
+def flight_mode(t: float, mode: str, armed: bool) -> dict:
+    """tiltrotor.FlightMode."""
+    return {"t": float(t), "mode": str(mode), "armed": bool(armed)}

@@ -4,7 +4,7 @@
     from bridge.telemetry.zenoh_pub import ZenohSink, open_session
     from bridge.telemetry.mcap_io import McapSink
 
-    sink = ZenohSink(open_session())                     # or McapSink("out.mcap"), or TeeSink([a, b])
+    sink = ZenohSink(open_session())                     # or McapSink("out.mcap"), FoxgloveSink(8765), TeeSink([a, b])
     pub = TelemetryPublisher("sitl0", sink, controller="ltv-mpc", limits=(vehicle.limits.u_min, vehicle.limits.u_max))
     pub.publish_mission(0.0, mission, vehicle, "ltv-mpc", seed, 0.012)   # mission + obstacles scene, repeated at 1 Hz
     every control step at simulated time t [s]:
@@ -13,6 +13,7 @@
         pub.publish_setpoint(t, u_cmd)                    # companion: the command for [t, t + T_s)
         pub.publish_controller(t, command.diagnostics, reference=mission.reference)  # companion
     pub.publish_status(t, "warning", "switched to HOLD")  # any time
+    pub.publish_mode(t, "MISSION", armed=True)            # autopilot: on every mode / arming change
     pub.close()                                           # closes the sink
 
 Every method is cheap when the topic is not due: each topic of `topics.TOPICS` is published at
@@ -54,6 +55,16 @@ from bridge.telemetry.topics import TOPICS, Topic
 
 LOG = logging.getLogger(__name__)
 
+STATE_TOPICS = (
+    "state_uav",
+    "state_load",
+    "pose_uav",
+    "pose_load",
+    "tf",
+    "scene_vehicle",
+    "location_uav",
+    "location_load",
+)
 MAX_PATH_POINTS = 25  # predicted paths are thinned to at most this many points
 ATTACHMENT_BYTES = 8  # the publish time [ns] as little-endian uint64 on every Zenoh sample
 
@@ -76,12 +87,23 @@ class TeeSink:
         return [s.register(topic, key) for s in self.sinks]
 
     def write(self, handle, payload: bytes, time_ns: int) -> None:
+        """Write to every sink; a sink that raises does not keep the message from the others (the
+        first error is raised after all were tried, so the publisher counts it)."""
+        error = None
         for s, h in zip(self.sinks, handle, strict=False):
-            s.write(h, payload, time_ns)
+            try:
+                s.write(h, payload, time_ns)
+            except Exception as exc:  # noqa: BLE001
+                error = error or exc
+        if error is not None:
+            raise error
 
     def close(self) -> None:
         for s in self.sinks:
-            s.close()
+            try:
+                s.close()
+            except Exception:  # noqa: BLE001 - one sink failing to close never keeps the others open
+                LOG.exception("telemetry: closing %s failed", type(s).__name__)
 
 
 class TelemetryPublisher:
@@ -97,6 +119,7 @@ class TelemetryPublisher:
         clock: str = "simulated",
         epoch_ns: int | None = None,
         topics: Sequence[str] | None = None,
+        origin=None,
     ):
         if clock not in ("simulated", "wall"):
             raise ValueError(f"clock must be 'simulated' or 'wall', not {clock!r}")
@@ -106,6 +129,7 @@ class TelemetryPublisher:
         self.clock = clock
         self.epoch_ns = time.time_ns() if epoch_ns is None else int(epoch_ns)
         self.limits = limits
+        self.origin = origin  # missions.geodesy.LocalFrame of the map topics (None: the mission's, else DEFAULT_HOME)
         wanted = set(topics) if topics is not None else None
         self.topics = {t.name: t for t in TOPICS if wanted is None or t.name in wanted}
         self.keys = {name: t.key_for(vehicle_name, controller) for name, t in self.topics.items()}
@@ -174,12 +198,15 @@ class TelemetryPublisher:
             record["t"] = float(t)
             self.limits = (record["u_min"], record["u_max"])
             scene = msg.world_scene(msg.stamp(self.time_ns(t)), record["obstacles"], msg.reference_path(mission))
+            if mission.origin is not None and self.origin is None:
+                self.origin = mission.origin
+            geo = msg.obstacles_geojson(self.map_origin(), record["obstacles"])
         except Exception as exc:  # noqa: BLE001
             self.errors += 1
             LOG.warning("telemetry: cannot describe the mission (%s)", exc)
             return
         ts = msg.stamp(self.time_ns(t))
-        for name, payload in (("mission", record), ("scene_world", scene)):
+        for name, payload in (("mission", record), ("scene_world", scene), ("geo_world", geo)):
             if name in self.topics:
                 payload["timestamp"] = ts
                 self._latched[name] = orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
@@ -189,9 +216,7 @@ class TelemetryPublisher:
     def publish_state(self, t: float, state) -> None:
         """The plant state (`plant.simulator.State`): state_uav, state_load, poses, tf, vehicle scene."""
         self._tick(t)
-        names = [
-            n for n in ("state_uav", "state_load", "pose_uav", "pose_load", "tf", "scene_vehicle") if self.due(n, t)
-        ]
+        names = [n for n in STATE_TOPICS if self.due(n, t)]
         if not names:
             return
         ts_ns = self.time_ns(t)
@@ -214,6 +239,10 @@ class TelemetryPublisher:
                 self._send(name, msg.pose_in_frame(*load), ts_ns)
             elif name == "tf":
                 self._send(name, msg.frame_transforms(ts, uav, load), ts_ns)
+            elif name == "location_uav":
+                self._send(name, msg.location_fix(self.map_origin(), uav[0], "uav", msg.UAV_MAP_COLOUR), ts_ns)
+            elif name == "location_load":
+                self._send(name, msg.location_fix(self.map_origin(), load[0], "load", msg.LOAD_MAP_COLOUR), ts_ns)
             else:
                 self._send(name, msg.vehicle_scene(ts, uav, load), ts_ns)
 
@@ -291,6 +320,21 @@ class TelemetryPublisher:
             and self.due("scene_controller", t)
         ):
             self._send("scene_controller", msg.controller_scene(msg.stamp(ts_ns), positions, boxes, goal), ts_ns)
+
+    def publish_mode(self, t: float, mode: str, armed: bool) -> None:
+        """The flight mode (a `bridge.sitl.protocol.FlightMode` name) and arming state; call it on changes."""
+        if "mode" in self.topics:
+            self._send("mode", msg.flight_mode(t, mode, armed), self.time_ns(t))
+
+    def map_origin(self):
+        """The geodetic origin of the map topics: `origin` if set (the mission's, or the autopilot's
+        home), else the autopilot's default home."""
+        if self.origin is None:
+            from bridge.sitl.autopilot import DEFAULT_HOME
+            from missions.geodesy import LocalFrame
+
+            self.origin = LocalFrame(*DEFAULT_HOME)
+        return self.origin
 
     def publish_status(self, t: float, level: str, text: str) -> None:
         """A status line (foxglove.Log); level: debug, info, warning, error, fatal."""

@@ -79,14 +79,18 @@ def child_arguments(args) -> list[str]:
 class AutopilotTelemetry:
     """The plant's topics (state/*, pose/*, tf, scene/vehicle) and the autopilot's status lines."""
 
-    def __init__(self, publisher: TelemetryPublisher):
+    def __init__(self, publisher: TelemetryPublisher, home=None):
+        """home: the autopilot's `missions.geodesy.LocalFrame` (the map topics' origin)."""
         self.publisher = publisher
+        if home is not None:
+            publisher.origin = home
         self._mode = None
 
     def step(self, t: float, state, mode_name: str | None = None, armed: bool | None = None) -> None:
         self.publisher.publish_state(t, state)
         if mode_name is not None and (mode_name, armed) != self._mode:
             self._mode = (mode_name, armed)
+            self.publisher.publish_mode(t, mode_name, bool(armed))
             self.publisher.publish_status(t, "info", f"mode {mode_name}, {'armed' if armed else 'disarmed'}")
 
     def status(self, t: float, severity: int, text: str) -> None:

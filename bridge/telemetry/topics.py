@@ -11,7 +11,10 @@ clock: its epoch plus the simulated time, see `publisher.TelemetryPublisher`); t
 schemas (`tiltrotor.*`) also carry `t`, the simulated time [s]. Foxglove well-known schemas
 (`foxglove.*`) are used where they fit, so that Foxglove shows the 3-D scene of a recording: the
 frame `world` is the thesis's inertial frame (x east, y north, z up, metres), the frames `uav` and
-`load` are the bodies' frames (x forward, y left, z up).
+`load` are the bodies' frames (x forward, y left, z up). For a map, `location/*` (foxglove.LocationFix)
+and `geo/world` (foxglove.GeoJSON) place the aircraft, the load and the obstacles on the WGS-84
+ellipsoid around the mission's geodetic origin (`missions.geodesy.LocalFrame`; a mission without
+one is placed at the autopilot's default home, `bridge.sitl.autopilot.DEFAULT_HOME`).
 
 Periods: the control period T_s = 0.012 s (83.3 Hz) is the base; slower topics are published at
 multiples of it. A periodic topic is published at the first control step at or after each multiple
@@ -115,6 +118,30 @@ TOPICS: tuple[Topic, ...] = (
         "3-D drawing of the aircraft, the rope and the load",
     ),
     Topic(
+        "location_uav",
+        ROOT + "/{vehicle}/location/uav",
+        "foxglove.LocationFix",
+        8 * T,
+        "autopilot",
+        "geodetic position of the aircraft's point B (WGS-84, from the mission's origin) for a map",
+    ),
+    Topic(
+        "location_load",
+        ROOT + "/{vehicle}/location/load",
+        "foxglove.LocationFix",
+        8 * T,
+        "autopilot",
+        "geodetic position of the load's centre (WGS-84, from the mission's origin) for a map",
+    ),
+    Topic(
+        "mode",
+        ROOT + "/{vehicle}/mode",
+        "tiltrotor.FlightMode",
+        None,
+        "autopilot",
+        "the autopilot's flight mode and arming state, on every change (`fly`: MISSION, armed)",
+    ),
+    Topic(
         "reference",
         ROOT + "/{vehicle}/reference",
         "tiltrotor.Reference",
@@ -181,6 +208,14 @@ TOPICS: tuple[Topic, ...] = (
         1.0,
         "companion",
         "3-D drawing of the obstacles, their safe zones (radius + d*) and the reference path",
+    ),
+    Topic(
+        "geo_world",
+        ROOT + "/{vehicle}/geo/world",
+        "foxglove.GeoJSON",
+        1.0,
+        "companion",
+        "GeoJSON of the obstacles and geofences and their safe zones (radius + d*) for a map",
     ),
     Topic(
         "mission",

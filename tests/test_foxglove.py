@@ -1,0 +1,257 @@
+"""The live view: a real Foxglove WebSocket server (foxglove-sdk) read by a real WebSocket client
+(`websockets`) speaking the Foxglove protocol — serverInfo, advertised channels with the topic
+table's JSON Schemas, subscribe, binary message data that validates against the advertised schema.
+
+Foxglove's protocol (https://github.com/foxglove/ws-protocol, spec v1): text frames are JSON
+control messages; a binary frame with opcode 0x01 is message data: uint32 subscription id, uint64
+log time [ns], then the message (here JSON), all little-endian.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import threading
+import time
+
+import jsonschema
+import numpy as np
+import pytest
+from websockets.exceptions import InvalidStatus
+from websockets.sync.client import connect
+
+from bridge.cli import main
+from bridge.telemetry import messages as msg
+from bridge.telemetry.foxglove_ws import LEGACY_SUBPROTOCOL, SUBPROTOCOL, FoxgloveSink
+from bridge.telemetry.mcap_io import McapSink, read_messages
+from bridge.telemetry.publisher import TeeSink, TelemetryPublisher
+from bridge.telemetry.topics import TOPICS, schema_text, topic_for_key
+from missions import load_mission, resolve_mission
+
+MESSAGE_DATA = 0x01
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Client:
+    """A Foxglove WebSocket client: the control messages it got, subscriptions, message data."""
+
+    def __init__(self, url: str, subprotocols=(SUBPROTOCOL, LEGACY_SUBPROTOCOL)):
+        self._connection = connect(url, subprotocols=list(subprotocols), open_timeout=10)
+        self.ws = self._connection.__enter__()
+        self.server_info = None
+        self.channels: dict[int, dict] = {}
+        self.subscriptions: dict[int, int] = {}  # subscription id -> channel id
+
+    def read(self, timeout_s: float):
+        """One frame: ("json", dict) or ("data", (channel, log_time_ns, payload bytes)); None on timeout."""
+        try:
+            frame = self.ws.recv(timeout=timeout_s)
+        except TimeoutError:
+            return None
+        if isinstance(frame, str):
+            message = json.loads(frame)
+            if message["op"] == "serverInfo":
+                self.server_info = message
+            elif message["op"] == "advertise":
+                self.channels.update({c["id"]: c for c in message["channels"]})
+            return "json", message
+        assert frame[0] == MESSAGE_DATA, f"unexpected binary opcode {frame[0]}"
+        subscription, log_time = struct.unpack_from("<IQ", frame, 1)
+        return "data", (self.channels[self.subscriptions[subscription]], log_time, bytes(frame[13:]))
+
+    def wait_for_channels(self, keys: set[str], timeout_s: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not keys <= {c["topic"] for c in self.channels.values()}:
+            assert time.monotonic() < deadline, f"not advertised: {keys - {c['topic'] for c in self.channels.values()}}"
+            self.read(0.5)
+
+    def subscribe_all(self) -> None:
+        subs = [{"id": 100 + cid, "channelId": cid} for cid in self.channels]
+        self.subscriptions.update({s["id"]: s["channelId"] for s in subs})
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def close(self) -> None:
+        self._connection.__exit__(None, None, None)
+
+
+def test_server_advertises_the_table_and_streams_messages_that_validate_against_it(simulator):
+    """A publisher with a Foxglove sink: serverInfo, every topic of the table advertised with its JSON
+    Schema, and after subscribing, messages of a real plant state and mission that validate against the
+    advertised schemas, stamped with the publisher's clock."""
+    sink = FoxgloveSink(port=0)
+    assert sink.server is not None and sink.url.startswith("ws://127.0.0.1:")
+    pub = TelemetryPublisher("fox", sink, controller="lti-mpc", epoch_ns=1_700_000_000 * 10**9)
+    client = Client(sink.url)
+    try:
+        assert client.ws.subprotocol == SUBPROTOCOL
+        expected = {t.key_for("fox", "lti-mpc"): t for t in TOPICS}
+        client.wait_for_channels(set(expected))
+        assert client.server_info is not None and client.server_info["name"] == "tiltrotor-sitl"
+        for channel in client.channels.values():
+            row = expected[channel["topic"]]
+            assert channel["encoding"] == "json" and channel["schemaEncoding"] == "jsonschema"
+            assert channel["schemaName"] == row.schema and json.loads(channel["schema"]) == json.loads(
+                schema_text(row.schema)
+            )
+        client.subscribe_all()
+        assert sink.wait_for_client(5.0)
+        mission = load_mission(resolve_mission("ch4_obstacles"))
+        state = simulator.reset_hover((0.5, -0.2, 1.5), 0.3)
+        pub.publish_mission(0.0, mission, simulator.vehicle, "lti-mpc", 0, 0.012)
+        pub.publish_mode(0.0, "MISSION", True)
+        for k in range(40):
+            pub.publish_state(k * 0.012, state)
+        got: dict[str, list] = {}
+        deadline = time.monotonic() + 10
+        wanted = {"state_uav", "location_uav", "location_load", "geo_world", "scene_world", "mission", "mode"}
+        while time.monotonic() < deadline:  # until the server has nothing more to say for 1 s
+            frame = client.read(1.0)
+            if frame is None and wanted <= set(got):
+                break
+            if frame and frame[0] == "data":
+                channel, log_time, payload = frame[1]
+                got.setdefault(topic_for_key(channel["topic"]).name, []).append((channel, log_time, payload))
+        assert wanted <= set(got), f"missing {wanted - set(got)}"
+        for name, frames in got.items():
+            for channel, log_time, payload in frames:
+                message = json.loads(payload)
+                jsonschema.validate(message, json.loads(channel["schema"]))
+                stamp = message["timestamp"]["sec"] * 10**9 + message["timestamp"]["nsec"]
+                assert log_time == stamp, name
+        assert len(got["state_uav"]) == 40 and len(got["location_uav"]) == 5  # 40 steps at 8 T_s
+        fix = json.loads(got["location_load"][0][2])
+        lat, lon, alt = mission.origin.to_geodetic(*state.xi_L) if mission.origin else (None, None, None)
+        if mission.origin is not None:
+            assert (fix["latitude"], fix["longitude"], fix["altitude"]) == pytest.approx((lat, lon, alt), abs=1e-9)
+        features = json.loads(json.loads(got["geo_world"][0][2])["geojson"])["features"]
+        assert len(features) == 2 * len(mission.obstacles)  # each obstacle and its safe zone
+    finally:
+        client.close()
+        pub.close()
+
+
+def test_the_server_refuses_only_the_legacy_subprotocol_name():
+    """foxglove-sdk names the protocol foxglove.sdk.v1; a client offering only the older name
+    foxglove.websocket.v1 is refused (HTTP 400) — documented in docs/visualisation.md."""
+    sink = FoxgloveSink(port=0)
+    try:
+        with pytest.raises(InvalidStatus):
+            connect(sink.url, subprotocols=[LEGACY_SUBPROTOCOL], open_timeout=10)
+    finally:
+        sink.close()
+
+
+def test_fly_foxglove_streams_the_flight_live(tmp_path, capsys):
+    """`tiltrotor fly --foxglove PORT --foxglove-wait S`: the flight waits for the client, streams
+    every step's state, and ends normally; the map topics place the load l below B."""
+    port = _free_port()
+    mission = tmp_path / "hover.yaml"
+    mission.write_text(resolve_mission("hover").read_text().replace("duration: 20.0", "duration: 1.2"))
+    codes = []
+    argv = ["fly", str(mission), "--controller", "stabiliser", "--quiet", "--foxglove", str(port)]
+    flight = threading.Thread(target=lambda: codes.append(main([*argv, "--foxglove-wait", "30"])))
+    flight.start()
+    client = None
+    deadline = time.monotonic() + 60
+    while client is None:
+        try:
+            client = Client(f"ws://127.0.0.1:{port}")
+        except OSError:
+            assert time.monotonic() < deadline, "the fly's Foxglove server did not come up"
+            time.sleep(0.2)
+    fixes: dict[str, list] = {"uav": [], "load": []}
+    states = 0
+    try:
+        client.wait_for_channels({"tiltrotor/provant2_load/state/uav"})
+        client.subscribe_all()
+        while True:
+            try:
+                frame = client.read(1.0)
+            except Exception:  # noqa: BLE001 - the server closed at the end of the flight
+                break
+            if frame is None and not flight.is_alive():
+                break
+            if frame and frame[0] == "data":
+                channel, _, payload = frame[1]
+                name = topic_for_key(channel["topic"]).name
+                states += name == "state_uav"
+                if name.startswith("location_"):
+                    fixes[name.removeprefix("location_")].append(json.loads(payload))
+    finally:
+        client.close()
+        flight.join(60)
+    assert codes == [0]
+    assert states == 100  # 1.2 s at T_s = 12 ms: every step, none lost
+    assert len(fixes["uav"]) == len(fixes["load"]) == 13
+    uav, load = fixes["uav"][-1], fixes["load"][-1]
+    assert uav["altitude"] - load["altitude"] == pytest.approx(1.0, abs=1e-3)  # the rope hangs plumb in hover
+    assert uav["latitude"] == pytest.approx(load["latitude"], abs=1e-7)
+
+
+def test_a_foxglove_failure_never_ends_a_flight(tmp_path, caplog):
+    """A port already taken: the flight flies and records without the live view (exit 0); a sink that
+    raises on every message costs the other sinks of a TeeSink nothing."""
+    taken = FoxgloveSink(port=0)
+    mission = tmp_path / "hover.yaml"
+    mission.write_text(resolve_mission("hover").read_text().replace("duration: 20.0", "duration: 0.6"))
+    out = tmp_path / "f.mcap"
+    try:
+        argv = ["fly", str(mission), "--controller", "stabiliser", "--quiet", "--record", str(out)]
+        assert main([*argv, "--foxglove", str(taken.port)]) == 0
+    finally:
+        taken.close()
+    assert "cannot serve Foxglove" in caplog.text
+    assert sum(1 for r in read_messages(out) if r.key.endswith("state/uav")) == 50
+
+    class Broken:
+        def register(self, topic, key):
+            return key
+
+        def write(self, handle, payload, time_ns):
+            raise ConnectionError("viewer gone")
+
+        def close(self):
+            raise ConnectionError("viewer gone")
+
+    path = tmp_path / "tee.mcap"
+    pub = TelemetryPublisher("tee", TeeSink([Broken(), McapSink(path)]), epoch_ns=0)
+    pub.publish_mode(0.0, "MISSION", True)
+    pub.publish_status(0.0, "info", "hello")
+    pub.close()
+    assert pub.errors == 2
+    assert [r.key for r in read_messages(path)] == ["tiltrotor/tee/mode", "tiltrotor/tee/status"]
+
+
+def test_geojson_rings_close_counter_clockwise_around_the_origin():
+    """The GeoJSON of a prism and a cylinder: closed rings, exterior counter-clockwise (RFC 7946),
+    vertices at the geodetic positions of their local coordinates."""
+    from missions.geodesy import LocalFrame
+
+    origin = LocalFrame(-19.8697, -43.9640, 800.0)
+    square = {"kind": "prism", "vertices_xy": [[0, 0], [0, 2], [2, 2], [2, 0]], "z_min": None, "z_max": None}
+    records = [
+        {**square, "d_star": 0.0},
+        {"kind": "cylinder", "centre_xy": [5, 5], "radius": 1.0, "z_min": 0.0, "z_max": 3.0, "d_star": 0.5},
+    ]
+    features = json.loads(msg.obstacles_geojson(origin, records)["geojson"])["features"]
+    assert [f["properties"]["role"] for f in features] == ["obstacle", "safe zone", "obstacle"]
+    assert features[0]["properties"]["fence"] and not features[2]["properties"]["fence"]
+    for f in features:
+        ring = np.array(f["geometry"]["coordinates"][0])
+        assert np.array_equal(ring[0], ring[-1])
+        east, north, _ = origin.to_local(ring[:, 1], ring[:, 0], np.full(len(ring), origin.alt0))
+        area2 = np.sum(east[:-1] * north[1:] - east[1:] * north[:-1])
+        assert area2 > 0  # counter-clockwise
+    east, north, _ = origin.to_local(*np.array(features[0]["geometry"]["coordinates"][0])[:, ::-1].T, origin.alt0)
+    corners = {(round(float(e), 6) + 0.0, round(float(n), 6) + 0.0) for e, n in zip(east, north, strict=True)}
+    assert corners == {(0.0, 0.0), (0.0, 2.0), (2.0, 2.0), (2.0, 0.0)}
+    radius = np.hypot(
+        *(np.array(origin.to_local(*np.array(features[1]["geometry"]["coordinates"][0])[:, ::-1].T, 800.0))[:2] - 5)
+    )
+    assert radius == pytest.approx(1.5, abs=1e-6)  # the safe zone: r + d*
