@@ -47,6 +47,8 @@ class Client:
         self.server_info = None
         self.channels: dict[int, dict] = {}
         self.subscriptions: dict[int, int] = {}  # subscription id -> channel id
+        self.follow = False  # subscribe to every channel advertised later too
+        self._validators: dict[int, jsonschema.protocols.Validator] = {}
 
     def read(self, timeout_s: float):
         """One frame: ("json", dict) or ("data", (channel, log_time_ns, payload bytes)); None on timeout."""
@@ -60,6 +62,8 @@ class Client:
                 self.server_info = message
             elif message["op"] == "advertise":
                 self.channels.update({c["id"]: c for c in message["channels"]})
+                if self.follow:
+                    self._subscribe([c["id"] for c in message["channels"]])
             return "json", message
         assert frame[0] == MESSAGE_DATA, f"unexpected binary opcode {frame[0]}"
         subscription, log_time = struct.unpack_from("<IQ", frame, 1)
@@ -71,10 +75,25 @@ class Client:
             assert time.monotonic() < deadline, f"not advertised: {keys - {c['topic'] for c in self.channels.values()}}"
             self.read(0.5)
 
-    def subscribe_all(self) -> None:
-        subs = [{"id": 100 + cid, "channelId": cid} for cid in self.channels]
+    def subscribe_all(self, follow: bool = False) -> None:
+        """Subscribe to every advertised channel (and with `follow`, to those advertised later)."""
+        self.follow = follow
+        self._subscribe(list(self.channels))
+
+    def _subscribe(self, channel_ids) -> None:
+        subs = [{"id": 100 + cid, "channelId": cid} for cid in channel_ids if 100 + cid not in self.subscriptions]
         self.subscriptions.update({s["id"]: s["channelId"] for s in subs})
-        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        if subs:
+            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def validate(self, channel: dict, payload: bytes) -> dict:
+        """The message, validated against its channel's advertised JSON Schema."""
+        validator = self._validators.get(channel["id"])
+        if validator is None:
+            validator = self._validators[channel["id"]] = jsonschema.Draft202012Validator(json.loads(channel["schema"]))
+        message = json.loads(payload)
+        validator.validate(message)
+        return message
 
     def close(self) -> None:
         self._connection.__exit__(None, None, None)
@@ -120,8 +139,7 @@ def test_server_advertises_the_table_and_streams_messages_that_validate_against_
         assert wanted <= set(got), f"missing {wanted - set(got)}"
         for name, frames in got.items():
             for channel, log_time, payload in frames:
-                message = json.loads(payload)
-                jsonschema.validate(message, json.loads(channel["schema"]))
+                message = client.validate(channel, payload)
                 stamp = message["timestamp"]["sec"] * 10**9 + message["timestamp"]["nsec"]
                 assert log_time == stamp, name
         assert len(got["state_uav"]) == 40 and len(got["location_uav"]) == 5  # 40 steps at 8 T_s
@@ -255,3 +273,33 @@ def test_geojson_rings_close_counter_clockwise_around_the_origin():
         *(np.array(origin.to_local(*np.array(features[1]["geometry"]["coordinates"][0])[:, ::-1].T, 800.0))[:2] - 5)
     )
     assert radius == pytest.approx(1.5, abs=1e-6)  # the safe zone: r + d*
+
+
+@pytest.mark.slow
+def test_sitl_foxglove_serves_both_processes_on_one_server():
+    """`tiltrotor sitl --foxglove PORT`: one Foxglove server (the `tiltrotor foxglove` relay fed by Zenoh)
+    shows the autopilot's plant topics and the companion's controller topics of a MISSION flight, and
+    their messages validate against the advertised schemas."""
+    from support.sitl_process import FIRST_INSTANCE, Sitl
+
+    port = _free_port()
+    args = ("--lockstep", "--mission", "hover", "--controller", "stabiliser", "--autostart", "--foxglove", str(port))
+    with Sitl(FIRST_INSTANCE - 1, *args) as sitl:
+        assert f"ws://127.0.0.1:{port}" in "".join(sitl.stdout)
+        client = Client(f"ws://127.0.0.1:{port}")
+        vehicle = f"sitl{FIRST_INSTANCE - 1}"
+        try:
+            client.wait_for_channels({f"tiltrotor/{vehicle}/state/uav", f"tiltrotor/{vehicle}/reference"}, 60)
+            client.subscribe_all(follow=True)
+            seen: dict[str, int] = {}
+            deadline = time.monotonic() + 30
+            while not {"state_uav", "location_load", "reference", "setpoint", "mode"} <= set(seen):
+                assert time.monotonic() < deadline, f"seen only {seen}"
+                frame = client.read(1.0)
+                if frame and frame[0] == "data":
+                    channel, _, payload = frame[1]
+                    client.validate(channel, payload)
+                    name = topic_for_key(channel["topic"]).name
+                    seen[name] = seen.get(name, 0) + 1
+        finally:
+            client.close()

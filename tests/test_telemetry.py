@@ -149,8 +149,6 @@ def test_fly_record_has_every_topic_with_its_schema_and_counts_at_the_rates(reco
             assert n == 0
         elif t.name == "status":
             assert n == 2  # start and end
-        elif t.name == "mode":
-            assert n == 1  # `fly` flies MISSION, armed, from the start
         else:
             assert n == math.ceil(steps * CONTROL_PERIOD_S / t.period_s - 1e-9), key
 
@@ -166,7 +164,7 @@ def test_fly_record_payloads_follow_their_schemas_and_times_increase(recorded):
             validators[r.schema].validate(payload)
         seen[r.key] += 1
         assert r.log_time == r.publish_time
-        if "timestamp" in payload and not r.key.endswith(("mission", "scene/world", "geo/world")):  # latched
+        if "timestamp" in payload and not r.key.endswith(("mission", "scene/world", "geo/world", "mode")):  # latched
             assert payload["timestamp"]["sec"] * 10**9 + payload["timestamp"]["nsec"] == r.log_time
         if r.key in last and not r.key.endswith("status"):
             assert r.log_time > last[r.key], r.key
@@ -255,9 +253,9 @@ def test_bench_telemetry_counts_the_messages_of_the_table():
 
     result = bench_telemetry("ch3_square", 230, "mcap")  # 250 steps flown, 20 of warm-up not timed
     assert result["steps"] == 230 and result["errors"] == 0
-    # per step: 5 topics every step, 3 every 2nd, 1 every 4th, 2 every 8th, 2 every 10th, 3 every 1 s
-    # (83.3 steps), the mode once
-    expected = 5 + 3 / 2 + 1 / 4 + 2 / 8 + 2 / 10 + 3 / (1 / CONTROL_PERIOD_S) + 1 / 250
+    # per step: 5 topics every step, 3 every 2nd, 1 every 4th, 2 every 8th, 2 every 10th, 4 every 1 s
+    # (83.3 steps)
+    expected = 5 + 3 / 2 + 1 / 4 + 2 / 8 + 2 / 10 + 4 / (1 / CONTROL_PERIOD_S)
     assert result["messages_per_step"] == pytest.approx(expected, rel=0.02)
     assert set(result["publish_cpu_ms"]) == {"mean", "p50", "p99", "max"}
 

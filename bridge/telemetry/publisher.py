@@ -205,13 +205,20 @@ class TelemetryPublisher:
             self.errors += 1
             LOG.warning("telemetry: cannot describe the mission (%s)", exc)
             return
-        ts = msg.stamp(self.time_ns(t))
         for name, payload in (("mission", record), ("scene_world", scene), ("geo_world", geo)):
-            if name in self.topics:
-                payload["timestamp"] = ts
+            self._latch(t, name, payload)
+        self._tick(t)
+
+    def _latch(self, t: float, name: str, payload: dict) -> None:
+        """Make `payload` (stamped now) the latched message of topic `name`, due at once."""
+        if name in self.topics:
+            try:
+                payload["timestamp"] = msg.stamp(self.time_ns(t))
                 self._latched[name] = orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
                 self._due[name] = -math.inf
-        self._tick(t)
+            except Exception as exc:  # noqa: BLE001
+                self.errors += 1
+                LOG.warning("telemetry topic %s: %s", self.keys.get(name), exc)
 
     def publish_state(self, t: float, state) -> None:
         """The plant state (`plant.simulator.State`): state_uav, state_load, poses, tf, vehicle scene."""
@@ -322,9 +329,11 @@ class TelemetryPublisher:
             self._send("scene_controller", msg.controller_scene(msg.stamp(ts_ns), positions, boxes, goal), ts_ns)
 
     def publish_mode(self, t: float, mode: str, armed: bool) -> None:
-        """The flight mode (a `bridge.sitl.protocol.FlightMode` name) and arming state; call it on changes."""
+        """The flight mode (a `bridge.sitl.protocol.FlightMode` name) and arming state; call it on changes
+        (latched: repeated every period with its first stamp, so a late subscriber knows the mode)."""
         if "mode" in self.topics:
-            self._send("mode", msg.flight_mode(t, mode, armed), self.time_ns(t))
+            self._latch(t, "mode", msg.flight_mode(t, mode, armed))
+            self._tick(t)
 
     def map_origin(self):
         """The geodetic origin of the map topics: `origin` if set (the mission's, or the autopilot's

@@ -137,9 +137,9 @@ TOPICS: tuple[Topic, ...] = (
         "mode",
         ROOT + "/{vehicle}/mode",
         "tiltrotor.FlightMode",
-        None,
+        1.0,
         "autopilot",
-        "the autopilot's flight mode and arming state, on every change (`fly`: MISSION, armed)",
+        "the autopilot's flight mode and arming state, on every change and repeated (`fly`: MISSION, armed)",
     ),
     Topic(
         "reference",
