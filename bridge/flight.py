@@ -25,6 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from controllers.base import Controller
+from controllers.load_metrics import load_summary
 from controllers.metrics import iadu, mse, timing
 from controllers.registry import make_controller
 from plant.coordinates import LOAD, UAV, Perspective
@@ -235,6 +236,16 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         "solver_failures": int(failures),
         "controller_errors": errors,
         **obstacle_clearance(arrays, mission.obstacles),
+        **load_summary(
+            arrays["x_uav"].reshape(len(log.t), -1),
+            arrays["x_load"].reshape(len(log.t), -1),
+            log.mode,
+            arrays["rope_tension"],
+            arrays["ref_p"].reshape(len(log.t), 3),
+            mission.tracks,
+            float(vehicle.l),
+            controller.period_s,
+        ),
         **loops.tube(),
         "wall_time_s": wall,
         "real_time_factor": float(state.t) / wall if wall > 0 else None,

@@ -13,11 +13,13 @@ state/load, reference, setpoint/actuators, controller/stats, mission and status)
 - regulated.png: x, y, z, psi of the tracked point (load or B) against the reference;
 - errors.png: the tracking errors of those four;
 - remaining_dof.png: the other degrees of freedom: roll and pitch of the aircraft, the tilt angles
-  alpha_R, alpha_L, the rope angles gamma_1, gamma_2, the load's roll and pitch, the rope tension;
+  alpha_R, alpha_L, the rope angles gamma_1, gamma_2, the load's roll and pitch, the rope tension,
+  the load's swing (rope angle from the vertical) and its rate;
 - inputs.png: f_R, f_L, tau_alpha_R, tau_alpha_L commanded and applied, with the actuator limits;
 - overview.png: regulated variables, errors and inputs on one page (the `fly --plot` figure);
 - metrics.md: the metrics table of `fly` (MSE, IADU, step times, limit violations, solver failures,
-  controller errors, outcome) plus the minimum clearance of B and of the load to each obstacle.
+  controller errors, outcome), the load's swing, position error and rope tension range
+  (`controllers.load_metrics`), plus the minimum clearance of B and of the load to each obstacle.
 The metrics are recomputed from the series with `controllers.metrics` (the same functions `fly`
 uses), so a recording of a `fly` reproduces its summary.
 """
@@ -30,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.load_metrics import load_summary, swing
 from controllers.metrics import REGULATED_NAMES, iadu, mse, timing
 from plant.coordinates import INPUT_NAMES, LOAD, UAV
 
@@ -73,6 +76,7 @@ class FlightData:
     errors: np.ndarray | None = None
     solver_failures: int = 0
     source: str = ""
+    modes: list = dataclasses.field(default_factory=list)  # plant contact mode per step (carried, tethered, slack)
 
     @property
     def tracks(self) -> str:
@@ -123,6 +127,7 @@ class FlightData:
             errors=np.array([str(s).startswith("error") for s in result.log.status]),
             solver_failures=int(result.summary["solver_failures"]),
             source=str(result.mission.source),
+            modes=list(result.log.mode),
         )
 
     @classmethod
@@ -191,6 +196,7 @@ class FlightData:
             errors=np.array([bool(stats[k].get("error")) if k in stats else False for k in t]),
             solver_failures=max((s.get("solver_failures", 0) for s in stats.values()), default=0),
             source=str(path),
+            modes=[uav[k].get("mode", "") for k in t],
         )
 
 
@@ -239,6 +245,16 @@ def metrics(data: FlightData) -> dict:
         "solver_failures": int(data.solver_failures),
         "controller_errors": int(np.sum(data.errors)) if data.errors is not None else 0,
         "clearances": clearances,
+        **load_summary(
+            data.x_uav,
+            data.x_load,
+            data.modes,
+            data.rope_tension,
+            data.ref_p,
+            data.tracks,
+            float(data.mission.get("rope_length_m", 1.0)),
+            float(data.mission.get("control_period_s", 0.012)),
+        ),
     }
 
 
@@ -273,6 +289,7 @@ def metrics_markdown(data: FlightData, m: dict | None = None) -> str:
         f"| solver failures | {m['solver_failures']} |",
         f"| controller errors | {m['controller_errors']} |",
     ]
+    lines += _load_lines(m)
     if m["clearances"]:
         lines += [
             "",
@@ -285,6 +302,31 @@ def metrics_markdown(data: FlightData, m: dict | None = None) -> str:
             for c in m["clearances"]
         ]
     return "\n".join(lines) + "\n"
+
+
+def _fmt(value, spec: str) -> str:
+    return "n/a" if value is None else format(value, spec)
+
+
+def _load_lines(m: dict) -> list[str]:
+    """The load's table: swing (rope from the vertical, while carried), position error, rope tension."""
+    swing, error, rope = m["load_swing"], m["load_position_error_m"], m["rope_tension"]
+    return [
+        "",
+        "| the load | RMS | max |",
+        "|---|---|---|",
+        f"| swing: rope angle from the vertical [rad] ({swing['steps']} carried steps) | "
+        f"{_fmt(swing['rms_rad'], '.4f')} | {_fmt(swing['max_rad'], '.4f')} |",
+        f"| swing rate [rad/s] | {_fmt(swing['rms_rate_rad_s'], '.4f')} | {_fmt(swing['max_rate_rad_s'], '.4f')} |",
+        f"| position error of the load [m] (reference: {error['reference']}) | {_fmt(error['rms'], '.4f')} | "
+        f"{_fmt(error['max'], '.4f')} |",
+        "",
+        "| rope | value |",
+        "|---|---|",
+        f"| tension range [N] | {_fmt(rope['min_n'], '.3f')} .. {_fmt(rope['max_n'], '.3f')} |",
+        f"| slack events (taut -> slack) | {rope['slack_events']} |",
+        f"| time slack [s] | {rope['slack_time_s']:.3f} |",
+    ]
 
 
 def obstacles_of(mission: dict) -> list:
@@ -427,8 +469,8 @@ def inputs_figure(data: FlightData, path, dpi: int = 100) -> Path:
 
 def remaining_figure(data: FlightData, path, dpi: int = 100) -> Path:
     """The degrees of freedom that are not regulated: attitude, tilts, rope angles, load attitude, tension."""
-    fig = _figure((13, 10))
-    axes = fig.subplots(5, 2, sharex=True).ravel()
+    fig = _figure((13, 12))
+    axes = fig.subplots(6, 2, sharex=True).ravel()
     for ax, (which, name, label) in zip(axes, REMAINING, strict=False):
         x = data.x_uav[:, UAV.q(name)] if which == "uav" else data.x_load[:, LOAD.q(name)]
         ax.plot(data.t, x, label=label)
@@ -446,6 +488,18 @@ def remaining_figure(data: FlightData, path, dpi: int = 100) -> Path:
     ax.set_ylabel("yaw [rad]")
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, alpha=0.3)
+    theta_s, rate = swing(data.x_uav, data.x_load) if len(data.t) else (np.zeros(0), np.zeros(0))
+    carried = np.array([m == "carried" for m in data.modes], dtype=bool)
+    if len(carried) != len(data.t):
+        carried = np.ones(len(data.t), dtype=bool)
+    for ax, values, label, unit in (
+        (axes[len(REMAINING) + 2], theta_s, "swing: rope angle from the vertical theta_s", "rad"),
+        (axes[len(REMAINING) + 3], rate, "swing rate |d r_hat / dt|", "rad/s"),
+    ):
+        ax.plot(data.t, np.where(carried, values, np.nan), color="tab:purple", label=label + " (load carried)")
+        ax.set_ylabel(f"[{unit}]")
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(True, alpha=0.3)
     for ax in axes[-2:]:
         ax.set_xlabel("t [s]")
     fig.suptitle(_title(data, "remaining degrees of freedom"))

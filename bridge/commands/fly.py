@@ -97,6 +97,21 @@ def print_table(summary: dict, out=None) -> None:
         f"real-time factor {summary['real_time_factor']:.1f}x",
         file=out,
     )
+    swing, rope = summary.get("load_swing"), summary.get("rope_tension")
+    if swing is not None and swing.get("steps"):
+        error = summary["load_position_error_m"]
+        print(
+            f"  load swing (rope from vertical) rms {swing['rms_rad']:.4f}  max {swing['max_rad']:.4f} rad, "
+            f"max rate {swing['max_rate_rad_s']:.3f} rad/s; load position error rms {error['rms']:.3f}  "
+            f"max {error['max']:.3f} m",
+            file=out,
+        )
+    if rope is not None:
+        print(
+            f"  rope tension {rope['min_n']:.3f} .. {rope['max_n']:.3f} N, slack events {rope['slack_events']} "
+            f"({rope['slack_time_s']:.2f} s slack)",
+            file=out,
+        )
     if summary.get("tube_containment") is not None:
         print(
             f"  tube containment {summary['tube_containment']:.3f} (outer steps with the mismatch in its reachable set)",
