@@ -31,6 +31,7 @@ COMMAND_MODULES = (
     "bridge.commands.record",
     "bridge.commands.foxglove",
     "bridge.commands.replay",
+    "bridge.commands.export",
     "bridge.commands.report",
     "bridge.commands.autopilot",
     "bridge.commands.companion",
