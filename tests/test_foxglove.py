@@ -303,3 +303,43 @@ def test_sitl_foxglove_serves_both_processes_on_one_server():
                     seen[name] = seen.get(name, 0) + 1
         finally:
             client.close()
+
+
+def test_the_shipped_layout_is_the_generated_one_and_its_paths_exist_in_the_schemas():
+    """docs/foxglove/layout.json = `tiltrotor foxglove --layout` for provant2_load; every topic it names
+    is a key of the table and every plotted field is a property of that topic's JSON Schema."""
+    import re
+    from pathlib import Path
+
+    from bridge.telemetry.foxglove_layout import layout_json
+    from bridge.telemetry.topics import schema_json
+
+    text = layout_json("provant2_load")
+    assert (Path(__file__).resolve().parents[1] / "docs" / "foxglove" / "layout.json").read_text() == text
+    panels = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            if node.get("type") == "panel":
+                panels.append(node)
+            for value in node.values():
+                walk(value)
+        elif isinstance(node, list):
+            for value in node:
+                walk(value)
+
+    walk(json.loads(text))
+    assert sorted(p["panelType"] for p in panels) == ["Log", "Map", "Plot", "Plot", "Plot", "Plot", "ThreeDee"]
+    paths = re.findall(r'"\\"(tiltrotor/[^"\\]+)\\"\.([^"]+)"', text)
+    assert len(paths) >= 10
+    for key, field in paths:
+        row = topic_for_key(key)
+        assert row is not None, key
+        node = schema_json(row.schema)
+        for part in re.split(r"\.", field):
+            name, index = re.fullmatch(r"(\w+)(?:\[(\d+)\])?", part).groups()
+            node = node["properties"][name]
+            if index is not None:
+                node = node["items"] if "items" in node else node["prefixItems"][int(index)]
+    for topic_key in re.findall(r'"(tiltrotor/provant2_load/[a-z/_-]+)"', text):
+        assert topic_for_key(topic_key) is not None, topic_key

@@ -36,6 +36,17 @@ def register(subparsers) -> None:
         "--keys", default=f"{ROOT}/**", metavar="EXPR", help=f"Zenoh key expression to serve (default {ROOT}/**)"
     )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
+    p.add_argument(
+        "--layout",
+        metavar="OUT.json",
+        help="write the Foxglove layout (3-D, plots, map, log) for --vehicle's topics and exit",
+    )
+    p.add_argument(
+        "--vehicle",
+        default="provant2_load",
+        metavar="NAME",
+        help="with --layout: the {vehicle} of the topics (default provant2_load, `fly`'s; SITL: sitl<I>)",
+    )
     zenoh_pub.add_arguments(p)
     p.set_defaults(handler=run)
 
@@ -44,6 +55,17 @@ def run(args: argparse.Namespace) -> int:
     from bridge.errors import UserError
     from bridge.telemetry.foxglove_ws import FoxgloveSink, relay
 
+    if args.layout:
+        from pathlib import Path
+
+        from bridge.telemetry.foxglove_layout import layout_json
+
+        try:
+            Path(args.layout).write_text(layout_json(args.vehicle))
+        except OSError as exc:
+            raise UserError(f"{args.layout}: cannot write ({exc.strerror})") from None
+        print(f"wrote the Foxglove layout for vehicle {args.vehicle} to {args.layout}", file=sys.stderr)
+        return 0
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     sink = FoxgloveSink(args.port, args.host)
