@@ -343,3 +343,20 @@ def test_the_shipped_layout_is_the_generated_one_and_its_paths_exist_in_the_sche
                 node = node["items"] if "items" in node else node["prefixItems"][int(index)]
     for topic_key in re.findall(r'"(tiltrotor/provant2_load/[a-z/_-]+)"', text):
         assert topic_for_key(topic_key) is not None, topic_key
+
+
+def test_a_goal_per_horizon_step_is_drawn_and_never_ends_a_flight(tmp_path):
+    """The EMPC's xi_goal may be one point per horizon step (N, 3) (it crashed `fly ch4_obstacles
+    --record` before): the goal topic carries the first, the scene draws all, and nothing raises."""
+    from controllers.base import Diagnostics
+
+    path = tmp_path / "goal.mcap"
+    pub = TelemetryPublisher("g", McapSink(path), controller="empc", epoch_ns=0)
+    goals = np.column_stack([np.linspace(0, 1, 5), np.zeros(5), np.ones(5)])
+    pub.publish_controller(0.0, Diagnostics(extra={"xi_goal": goals, "predicted_xi": goals}))
+    pub.close()
+    assert pub.errors == 0
+    by_name = {topic_for_key(r.key).name: r.json() for r in read_messages(path)}
+    assert by_name["goal"]["position"] == [0.0, 0.0, 1.0]
+    (goal_entity,) = [e for e in by_name["scene_controller"]["entities"] if e["id"] == "controller/goal"]
+    assert len(goal_entity["spheres"]) == 5

@@ -11,9 +11,12 @@ The publisher is closed when the flight ends (`close_on_end`).
 
 from __future__ import annotations
 
+import logging
 import time
 
 from bridge.telemetry.publisher import TelemetryPublisher
+
+LOG = logging.getLogger(__name__)
 
 
 class FlightTelemetry:
@@ -32,6 +35,7 @@ class FlightTelemetry:
         self._mission = None
         self._period = 0.012
         self._last_status = "optimal"
+        self._failed = False
 
     def flight_started(self, mission, vehicle, controller, seed: int, state) -> None:
         self._mission = mission
@@ -43,7 +47,19 @@ class FlightTelemetry:
         self.publisher.publish_mode(state.t, "MISSION", True)  # `fly` has no autopilot: the mission, armed throughout
 
     def control_step(self, t: float, state, command, u_cmd, status: str) -> None:
+        """Publish one step; never raises (a telemetry failure never ends a flight)."""
         t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            self._publish_step(t, state, command, u_cmd, status)
+        except Exception as exc:  # noqa: BLE001
+            self.publisher.errors += 1
+            if not self._failed:
+                self._failed = True
+                LOG.warning("telemetry at t = %.3f failed (%s); the flight goes on", t, exc)
+        self.publish_time_s.append(time.perf_counter() - t0)
+        self.publish_cpu_s.append(time.thread_time() - c0)
+
+    def _publish_step(self, t: float, state, command, u_cmd, status: str) -> None:
         pub, mission = self.publisher, self._mission
         pub.publish_state(t, state)
         pub.publish_reference(t, mission.reference.at(t), mission.tracks)
@@ -64,8 +80,6 @@ class FlightTelemetry:
             level = "error" if command is None else ("info" if str(status).startswith("optimal") else "warning")
             pub.publish_status(t, level, f"controller status: {status}")
         self._last_status = status
-        self.publish_time_s.append(time.perf_counter() - t0)
-        self.publish_cpu_s.append(time.thread_time() - c0)
 
     def flight_ended(self, result) -> None:
         level = "info" if result.outcome.ok else "error"

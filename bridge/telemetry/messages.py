@@ -305,11 +305,14 @@ def controller_scene(ts: dict, positions=None, tube_boxes=None, goal_position=No
             )
         )
     if goal_position is not None:
+        goals = np.atleast_2d(np.asarray(goal_position, dtype=float))  # one goal (3,) or one per step (N, 3)
         entities.append(
             _entity(
                 ts,
                 "controller/goal",
-                spheres=[{"pose": _pose(goal_position), "size": {"x": 0.15, "y": 0.15, "z": 0.15}, "color": GOAL}],
+                spheres=[
+                    {"pose": _pose(g), "size": {"x": 0.15, "y": 0.15, "z": 0.15}, "color": GOAL} for g in goals.tolist()
+                ],
             )
         )
     return {"deletions": [], "entities": entities}

@@ -32,7 +32,7 @@ Controller diagnostics understood by `publish_controller` (all optional, in `Dia
   without it, `Diagnostics.predicted` (N, >= 20) is read as load-perspective state deviations from
   the load reference (the chapter 3 MPCs' x_bar (3.53)) when `reference` is given;
 - "tube": {"centres": (N, 3), "half_widths": (N, 3)} [m]: the robust MPCs' position boxes;
-- "xi_goal": (3,) [m]: the economic MPCs' goal point;
+- "xi_goal": (3,) or (N, 3) [m]: the economic MPCs' goal point(s) (the goal topic carries the first);
 - "qp_time_s": time in the QP solver [s].
 
 Sinks implement `register(topic, key) -> handle`, `write(handle, payload: bytes, time_ns: int)`
@@ -311,6 +311,7 @@ class TelemetryPublisher:
                 else (np.asarray(boxes["centres"], dtype=float), np.asarray(boxes["half_widths"], dtype=float))
             )
             goal = extra.get("xi_goal") if want_goal else None
+            goal = None if goal is None else np.atleast_2d(np.asarray(goal, dtype=float))  # (3,) or (N, 3)
         except Exception as exc:  # noqa: BLE001
             self.errors += 1
             LOG.warning("telemetry: cannot read the controller's diagnostics at t = %.3f (%s)", t, exc)
@@ -320,13 +321,19 @@ class TelemetryPublisher:
         if boxes is not None and self.due("tube", t):
             self._send("tube", msg.tube(t, self.controller, boxes[0], boxes[1], period_s), ts_ns)
         if goal is not None and self.due("goal", t):
-            self._send("goal", msg.goal(t, self.controller, goal), ts_ns)
+            self._send("goal", msg.goal(t, self.controller, goal[0]), ts_ns)  # the goal now (first row)
         if (
             scene_due
             and (positions is not None or boxes is not None or goal is not None)
             and self.due("scene_controller", t)
         ):
-            self._send("scene_controller", msg.controller_scene(msg.stamp(ts_ns), positions, boxes, goal), ts_ns)
+            try:
+                scene = msg.controller_scene(msg.stamp(ts_ns), positions, boxes, goal)
+            except Exception as exc:  # noqa: BLE001 - telemetry never stops a flight
+                self.errors += 1
+                LOG.warning("telemetry: cannot draw the controller's scene at t = %.3f (%s)", t, exc)
+                return
+            self._send("scene_controller", scene, ts_ns)
 
     def publish_mode(self, t: float, mode: str, armed: bool) -> None:
         """The flight mode (a `bridge.sitl.protocol.FlightMode` name) and arming state; call it on changes
