@@ -360,3 +360,19 @@ def test_a_goal_per_horizon_step_is_drawn_and_never_ends_a_flight(tmp_path):
     assert by_name["goal"]["position"] == [0.0, 0.0, 1.0]
     (goal_entity,) = [e for e in by_name["scene_controller"]["entities"] if e["id"] == "controller/goal"]
     assert len(goal_entity["spheres"]) == 5
+
+
+@pytest.mark.slow
+def test_sitl_flies_without_the_live_view_when_the_foxglove_port_is_taken():
+    """`tiltrotor sitl --foxglove PORT` with PORT taken: one warning, and SITL starts and flies anyway."""
+    from support.sitl_process import FIRST_INSTANCE, Sitl
+
+    taken = FoxgloveSink(port=0)
+    try:
+        args = ("--lockstep", "--mission", "hover", "--controller", "stabiliser", "--autostart")
+        with Sitl(FIRST_INSTANCE - 1, *args, "--foxglove", str(taken.port)) as sitl:
+            assert "Foxglove (WebSocket)" not in "".join(sitl.stdout)
+            assert "flying without the live view" in "".join(sitl.stderr)
+            assert sitl.proc.poll() is None
+    finally:
+        taken.close()

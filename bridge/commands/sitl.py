@@ -103,7 +103,8 @@ def _telemetry(args: argparse.Namespace, stop: threading.Event) -> tuple[list[_C
     (the one Foxglove server that shows both processes' topics), each listens on its own free
     loopback port (or joins the --zenoh-connect / --zenoh-config endpoints) and both children
     connect to every one of them; they are ready before the children start. A listener that ends
-    does not end the flight."""
+    does not end the flight, and a Foxglove relay that cannot start (its port taken) is left out
+    with a warning: the flight goes on without the live view."""
     from bridge.telemetry import sitl as sitl_telemetry
 
     foxglove_port = getattr(args, "foxglove", None)
@@ -137,13 +138,22 @@ def _telemetry(args: argparse.Namespace, stop: threading.Event) -> tuple[list[_C
             argv += ["--zenoh-connect", endpoint]
         listeners.append(_Child(name, [sys.executable, "-m", "bridge.cli", *command, *endpoints], ready))
     deadline = time.monotonic() + 60
-    for child in listeners:
+    for child in list(listeners):
         while not child.ready.wait(0.2):
             if stop.is_set() or child.poll() is not None or time.monotonic() > deadline:
+                if child.name == "foxglove" and not stop.is_set():  # a live view never stops a flight
+                    child.stop()
+                    listeners.remove(child)
+                    print(
+                        f"tiltrotor sitl: --foxglove {foxglove_port}: the Foxglove relay did not start (exit code "
+                        f"{child.poll()}); flying without the live view",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    break
                 for other in listeners:
                     other.stop()
-                what = f"--record {args.record}" if child.name == "recorder" else f"--foxglove {foxglove_port}"
-                raise UserError(f"{what}: the {child.name} did not start (exit code {child.poll()})")
+                raise UserError(f"--record {args.record}: the {child.name} did not start (exit code {child.poll()})")
     return listeners, argv
 
 
@@ -265,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
             )
             for who, url in connection_strings(args.instance).items():
                 print(f"  {who}: {url}", flush=True)
-            if getattr(args, "foxglove", None) is not None:
+            if any(listener.name == "foxglove" for listener in listeners):
                 print(f"  Foxglove (WebSocket): ws://{args.foxglove_host}:{args.foxglove}", flush=True)
             print("  Ctrl-C stops both", flush=True)
         while not stop.is_set():
