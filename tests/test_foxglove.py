@@ -283,16 +283,14 @@ def test_sitl_foxglove_serves_both_processes_on_one_server():
     from support.sitl_process import FIRST_INSTANCE, Sitl
 
     port = _free_port()
-    args = ("--lockstep", "--mission", "hover", "--controller", "stabiliser", "--autostart", "--foxglove", str(port))
-    with Sitl(FIRST_INSTANCE - 1, *args) as sitl:
+    args = ("--lockstep", "--mission", "ch3_square", "--controller", "stabiliser", "--autostart")
+    with Sitl(FIRST_INSTANCE - 1, *args, "--foxglove", str(port)) as sitl:
         assert f"ws://127.0.0.1:{port}" in "".join(sitl.stdout)
         client = Client(f"ws://127.0.0.1:{port}")
-        vehicle = f"sitl{FIRST_INSTANCE - 1}"
         try:
-            client.wait_for_channels({f"tiltrotor/{vehicle}/state/uav", f"tiltrotor/{vehicle}/reference"}, 60)
-            client.subscribe_all(follow=True)
+            client.subscribe_all(follow=True)  # every channel as soon as it is advertised
             seen: dict[str, int] = {}
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + 60
             while not {"state_uav", "location_load", "reference", "setpoint", "mode"} <= set(seen):
                 assert time.monotonic() < deadline, f"seen only {seen}"
                 frame = client.read(1.0)
