@@ -374,3 +374,53 @@ def test_sitl_flies_without_the_live_view_when_the_foxglove_port_is_taken():
             assert sitl.proc.poll() is None
     finally:
         taken.close()
+
+
+def test_the_controller_scene_is_drawn_from_typed_world_positions(tmp_path):
+    """Diagnostics with issue 11's typed fields (prediction, tube, goal as world positions): the scene's
+    path is the prediction thinned to at most 25 points (every 2nd of 40, dt doubled), one tube box per
+    cross-section, the goal ball; the prediction topic carries the same points. (The dataclasses below
+    have the contract's field names; the real ones replace them when `contract` is merged.)"""
+    import dataclasses
+
+    @dataclasses.dataclass(frozen=True)
+    class Prediction:
+        points: np.ndarray
+        point: str
+        dt_s: float
+
+    @dataclasses.dataclass(frozen=True)
+    class Tube:
+        centres: np.ndarray
+        half_widths: np.ndarray
+        point: str
+        dt_s: float
+
+    @dataclasses.dataclass(frozen=True)
+    class Typed:
+        prediction: Prediction
+        tube: Tube
+        goal: np.ndarray
+        status: str = "optimal"
+        iterations: int = 3
+        step_time_s: float = 0.001
+        solver_failures: int = 0
+        extra: dict = dataclasses.field(default_factory=dict)
+
+    points = np.column_stack([np.linspace(0.1, 4.0, 40), np.zeros(40), np.full(40, 1.5)])
+    diagnostics = Typed(
+        Prediction(points, "aircraft", 0.06), Tube(points[:10], np.full((10, 3), 0.05), "aircraft", 0.06), points[-1]
+    )
+    path = tmp_path / "typed.mcap"
+    pub = TelemetryPublisher("t", McapSink(path), controller="rempc", epoch_ns=0)
+    pub.publish_controller(0.0, diagnostics)
+    pub.close()
+    assert pub.errors == 0
+    by_name = {topic_for_key(r.key).name: r.json() for r in read_messages(path)}
+    assert np.allclose(by_name["prediction"]["positions"], points[1::2], atol=1e-5)
+    assert by_name["prediction"]["dt"] == pytest.approx(0.12) and by_name["prediction"]["point"] == "aircraft"
+    entities = {e["id"]: e for e in by_name["scene_controller"]["entities"]}
+    assert len(entities["controller/prediction"]["lines"][0]["points"]) == 20
+    assert len(entities["controller/tube"]["cubes"]) == 10
+    assert entities["controller/tube"]["cubes"][0]["size"] == {"x": 0.1, "y": 0.1, "z": 0.1}
+    assert entities["controller/goal"]["spheres"][0]["pose"]["position"] == {"x": 4.0, "y": 0.0, "z": 1.5}

@@ -27,7 +27,10 @@ than the wall); `clock="wall"` stamps them with the wall clock at publication (r
 both processes then agree without sharing an epoch). The stamp is the payload's `timestamp`, the
 MCAP publish/log time of `McapSink`, and the 8-byte little-endian attachment of Zenoh samples.
 
-Controller diagnostics understood by `publish_controller` (all optional, in `Diagnostics.extra`):
+Controller diagnostics understood by `publish_controller`: issue 11's typed fields when the
+`Diagnostics` has them (`prediction` points (N, 3) world [m] every `dt_s`, `tube` centres and
+half-widths (N, 3) [m], `goal` (3,) or (N, 3) [m]; thinned and drawn as they are); else (the
+older contract, all optional, in `Diagnostics.extra`):
 - "predicted_xi": (N, 3) predicted positions [m] of the controlled point in the world frame;
   without it, `Diagnostics.predicted` (N, >= 20) is read as load-perspective state deviations from
   the load reference (the chapter 3 MPCs' x_bar (3.53)) when `reference` is given;
@@ -291,27 +294,34 @@ class TelemetryPublisher:
             self._send("stats", msg.controller_stats(t, self.controller, diagnostics, error), ts_ns)
         if diagnostics is None:
             return
-        extra = diagnostics.extra or {}
         scene_due = self.is_due("scene_controller", t)
         want_path = self.is_due("prediction", t) or scene_due
-        want_tube = extra.get("tube") is not None and (self.is_due("tube", t) or scene_due)
-        want_goal = extra.get("xi_goal") is not None and (self.is_due("goal", t) or scene_due)
+        want_tube = self.is_due("tube", t) or scene_due
+        want_goal = self.is_due("goal", t) or scene_due
         if not (want_path or want_tube or want_goal):
             return
         try:
-            positions, point, path_dt = (
-                _predicted_positions(diagnostics, reference, t, period_s, tracks, rope_length)
-                if want_path
-                else (None, "", period_s)
-            )
-            boxes = extra.get("tube") if want_tube else None
-            boxes = (
-                None
-                if boxes is None
-                else (np.asarray(boxes["centres"], dtype=float), np.asarray(boxes["half_widths"], dtype=float))
-            )
-            goal = extra.get("xi_goal") if want_goal else None
+            typed = _typed_scene(diagnostics, period_s)
+            if typed is not None:  # issue 11's typed Diagnostics: world positions
+                (positions, point, path_dt), boxes, goal = typed
+            else:  # controllers that still describe their plans in Diagnostics.extra (see the module doc)
+                extra = diagnostics.extra or {}
+                positions, point, path_dt = (
+                    _predicted_positions(diagnostics, reference, t, period_s, tracks, rope_length)
+                    if want_path
+                    else (None, "", period_s)
+                )
+                boxes = extra.get("tube")
+                boxes = (
+                    None
+                    if boxes is None
+                    else (np.asarray(boxes["centres"], dtype=float), np.asarray(boxes["half_widths"], dtype=float))
+                )
+                goal = extra.get("xi_goal")
             goal = None if goal is None else np.atleast_2d(np.asarray(goal, dtype=float))  # (3,) or (N, 3)
+            positions = positions if want_path else None
+            boxes = boxes if want_tube else None
+            goal = goal if want_goal else None
         except Exception as exc:  # noqa: BLE001
             self.errors += 1
             LOG.warning("telemetry: cannot read the controller's diagnostics at t = %.3f (%s)", t, exc)
@@ -362,6 +372,30 @@ class TelemetryPublisher:
         if not self._closed:
             self._closed = True
             self.sink.close()
+
+
+def _thin(points: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
+    """At most MAX_PATH_POINTS of a path: every ceil(N / MAX)-th point, dt times that stride."""
+    stride = max(1, math.ceil(len(points) / MAX_PATH_POINTS))
+    return points[stride - 1 :: stride], stride * dt
+
+
+def _typed_scene(diagnostics, period_s: float):
+    """((positions, point, dt), (centres, half_widths) | None, goal | None) from issue 11's typed
+    `Diagnostics` (`prediction`: points (N, 3) world [m] of `point` every `dt_s`; `tube`: centres and
+    half_widths (N, 3) [m]; `goal`: (3,) or (N, 3) [m]), or None when the diagnostics have none of
+    these fields (controllers of the older contract)."""
+    if not any(hasattr(diagnostics, name) for name in ("prediction", "tube", "goal")):
+        return None
+    prediction, tube, goal = (getattr(diagnostics, name, None) for name in ("prediction", "tube", "goal"))
+    path = (None, "", period_s)
+    if prediction is not None:
+        points, dt = _thin(np.asarray(prediction.points, dtype=float), float(prediction.dt_s))
+        path = (points, getattr(prediction.point, "value", str(prediction.point)), dt)
+    boxes = None
+    if tube is not None:
+        boxes = (np.asarray(tube.centres, dtype=float), np.asarray(tube.half_widths, dtype=float))
+    return path, boxes, goal
 
 
 def _predicted_positions(diagnostics, reference, t: float, period_s: float, tracks: str, rope_length):
