@@ -63,6 +63,16 @@ def register(subparsers) -> None:
         metavar="NAME",
         help="the {vehicle} chunk of the telemetry keys (default: the vehicle file's name)",
     )
+    from bridge.telemetry import foxglove_ws
+
+    foxglove_ws.add_arguments(p)
+    p.add_argument(
+        "--foxglove-wait",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="with --foxglove: wait up to S seconds for a Foxglove client to subscribe before flying (default 0)",
+    )
     p.add_argument("--timeout", type=float, metavar="S", help="wall-clock limit [s]; the run ends as timeout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     zenoh_pub.add_arguments(p)
@@ -104,6 +114,21 @@ def print_table(summary: dict, out=None) -> None:
         f"real-time factor {summary['real_time_factor']:.1f}x",
         file=out,
     )
+    swing, rope = summary.get("load_swing"), summary.get("rope_tension")
+    if swing is not None and swing.get("steps"):
+        error = summary["load_position_error_m"]
+        print(
+            f"  load swing (rope from vertical) rms {swing['rms_rad']:.4f}  max {swing['max_rad']:.4f} rad, "
+            f"max rate {swing['max_rate_rad_s']:.3f} rad/s; load position error rms {error['rms']:.3f}  "
+            f"max {error['max']:.3f} m",
+            file=out,
+        )
+    if rope is not None:
+        print(
+            f"  rope tension {rope['min_n']:.3f} .. {rope['max_n']:.3f} N, slack events {rope['slack_events']} "
+            f"({rope['slack_time_s']:.2f} s slack)",
+            file=out,
+        )
     if summary.get("tube_containment") is not None:
         print(
             f"  tube containment {summary['tube_containment']:.3f} (outer steps with the mismatch in its reachable set)",
@@ -187,8 +212,9 @@ def vehicle_name(mission, override: str | None) -> str:
 
 
 def _telemetry(args, mission):
-    """The FlightTelemetry observer for --record / --zenoh, or None."""
-    if not (args.record or args.zenoh):
+    """The FlightTelemetry observer for --record / --zenoh / --foxglove, or None."""
+    foxglove_port = getattr(args, "foxglove", None)
+    if not (args.record or args.zenoh or foxglove_port is not None):
         return None
     from bridge.telemetry.fly_telemetry import FlightTelemetry
     from bridge.telemetry.mcap_io import McapSink
@@ -200,9 +226,25 @@ def _telemetry(args, mission):
         sinks.append(ZenohSink(zenoh_pub.session_from_args(args), owns_session=True))
     if args.record:
         sinks.append(McapSink(args.record))
+    if foxglove_port is not None:
+        sinks.append(_foxglove_sink(args, foxglove_port))
     sink = sinks[0] if len(sinks) == 1 else TeeSink(sinks)
     name = args.controller or mission.controller
     publisher = TelemetryPublisher(vehicle_name(mission, args.vehicle_name), sink, controller=name)
     if args.zenoh and args.zenoh_wait > 0 and not sinks[0].wait_for_subscribers(args.zenoh_wait):
         print(f"no Zenoh subscriber for every topic after {args.zenoh_wait:g} s; flying anyway", file=sys.stderr)
+    foxglove = sinks[-1] if foxglove_port is not None else None
+    if foxglove is not None and foxglove.server is not None and args.foxglove_wait > 0:
+        if not foxglove.wait_for_client(args.foxglove_wait):
+            print(f"no Foxglove client after {args.foxglove_wait:g} s; flying anyway", file=sys.stderr)
     return FlightTelemetry(publisher)
+
+
+def _foxglove_sink(args, port: int):
+    """The Foxglove WebSocket sink of --foxglove (one line on stderr: where to connect)."""
+    from bridge.telemetry.foxglove_ws import FoxgloveSink
+
+    sink = FoxgloveSink(port, args.foxglove_host)  # a server that cannot start logs one warning
+    if sink.server is not None:
+        print(f"Foxglove: open a connection to {sink.url} (Foxglove WebSocket)", file=sys.stderr, flush=True)
+    return sink

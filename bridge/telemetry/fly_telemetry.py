@@ -11,10 +11,13 @@ The publisher is closed when the flight ends (`close_on_end`).
 
 from __future__ import annotations
 
+import logging
 import time
 
 from bridge.telemetry.publisher import TelemetryPublisher
 from controllers.base import Status
+
+LOG = logging.getLogger(__name__)
 
 
 class FlightTelemetry:
@@ -32,16 +35,32 @@ class FlightTelemetry:
         self.publish_cpu_s: list[float] = []
         self._mission = None
         self._last_status = Status.OPTIMAL
+        self._failed = False
 
     def flight_started(self, mission, vehicle, controller, seed: int, state) -> None:
         self._mission = mission
         self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
         self.publisher.publish_mission(state.t, mission, vehicle, controller.name, seed, controller.period_s)
         self.publisher.publish_status(state.t, "info", f"flight of {mission.name} with {controller.name}, seed {seed}")
+        self.publisher.publish_mode(state.t, "MISSION", True)  # `fly` has no autopilot: the mission, armed throughout
 
     def control_step(self, t: float, state, command, u_cmd, diagnostics) -> None:
-        """diagnostics: the step's `controllers.base.Diagnostics` (Status.ERROR when the controller raised)."""
+        """Publish one step; never raises (a telemetry failure never ends a flight).
+
+        diagnostics: the step's `controllers.base.Diagnostics` (Status.ERROR when the controller raised).
+        """
         t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            self._publish_step(t, state, command, u_cmd, diagnostics)
+        except Exception as exc:  # noqa: BLE001
+            self.publisher.errors += 1
+            if not self._failed:
+                self._failed = True
+                LOG.warning("telemetry at t = %.3f failed (%s); the flight goes on", t, exc)
+        self.publish_time_s.append(time.perf_counter() - t0)
+        self.publish_cpu_s.append(time.thread_time() - c0)
+
+    def _publish_step(self, t: float, state, command, u_cmd, diagnostics) -> None:
         pub, mission = self.publisher, self._mission
         pub.publish_state(t, state)
         pub.publish_reference(t, mission.reference.at(t), mission.tracks)
@@ -52,8 +71,6 @@ class FlightTelemetry:
             level = {Status.OPTIMAL: "info", Status.FALLBACK: "warning", Status.ERROR: "error"}[status]
             pub.publish_status(t, level, f"controller status: {diagnostics.status_text}")
         self._last_status = status
-        self.publish_time_s.append(time.perf_counter() - t0)
-        self.publish_cpu_s.append(time.thread_time() - c0)
 
     def flight_ended(self, result) -> None:
         level = "info" if result.outcome.ok else "error"
