@@ -59,20 +59,20 @@ def bench_maximal_invariant(
     seed: int = 2,
     input_bound: float = 0.5,
     plant: str = "random",
-    Ts: float = 0.05,
+    period_s: float = 0.05,
     max_iter: int = 500,
     max_rows: int | None = None,
 ) -> dict:
     """Ω (3.27) for an LQR closed loop in {|x| ≤ 1} ∩ {|K x| ≤ input_bound}.
 
     plant "random": `random_closed_loop` (fast poles); "mechanical": `mechanical_closed_loop`
-    sampled at Ts (slow poles, like the thesis's models; at its Ts = 12 ms the poles are so
+    sampled at period_s (slow poles, like the thesis's models; at its T_s = 12 ms the poles are so
     close to 1 that the iteration needs thousands of steps)."""
     rng = np.random.default_rng(seed)
     if plant == "random":
         loop = random_closed_loop(n, m, rng)
     elif plant == "mechanical":
-        loop = mechanical_closed_loop(n, m, rng, Ts=Ts)
+        loop = mechanical_closed_loop(n, m, rng, period_s=period_s)
     else:
         raise ValueError(f"unknown plant {plant!r}")
     X = closed_loop_constraints(Box.symmetric(np.ones(n)), Box.symmetric(np.full(m, input_bound)), loop.K)
@@ -97,7 +97,7 @@ def bench_polytopic_rpi(
     spread: float = 0.1,
     disturbance: float = 0.002,
     plant: str = "random",
-    Ts: float = 0.05,
+    period_s: float = 0.05,
     method: str = "exact",
     max_rows: int | None = 4000,
 ) -> dict:
@@ -107,20 +107,20 @@ def bench_polytopic_rpi(
     {|x| ≤ 1} ∩ {|K_i x| ≤ 1}, with W = {|w| ≤ disturbance}.
 
     plant: "random" (`random_closed_loop`, fast poles) or "mechanical" (`mechanical_closed_loop`
-    at Ts, slow poles); method: "exact" (`maximal_robust_positively_invariant_polytopic`) or
+    at period_s, slow poles); method: "exact" (`maximal_robust_positively_invariant_polytopic`) or
     "mismatch" (`polytopic_rpi_by_mismatch_bound`)."""
     rng = np.random.default_rng(seed)
     if plant == "random":
         nominal = random_closed_loop(n, m, rng)
     elif plant == "mechanical":
-        nominal = mechanical_closed_loop(n, m, rng, Ts=Ts)
+        nominal = mechanical_closed_loop(n, m, rng, period_s=period_s)
     else:
         raise ValueError(f"unknown plant {plant!r}")
     P = solve_discrete_are(nominal.A, nominal.B, np.eye(n), np.eye(m))
     A_K, gains = [], []
     for i in range(vertices):
         scale = 1.0 + spread * (1.0 if i % 2 else -1.0)
-        A_i = nominal.A + spread * Ts * rng.uniform(-1, 1, (n, n)) * (np.arange(n) >= n // 2)[:, None]
+        A_i = nominal.A + spread * period_s * rng.uniform(-1, 1, (n, n)) * (np.arange(n) >= n // 2)[:, None]
         B_i = nominal.B * scale
         K_i = lqr_gain(A_i, B_i, P, np.eye(m))
         gains.append(K_i)

@@ -94,7 +94,7 @@ def mission_vehicle(mission) -> Vehicle:
 
 def mission_simulator(mission, vehicle: Vehicle, period_s: float) -> Simulator:
     """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)."""
-    return Simulator(vehicle, period=period_s, disturbance=mission.disturbance)
+    return Simulator(vehicle, period_s=period_s, disturbance=mission.disturbance)
 
 
 def reset_to_initial(simulator: Simulator, mission) -> State:

@@ -226,7 +226,7 @@ def metrics(data: FlightData) -> dict:
         "outcome": data.outcome or "unknown",
         "outcome_detail": data.outcome_detail,
         "duration_s": min(
-            float(data.t[-1] + data.mission.get("control_period_s", 0.012)),
+            float(data.t[-1] + data.mission.get("period_s", 0.012)),
             float(data.mission.get("duration_s", math.inf)),
         )
         if n

@@ -53,9 +53,9 @@ LOG = logging.getLogger(__name__)
 
 
 class ReferenceFilter:
-    """y = w^4 / (s + w)^4 r, exact ZOH at period T; `derivatives()` -> (5,) y, y', y'', y''', y''''."""
+    """y = w^4 / (s + w)^4 r, exact ZOH at the period period_s [s]; `derivatives()` -> (5,) y, y', y'', y''', y''''."""
 
-    def __init__(self, bandwidth: float, period: float, y0: float = 0.0):
+    def __init__(self, bandwidth: float, period_s: float, y0: float = 0.0):
         w = float(bandwidth)
         self._a = np.array([w**4, 4 * w**3, 6 * w**2, 4 * w])  # y'''' = w^4 (r - y) - 4 w^3 y' - ...
         A = np.zeros((4, 4))
@@ -64,7 +64,7 @@ class ReferenceFilter:
         block = np.zeros((5, 5))
         block[:4, :4] = A
         block[3, 4] = w**4
-        E = expm(block * period)
+        E = expm(block * period_s)
         self._Ad, self._Bd = E[:4, :4], E[:4, 4]
         self.x = np.array([y0, 0.0, 0.0, 0.0])
         self.r = y0

@@ -91,7 +91,7 @@ class Setpoint:
 class StabiliserTuning:
     """LQR weights (Bryson's rule: 1 / max acceptable error^2) and the setpoint profile limits."""
 
-    Ts: float = 0.012  # sampling time [s]
+    period_s: float = 0.012  # sampling time [s]
     position_error: float = 0.3  # [m]
     yaw_error: float = 0.3  # [rad]
     tilt_error: float = 0.3  # phi, theta [rad]
@@ -134,15 +134,15 @@ class StabiliserTuning:
 
 
 def _profile_axis(
-    p: float, v: float, target: float, v_target: float, v_max: float, a_max: float, Ts: float
+    p: float, v: float, target: float, v_target: float, v_max: float, a_max: float, period_s: float
 ) -> tuple[float, float]:
     """One step of a speed- and acceleration-limited approach of p to target (speed toward
     target sqrt(2 a |e|), at most v_max, plus the target's own velocity)."""
     e = target - p
     v_des = v_target + math.copysign(min(v_max, math.sqrt(2 * a_max * abs(e)), 4.0 * abs(e)), e)
-    dv = max(-a_max * Ts, min(a_max * Ts, v_des - v))
+    dv = max(-a_max * period_s, min(a_max * period_s, v_des - v))
     v = v + dv
-    return p + v * Ts, v
+    return p + v * period_s, v
 
 
 class Stabiliser(Controller):
@@ -160,7 +160,7 @@ class Stabiliser(Controller):
     ):
         self.vehicle = vehicle
         self.tuning = tuning
-        self.period_s = tuning.Ts
+        self.period_s = tuning.period_s
         self.ground_height = float(ground_height)
         model = Model(vehicle, Perspective.UAV)
         self.trim = hover_trim(model, (0.0, 0.0, 0.0), 0.0)
@@ -185,12 +185,12 @@ class Stabiliser(Controller):
 
     def _gain(self, model: Model, cache_dir: Path | None) -> np.ndarray:
         """K (4 x 24) of u - u_eq = K [e, s] from the discrete augmented LQR, kept in the offline cache."""
-        lin = discretize_zoh(linearize(model, self.trim.x, self.trim.u), self.tuning.Ts)
+        lin = discretize_zoh(linearize(model, self.trim.x, self.trim.u), self.tuning.period_s)
         n = UAV.n_x
         C = np.zeros((N_INTEGRAL, n))
         for row, name in enumerate((*POSITION, "psi")):
             C[row, UAV.q(name)] = 1.0
-        A = np.block([[lin.A, np.zeros((n, N_INTEGRAL))], [self.tuning.Ts * C, np.eye(N_INTEGRAL)]])
+        A = np.block([[lin.A, np.zeros((n, N_INTEGRAL))], [self.tuning.period_s * C, np.eye(N_INTEGRAL)]])
         B = np.vstack([lin.B, np.zeros((N_INTEGRAL, lin.B.shape[1]))])
         Q, R = self.tuning.weights()
 
@@ -244,24 +244,24 @@ class Stabiliser(Controller):
         dist = float(np.linalg.norm(d))
         direction = d / dist if dist > 1e-9 else np.zeros(2)
         along_v = float(self._v_r[:2] @ direction) if dist > 1e-9 else 0.0
-        s_new, v_new = _profile_axis(0.0, along_v, dist, 0.0, tu.v_xy_max, tu.a_max, tu.Ts)
+        s_new, v_new = _profile_axis(0.0, along_v, dist, 0.0, tu.v_xy_max, tu.a_max, tu.period_s)
         v_xy = v_new * direction + v_target[:2]
         dv = v_xy - self._v_r[:2]
         dv_norm = float(np.linalg.norm(dv))
-        if dv_norm > tu.a_max * tu.Ts:
-            dv *= tu.a_max * tu.Ts / dv_norm
+        if dv_norm > tu.a_max * tu.period_s:
+            dv *= tu.a_max * tu.period_s / dv_norm
         self._v_r[:2] += dv
-        self._p_r[:2] += self._v_r[:2] * tu.Ts
+        self._p_r[:2] += self._v_r[:2] * tu.period_s
         # vertical: asymmetric speed limits
         e_z = target[2] - self._p_r[2]
         v_max = tu.v_up_max if e_z > 0 else tu.v_down_max
         self._p_r[2], self._v_r[2] = _profile_axis(
-            self._p_r[2], self._v_r[2], target[2], v_target[2], v_max, tu.a_max, tu.Ts
+            self._p_r[2], self._v_r[2], target[2], v_target[2], v_max, tu.a_max, tu.period_s
         )
         # yaw, along the shorter way
         psi_target = self._psi_r + _wrap(sp.psi - self._psi_r)
         self._psi_r, self._r_r = _profile_axis(
-            self._psi_r, self._r_r, psi_target, sp.yaw_rate, tu.yaw_rate_max, tu.yaw_acc_max, tu.Ts
+            self._psi_r, self._r_r, psi_target, sp.yaw_rate, tu.yaw_rate_max, tu.yaw_acc_max, tu.period_s
         )
 
     def _follow(self, reference, t: float) -> None:
@@ -304,7 +304,7 @@ class Stabiliser(Controller):
         e[self._i_psi_dot] = x[self._i_psi_dot] - self._r_r
         tu = self.tuning
         step = np.clip(np.append(e_pos_world, e_psi), -tu.integral_step_m, tu.integral_step_m)
-        self._integral = np.clip(self._integral + tu.Ts * step, -tu.integral_limit, tu.integral_limit)
+        self._integral = np.clip(self._integral + tu.period_s * step, -tu.integral_limit, tu.integral_limit)
         s = np.append(R_T @ self._integral[:3], self._integral[3])
         u_eq = self._u_carried if hangs else self._u_free
         u = u_eq + self.K @ np.concatenate([e, s])

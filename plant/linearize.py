@@ -20,8 +20,8 @@ from plant.model import N_DIST, Model
 
 @dataclasses.dataclass(frozen=True)
 class LinearModel:
-    """x_dot = A (x - x0) + B (u - u0) + B_d (d - d0) about the point (x0, u0, d0); or, when Ts is set,
-    the discrete x+ = A x + B u in deviations, sampled with zero-order hold every Ts seconds."""
+    """x_dot = A (x - x0) + B (u - u0) + B_d (d - d0) about the point (x0, u0, d0); or, when period_s is set,
+    the discrete x+ = A x + B u in deviations, sampled with zero-order hold every period_s seconds."""
 
     coords: Coordinates
     A: np.ndarray
@@ -31,7 +31,7 @@ class LinearModel:
     u0: np.ndarray
     d0: np.ndarray
     l: float  # rope length of the point [m]
-    Ts: float | None = None  # sampling time [s]; None for continuous time
+    period_s: float | None = None  # sampling time [s]; None for continuous time
 
 
 def linearize(model: Model, x0, u0, d0=None, l: float | None = None) -> LinearModel:
@@ -44,22 +44,22 @@ def linearize(model: Model, x0, u0, d0=None, l: float | None = None) -> LinearMo
     return LinearModel(model.coords, A, B, Bd, x0, u0, d0, l)
 
 
-def zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """(A_d, B_d) = (e^(A Ts), int_0^Ts e^(A s) ds B) by one matrix exponential (Van Loan)."""
+def zoh(A: np.ndarray, B: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A_d, B_d) = (e^(A T_s), int_0^T_s e^(A s) ds B), T_s = period_s [s], by one matrix exponential (Van Loan)."""
     n, m = B.shape
     block = np.zeros((n + m, n + m))
     block[:n, :n] = A
     block[:n, n:] = B
-    E = expm(block * Ts)
+    E = expm(block * period_s)
     return E[:n, :n], E[:n, n:]
 
 
-def discretize_zoh(lin: LinearModel, Ts: float) -> LinearModel:
-    """Zero-order-hold discretisation of a continuous LinearModel at sampling time Ts [s]."""
-    if lin.Ts is not None:
+def discretize_zoh(lin: LinearModel, period_s: float) -> LinearModel:
+    """Zero-order-hold discretisation of a continuous LinearModel at sampling time period_s [s]."""
+    if lin.period_s is not None:
         raise ValueError("the model is already discrete")
-    if not Ts > 0:
-        raise ValueError(f"sampling time must be positive, got {Ts}")
+    if not period_s > 0:
+        raise ValueError(f"sampling time must be positive, got {period_s}")
     m = lin.B.shape[1]
-    A_d, B_all = zoh(lin.A, np.hstack([lin.B, lin.B_d]), Ts)
-    return dataclasses.replace(lin, A=A_d, B=B_all[:, :m], B_d=B_all[:, m:], Ts=float(Ts))
+    A_d, B_all = zoh(lin.A, np.hstack([lin.B, lin.B_d]), period_s)
+    return dataclasses.replace(lin, A=A_d, B=B_all[:, :m], B_d=B_all[:, m:], period_s=float(period_s))

@@ -110,7 +110,7 @@ class Simulator:
         self,
         vehicle: Vehicle,
         *,
-        period: float = 0.012,
+        period_s: float = 0.012,
         dt: float = 0.001,
         disturbance: Disturbance | None = None,
         ground_height: float = 0.0,
@@ -119,11 +119,11 @@ class Simulator:
         compiled: bool = True,
         cache_dir: Path | None = None,
     ):
-        substeps = round(period / dt)
-        if substeps < 1 or not math.isclose(substeps * dt, period, rel_tol=1e-9):
-            raise ValueError(f"period {period} s must be a whole number of integration steps dt = {dt} s")
+        substeps = round(period_s / dt)
+        if substeps < 1 or not math.isclose(substeps * dt, period_s, rel_tol=1e-9):
+            raise ValueError(f"period {period_s} s must be a whole number of integration steps dt = {dt} s")
         self.vehicle = vehicle
-        self.period = period
+        self.period_s = period_s
         self.dt = dt
         self.disturbance = disturbance
         self.ground_height = float(ground_height)
@@ -235,7 +235,7 @@ class Simulator:
         u = np.asarray(u, dtype=float).ravel()
         if u.shape != (N_U,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be {N_U} finite numbers [f_R, f_L, tau_alpha_R, tau_alpha_L], got {u}")
-        until_t = self._t + self.period if until_t is None else float(until_t)
+        until_t = self._t + self.period_s if until_t is None else float(until_t)
         self._u = self.saturate(u)
         if self._outcome is not None or until_t <= self._t:
             self._state = self._make_state()

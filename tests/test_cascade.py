@@ -36,7 +36,7 @@ def test_cascade_runs_the_outer_loop_every_tenth_step(vehicle):
     mission = load_mission(resolve_mission("ch4_square_yaw"))
     controller = make_controller("rmpc", vehicle)
     assert controller.period_s == pytest.approx(0.012) and controller.ratio == 10
-    sim = Simulator(vehicle, period=controller.period_s)
+    sim = Simulator(vehicle, period_s=controller.period_s)
     state = sim.reset_hover((0.0, 0.0, 1.5), 0.0)
     rng = np.random.default_rng(0)
     noise = SensorNoise(enabled=False)
@@ -74,7 +74,7 @@ def test_an_outer_error_holds_the_attitude_references_and_is_counted(vehicle):
 
     mission = load_mission(resolve_mission("ch4_square_yaw"))
     controller = CascadeController(InnerLoop(vehicle), FailingOnce(vehicle), vehicle, name="rmpc")
-    sim = Simulator(vehicle, period=controller.period_s)
+    sim = Simulator(vehicle, period_s=controller.period_s)
     state = sim.reset_hover((0.0, 0.0, 1.5), 0.0)
     rng = np.random.default_rng(0)
     noise = SensorNoise(enabled=False)

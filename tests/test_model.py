@@ -165,7 +165,7 @@ def test_zero_order_hold_matches_scipy(models, vehicle):
     disc = discretize_zoh(lin, 0.012)
     Ad, Bd, *_ = cont2discrete((lin.A, lin.B, np.eye(20), np.zeros((20, 4))), 0.012, method="zoh")
     assert np.allclose(disc.A, Ad, atol=1e-12) and np.allclose(disc.B, Bd, atol=1e-12)
-    assert disc.Ts == 0.012
+    assert disc.period_s == 0.012
 
 
 def test_perspective_maps_round_trip(rng):

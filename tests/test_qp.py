@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.linear.qp import make_backend
+from controllers.linear.qp import INFINITE_BOUND, make_backend
 
 
 def random_qp(rng, n=12, m=30):
@@ -32,7 +32,7 @@ def test_backends_solve_and_satisfy_constraints(rng, name):
 def test_unconstrained_solution_is_closed_form(rng):
     H, A, lo, hi, f = random_qp(rng)
     backend = make_backend("daqp")
-    big = np.full(len(lo), 1e20)
+    big = np.full(len(lo), INFINITE_BOUND)
     backend.setup(H, A, -big, big)
     assert np.allclose(backend.solve(f, -big, big).z, -np.linalg.solve(H, f), atol=1e-9)
 

@@ -66,7 +66,7 @@ def test_affine_plan_is_the_nominal_simulation(rempc, rng):
         g = K[0] @ xt + (c[i] if i < Nc else 0.0)
         assert np.allclose(plan.g_a[i] + plan.g_S[i] @ w, g)
         x = A[i] @ x + B[i] @ g
-        x[8:] -= tu.Ts * d
+        x[8:] -= tu.period_s * d
         d = delta[i]
         xt = x.copy()
         xt[:2] -= d

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from controllers.linear.qp import make_backend
+from controllers.linear.qp import finite_bounds, make_backend
 from controllers.sets import HPolytope
 from controllers.tube.outer_model import OuterModel, ix
 from controllers.tube.outer_policy import OuterState
@@ -48,8 +48,9 @@ def test_unconstrained_nominal_mpc_is_its_closed_form(rmpc, rng):
     x0 = 0.01 * rng.normal(size=10)
     Lambda, f, rows, lower, upper, pred, tight = rmpc.nominal_qp(x0, A, B, K, K[0])
     qp = make_backend("daqp")
-    qp.setup(Lambda, rows, np.maximum(lower, -1e20), np.minimum(upper, 1e20))
-    result = qp.solve(f, np.maximum(lower, -1e20), np.minimum(upper, 1e20))
+    lower, upper = finite_bounds(lower, upper)
+    qp.setup(Lambda, rows, lower, upper)
+    result = qp.solve(f, lower, upper)
     assert result.ok
     closed = -np.linalg.solve(Lambda, f)
     assert np.allclose(result.z, closed, atol=1e-9)
@@ -64,8 +65,9 @@ def test_nominal_mpc_respects_the_tightened_constraints(rmpc):
     x0[ix("x")], x0[ix("x_dot")] = 0.3, 0.6  # feasible, with active constraints
     Lambda, f, rows, lower, upper, pred, tight = rmpc.nominal_qp(x0, A, B, K, K[0])
     qp = make_backend("daqp")
-    qp.setup(Lambda, rows, np.maximum(lower, -1e20), np.minimum(upper, 1e20))
-    result = qp.solve(f, np.maximum(lower, -1e20), np.minimum(upper, 1e20))
+    lower, upper = finite_bounds(lower, upper)
+    qp.setup(Lambda, rows, lower, upper)
+    result = qp.solve(f, lower, upper)
     assert result.ok
     g = rows @ result.z
     assert np.all(g >= lower - 1e-7) and np.all(g <= upper + 1e-7)

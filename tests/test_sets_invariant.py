@@ -76,7 +76,7 @@ def test_rotation_contraction_mpi_is_invariant_and_maximal(rng):
 
 
 def test_8_state_lqr_closed_loop_mpi_by_sampling_and_naive_stack(rng):
-    plant = mechanical_closed_loop(8, 2, np.random.default_rng(11), Ts=0.2)
+    plant = mechanical_closed_loop(8, 2, np.random.default_rng(11), period_s=0.2)
     E, V = Box.symmetric(np.ones(8)), Box.symmetric(np.full(2, 0.3))
     X = closed_loop_constraints(E, V, plant.K)
     result = maximal_positively_invariant(plant.A_K, X)

@@ -23,7 +23,7 @@ class FreeAircraftLQR:
     def __init__(self, simulator):
         model = simulator.model_free
         self.trim = hover_trim(model, (0.0, 0.0, 1.0), 0.0)
-        lin = discretize_zoh(linearize(model, self.trim.x, self.trim.u), simulator.period)
+        lin = discretize_zoh(linearize(model, self.trim.x, self.trim.u), simulator.period_s)
         Q = np.diag([10, 10, 30, 5, 5, 5, 1, 1, 1, 1, 3, 0.5, 0.5, 0.5, 0.1, 0.1])
         R = 0.5 * np.eye(4)
         P = solve_discrete_are(lin.A, lin.B, Q, R)

@@ -89,7 +89,7 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
     u = state.u
     for _ in range(WARM_UP):
         sim.step(u)
-    n = max(1, int(round(seconds / sim.period)))
+    n = max(1, int(round(seconds / sim.period_s)))
     times = np.empty(n)
     for k in range(n):
         t0 = time.perf_counter()
@@ -99,12 +99,12 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
     return {
         "target": "plant",
         "machine": machine(),
-        "period_s": sim.period,
+        "period_s": sim.period_s,
         "integration_step_s": sim.dt,
         "steps": n,
         "step_time_ms": timing(times),
-        "real_time_factor_median": sim.period / median,
-        "real_time_factor_overall": n * sim.period / float(np.sum(times)),
+        "real_time_factor_median": sim.period_s / median,
+        "real_time_factor_overall": n * sim.period_s / float(np.sum(times)),
     }
 
 
@@ -162,8 +162,8 @@ def bench_controllers(names: list[str], mission_name: str, steps: int, backend: 
     from plant.sensors import Measurement
 
     mission = load_mission(resolve_mission(mission_name))
-    period = 0.012
-    duration = min(mission.duration, (steps + WARM_UP + 1) * period)
+    period_s = 0.012
+    duration = min(mission.duration, (steps + WARM_UP + 1) * period_s)
     import dataclasses
 
     recorded = fly(dataclasses.replace(mission, duration=duration), names[0])
@@ -227,8 +227,8 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
     from missions import load_mission, resolve_mission
 
     mission = load_mission(resolve_mission(mission_name))
-    period = 0.012
-    mission = dataclasses.replace(mission, duration=min(mission.duration, (steps + WARM_UP) * period))
+    period_s = 0.012
+    mission = dataclasses.replace(mission, duration=min(mission.duration, (steps + WARM_UP) * period_s))
     with tempfile.TemporaryDirectory() as tmp:
         sinks = []
         if sink_kind in ("zenoh", "both"):
@@ -252,9 +252,9 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
         "steps": len(times),
         "publish_time_ms": timing(times),
         "publish_cpu_ms": timing(cpu),
-        "budget_ms": period * 1e3,
-        "p50_fraction_of_budget": float(np.median(times)) / period,
-        "p99_fraction_of_budget": float(np.percentile(times, 99)) / period,
+        "budget_ms": period_s * 1e3,
+        "p50_fraction_of_budget": float(np.median(times)) / period_s,
+        "p99_fraction_of_budget": float(np.percentile(times, 99)) / period_s,
         "controller_step_time_ms": step,
         "messages": int(sum(counts.values())),
         "messages_per_step": sum(counts.values()) / max(1, len(result.log.t)),

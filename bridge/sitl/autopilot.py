@@ -188,7 +188,7 @@ class Autopilot:
     def _build_simulator(self, vehicle) -> Simulator:
         if self.mission is not None:
             return mission_simulator(self.mission, vehicle, CONTROL_PERIOD_S)
-        return Simulator(vehicle, period=CONTROL_PERIOD_S)
+        return Simulator(vehicle, period_s=CONTROL_PERIOD_S)
 
     def _build_stabiliser(self, vehicle):
         from controllers.stabiliser import Stabiliser, StabiliserTuning

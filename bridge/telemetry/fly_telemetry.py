@@ -30,13 +30,13 @@ class FlightTelemetry:
         self.publish_time_s: list[float] = []
         self.publish_cpu_s: list[float] = []
         self._mission = None
-        self._period = 0.012
+        self._period_s = 0.012
         self._last_status = "optimal"
 
     def flight_started(self, mission, vehicle, controller, seed: int, state) -> None:
         self._mission = mission
         self._vehicle = vehicle
-        self._period = controller.period_s
+        self._period_s = controller.period_s
         self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
         self.publisher.publish_mission(state.t, mission, vehicle, controller.name, seed, controller.period_s)
         self.publisher.publish_status(state.t, "info", f"flight of {mission.name} with {controller.name}, seed {seed}")
@@ -54,7 +54,7 @@ class FlightTelemetry:
             reference=mission.reference,
             tracks=mission.tracks,
             rope_length=float(self._vehicle.l),
-            period_s=self._period,
+            period_s=self._period_s,
             error=command is None,
         )
         if status != self._last_status and (

@@ -352,7 +352,7 @@ def obstacle_record(o) -> dict:
     }
 
 
-def mission_record(mission, vehicle, controller: str, seed: int, control_period_s: float) -> dict:
+def mission_record(mission, vehicle, controller: str, seed: int, period_s: float) -> dict:
     """tiltrotor.Mission of a `missions.Mission` flown by `controller` on `vehicle`."""
     return {
         "t": 0.0,
@@ -364,7 +364,7 @@ def mission_record(mission, vehicle, controller: str, seed: int, control_period_
         "seed": int(seed),
         "tracks": mission.tracks,
         "duration_s": float(mission.duration),
-        "control_period_s": float(control_period_s),
+        "period_s": float(period_s),
         "rope_length_m": float(vehicle.l),
         "input_names": list(INPUT_NAMES),
         "u_min": np.asarray(vehicle.limits.u_min, dtype=float).tolist(),

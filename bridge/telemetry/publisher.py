@@ -166,11 +166,11 @@ class TelemetryPublisher:
                     LOG.warning("telemetry topic %s: %s", self.keys.get(name), exc)
 
     # ------------------------------------------------------------------ the API
-    def publish_mission(self, t: float, mission, vehicle, controller: str, seed: int, control_period_s: float) -> None:
+    def publish_mission(self, t: float, mission, vehicle, controller: str, seed: int, period_s: float) -> None:
         """The mission (tiltrotor.Mission) and the world scene, now and then every period (latched;
         a new mission replaces the previous one at once)."""
         try:
-            record = msg.mission_record(mission, vehicle, controller, seed, control_period_s)
+            record = msg.mission_record(mission, vehicle, controller, seed, period_s)
             record["t"] = float(t)
             self.limits = (record["u_min"], record["u_max"])
             scene = msg.world_scene(msg.stamp(self.time_ns(t)), record["obstacles"], msg.reference_path(mission))

@@ -103,11 +103,11 @@ class CompanionTelemetry:
         self.publisher = publisher
         self.vehicle = vehicle
         self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
-        self._period = 0.012
+        self._period_s = 0.012
 
     def started(self, t: float, mission, controller_name: str, seed: int, period_s: float) -> None:
         """A MISSION/OFFBOARD flight starts (mission None: an OFFBOARD hold has no mission record)."""
-        self._period = period_s
+        self._period_s = period_s
         if mission is not None:
             self.publisher.publish_mission(t, mission, self.vehicle, controller_name, seed, period_s)
         self.publisher.publish_status(
@@ -131,7 +131,7 @@ class CompanionTelemetry:
                 reference=_Shifted(reference, t - mission_t) if reference is not None else None,
                 tracks=tracks,
                 rope_length=float(self.vehicle.l),
-                period_s=self._period,
+                period_s=self._period_s,
                 error=error,
             )
 

@@ -86,6 +86,7 @@ from controllers.base import Command, Controller, Diagnostics
 from controllers.economic.potentials import distance_gradient, obstacle_switch, residual_from_distance, signed_distance
 from controllers.economic.tuning import EmpcTuning
 from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
+from controllers.linear.qp import INFINITE_BOUND
 from controllers.linear.riccati import cached_riccati_terminal
 from controllers.reference import uav_reference_states
 from plant.codegen import compile_function
@@ -176,7 +177,7 @@ def stacked_prediction(
     K: np.ndarray | None,
     layout: EmpcLayout,
     E_v: np.ndarray | None = None,
-    Ts: float = 0.012,
+    period_s: float = 0.012,
 ) -> StackedPrediction:
     """The prediction (4.107) with the goal offsets eta and Delta u_i = K Delta x_tilde_i + z_i.
 
@@ -193,8 +194,8 @@ def stacked_prediction(
         T_e[i][:, layout.eta(i)] -= E
         if E_v is not None:
             a, b = (i, i + 1) if i < N_p else (i - 1, i)
-            T_e[i][:, layout.eta(b)] -= E_v / Ts
-            T_e[i][:, layout.eta(a)] += E_v / Ts
+            T_e[i][:, layout.eta(b)] -= E_v / period_s
+            T_e[i][:, layout.eta(a)] += E_v / period_s
         if i == N_p:
             break
         if K is not None:
@@ -229,7 +230,7 @@ class Empc(Controller):
         self.name = name
         self.vehicle = vehicle
         self.tuning = tuning
-        self.period_s = tuning.Ts
+        self.period_s = tuning.period_s
         self.obstacles = tuple(obstacles)
         self.model = Model(vehicle, Perspective.UAV)
         self.trim = hover_trim(self.model)
@@ -244,7 +245,7 @@ class Empc(Controller):
         self.i_int = np.arange(n_x, n_x + 3)
         B_eta_c = np.zeros((n, 3))
         B_eta_c[self.i_int, [0, 1, 2]] = -1.0
-        A_d, B_all = zoh(A_hat, np.hstack([B_hat, B_eta_c]), tuning.Ts)
+        A_d, B_all = zoh(A_hat, np.hstack([B_hat, B_eta_c]), tuning.period_s)
         A_d[np.abs(A_d) < 1e-30] = 0.0
         B_all[np.abs(B_all) < 1e-30] = 0.0
         self.A_d, self.B_d, self.B_eta = A_d, B_all[:, :4], B_all[:, 4:]
@@ -267,7 +268,7 @@ class Empc(Controller):
             self.K if tuning.prestabilize else None,
             self.L,
             self.E_v if tuning.goal_velocity else None,
-            tuning.Ts,
+            tuning.period_s,
         )
         self.W = self._cost_matrix()
         self._build_constant_rows()
@@ -706,7 +707,7 @@ class Empc(Controller):
             n_dyn = len(dyn)
             A_D = np.vstack([mode["C_D"], dyn[:, D]])
             lo_all = np.concatenate([mode["lo"] - shift, np.concatenate(lo) - dyn[:, F] @ v_F])
-            hi_all = np.concatenate([mode["hi"] - shift, np.full(n_dyn, 1e20)])
+            hi_all = np.concatenate([mode["hi"] - shift, np.full(n_dyn, INFINITE_BOUND)])
             sense_all = np.concatenate([mode["sense"], np.full(n_dyn, SOFT, dtype=np.int32)])
             if n_nofly:
                 # one slack sigma >= 0 for every no-fly row, penalised by rho_1 sigma + rho_2 sigma^2: with a
@@ -717,7 +718,7 @@ class Empc(Controller):
                 sense_all[n_c : n_c + n_nofly] = HARD
                 A_D = np.vstack([np.hstack([A_D, col]), np.eye(1, len(D) + 1, len(D))])
                 lo_all = np.concatenate([lo_all, [0.0]])
-                hi_all = np.concatenate([hi_all, [1e20]])
+                hi_all = np.concatenate([hi_all, [INFINITE_BOUND]])
                 sense_all = np.concatenate([sense_all, np.array([HARD], dtype=np.int32)])
                 H = np.block(
                     [[H, np.zeros((len(D), 1))], [np.zeros((1, len(D))), 2.0 * tun.slack_weight * np.ones((1, 1))]]
@@ -739,7 +740,7 @@ class Empc(Controller):
                     H,
                     f,
                     np.vstack([A_D, O_D]),
-                    np.concatenate([lo_all, np.full(len(omega_hi), -1e20)]),
+                    np.concatenate([lo_all, np.full(len(omega_hi), -INFINITE_BOUND)]),
                     np.concatenate([hi_all, omega_hi]),
                     np.concatenate([sense_all, np.full(len(omega_hi), SOFT, dtype=np.int32)]),
                     result["w"],
@@ -761,7 +762,14 @@ def _daqp_solve(H, f, A, lo, hi, sense, start) -> dict:
     t0 = time.perf_counter()
     try:
         w, _, exitflag, info = daqp.solve(
-            H, f, A, np.minimum(hi, 1e20), np.maximum(lo, -1e20), sense, iter_limit=2000, primal_start=start
+            H,
+            f,
+            A,
+            np.minimum(hi, INFINITE_BOUND),
+            np.maximum(lo, -INFINITE_BOUND),
+            sense,
+            iter_limit=2000,
+            primal_start=start,
         )
     except Exception as exc:  # noqa: BLE001 - a solver error never stops a flight
         return {"ok": False, "status": f"error: {exc}", "qp_time_s": time.perf_counter() - t0}

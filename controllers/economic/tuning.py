@@ -23,7 +23,7 @@ class EmpcTuning:
 
     N_p: int = 10  # prediction horizon [steps]
     N_c: int = 5  # control horizon [steps]
-    Ts: float = 0.012  # sampling time [s]
+    period_s: float = 0.012  # sampling time [s]
     kappa: float = 0.1  # attractive weight of (4.9) [1/m^2]
     lam: float = 15.0  # repulsive weight lambda of (4.9) [m^2]
     d_star: float | None = None  # safe distance d_l^* [m]; None: each obstacle's own (0.5 m in the thesis)

@@ -16,7 +16,7 @@ from controllers.linear.condensed import (
     condensed_cost,
     prediction_matrices,
 )
-from controllers.linear.qp import DaqpBackend, OsqpBackend, QPResult, make_backend
+from controllers.linear.qp import INFINITE_BOUND, DaqpBackend, OsqpBackend, QPResult, finite_bounds, make_backend
 from controllers.linear.riccati import cached_riccati_terminal, riccati_terminal
 from controllers.linear.terminal_set import terminal_constraint_set
 
@@ -24,6 +24,7 @@ __all__ = [
     "CondensedConstraints",
     "ConstraintSpec",
     "DaqpBackend",
+    "INFINITE_BOUND",
     "IncrementalLayout",
     "OsqpBackend",
     "Prediction",
@@ -31,6 +32,7 @@ __all__ = [
     "cached_riccati_terminal",
     "condensed_constraints",
     "condensed_cost",
+    "finite_bounds",
     "incremental_model",
     "integral_augmentation",
     "make_backend",

@@ -82,10 +82,10 @@ def incremental(A_d: np.ndarray, B_d: np.ndarray):
     return A_bar, B_bar
 
 
-def incremental_model(A: np.ndarray, B: np.ndarray, Ts: float, layout: IncrementalLayout):
-    """(A_bar, B_bar) from the continuous Jacobians: integral action, ZOH at Ts [s], incremental form."""
+def incremental_model(A: np.ndarray, B: np.ndarray, period_s: float, layout: IncrementalLayout):
+    """(A_bar, B_bar) from the continuous Jacobians: integral action, ZOH at period_s [s], incremental form."""
     A_hat, B_hat = integral_augmentation(A, B, layout)
-    A_d, B_d = zoh(A_hat, B_hat, Ts)
+    A_d, B_d = zoh(A_hat, B_hat, period_s)
     # round-off below 1e-30 would become subnormal in long products and slow every later product
     A_d[np.abs(A_d) < 1e-30] = 0.0
     B_d[np.abs(B_d) < 1e-30] = 0.0

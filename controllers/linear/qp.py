@@ -22,6 +22,15 @@ import time
 
 import numpy as np
 
+INFINITE_BOUND = 1e20
+"""A bound this large stands for +-infinity: the back-ends get finite numbers (far beyond any
+physical bound of the problems here) instead of inf."""
+
+
+def finite_bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) with entries beyond +-INFINITE_BOUND (e.g. +-inf) clipped to it."""
+    return np.maximum(lower, -INFINITE_BOUND), np.minimum(upper, INFINITE_BOUND)
+
 
 @dataclasses.dataclass(frozen=True)
 class QPResult:

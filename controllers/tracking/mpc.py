@@ -38,7 +38,7 @@ import numpy as np
 from controllers.base import Command, Controller, Diagnostics
 from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
-from controllers.linear.qp import make_backend
+from controllers.linear.qp import finite_bounds, make_backend
 from controllers.linear.riccati import cached_riccati_terminal
 from controllers.reference import load_reference_states
 from controllers.tracking.tuning import Chapter3Tuning
@@ -49,8 +49,6 @@ from plant.model import N_DIST, Model
 from plant.perspectives import PerspectiveMap
 from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
-
-BIG = 1e20  # stands for an infinite bound in the QP back-ends
 
 
 def _wrap(angle):
@@ -65,7 +63,7 @@ class Chapter3Mpc(Controller):
     def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), cache_dir: Path | None = None):
         self.vehicle = vehicle
         self.tuning = tuning
-        self.period_s = tuning.Ts
+        self.period_s = tuning.period_s
         self.model = Model(vehicle, Perspective.LOAD)
         self.layout = IncrementalLayout(LOAD, REGULATED["load"])
         self.trim = hover_trim(self.model)
@@ -180,7 +178,7 @@ class LtiMpc(Chapter3Mpc):
         super().__init__(vehicle, tuning, cache_dir)
         self.name = name
         lin = linearize(self.model, self.trim.x, self.trim.u)
-        self.A_bar, self.B_bar = incremental_model(lin.A, lin.B, tuning.Ts, self.layout)
+        self.A_bar, self.B_bar = incremental_model(lin.A, lin.B, tuning.period_s, self.layout)
         self.P_terminal, self.K = cached_riccati_terminal(self.A_bar, self.B_bar, self.Q, self.R, cache_dir)
         if isinstance(terminal_set, str):  # "auto": the MPI set of the terminal law, if the tuning asks for it
             terminal_set = self._terminal_set(cache_dir) if tuning.terminal_set else None
@@ -225,11 +223,11 @@ class LtiMpc(Chapter3Mpc):
     def _prepare(self, measurement, reference) -> None:
         self._backend = make_backend(self.tuning.backend)
         c = self.constraints
-        self._backend.setup(self.Lambda, c.A, np.maximum(c.lower0, -BIG), np.minimum(c.upper0, BIG))
+        self._backend.setup(self.Lambda, c.A, *finite_bounds(c.lower0, c.upper0))
 
     def _solve(self, t, x_bar, u_tr, measurement, reference):
         lower, upper = self.constraints.bounds(x_bar, u_tr)
-        result = self._backend.solve(self.F @ x_bar, np.maximum(lower, -BIG), np.minimum(upper, BIG))
+        result = self._backend.solve(self.F @ x_bar, *finite_bounds(lower, upper))
         return result, self._predicted(x_bar, result)
 
 
@@ -275,7 +273,7 @@ class LtvMpc(Chapter3Mpc):
         u_tr = self._feedforward(q_tr, qd_tr, qdd_tr, l)[0]
         AB = self._jacobian(np.concatenate([q_tr, qd_tr]), u_tr, np.zeros(N_DIST), l)[0]
         n = LOAD.n_x
-        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.Ts, self.layout)
+        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.period_s, self.layout)
 
     def _prepare(self, measurement, reference) -> None:
         l = float(measurement.rope_length)
@@ -327,7 +325,7 @@ class LtvMpc(Chapter3Mpc):
         self.constraints = condensed_constraints(self.prediction, self.spec)
         c = self.constraints
         if first:
-            self._backend.setup(Lambda, c.A, np.maximum(c.lower0, -BIG), np.minimum(c.upper0, BIG))
+            self._backend.setup(Lambda, c.A, *finite_bounds(c.lower0, c.upper0))
         else:
             self._backend.update_matrices(H=Lambda, A=c.A)
 
@@ -335,5 +333,5 @@ class LtvMpc(Chapter3Mpc):
         self._advance_fifo(t, reference, float(measurement.rope_length))
         self._build(l=float(measurement.rope_length), psi=self._psi_ref)
         lower, upper = self.constraints.bounds(x_bar, u_tr)
-        result = self._backend.solve(self.F @ x_bar, np.maximum(lower, -BIG), np.minimum(upper, BIG))
+        result = self._backend.solve(self.F @ x_bar, *finite_bounds(lower, upper))
         return result, self._predicted(x_bar, result)

@@ -27,7 +27,7 @@ class Chapter3Tuning:
 
     N_p: int = 100  # prediction horizon [steps]
     N_c: int = 10  # control horizon [steps]
-    Ts: float = 0.012  # sampling time [s]
+    period_s: float = 0.012  # sampling time [s]
     backend: str = "daqp"  # QP back-end
     prestabilize: bool = True  # closed-loop parametrisation of the increments (see controllers.linear.condensed)
     terminal_set: bool = True  # the LTI-MPC's terminal constraint x_bar_{k+N_p} in Omega (3.29)

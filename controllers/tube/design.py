@@ -34,7 +34,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from controllers.offline import cached_arrays
-from controllers.tube.outer_model import OUTER_STATES, T_S_OUTER, DiscreteOuterModel, OuterModel, zeta_vertices
+from controllers.tube.outer_model import OUTER_PERIOD_S, OUTER_STATES, DiscreteOuterModel, OuterModel, zeta_vertices
 
 LOG = logging.getLogger(__name__)
 
@@ -52,7 +52,7 @@ class TubeTuning:
 
     N_p: int = 5
     N_c: int = 2
-    Ts: float = T_S_OUTER
+    period_s: float = OUTER_PERIOD_S
     q_diag: tuple[float, ...] = (
         1 / 4,
         1 / 4,

@@ -57,7 +57,7 @@ OUTER_STATES = ("x", "y", "gamma_1", "gamma_2", "x_dot", "y_dot", "gamma_1_dot",
 N_PHYSICAL = 8
 """The physical part of the outer state: q2 and its rates (the integrals follow)."""
 
-T_S_OUTER = 0.12
+OUTER_PERIOD_S = 0.12
 """Outer-loop sampling time [s] (4.105): ten inner periods (B.4)."""
 
 ZETA_MAX = np.array([1.0, 1.0])
@@ -126,9 +126,9 @@ class DiscreteOuterModel:
 class OuterModel:
     """The outer-loop model (B.31) of a vehicle, its linearisation (4.97)-(4.104) and its vertices."""
 
-    def __init__(self, vehicle: Vehicle, Ts: float = T_S_OUTER):
+    def __init__(self, vehicle: Vehicle, period_s: float = OUTER_PERIOD_S):
         self.vehicle = vehicle
-        self.Ts = float(Ts)
+        self.period_s = float(period_s)
         self.l = float(vehicle.l)
         model = Model(vehicle, UAV)
         self._model = model
@@ -221,7 +221,7 @@ class OuterModel:
 
     def discrete_exact(self, zeta) -> DiscreteOuterModel:
         """The ZOH discretisation (4.105) of the augmented model at zeta (no polytope)."""
-        A_d, B_d = zoh(*self.augment(*self.continuous(zeta)), self.Ts)
+        A_d, B_d = zoh(*self.augment(*self.continuous(zeta)), self.period_s)
         return DiscreteOuterModel(A_d, B_d)
 
     @functools.cached_property

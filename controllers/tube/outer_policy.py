@@ -39,12 +39,12 @@ class OuterCommand:
     diagnostics: Diagnostics
 
 
-def outer_reference(reference, t: float, Ts: float, n: int) -> np.ndarray:
-    """(n, 3, 2): x, y of B with velocity and acceleration at t, t + Ts, ... [m, m/s, m/s^2].
+def outer_reference(reference, t: float, period_s: float, n: int) -> np.ndarray:
+    """(n, 3, 2): x, y of B with velocity and acceleration at t, t + period_s, ... [m, m/s, m/s^2].
 
     A load reference (tracks "load") is that of a load hanging plumb below B: same x, y.
     """
-    window = reference.window(t, Ts, n)
+    window = reference.window(t, period_s, n)
     return np.asarray(window.p_d, dtype=float)[:, :3, :2]
 
 

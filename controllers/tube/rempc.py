@@ -45,7 +45,7 @@ import numpy as np
 
 from controllers.base import Diagnostics
 from controllers.economic.potentials import obstacle_switch, repulsive_potential
-from controllers.linear.qp import make_backend
+from controllers.linear.qp import finite_bounds, make_backend
 from controllers.sets import tightened_bounds
 from controllers.tube.design import TubeDesign, TubeTuning
 from controllers.tube.outer_model import OuterModel, ix, vertex_weights
@@ -158,8 +158,8 @@ class Rempc(TubeCore):
                 J += ca.bilin(Q, x_t, x_t)
             J += ca.bilin(R, g, g)
             x_next = ca.mtimes(A, x) + ca.mtimes(B, g)
-            x_next[INT[0]] -= tu.Ts * d_prev[0]  # int(x - x^goal): the goal offset's share
-            x_next[INT[1]] -= tu.Ts * d_prev[1]
+            x_next[INT[0]] -= tu.period_s * d_prev[0]  # int(x - x^goal): the goal offset's share
+            x_next[INT[1]] -= tu.period_s * d_prev[1]
             d_i = delta[i * m : (i + 1) * m]
             x = x_next
             d_prev = d_i
@@ -265,10 +265,10 @@ class Rempc(TubeCore):
         }
         # end of step: nominal (in tr-relative coordinates), goal x_k^goal = x_{k+1}^goal, integrals
         x_next = A[0] @ x0 + B[0] @ g0
-        x_next[INT] -= tu.Ts * self._delta0
+        x_next[INT] -= tu.period_s * self._delta0
         dx_tr = dx.copy()  # the measured error against xi^tr (the model's coordinates)
         dx_tr[POS] += self._delta0
-        self._integral = self.integrate(dx_tr, dU, A[0], B[0]) - tu.Ts * self._delta0
+        self._integral = self.integrate(dx_tr, dU, A[0], B[0]) - tu.period_s * self._delta0
         self.tube.advance(A[0] + B[0] @ K[0])
         self._delta0 = delta[0].copy()
         x_next[POS] -= self._delta0
@@ -308,8 +308,8 @@ class Rempc(TubeCore):
             g_a_all.append(g_a)
             g_S_all.append(g_S)
             x_a, x_S = A[i] @ x_a + B[i] @ g_a, A[i] @ x_S + B[i] @ g_S
-            x_a[INT] -= tu.Ts * d_a
-            x_S[INT] -= tu.Ts * d_S
+            x_a[INT] -= tu.period_s * d_a
+            x_S[INT] -= tu.period_s * d_S
             d_a, d_S = np.zeros(m), np.zeros((m, nw))
             d_S[:, (Nc + i) * m : (Nc + i + 1) * m] = np.eye(m)
             xt_a, xt_S = x_a.copy(), x_S.copy()
@@ -395,8 +395,9 @@ class Rempc(TubeCore):
             lo = np.concatenate(lower + [np.array(extra_lo)])
             hi = np.concatenate(upper + [np.full(len(extra_lo), np.inf)])
             qp = make_backend("daqp")
-            qp.setup(0.5 * (H_k + H_k.T), A_qp, np.maximum(lo, -1e20), np.minimum(hi, 1e20))
-            result = qp.solve(f_k, np.maximum(lo, -1e20), np.minimum(hi, 1e20))
+            lo, hi = finite_bounds(lo, hi)
+            qp.setup(0.5 * (H_k + H_k.T), A_qp, lo, hi)
+            result = qp.solve(f_k, lo, hi)
             iterations += 1
             if not result.ok:
                 detail = result.status

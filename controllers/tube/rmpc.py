@@ -40,14 +40,12 @@ import numpy as np
 
 from controllers.base import Diagnostics
 from controllers.linear.condensed import condensed_cost, prediction_matrices
-from controllers.linear.qp import make_backend
+from controllers.linear.qp import finite_bounds, make_backend
 from controllers.sets import tightened_bounds
 from controllers.tube.design import TubeDesign, TubeTuning, adaptive_gain, tube_design
 from controllers.tube.outer_model import N_PHYSICAL, OUTER_STATES, OuterModel, ix
 from controllers.tube.outer_policy import FlightTube, OuterCommand, OuterState, outer_reference
 from plant.vehicle import Vehicle
-
-BIG = 1e20
 
 
 class TubeCore:
@@ -65,9 +63,9 @@ class TubeCore:
     ):
         self.vehicle = vehicle
         self.tuning = tuning
-        self.model = model or OuterModel(vehicle, tuning.Ts)
+        self.model = model or OuterModel(vehicle, tuning.period_s)
         self.design = design or tube_design(self.model, tuning, cache_dir)
-        self.period_s = tuning.Ts
+        self.period_s = tuning.period_s
         self.E, self.V, self.W = tuning.sets()
         self.Q, self.R, self.P = tuning.Q, tuning.R, self.design.P
         self.n, self.m = len(OUTER_STATES), 2
@@ -173,7 +171,7 @@ class Rmpc(TubeCore):
         dx = self.error_state(state, ref[0])
         x0 = self._nominal
         Lambda, f, rows, lower, upper, pred, tight = self.nominal_qp(x0, A, B, K, K[0])
-        lower, upper = np.maximum(lower, -BIG), np.minimum(upper, BIG)
+        lower, upper = finite_bounds(lower, upper)
         if self._shape != rows.shape:
             self._backend = make_backend(tu.backend)
             self._backend.setup(Lambda, rows, lower, upper)

@@ -34,10 +34,10 @@ def random_closed_loop(n: int, m: int, rng: np.random.Generator, open_loop_radiu
 
 
 def mechanical_closed_loop(
-    n: int, m: int, rng: np.random.Generator, Ts: float = 0.05, input_scale: float = 1.0
+    n: int, m: int, rng: np.random.Generator, period_s: float = 0.05, input_scale: float = 1.0
 ) -> ClosedLoop:
     """A plant shaped like the thesis's models: n/2 weakly coupled, lightly damped second-order
-    degrees of freedom (positions and velocities, like (4.104)) sampled at Ts seconds, m inputs
+    degrees of freedom (positions and velocities, like (4.104)) sampled at period_s seconds, m inputs
     acting on the accelerations, LQR closed loop with Q = I, R = I. Its slow poles (near 1)
     make invariant-set iterations long, unlike a generic random matrix."""
     if n % 2:
@@ -48,7 +48,7 @@ def mechanical_closed_loop(
     damping = 0.1 * np.eye(dof)
     Ac = np.block([[np.zeros((dof, dof)), np.eye(dof)], [-stiffness, -damping]])
     Bc = np.vstack([np.zeros((dof, m)), input_scale * rng.standard_normal((dof, m))])
-    M = expm(np.block([[Ac, Bc], [np.zeros((m, n + m))]]) * Ts)
+    M = expm(np.block([[Ac, Bc], [np.zeros((m, n + m))]]) * period_s)
     A, B = M[:n, :n], M[:n, n:]
     P = solve_discrete_are(A, B, np.eye(n), np.eye(m))
     K = lqr_gain(A, B, P, np.eye(m))
