@@ -20,15 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.rotations import euler_rate_matrix, euler_zyx, rot_zyx
+from plant.rotations import euler_rate_matrix, euler_zyx, rot_zyx, wrap_angle
 
 T_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 F_FRD_FLU = np.diag([1.0, -1.0, -1.0])
-
-
-def wrap_pi(angle):
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def enu_to_ned(v) -> np.ndarray:
@@ -115,9 +110,9 @@ def quaternion_to_attitude(q) -> np.ndarray:
 
 def yaw_ned_from_psi(psi: float) -> float:
     """MAVLink yaw [rad] (from north, clockwise, in [-pi, pi)) of the thesis's psi [rad] (from east, counter-clockwise)."""
-    return float(wrap_pi(np.pi / 2 - psi))
+    return wrap_angle(np.pi / 2 - psi)
 
 
 def psi_from_yaw_ned(yaw: float) -> float:
     """The thesis's psi [rad] (in [-pi, pi)) of a MAVLink yaw [rad]; the inverse of `yaw_ned_from_psi`."""
-    return float(wrap_pi(np.pi / 2 - yaw))
+    return wrap_angle(np.pi / 2 - yaw)

@@ -32,6 +32,7 @@ import numpy as np
 
 from controllers.metrics import REGULATED_NAMES, iadu, mse, timing
 from plant.coordinates import INPUT_NAMES, LOAD, UAV
+from plant.rotations import wrap_angle
 
 UNITS = {"x": "m", "y": "m", "z": "m", "psi": "rad", "f_R": "N", "f_L": "N", "tau_alpha_R": "N m", "tau_alpha_L": "N m"}
 REMAINING = (
@@ -93,7 +94,7 @@ class FlightData:
 
     def errors_tracked(self) -> np.ndarray:
         err = self.tracked() - self.reference()
-        err[:, 3] = (err[:, 3] + np.pi) % (2 * np.pi) - np.pi
+        err[:, 3] = wrap_angle(err[:, 3])
         return err
 
     # ------------------------------------------------------------------ builders

@@ -11,14 +11,15 @@ from __future__ import annotations
 import numpy as np
 
 from plant.coordinates import INPUT_NAMES
+from plant.rotations import wrap_angle
 
 REGULATED_NAMES = ("x", "y", "z", "psi")
 
 
 def mse(actual: np.ndarray, reference: np.ndarray) -> dict[str, float]:
-    """MSE of x, y, z, psi: actual and reference are (n x 4); the yaw error is wrapped to (-pi, pi]."""
+    """MSE of x, y, z, psi: actual and reference are (n x 4); the yaw error is wrapped to [-pi, pi)."""
     err = np.asarray(actual, dtype=float) - np.asarray(reference, dtype=float)
-    err[:, 3] = (err[:, 3] + np.pi) % (2 * np.pi) - np.pi
+    err[:, 3] = wrap_angle(err[:, 3])
     return {name: float(np.mean(err[:, i] ** 2)) for i, name in enumerate(REGULATED_NAMES)}
 
 

@@ -56,15 +56,12 @@ from controllers.offline import cached_arrays
 from plant.coordinates import FREE_UAV, UAV, Perspective
 from plant.linearize import discretize_zoh, linearize
 from plant.model import Model
+from plant.rotations import wrap_angle
 from plant.trim import hover_trim
 from plant.vehicle import Vehicle
 
 POSITION = ("x", "y", "z")
 N_INTEGRAL = 4  # integrals of the x, y, z and psi errors
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def _rot_z(psi: float) -> np.ndarray:
@@ -259,7 +256,7 @@ class Stabiliser(Controller):
             self._p_r[2], self._v_r[2], target[2], v_target[2], v_max, tu.a_max, tu.period_s
         )
         # yaw, along the shorter way
-        psi_target = self._psi_r + _wrap(sp.psi - self._psi_r)
+        psi_target = self._psi_r + wrap_angle(sp.psi - self._psi_r)
         self._psi_r, self._r_r = _profile_axis(
             self._psi_r, self._r_r, psi_target, sp.yaw_rate, tu.yaw_rate_max, tu.yaw_acc_max, tu.period_s
         )
@@ -297,7 +294,7 @@ class Stabiliser(Controller):
         R_T = _rot_z(psi).T
         e = x - self._x_eq
         e_pos_world = x[self._i_pos] - self._p_r
-        e_psi = _wrap(psi - self._psi_r)
+        e_psi = wrap_angle(psi - self._psi_r)
         e[self._i_pos] = R_T @ e_pos_world
         e[self._i_psi] = e_psi
         e[self._i_vel] = R_T @ (x[self._i_vel] - self._v_r)

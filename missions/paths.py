@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from missions.timing import ORDERS, TimeLaw, clip01, compose, poly_derivative_table, power_basis, smootherstep
+from plant.rotations import wrap_angle
 
 _GEOMETRY_ORDERS = ORDERS + 1  # head-on needs the 5th derivative of G for the 4th of psi
 
@@ -190,7 +191,7 @@ class YawHeading:
         r1, r2, r3, r4 = (g[:, k] / g[:, 0] for k in range(1, 5))
         H = np.empty((theta.shape[0], ORDERS))
         guide = np.interp(theta, self.branch_theta, self.branch_psi)
-        H[:, 0] = guide + _wrap(np.angle(g[:, 0]) + self.offset - guide)
+        H[:, 0] = guide + wrap_angle(np.angle(g[:, 0]) + self.offset - guide)
         H[:, 1] = r1.imag
         H[:, 2] = (r2 - r1 * r1).imag
         H[:, 3] = (r3 - 3.0 * r1 * r2 + 2.0 * r1**3).imag
@@ -199,11 +200,6 @@ class YawHeading:
 
 
 Yaw = YawConst | YawRamp | YawHeading
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def nearest_branch(angle: float, reference: float) -> float:

@@ -15,17 +15,13 @@ import numpy as np
 
 from plant.coordinates import LOAD, UAV
 from plant.model import rope_rotation
-from plant.rotations import rot_zyx
-
-
-def _wrap(a):
-    return ca.atan2(ca.sin(a), ca.cos(a))
+from plant.rotations import rot_zyx, wrap_angle
 
 
 def _euler_near(R, psi_ref):
     theta = -ca.asin(R[2, 0])
     phi = ca.atan2(R[2, 1], R[2, 2])
-    psi = psi_ref + _wrap(ca.atan2(R[1, 0], R[0, 0]) - psi_ref)
+    psi = psi_ref + wrap_angle(ca.atan2(R[1, 0], R[0, 0]) - psi_ref)
     return phi, theta, psi
 
 

@@ -1,4 +1,4 @@
-"""Elementary rotations and ZYX Euler angles, for CasADi symbols and numpy arrays alike.
+"""Elementary rotations, ZYX Euler angles and angle wrapping, for CasADi symbols and numpy arrays alike.
 
 Conventions of the thesis (A.12): R = Rz(psi) Ry(theta) Rx(phi) maps body to inertial axes; the
 body angular velocity is omega^B = W_eta(eta) eta_dot with W_eta of (A.17).
@@ -6,8 +6,29 @@ body angular velocity is omega^B = W_eta(eta) eta_dot with W_eta of (A.17).
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(angle):
+    """The angle [rad] wrapped to [-pi, pi): (angle + pi) mod 2 pi - pi, the one angle wrap of the project.
+
+    A Python or numpy float gives a float, an array (any shape) an array of the same shape, a CasADi
+    expression an expression. The CasADi form (C fmod, moved to [0, 2 pi) like Python's and numpy's
+    floor-mod) gives the same numbers bit for bit as the numeric one, and d wrap(a) / da = 1 away
+    from the cut at a = pi (mod 2 pi). Yaw errors and differences of yaw angles are wrapped with it;
+    references and states keep continuous (unwrapped) yaw.
+    """
+    if isinstance(angle, (ca.SX, ca.MX, ca.DM)):
+        m = ca.fmod(angle + math.pi, TWO_PI)  # in (-2 pi, 2 pi), the sign of the dividend
+        return ca.if_else(m < 0, m + TWO_PI, m) - math.pi
+    if isinstance(angle, (int, float)):
+        return (float(angle) + math.pi) % TWO_PI - math.pi
+    return (np.asarray(angle, dtype=float) + math.pi) % TWO_PI - math.pi
 
 
 def _lib(x):

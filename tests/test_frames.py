@@ -13,9 +13,8 @@ from bridge.frames import (
     frd_to_flu,
     ned_to_enu,
     quaternion_ned,
-    wrap_pi,
 )
-from plant.rotations import rot_zyx
+from plant.rotations import rot_zyx, wrap_angle
 
 
 def test_positions_and_vectors():
@@ -31,7 +30,7 @@ def test_heading(psi, yaw):
     """Facing east (psi = 0) is a NED yaw of 90 deg; facing north (psi = pi/2) is 0."""
     roll, pitch, y = attitude_to_ned(0.0, 0.0, psi)
     assert abs(roll) < 1e-12 and abs(pitch) < 1e-12
-    assert abs(wrap_pi(y - yaw)) < 1e-12
+    assert abs(wrap_angle(y - yaw)) < 1e-12
 
 
 def test_pitch_and_roll_signs():
@@ -50,7 +49,7 @@ def test_attitude_round_trip_and_quaternion(rng):
         phi, theta, psi = rng.uniform(-1.0, 1.0), rng.uniform(-1.2, 1.2), rng.uniform(-np.pi, np.pi)
         roll, pitch, yaw = attitude_to_ned(phi, theta, psi)
         back = attitude_from_ned(roll, pitch, yaw)
-        assert np.allclose(wrap_pi(back - [phi, theta, psi]), 0, atol=1e-10)
+        assert np.allclose(wrap_angle(back - [phi, theta, psi]), 0, atol=1e-10)
         w, x, y, z = quaternion_ned(phi, theta, psi)
         R_q = np.array(
             [

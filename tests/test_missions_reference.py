@@ -21,6 +21,7 @@ from missions.timing import (
     compose,
     smootherstep,
 )
+from plant.rotations import wrap_angle
 
 
 def build(segments, *, yaw="constant", turn_rate=1.0, start=(0.0, 0.0, 1.5), psi0=0.0, tracks="uav", z_ground=0.1):
@@ -316,7 +317,7 @@ def test_head_on_yaw_is_the_heading_of_motion():
         v = w.p_d[:, 1]
         moving = np.hypot(v[:, 0], v[:, 1]) > 1e-3
         heading = np.arctan2(v[moving, 1], v[moving, 0])
-        diff = (w.psi[moving] - heading + math.pi) % (2 * math.pi) - math.pi
+        diff = wrap_angle(w.psi[moving] - heading)
         assert np.max(np.abs(diff)) < 1e-6, kind
 
 

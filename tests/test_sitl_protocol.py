@@ -14,11 +14,10 @@ from bridge.frames import (
     quaternion_to_attitude,
     velocity_enu_to_frd,
     velocity_frd_to_enu,
-    wrap_pi,
 )
 from bridge.sitl import protocol as p
 from plant.coordinates import LOAD, UAV
-from plant.rotations import euler_rate_matrix, rot_zyx
+from plant.rotations import euler_rate_matrix, rot_zyx, wrap_angle
 from plant.vehicle import load_vehicle
 
 
@@ -48,7 +47,7 @@ def test_velocity_and_quaternion_conversions(rng):
         eta = rng.uniform(-1, 1, size=3)
         v = rng.normal(size=3)
         assert np.allclose(velocity_frd_to_enu(*eta, velocity_enu_to_frd(*eta, v)), v)
-        assert np.allclose(wrap_pi(quaternion_to_attitude(quaternion_ned(*eta)) - eta), 0, atol=1e-10)
+        assert np.allclose(wrap_angle(quaternion_to_attitude(quaternion_ned(*eta)) - eta), 0, atol=1e-10)
 
 
 def test_yaw_conversions():

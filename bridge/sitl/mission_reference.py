@@ -49,6 +49,7 @@ from missions.qgc import (
     mission_dict,
 )
 from plant.coordinates import UAV
+from plant.rotations import wrap_angle
 from plant.vehicle import Vehicle, load_vehicle
 
 MISSION_TYPE_MISSION = 0
@@ -276,7 +277,7 @@ def mission_start(
     on_ground = bool(p[2] <= z_gear + ON_GROUND_MARGIN_M)
     q = START_QUANTUM_M
     start = (round(p[0] / q) * q, round(p[1] / q) * q, z_gear if on_ground else round(p[2] / q) * q)
-    psi_q = round(math.atan2(math.sin(psi), math.cos(psi)) / START_QUANTUM_RAD) * START_QUANTUM_RAD
+    psi_q = round(wrap_angle(psi) / START_QUANTUM_RAD) * START_QUANTUM_RAD
     return tuple(float(v) for v in start), float(psi_q), on_ground
 
 

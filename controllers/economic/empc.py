@@ -93,6 +93,7 @@ from plant.codegen import compile_function
 from plant.coordinates import UAV, Perspective
 from plant.linearize import linearize, zoh
 from plant.model import Model
+from plant.rotations import wrap_angle
 from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
 
@@ -107,10 +108,6 @@ def _vertically_unbounded(obstacle) -> bool:
     """True for vertical cylinders and prisms without a floor or a ceiling (geofences): the load,
     hanging below B, is as far from their walls as B is (up to its swing, covered by the margin)."""
     return obstacle.kind != "sphere" and (np.isinf(obstacle.z_min) or np.isinf(obstacle.z_max))
-
-
-def _wrap(angle):
-    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclasses.dataclass(frozen=True)
@@ -412,7 +409,7 @@ class Empc(Controller):
         xi_tr = Qr[:, self.i_pos]  # (N_p + 1, 3)
         self._zdot_tr = Qdr[:, UAV.q("z")]
         dx = x - np.concatenate([Qr[0], Qdr[0]])
-        dx[UAV.q("psi")] = _wrap(dx[UAV.q("psi")])
+        dx[UAV.q("psi")] = wrap_angle(dx[UAV.q("psi")])
         x0 = self._to_model(np.concatenate([dx, self._integral]), psi_tr)
 
         # chi_l (4.10) and the goal's mode

@@ -25,6 +25,7 @@ import numpy as np
 
 from controllers.inner.decoupled_model import N_Y, OUTPUT_NAMES, Q1, DecoupledModel
 from plant.codegen import compile_function
+from plant.rotations import wrap_angle
 
 N_XBAR = 16
 N_UBAR = 4
@@ -91,7 +92,7 @@ class FeedbackLinearization:
 
         R (4 x 5): references y_r^(j); I (4): the integrals; K (4 x 5): gains (u~ = -K e~);
         A0 (5), B0: the first row of the chain model. e~ = [I, Y - R[:, :4]] with the yaw error
-        wrapped to (-pi, pi]; u~_i = -K_i e~_i (B.14); u_bar = Delta^-1 (R[:, 4] + u~ - b) (B.11),
+        wrapped to [-pi, pi) (`plant.rotations.wrap_angle`); u~_i = -K_i e~_i (B.14); u_bar = Delta^-1 (R[:, 4] + u~ - b) (B.11),
         solved with Delta's columns scaled to unit norm; hadamard = det of that scaled Delta (1:
         orthogonal columns, 0: singular); I+ = e~ A0 + B0 u~.
         """
@@ -104,7 +105,7 @@ class FeedbackLinearization:
         Y, Delta, b = self.symbolic(xb)
         E = Y - R[:, 0:4]
         psi = OUTPUT_NAMES.index("psi")
-        E[psi, 0] = ca.atan2(ca.sin(E[psi, 0]), ca.cos(E[psi, 0]))
+        E[psi, 0] = wrap_angle(E[psi, 0])
         e_tilde = ca.horzcat(integral, E)
         u_tilde = -ca.sum2(K * e_tilde)
         norms = ca.sqrt(ca.sum1(Delta * Delta))

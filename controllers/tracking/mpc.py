@@ -47,12 +47,9 @@ from plant.coordinates import LOAD, UAV, Perspective
 from plant.linearize import linearize
 from plant.model import N_DIST, Model
 from plant.perspectives import PerspectiveMap
+from plant.rotations import wrap_angle
 from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
-
-
-def _wrap(angle):
-    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 class Chapter3Mpc(Controller):
@@ -94,7 +91,7 @@ class Chapter3Mpc(Controller):
         """(x_bar_k, dx_k): the incremental state (3.8), (3.53) and the state error."""
         dx = x_meas - np.concatenate([q_tr, qd_tr])
         i_psi = LOAD.q("psi_L")
-        dx[i_psi] = _wrap(dx[i_psi])
+        dx[i_psi] = wrap_angle(dx[i_psi])
         return np.concatenate([dx, self._integral, self._du_prev]), dx
 
     def _virtual_load_state(self, measurement, l: float) -> np.ndarray:
