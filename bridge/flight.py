@@ -29,7 +29,7 @@ from controllers.metrics import iadu, mse, timing
 from controllers.registry import make_controller
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
-from plant.sensors import SensorNoise, measure
+from plant.sensors import measure
 from plant.simulator import Simulator, State
 from plant.vehicle import Vehicle, load_vehicle
 
@@ -107,18 +107,6 @@ def reset_to_initial(simulator: Simulator, mission) -> State:
     return simulator.reset_hover(tuple(initial.position), float(initial.psi), perspective)
 
 
-def mission_noise(mission) -> SensorNoise:
-    """The measurement noise of a mission as `plant.sensors.SensorNoise`."""
-    spec = mission.noise
-    return SensorNoise(
-        enabled=spec.enabled,
-        position_3sigma=spec.position_3sigma,
-        angle_3sigma=spec.angle_3sigma,
-        velocity_3sigma=spec.velocity_3sigma,
-        angular_rate_3sigma=spec.angular_rate_3sigma,
-    )
-
-
 def fly(
     mission,
     controller_name: str | None = None,
@@ -151,7 +139,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     simulator = mission_simulator(mission, vehicle, controller.period_s)
     state = reset_to_initial(simulator, mission)
     rng = np.random.default_rng(seed)
-    noise = mission_noise(mission)
+    noise = mission.noise
     reference = mission.reference
     controller.reset(measure(state, noise, rng), reference)
     if observer is not None:

@@ -5,12 +5,14 @@ Public interface (see README, "Missions"):
 - `load_mission(path, known_controllers=None) -> Mission`, raising `MissionError` (a ValueError,
   one line `<file>: <field.path>: <problem>`); `KNOWN_CONTROLLERS`.
 - `Mission`, `Initial`; `Reference` with `.at(t) -> RefSample` and `.window(t0, dt, n) -> RefWindow`.
-- Obstacles `Sphere`, `Cylinder`, `Prism`; `DisturbanceProfile` d(t) = [d_B, d_L] [N]; `NoiseSpec`.
+- Obstacles `Sphere`, `Cylinder`, `Prism`; `DisturbanceProfile` d(t) = [d_B, d_L] [N]; the
+  measurement noise is a `plant.sensors.SensorNoise` (`Mission.noise`).
 - `missions.geodesy.LocalFrame` (ENU, z up); `missions.qgc.load_plan` for QGroundControl .plan files.
 - `shipped_missions()`, `default_mission_path()`, `resolve_mission(name_or_path)`.
 
-This package stands on the ground floor: it imports `plant.vehicle` only (to validate the vehicle
-file a mission names), never `controllers` or `bridge`.
+This package stands on the floor above `plant`: it imports `plant.vehicle` (to validate the vehicle
+file a mission names) and `plant.sensors.SensorNoise` (the noise parameters, defined once there),
+never `controllers` or `bridge`.
 """
 
 from missions.catalog import default_mission_path, resolve_mission, shipped_missions
@@ -18,7 +20,6 @@ from missions.disturbance import ConstantForce, DisturbanceProfile, GustForce, R
 from missions.errors import MissionError
 from missions.loader import KNOWN_CONTROLLERS, load_mission
 from missions.mission import Initial, Mission
-from missions.noise import NoiseSpec
 from missions.obstacles import Cylinder, Obstacle, Prism, Sphere
 from missions.reference import Reference, RefSample, RefWindow
 
@@ -31,7 +32,6 @@ __all__ = [
     "Initial",
     "Mission",
     "MissionError",
-    "NoiseSpec",
     "Obstacle",
     "Prism",
     "RampForce",

@@ -30,11 +30,11 @@ from missions.disturbance import ConstantForce, DisturbanceProfile, GustForce, R
 from missions.errors import MissionError, join_path
 from missions.geodesy import LocalFrame
 from missions.mission import FrozenMapping, Initial, Mission
-from missions.noise import NoiseSpec
 from missions.obstacles import Cylinder, Prism, Sphere, counter_clockwise, polygon_problem
 from missions.qgc import load_plan
 from missions.segments import build_reference
 from missions.yamlio import read_yaml
+from plant.sensors import SensorNoise
 from plant.vehicle import VehicleFileError, default_vehicle_path, load_vehicle
 
 #: Controller names known today (the registry of `controllers` may pass its own list).
@@ -307,7 +307,7 @@ class _Assembler:
             tracks=spec.tracks,
             obstacles=obstacles,
             disturbance=self.disturbance(),
-            noise=NoiseSpec(**spec.noise.model_dump()),
+            noise=SensorNoise(**spec.noise.model_dump()),
             controller=spec.controller,
             controller_overrides=overrides,
             seed=spec.seed,

@@ -16,9 +16,9 @@ import numpy as np
 
 from missions.disturbance import DisturbanceProfile
 from missions.geodesy import LocalFrame
-from missions.noise import NoiseSpec
 from missions.obstacles import Obstacle
 from missions.reference import Reference, Tracks
+from plant.sensors import SensorNoise
 
 
 class FrozenMapping(Mapping):
@@ -80,7 +80,7 @@ class Mission:
     rope_length: override of the vehicle's rope length l [m] (None: the vehicle's);
     initial: `Initial`; duration: simulated time [s]; reference: `Reference`; tracks: "load" or
     "uav" (which point the reference positions are of); obstacles: spheres, cylinders, prisms;
-    disturbance: d(t) = [d_B, d_L] [N]; noise: `NoiseSpec`; controller: registry name;
+    disturbance: d(t) = [d_B, d_L] [N]; noise: `plant.sensors.SensorNoise` (the flight loop measures with it as is); controller: registry name;
     controller_overrides: read-only mapping of plain values; seed: of the run's random generator;
     origin: geodetic origin of the local ENU frame (None if the mission gives none and has no .plan);
     plan: the .plan file the reference came from, if any; segment_origins: for each segment index
@@ -98,7 +98,7 @@ class Mission:
     tracks: Tracks
     obstacles: tuple[Obstacle, ...]
     disturbance: DisturbanceProfile
-    noise: NoiseSpec
+    noise: SensorNoise
     controller: str
     controller_overrides: Mapping[str, Any] = dataclasses.field(default_factory=FrozenMapping)
     seed: int = 0

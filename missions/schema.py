@@ -11,6 +11,7 @@ field; no field is named like a tag, so error paths can drop the tags (see `load
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -21,9 +22,12 @@ from pydantic import (
     Field,
     Strict,
     Tag,
+    create_model,
     field_validator,
     model_validator,
 )
+
+from plant.sensors import SensorNoise
 
 Num = Annotated[float, Strict()]
 Positive = Annotated[float, Strict(), Field(gt=0)]
@@ -304,12 +308,24 @@ DisturbanceSpec = Annotated[ConstantForceSpec | RampForceSpec | GustForceSpec, F
 
 
 # --------------------------------------------------------------------------------------- the rest
-class NoiseFileSpec(Model):
-    enabled: Flag = False
-    position_3sigma: NonNegative = 0.15  # [m]
-    angle_3sigma: NonNegative = 0.02  # [rad]
-    velocity_3sigma: NonNegative = 0.01  # [m/s]
-    angular_rate_3sigma: NonNegative = 0.02  # [rad/s]
+def _noise_fields() -> dict[str, Any]:
+    """The `noise` block's fields: those of `plant.sensors.SensorNoise` (the one definition of the
+    noise parameters, units and thesis defaults there), a flag strict true/false and the 3-sigma
+    bounds strict non-negative numbers; a mission measures exactly unless it enables the noise."""
+    fields: dict[str, Any] = {}
+    for f in dataclasses.fields(SensorNoise):
+        kind = Flag if f.type in (bool, "bool") else NonNegative
+        fields[f.name] = (kind, False if f.name == "enabled" else f.default)
+    return fields
+
+
+#: The `noise` block of a mission file, validated into a `plant.sensors.SensorNoise` by the loader.
+NoiseFileSpec = create_model(
+    "NoiseFileSpec",
+    __base__=Model,
+    __doc__="Measurement noise: the fields of `plant.sensors.SensorNoise`; off unless `enabled: true`.",
+    **_noise_fields(),
+)
 
 
 class GroundStartSpec(Model):

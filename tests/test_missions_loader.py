@@ -15,6 +15,7 @@ import yaml
 
 import missions
 from missions import KNOWN_CONTROLLERS, MissionError, load_mission, shipped_missions
+from plant.sensors import SensorNoise
 from plant.vehicle import default_vehicle_path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -134,7 +135,7 @@ def test_defaults_and_plain_overrides(tmp_path):
     data = changed(controller_overrides={"N_p": 2, "weights": [1.0, 2.5], "solver": {"name": "osqp", "warm": True}})
     del data["obstacles"]
     mission = load_mission(write(tmp_path, data))
-    assert mission.noise == missions.NoiseSpec(False, 0.15, 0.02, 0.01, 0.02)
+    assert mission.noise == SensorNoise(False, 0.15, 0.02, 0.01, 0.02)
     assert mission.seed == 0 and mission.duration == mission.reference.duration == 6.0
     assert mission.controller_overrides["weights"] == (1.0, 2.5)
     assert mission.controller_overrides["solver"]["warm"] is True

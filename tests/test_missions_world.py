@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from missions import ConstantForce, Cylinder, DisturbanceProfile, GustForce, NoiseSpec, Prism, RampForce, Sphere
+from missions import ConstantForce, Cylinder, DisturbanceProfile, GustForce, Prism, RampForce, Sphere
 from missions.geodesy import LocalFrame, heading_to_psi, psi_to_heading
 from missions.obstacles import counter_clockwise, polygon_problem, polygon_signed_distance
+from missions.schema import NoiseFileSpec
+from plant.coordinates import UAV
+from plant.sensors import SensorNoise
 
 INF = math.inf
 
@@ -103,16 +107,15 @@ def test_ramp_and_constant_pieces_and_superposition():
     assert DisturbanceProfile().sample(np.arange(3.0)).shape == (3, 6) and DisturbanceProfile().is_zero
 
 
-def test_noise_defaults_are_the_thesis_3_sigma_values():
-    noise = NoiseSpec(enabled=True)
-    assert (noise.position_3sigma, noise.angle_3sigma, noise.velocity_3sigma, noise.angular_rate_3sigma) == (
-        0.15,
-        0.02,
-        0.01,
-        0.02,
-    )
-    assert noise.sigmas()["position"] == pytest.approx(0.05)
-    assert all(v == 0.0 for v in NoiseSpec(enabled=False).sigmas().values())
+def test_noise_block_is_the_sensor_noise_with_the_thesis_3_sigma_values():
+    """The mission file's `noise` block has exactly the fields of plant.sensors.SensorNoise, the
+    thesis's 3-sigma bounds as defaults (3.3.1) and is off unless enabled."""
+    assert set(NoiseFileSpec.model_fields) == {f.name for f in dataclasses.fields(SensorNoise)}
+    spec = NoiseFileSpec()
+    noise = SensorNoise(**spec.model_dump())
+    assert noise == SensorNoise(False, 0.15, 0.02, 0.01, 0.02)
+    assert SensorNoise(**NoiseFileSpec(enabled=True).model_dump()) == SensorNoise()
+    assert SensorNoise().sigma(UAV)[UAV.q("x")] == pytest.approx(0.05)
 
 
 # ----------------------------------------------------------------------------------------- geodesy

@@ -250,7 +250,7 @@ class Companion:
         overrides: dict | None = None,
         vehicle=None,
     ):
-        from bridge.flight import mission_noise, mission_vehicle
+        from bridge.flight import mission_vehicle
         from plant.model import Model
         from plant.trim import hover_trim
         from plant.vehicle import load_vehicle
@@ -273,7 +273,7 @@ class Companion:
         self._rope_l: float | None = None  # a new rope length to rebuild with
         self._announced: int | None = None
         self.seed = int(seed if seed is not None else (mission.seed if mission is not None else 0))
-        self.noise = mission_noise(mission) if mission is not None else SensorNoise(enabled=False)
+        self.noise = mission.noise if mission is not None else SensorNoise(enabled=False)
         self.rng = np.random.default_rng(self.seed)
         self.trim_u = hover_trim(Model(self.vehicle, Perspective.UAV), (0.0, 0.0, 0.0), 0.0).u.copy()
         self.stats = CompanionStats()
