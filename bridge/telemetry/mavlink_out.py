@@ -114,7 +114,7 @@ class MavlinkOutput:
         return self.home
 
     def _state(self, message: dict) -> None:
-        tm = self._telemetry
+        tm = self._streams
         from pymavlink.dialects.v20 import common as M
 
         from bridge.sitl.protocol import FlightMode
