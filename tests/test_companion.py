@@ -16,7 +16,7 @@ import yaml
 from bridge.errors import UserError
 from bridge.flight import fly, mission_simulator, mission_vehicle, reset_to_initial
 from bridge.sitl import protocol
-from bridge.sitl.companion import Companion, HoldReference, Link, parse_udp_url, run
+from bridge.sitl.companion import Companion, HoldReference, companion_link, run
 from controllers.metrics import mse
 from missions import load_mission
 from missions.catalog import resolve_mission
@@ -66,7 +66,7 @@ class Peer:
 
 
 def start_companion(peer, **kwargs):
-    companion = Companion(Link(f"udpout:127.0.0.1:{peer.port}"), **kwargs)
+    companion = Companion(companion_link(f"udpout:127.0.0.1:{peer.port}"), **kwargs)
     stop = threading.Event()
     thread = threading.Thread(target=run, args=(companion, stop), daemon=True)
     thread.start()
@@ -102,10 +102,12 @@ def test_companion_identity_and_url_errors():
     finally:
         stop.set()
         thread.join(5)
-    with pytest.raises(UserError, match="udpout:HOST:PORT"):
-        parse_udp_url("tcp:127.0.0.1:5760")
-    with pytest.raises(UserError, match="not a number"):
-        parse_udp_url("udpout:127.0.0.1:x")
+    with pytest.raises(UserError, match="--connect: 'tcp:127.0.0.1:5760' is not an address"):
+        companion_link("tcp:127.0.0.1:5760")
+    with pytest.raises(UserError, match="--connect: .* is not a number"):
+        companion_link("udpout:127.0.0.1:x")
+    with pytest.raises(UserError, match="--connect: .* outside 1..65535"):
+        companion_link("udpout:127.0.0.1:70000")
 
 
 def test_companion_flies_like_fly_with_the_same_seed(short_square):

@@ -153,7 +153,7 @@ def test_an_obstacle_avoiding_controller_gets_the_fences(vehicle, monkeypatch):
     assert isinstance(controller, Stabiliser) and seen == [(fence,)]
     assert not companion_module.takes_obstacles("ltv-mpc")
     assert isinstance(companion_module.make_controller_with_obstacles("stabiliser", vehicle, {}, (fence,)), Stabiliser)
-    link = companion_module.Link("udpout:127.0.0.1:9")  # a discard port: nothing is sent here
+    link = companion_module.companion_link("udpout:127.0.0.1:9")  # a discard port: nothing is sent here
     try:
         flying = companion_module.Companion(link, controller_name="avoiding")
         assert seen[-1] == ()  # no mission file: no obstacles yet

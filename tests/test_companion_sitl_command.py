@@ -32,8 +32,14 @@ def cli(*args: str) -> subprocess.CompletedProcess:
         (("sitl", "--controller", "nope"), "--controller 'nope': unknown"),
         (("sitl", "--mission", "no/such/mission.yaml"), "no/such/mission.yaml"),
         (("sitl", "--autostart"), "--autostart needs --mission"),
-        (("companion", "--connect", "tcp:1.2.3.4:5"), "expected udpout:HOST:PORT"),
-        (("companion", "--connect", "udpout:127.0.0.1:99999"), "port 99999 out of range"),
+        (
+            ("companion", "--connect", "tcp:1.2.3.4:5"),
+            "--connect: 'tcp:1.2.3.4:5' is not an address (expected HOST:PORT",
+        ),
+        (
+            ("companion", "--connect", "udpout:127.0.0.1:99999"),
+            "--connect: 'udpout:127.0.0.1:99999': port 99999 outside 1..65535",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, message):

@@ -44,7 +44,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bridge.sitl import protocol
-    from bridge.sitl.companion import Companion, Link
+    from bridge.sitl.companion import Companion, companion_link
     from bridge.sitl.companion import run as serve
     from missions import KNOWN_CONTROLLERS, MissionError, load_mission, resolve_mission
 
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
             f"{', '.join(controller_names())}); choose one with --controller"
         )
     url = args.connect or f"udpout:127.0.0.1:{protocol.COMPANION_PORT + args.instance}"
-    link = Link(url)
+    link = companion_link(url)
     logging.getLogger("bridge.sitl.companion").setLevel(logging.INFO)
     companion = Companion(link, controller_name=args.controller, mission=mission, seed=args.seed)
     from bridge.telemetry import sitl as sitl_telemetry

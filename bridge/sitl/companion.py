@@ -47,8 +47,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import select
-import socket
 import threading
 import time
 from collections.abc import Callable
@@ -57,8 +55,8 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.errors import UserError
 from bridge.sitl import protocol
+from bridge.sitl.links import Link, parse_address
 from bridge.sitl.mission_reference import (
     MISSION_TYPE_FENCE,
     MISSION_TYPE_MISSION,
@@ -67,6 +65,7 @@ from bridge.sitl.mission_reference import (
     mission_start,
 )
 from bridge.sitl.params import CONTROLLER_OVERRIDES, controller_overrides
+from bridge.sitl.protocol import Endpoint
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.sensors import Measurement, SensorNoise
 
@@ -84,77 +83,18 @@ CONTROLLER_PARAMS = ("TR_CTRL", *CONTROLLER_OVERRIDES, ROPE_PARAM)
 CHAPTER3_MPCS = ("lti-mpc", "lti-mpc-short", "ltv-mpc")
 
 
-def parse_udp_url(url: str) -> tuple[str, int]:
-    """(host, port) of `udpout:HOST:PORT` (or `udp:HOST:PORT`); UserError naming the address."""
-    parts = url.split(":")
-    if len(parts) != 3 or parts[0] not in ("udpout", "udp"):
-        raise UserError(f"--connect {url!r}: expected udpout:HOST:PORT")
-    try:
-        port = int(parts[2])
-    except ValueError:
-        raise UserError(f"--connect {url!r}: port {parts[2]!r} is not a number") from None
-    if not 0 < port < 65536:
-        raise UserError(f"--connect {url!r}: port {port} out of range")
-    return parts[1], port
-
-
-class Link:
-    """A connected UDP socket speaking MAVLink 2 as system 1, component 191."""
-
-    def __init__(self, url: str):
-        self.address = parse_udp_url(url)
-        self.mav = protocol.new_mavlink(protocol.COMPANION_COMPONENT_ID)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.connect(self.address)
-        except OSError as exc:
-            raise UserError(f"--connect {url!r}: {exc.strerror or exc}") from None
-        self.sock.setblocking(False)
-        self.bad_packets = 0
-
-    def send(self, msg) -> None:
-        try:
-            self.sock.send(msg.pack(self.mav))
-        except OSError as exc:  # nobody listening yet (ICMP refused) or a full buffer: drop it
-            LOG.debug("send failed: %s", exc)
-
-    def receive(self, timeout: float) -> list:
-        """The messages that arrive within `timeout` [s] (all that are queued once one arrived)."""
-        out = []
-        ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
-        while ready:
-            try:
-                data = self.sock.recv(65535)
-            except BlockingIOError:
-                break
-            except OSError:  # ICMP port unreachable from an earlier send
-                break
-            try:
-                msgs = self.mav.parse_buffer(data) or []
-            except Exception as exc:  # noqa: BLE001 - a bad packet never stops the companion
-                self.bad_packets += 1
-                self._reset_parser()
-                LOG.debug("undecodable packet: %s", exc)
-                continue
-            if self.mav.buf_len() > 0:  # a truncated message: UDP datagrams do not continue each other
-                self.bad_packets += 1
-                self._reset_parser()
-            for msg in msgs:
-                if msg.get_type() == "BAD_DATA":
-                    self.bad_packets += 1
-                else:
-                    out.append(msg)
-            ready, _, _ = select.select([self.sock], [], [], 0.0)
-        return out
-
-    def _reset_parser(self) -> None:
-        self.mav.buf = bytearray()
-        self.mav.buf_index = 0
-        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        self.mav.have_prefix_error = False
-
-    def close(self) -> None:
-        self.sock.close()
+def companion_link(url: str) -> Link:
+    """The companion's link to the autopilot's companion port `url` (udpout:HOST:PORT, or any form
+    `bridge.sitl.links.parse_address` takes), from any free local port, as component 191;
+    `UserError` naming --connect when the address is not one."""
+    return Link(
+        "autopilot",
+        Endpoint("0.0.0.0", 0),
+        parse_address(url, "--connect"),
+        "--connect",
+        component_id=protocol.COMPANION_COMPONENT_ID,
+        connected=True,
+    )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""UDP MAVLink links of the autopilot, PX4 style.
+"""UDP MAVLink links: the autopilot's (PX4 style), the companion's, the MAVLink telemetry output's.
 
 A `Link` is one UDP socket bound to a local address with one peer address:
 - GCS and API links send to a configured remote (127.0.0.1:14550+I, 127.0.0.1:14540+I) from a
@@ -6,10 +6,13 @@ A `Link` is one UDP socket bound to a local address with one peer address:
   does: a ground station that answers from another port is followed).
 - The companion link listens (local 127.0.0.1:14600+I) and has no remote until the companion
   speaks first.
+- The companion's own link (`connected=True`) binds any free port and is connected to the
+  autopilot's companion port: only the autopilot's datagrams arrive, the remote never changes.
 
 Each link has its own pymavlink MAVLink 2 encoder (its own sequence numbers) and parser, its own
-stream schedule (set by the caller) and counts what it could not parse: a bad packet is counted
-and logged, never raised.
+stream schedule (set by the caller) and counts what it could not parse: a bad packet (one that
+does not decode, fails its checksum or ends inside a message) is counted and logged, never
+raised, and the parser starts afresh on the next datagram.
 
 Signing (opt-in per link, MAVLink 2): `enable_signing(secret_key, link_id)` signs what the link
 sends and accepts only correctly signed messages (others are counted as bad packets). The key of a
@@ -24,8 +27,11 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import select
 import socket
 import time
+
+from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.errors import UserError
 from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, Endpoint, new_mavlink
@@ -44,7 +50,7 @@ def parse_address(text: str, option: str, default_host: str = "127.0.0.1") -> En
             body = body[len(prefix) :]
             break
     host, sep, port_text = body.rpartition(":")
-    if not sep:
+    if not sep or ":" in host.strip("[]") or "/" in host:
         raise UserError(f"{option}: {raw!r} is not an address (expected HOST:PORT, e.g. udp://127.0.0.1:14550)")
     host = host.strip("[]") or default_host
     try:
@@ -69,14 +75,34 @@ def signing_key(passphrase: str) -> bytes:
 
 
 class Link:
-    """One UDP MAVLink link (see module docstring). `kind` is "gcs", "api" or "companion"."""
+    """One UDP MAVLink link (see module docstring). `kind` names it in logs ("gcs", "api",
+    "companion" on the autopilot, "autopilot" on the companion, ...).
 
-    def __init__(self, kind: str, local: Endpoint, remote: Endpoint | None, option: str = ""):
+    local: the address to bind (port 0: any free port); remote: the peer (None: whoever speaks
+    first); option: the command-line option the addresses came from, for error messages;
+    component_id: this end's MAVLink component (system `SYSTEM_ID`); connected: connect the socket
+    to `remote` (only the peer's datagrams arrive, the remote never changes; the companion's link),
+    otherwise the remote follows whoever talks (PX4's links).
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        local: Endpoint,
+        remote: Endpoint | None,
+        option: str = "",
+        *,
+        component_id: int = AUTOPILOT_COMPONENT_ID,
+        connected: bool = False,
+    ):
+        if connected and remote is None:
+            raise ValueError("a connected link needs a remote address")
         self.kind = kind
         self.local = local
         self.remote: tuple[str, int] | None = None if remote is None else (remote.host, remote.port)
-        self.mav = new_mavlink(AUTOPILOT_COMPONENT_ID, SYSTEM_ID)
-        self.parser = new_mavlink(AUTOPILOT_COMPONENT_ID, SYSTEM_ID)
+        self.connected = connected
+        self.mav = new_mavlink(component_id, SYSTEM_ID)
+        self.parser = new_mavlink(component_id, SYSTEM_ID)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
         try:
@@ -86,6 +112,12 @@ class Link:
             raise UserError(
                 f"{option or kind}: cannot listen on {local} ({exc.strerror}; another autopilot on this instance?)"
             ) from None
+        if connected:
+            try:
+                self.sock.connect(self.remote)
+            except OSError as exc:
+                self.sock.close()
+                raise UserError(f"{option or kind}: cannot connect to {remote} ({exc.strerror or exc})") from None
         self.sock.setblocking(False)
         self.bad_packets = 0
         self.received = 0
@@ -117,20 +149,30 @@ class Link:
             return
         try:
             buf = msg.pack(self.mav)
-        except Exception as exc:  # noqa: BLE001 - a bad value in one message must not stop the autopilot
+        except Exception as exc:  # noqa: BLE001 - a bad value in one message must not stop the process
             self.send_errors += 1
             LOG.warning("%s link: cannot pack %s (%s)", self.kind, msg.get_type(), exc)
             return
         try:
-            self.sock.sendto(buf, self.remote)
+            if self.connected:
+                self.sock.send(buf)
+            else:
+                self.sock.sendto(buf, self.remote)
             self.sent += 1
         except OSError as exc:  # e.g. ECONNREFUSED from a previous datagram: the peer is not there yet
             self.send_errors += 1
             LOG.debug("%s link: send to %s failed (%s)", self.kind, self.remote, exc)
 
-    def receive(self) -> list:
-        """All messages waiting on the socket (non-blocking); bad data counted and logged."""
+    def receive(self, timeout: float = 0.0) -> list:
+        """The messages that arrive within `timeout` [s] (0: those waiting; all that are queued once
+        one datagram arrived); bad data counted and logged, never raised.
+
+        Each datagram is parsed on its own: one that does not decode, or ends inside a message (UDP
+        datagrams do not continue each other), counts as a bad packet and leaves the parser empty
+        for the next one."""
         out = []
+        if timeout > 0.0:
+            select.select([self.sock], [], [], timeout)
         while True:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
@@ -141,21 +183,15 @@ class Link:
                 continue
             try:
                 msgs = self.parser.parse_buffer(data) or []
-            except Exception as exc:  # noqa: BLE001 - a bad packet never crashes the autopilot
-                self.bad_packets += 1
-                LOG.warning("%s link: bad packet from %s:%d (%s), %d so far", self.kind, *addr, exc, self.bad_packets)
+            except Exception as exc:  # noqa: BLE001 - a bad packet never crashes the process
+                self._bad(addr, str(exc))
                 continue
+            if self.parser.buf_len() > 0:
+                self._bad(addr, "truncated message")
             good = []
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
-                    self.bad_packets += 1
-                    LOG.warning(
-                        "%s link: bad data from %s:%d (%s), %d so far",
-                        self.kind,
-                        *addr,
-                        getattr(msg, "reason", "?"),
-                        self.bad_packets,
-                    )
+                    self._bad(addr, getattr(msg, "reason", "?"), reset=False)
                 else:
                     good.append(msg)
             if good:
@@ -166,6 +202,16 @@ class Link:
                 self.received += len(good)
                 out.extend(good)
         return out
+
+    def _bad(self, addr, reason: str, reset: bool = True) -> None:
+        """Count a bad packet from addr; `reset`: drop what the parser holds of it."""
+        self.bad_packets += 1
+        LOG.warning("%s link: bad data from %s:%d (%s), %d so far", self.kind, *addr, reason, self.bad_packets)
+        if reset:
+            self.parser.buf = bytearray()
+            self.parser.buf_index = 0
+            self.parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            self.parser.have_prefix_error = False
 
     def close(self) -> None:
         self.sock.close()
