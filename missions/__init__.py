@@ -3,7 +3,8 @@
 Public interface (see README, "Missions"):
 
 - `load_mission(path, known_controllers=None) -> Mission`, raising `MissionError` (a ValueError,
-  one line `<file>: <field.path>: <problem>`); `KNOWN_CONTROLLERS`.
+  one line `<file>: <field.path>: <problem>`); the controller names are `controllers.registry`'s,
+  passed in by the bridge.
 - `Mission`, `Initial`; `Reference` with `.at(t) -> RefSample` and `.window(t0, dt, n) -> RefWindow`.
 - Obstacles `Sphere`, `Cylinder`, `Prism`; `DisturbanceProfile` d(t) = [d_B, d_L] [N]; the
   measurement noise is a `plant.sensors.SensorNoise` (`Mission.noise`).
@@ -18,13 +19,12 @@ never `controllers` or `bridge`.
 from missions.catalog import default_mission_path, resolve_mission, shipped_missions
 from missions.disturbance import ConstantForce, DisturbanceProfile, GustForce, RampForce
 from missions.errors import MissionError
-from missions.loader import KNOWN_CONTROLLERS, load_mission
+from missions.loader import load_mission
 from missions.mission import Initial, Mission
 from missions.obstacles import Cylinder, Obstacle, Prism, Sphere
 from missions.reference import Reference, RefSample, RefWindow
 
 __all__ = [
-    "KNOWN_CONTROLLERS",
     "ConstantForce",
     "Cylinder",
     "DisturbanceProfile",

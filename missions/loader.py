@@ -37,9 +37,6 @@ from missions.yamlio import read_yaml
 from plant.sensors import SensorNoise
 from plant.vehicle import VehicleFileError, default_vehicle_path, load_vehicle
 
-#: Controller names known today (the registry of `controllers` may pass its own list).
-KNOWN_CONTROLLERS = ("lti-mpc", "lti-mpc-short", "ltv-mpc", "empc", "rmpc", "rempc", "inner-loop")
-
 _SEGMENT_LIST = list[schema.SegmentSpec]
 _SEGMENTS = TypeAdapter(_SEGMENT_LIST)
 
@@ -47,7 +44,10 @@ _SEGMENTS = TypeAdapter(_SEGMENT_LIST)
 def load_mission(path: str | Path, known_controllers: Collection[str] | None = None) -> Mission:
     """Load and validate the mission file at `path`.
 
-    known_controllers: accepted `controller` names (default `KNOWN_CONTROLLERS`).
+    known_controllers: accepted `controller` names. The names live in `controllers.registry`, a
+    floor above this one, so the loader keeps no list of its own: the bridge passes the registry's
+    (`bridge.mission_files.load_mission_file`); None accepts any name (it is checked where the
+    controller is built).
     Raises MissionError (a ValueError) with one line `<file>: <field.path>: <problem>`.
     """
     path = Path(path)
@@ -228,7 +228,7 @@ class _Assembler:
         self.path = path
         self.source = str(path)
         self.spec = spec
-        self.known = tuple(known_controllers) if known_controllers is not None else KNOWN_CONTROLLERS
+        self.known = tuple(known_controllers) if known_controllers is not None else None
 
     def fail(self, field: str, problem: str):
         raise MissionError(self.source, field, problem)
@@ -239,7 +239,7 @@ class _Assembler:
 
     def mission(self) -> Mission:
         spec = self.spec
-        if spec.controller not in self.known:
+        if self.known is not None and spec.controller not in self.known:
             self.fail("controller", f"unknown controller {spec.controller!r} (known: {', '.join(self.known)})")
         overrides = _plain(spec.controller_overrides, "controller_overrides", self.fail)
         vehicle_path = self.relative(spec.vehicle) if spec.vehicle is not None else default_vehicle_path()

@@ -103,3 +103,22 @@ def test_fly_refuses_bad_input_with_exit_2(tmp_path, capsys):
     assert len(err) == 1 and "no-such-mission.yaml" in err[0]
     assert main(["fly", "--controller", "pid", "--quiet"]) == 2
     assert "unknown controller" in capsys.readouterr().err
+
+
+def test_a_mission_naming_an_unknown_controller_is_one_line_naming_file_and_field(tmp_path, capsys):
+    """The loader gets the registry's names from the bridge (its one list): an unknown name is one
+    line `<file>: controller: ...` listing them, exit 2; a registered one (stabiliser) flies."""
+    text = resolve_mission("hover").read_text()
+    assert "controller: lti-mpc" in text
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("controller: lti-mpc", "controller: pid", 1))
+    for argv in (["fly", str(bad), "--quiet"], ["missions", "validate", str(bad)]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"tiltrotor: error: {bad}: controller: unknown controller 'pid'")
+        assert "stabiliser" in err[0]
+    good = tmp_path / "stabiliser.yaml"
+    good.write_text(text.replace("controller: lti-mpc", "controller: stabiliser", 1))
+    from bridge.mission_files import load_mission_file
+
+    assert load_mission_file(good).controller == "stabiliser"

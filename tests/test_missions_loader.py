@@ -14,7 +14,8 @@ import pytest
 import yaml
 
 import missions
-from missions import KNOWN_CONTROLLERS, MissionError, load_mission, shipped_missions
+from controllers.registry import controller_names
+from missions import MissionError, load_mission, shipped_missions
 from plant.sensors import SensorNoise
 from plant.vehicle import default_vehicle_path
 
@@ -67,9 +68,9 @@ DELETE = object()
 # --------------------------------------------------------------------------------------- good files
 @pytest.mark.parametrize("path", shipped_missions(), ids=lambda p: p.stem)
 def test_every_shipped_mission_validates(path):
-    mission = load_mission(path)
+    mission = load_mission(path, known_controllers=controller_names())
     assert mission.description and "\n" not in mission.description
-    assert mission.controller in KNOWN_CONTROLLERS
+    assert mission.controller in controller_names()
     assert mission.duration > 0 and mission.reference.duration > 0
     assert mission.reference.tracks == mission.tracks == mission.initial.tracks
     np.testing.assert_allclose(mission.reference.at(0.0).p, mission.initial.position, atol=1e-9)
@@ -142,6 +143,14 @@ def test_defaults_and_plain_overrides(tmp_path):
     with pytest.raises(TypeError):
         mission.controller_overrides["N_p"] = 3  # read-only
     assert load_mission(write(tmp_path, data), known_controllers=["empc", "mine"]).controller == "empc"
+
+
+def test_the_loader_keeps_no_list_of_controller_names(tmp_path):
+    """The names are controllers.registry's (a floor above): without a list any name loads; with
+    the registry's, every registered controller (stabiliser too) does."""
+    assert load_mission(write(tmp_path, changed(controller="not-yet-written"))).controller == "not-yet-written"
+    for name in controller_names():
+        assert load_mission(write(tmp_path, changed(controller=name)), known_controllers=controller_names())
 
 
 def test_relative_vehicle_path_is_relative_to_the_mission_file(tmp_path):
@@ -365,7 +374,7 @@ def test_bad_mission_is_refused_with_one_line_naming_file_field_and_problem(tmp_
     case, field, words = BAD_CASES[name]
     path = _materialise(tmp_path, case)
     with pytest.raises(MissionError) as info:
-        load_mission(path)
+        load_mission(path, known_controllers=controller_names())  # the names the bridge passes
     message = str(info.value)
     assert "\n" not in message
     assert message.startswith(f"{path}: {field}: "), message

@@ -83,20 +83,17 @@ def register(subparsers) -> None:
 
 def config_from_args(args: argparse.Namespace):
     """The `AutopilotConfig` of parsed arguments (UserError for bad values)."""
+    from bridge.mission_files import load_mission_file
     from bridge.sitl.autopilot import AutopilotConfig
     from bridge.sitl.links import parse_address
     from bridge.sitl.protocol import Endpoint, Ports
-    from missions import MissionError, load_mission, resolve_mission
     from missions.geodesy import check_geodetic
 
     if not 0 <= args.instance <= 1000:
         raise UserError(f"--instance: {args.instance} outside 0..1000")
     mission = None
     if args.mission:
-        try:
-            mission = load_mission(resolve_mission(args.mission))
-        except MissionError as exc:
-            raise UserError(str(exc)) from None
+        mission = load_mission_file(args.mission)
     if args.autostart and mission is None:
         raise UserError("--autostart needs --mission FILE")
     home = None

@@ -111,14 +111,14 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
 def bench_autopilot(seconds: float) -> dict:
     """Time `Autopilot.step` hovering in HOLD with the built-in stabiliser, no companion, its links bound
     to ephemeral local ports and sending to the discard port (nothing listens), not paced."""
+    from bridge.mission_files import load_mission_file
     from bridge.sitl.autopilot import Autopilot, AutopilotConfig
     from bridge.sitl.protocol import Endpoint
-    from missions import load_mission, resolve_mission
 
     nowhere, any_port = Endpoint("127.0.0.1", 9), Endpoint("127.0.0.1", 0)
     autopilot = Autopilot(
         AutopilotConfig(
-            mission=load_mission(resolve_mission("hover")),
+            mission=load_mission_file("hover"),
             lockstep=False,
             gcs_remote=nowhere,
             gcs_local=any_port,
@@ -158,10 +158,10 @@ def bench_autopilot(seconds: float) -> dict:
 def bench_controllers(names: list[str], mission_name: str, steps: int, backend: str | None = None) -> dict:
     """Time `update` of each controller along states recorded from one flight of the mission."""
     from bridge.flight import fly
-    from missions import load_mission, resolve_mission
+    from bridge.mission_files import load_mission_file
     from plant.sensors import Measurement
 
-    mission = load_mission(resolve_mission(mission_name))
+    mission = load_mission_file(mission_name)
     period_s = 0.012
     duration = min(mission.duration, (steps + WARM_UP + 1) * period_s)
     import dataclasses
@@ -220,13 +220,13 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
     import tempfile
 
     from bridge.flight import fly
+    from bridge.mission_files import load_mission_file
     from bridge.telemetry.fly_telemetry import FlightTelemetry
     from bridge.telemetry.mcap_io import McapSink
     from bridge.telemetry.publisher import TeeSink, TelemetryPublisher
     from bridge.telemetry.zenoh_pub import ZenohSink, open_session
-    from missions import load_mission, resolve_mission
 
-    mission = load_mission(resolve_mission(mission_name))
+    mission = load_mission_file(mission_name)
     period_s = 0.012
     mission = dataclasses.replace(mission, duration=min(mission.duration, (steps + WARM_UP) * period_s))
     with tempfile.TemporaryDirectory() as tmp:

@@ -43,28 +43,16 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from bridge.mission_files import load_mission_file
     from bridge.sitl import protocol
     from bridge.sitl.companion import Companion, companion_link
     from bridge.sitl.companion import run as serve
-    from missions import KNOWN_CONTROLLERS, MissionError, load_mission, resolve_mission
 
     if args.instance < 0:
         raise UserError(f"--instance {args.instance}: must not be negative")
     if args.controller is not None and args.controller not in controller_names():
         raise UserError(f"--controller {args.controller!r}: unknown; available: {', '.join(controller_names())}")
-    mission = None
-    if args.mission is not None:
-        try:
-            known = set(KNOWN_CONTROLLERS) | set(controller_names())
-            mission = load_mission(resolve_mission(args.mission), known_controllers=known)
-        except MissionError as exc:
-            raise UserError(str(exc)) from None
-    name = args.controller or (mission.controller if mission is not None else None)
-    if name is not None and name not in controller_names():
-        raise UserError(
-            f"{args.mission}: controller {name!r} is not available here (available: "
-            f"{', '.join(controller_names())}); choose one with --controller"
-        )
+    mission = load_mission_file(args.mission) if args.mission is not None else None
     url = args.connect or f"udpout:127.0.0.1:{protocol.COMPANION_PORT + args.instance}"
     link = companion_link(url)
     logging.getLogger("bridge.sitl.companion").setLevel(logging.INFO)

@@ -102,22 +102,14 @@ def print_table(summary: dict, out=None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bridge.flight import fly
-    from missions import MissionError, load_mission, resolve_mission
+    from bridge.mission_files import load_mission_file
+    from missions.catalog import DEFAULT_MISSION
 
-    try:
-        path = resolve_mission(args.mission) if args.mission else resolve_mission("hover")
-        mission = load_mission(path)
-    except MissionError as exc:
-        raise UserError(str(exc)) from None
     if args.controller and args.controller not in controller_names():
         raise UserError(
             f"--controller: unknown controller {args.controller!r}; available: {', '.join(controller_names())}"
         )
-    if not args.controller and mission.controller not in controller_names():
-        raise UserError(
-            f"{mission.source}: controller: {mission.controller!r} is not available yet; "
-            f"choose one with --controller ({', '.join(controller_names())})"
-        )
+    mission = load_mission_file(args.mission or DEFAULT_MISSION)
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     observer = _telemetry(args, mission)
     try:

@@ -18,6 +18,8 @@ import tempfile
 from pathlib import Path
 
 from bridge.errors import EXIT_USER_ERROR, UserError
+from bridge.mission_files import load_mission_file
+from controllers.registry import controller_names
 from missions import MissionError, load_mission, resolve_mission, shipped_missions
 from missions.qgc import load_plan, mission_dict
 from missions.summary import summary_lines
@@ -80,18 +82,11 @@ def _no_action(parser: argparse.ArgumentParser) -> int:
     return EXIT_USER_ERROR
 
 
-def _load(name: str):
-    try:
-        return load_mission(resolve_mission(name))
-    except MissionError as exc:
-        raise UserError(str(exc)) from None
-
-
 def run_list(args: argparse.Namespace) -> int:
     status = 0
     for path in shipped_missions():
         try:
-            mission = load_mission(path)
+            mission = load_mission(path, known_controllers=controller_names())
         except MissionError as exc:
             print(f"{path.stem:<26} INVALID: {exc}")
             status = EXIT_USER_ERROR
@@ -104,7 +99,7 @@ def run_validate(args: argparse.Namespace) -> int:
     status = 0
     for name in args.files:
         try:
-            mission = load_mission(resolve_mission(name))
+            mission = load_mission(resolve_mission(name), known_controllers=controller_names())
         except MissionError as exc:
             print(f"tiltrotor: error: {exc}", file=sys.stderr)
             status = EXIT_USER_ERROR
@@ -118,7 +113,7 @@ def run_validate(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    mission = _load(args.file)
+    mission = load_mission_file(args.file)
     print("\n".join(summary_lines(mission)))
     if args.plot:
         from missions.plot import plot_mission
@@ -176,7 +171,7 @@ def run_import(args: argparse.Namespace) -> int:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             handle.write(text)
         try:
-            mission = load_mission(tmp)
+            mission = load_mission(tmp, known_controllers=controller_names())
         except MissionError as exc:
             raise UserError(f"the imported mission does not validate: {exc}") from None
         except VehicleFileError as exc:

@@ -198,19 +198,10 @@ def run(args: argparse.Namespace) -> int:
     if args.controller is not None and args.controller not in controller_names():
         raise UserError(f"--controller {args.controller!r}: unknown; available: {', '.join(controller_names())}")
     if args.mission is not None:
-        from missions import KNOWN_CONTROLLERS, MissionError, load_mission, resolve_mission
+        from bridge.mission_files import load_mission_file
 
-        path = resolve_mission(args.mission)
-        try:  # one clear line now rather than two from the children
-            mission = load_mission(path, known_controllers=set(KNOWN_CONTROLLERS) | set(controller_names()))
-        except MissionError as exc:
-            raise UserError(str(exc)) from None
-        if args.controller is None and mission.controller not in controller_names():
-            raise UserError(
-                f"{path}: controller {mission.controller!r} is not available here (available: "
-                f"{', '.join(controller_names())}); choose one with --controller"
-            )
-        args.mission = str(path.resolve())
+        mission = load_mission_file(args.mission)  # one clear line now rather than two from the children
+        args.mission = str(mission.source.resolve())
     if args.autostart and args.mission is None:
         raise UserError("--autostart needs --mission FILE (the mission whose initial state it starts from)")
 

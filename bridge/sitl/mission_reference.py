@@ -325,9 +325,8 @@ def mission_from_items(
     if noise is not None:
         data["noise"] = dict(noise)
     from controllers.registry import controller_names
-    from missions.loader import KNOWN_CONTROLLERS
 
-    return mission_from_data(data, Path(source), known_controllers=set(KNOWN_CONTROLLERS) | set(controller_names()))
+    return mission_from_data(data, Path(source), known_controllers=controller_names())
 
 
 def items_from_plan(plan: PlanMission) -> tuple[list[MissionItem], list[MissionItem]]:
