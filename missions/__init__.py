@@ -5,7 +5,8 @@ Public interface (see README, "Missions"):
 - `load_mission(path, known_controllers=None) -> Mission`, raising `MissionError` (a ValueError,
   one line `<file>: <field.path>: <problem>`); the controller names are `controllers.registry`'s,
   passed in by the bridge.
-- `Mission`, `Initial`; `Reference` with `.at(t) -> RefSample` and `.window(t0, dt, n) -> RefWindow`.
+- `Mission`, `Initial`; `Reference` with `.at(t) -> RefSample` and `.window(t0, dt, n) -> RefWindow`;
+  `ConstantReference` (one point held, the same interface).
 - Obstacles `Sphere`, `Cylinder`, `Prism`; `DisturbanceProfile` d(t) = [d_B, d_L] [N]; the
   measurement noise is a `plant.sensors.SensorNoise` (`Mission.noise`).
 - `missions.geodesy.LocalFrame` (ENU, z up); `missions.qgc.load_plan` for QGroundControl .plan files.
@@ -22,10 +23,11 @@ from missions.errors import MissionError
 from missions.loader import load_mission
 from missions.mission import Initial, Mission
 from missions.obstacles import Cylinder, Obstacle, Prism, Sphere
-from missions.reference import Reference, RefSample, RefWindow
+from missions.reference import ConstantReference, Reference, RefSample, RefWindow
 
 __all__ = [
     "ConstantForce",
+    "ConstantReference",
     "Cylinder",
     "DisturbanceProfile",
     "GustForce",

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import math
 from typing import Literal
 
 import numpy as np
@@ -213,3 +214,56 @@ class Reference:
         values.flags.writeable = False
         t.flags.writeable = False
         return RefWindow(t=t, p_d=values[:, :, :3], psi_d=values[:, :, 3], tracks=self._tracks)
+
+
+class ConstantReference:
+    """A reference that holds one point: `position` (3,) [m] and yaw `psi` [rad], every derivative
+    zero, of the point `tracks` ("uav": B, "load": the load's centre), for `duration` [s] (inf:
+    forever). The `Reference` interface (`at`, `window`, `sample`) with the same sample and window
+    types; e.g. the companion's OFFBOARD hold and the controllers' hover tests."""
+
+    def __init__(self, position, psi: float = 0.0, tracks: Tracks = "uav", duration: float = math.inf):
+        if tracks not in ("load", "uav"):
+            raise ValueError(f"tracks must be 'load' or 'uav', got {tracks!r}")
+        self._p_d = np.zeros((ORDERS, 3))
+        self._p_d[0] = np.asarray(position, dtype=float).reshape(3)
+        self._psi_d = np.zeros(ORDERS)
+        self._psi_d[0] = float(psi)
+        for a in (self._p_d, self._psi_d):
+            a.flags.writeable = False
+        self._tracks: Tracks = tracks
+        self.duration = float(duration)
+
+    @property
+    def tracks(self) -> Tracks:
+        """Which point the position is of: "load" or "uav"."""
+        return self._tracks
+
+    @property
+    def position(self) -> np.ndarray:
+        """The point held (3,) [m]."""
+        return self._p_d[0]
+
+    @property
+    def psi(self) -> float:
+        """The yaw held [rad]."""
+        return float(self._psi_d[0])
+
+    def at(self, t: float) -> RefSample:
+        """The reference at time t [s]: the point, at rest."""
+        return RefSample(t=float(t), p=self._p_d[0], p_d=self._p_d, psi_d=self._psi_d, tracks=self._tracks)
+
+    def window(self, t0: float, dt: float, n: int) -> RefWindow:
+        """The reference at t0, t0 + dt, ..., t0 + (n-1) dt [s]."""
+        return self.sample(t0 + dt * np.arange(n))
+
+    def sample(self, t: np.ndarray) -> RefWindow:
+        """The reference at arbitrary times t (n,) [s]."""
+        t = np.array(t, dtype=float).reshape(-1)
+        n = t.shape[0]
+        return RefWindow(
+            t=t,
+            p_d=np.broadcast_to(self._p_d, (n, ORDERS, 3)),
+            psi_d=np.broadcast_to(self._psi_d, (n, ORDERS)),
+            tracks=self._tracks,
+        )

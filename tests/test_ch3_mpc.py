@@ -10,6 +10,7 @@ from controllers.linear.condensed import condensed_cost, prediction_matrices
 from controllers.linear.riccati import riccati_terminal
 from controllers.tracking.mpc import LtiMpc, LtvMpc
 from controllers.tracking.tuning import Chapter3Tuning
+from missions import ConstantReference
 from plant.coordinates import LOAD, Perspective
 from plant.sensors import SensorNoise, measure
 
@@ -63,7 +64,7 @@ def test_unconstrained_dual_mode_mpc_is_the_lqr(vehicle, lti, simulator):
     """With the closed-loop parametrisation and the Riccati terminal cost, the unconstrained MPC is the
     LQR for any horizon: the optimal perturbations vanish and delta_u = K x_bar."""
     state = simulator.reset_hover((0, 0, 2), 0.0, Perspective.LOAD)
-    ref = QuinticMove(state.xi_L, state.xi_L, t_start=100.0)
+    ref = ConstantReference(state.xi_L, tracks="load")
     meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(0))
     x = meas.x_load.copy()
     x[LOAD.q("x_L")] += 0.05  # a small error: no constraint active
@@ -134,7 +135,7 @@ def test_min_trace_lmi_solution_is_the_riccati_solution(rng):
 
 def test_constraints_hold_on_the_solution(vehicle, simulator):
     state = simulator.reset_hover((0, 0, 2), 0.0, Perspective.LOAD)
-    ref = QuinticMove(state.xi_L + np.array([0.9, -0.9, 0.5]), state.xi_L + np.array([0.9, -0.9, 0.5]), t_start=100.0)
+    ref = ConstantReference(state.xi_L + np.array([0.9, -0.9, 0.5]), tracks="load")
     mpc = LtiMpc(vehicle)
     meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(0))
     mpc.reset(meas, ref)

@@ -16,9 +16,9 @@ import yaml
 from bridge.errors import UserError
 from bridge.flight import fly, mission_simulator, mission_vehicle, reset_to_initial
 from bridge.sitl import protocol
-from bridge.sitl.companion import Companion, HoldReference, companion_link, run
+from bridge.sitl.companion import Companion, companion_link, run
 from controllers.metrics import mse
-from missions import load_mission
+from missions import ConstantReference, load_mission
 from missions.catalog import resolve_mission
 
 
@@ -163,7 +163,7 @@ def test_bad_packets_do_not_stop_it_and_offboard_holds(short_square):
     assert thread.is_alive() is False
     assert companion.stats.bad_frames >= len(sent) // 50  # the NaN frames
     assert companion.link.bad_packets >= len(sent) // 50  # the garbage
-    assert isinstance(companion._reference, HoldReference)
+    assert isinstance(companion._reference, ConstantReference)
 
 
 def test_companion_reports_the_mse_of_what_it_flew(short_square):

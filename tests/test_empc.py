@@ -11,46 +11,13 @@ import pytest
 from bridge.flight import fly, obstacle_clearance
 from controllers.economic.empc import Empc
 from controllers.registry import make_controller
-from missions import load_mission
+from missions import ConstantReference, load_mission
 from missions.obstacles import Sphere
 from plant.coordinates import UAV
 from plant.sensors import SensorNoise, measure
 from plant.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@dataclasses.dataclass(frozen=True)
-class _Sample:
-    t: float
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str = "uav"
-
-
-@dataclasses.dataclass(frozen=True)
-class _Window:
-    t: np.ndarray
-    p_d: np.ndarray
-    psi_d: np.ndarray
-
-
-class FixedPoint:
-    """A reference that holds B at one point p [m] with yaw psi [rad] (ReferenceLike)."""
-
-    tracks = "uav"
-
-    def __init__(self, p, psi=0.0):
-        self.p_d = np.zeros((5, 3))
-        self.p_d[0] = p
-        self.psi_d = np.zeros(5)
-        self.psi_d[0] = psi
-
-    def at(self, t):
-        return _Sample(t, self.p_d.copy(), self.psi_d.copy())
-
-    def window(self, t0, dt, n):
-        return _Window(t0 + dt * np.arange(n), np.tile(self.p_d, (n, 1, 1)), np.tile(self.psi_d, (n, 1)))
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +61,7 @@ def test_without_obstacles_the_empc_is_the_lqr(vehicle, empc_free):
     x[UAV.qdot("y")] -= 0.03
     x[UAV.q("psi")] += 0.02
     meas = dataclasses.replace(meas, x_uav=x)
-    reference = FixedPoint([0.0, 0.0, 1.5])
+    reference = ConstantReference([0.0, 0.0, 1.5])
     c.reset(meas, reference)
     command = c.update(0.0, meas, reference)
     assert command.diagnostics.status == "optimal"
@@ -123,7 +90,7 @@ def test_no_fly_zones_hold_on_the_solution(vehicle):
     """The reference sits inside a sphere: the predicted B, load and goal stay out of the grown sphere."""
     sphere = Sphere(centre=np.array([0.6, 0.0, 2.5]), radius=0.3, d_star=0.5)
     c = make_controller("empc", vehicle, {}, obstacles=[sphere])
-    reference = FixedPoint([0.6, 0.02, 2.5])
+    reference = ConstantReference([0.6, 0.02, 2.5])
     sim, state, meas = _hover_measurement(vehicle, position=(0.0, 0.0, 2.5))
     c.reset(meas, reference)
     margin = c.tuning.no_fly_margin

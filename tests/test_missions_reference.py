@@ -473,3 +473,30 @@ def test_compiled_table_is_smooth_at_its_own_cuts():
     for k, tol in enumerate((1e-8, 1e-7, 1e-6, 1e-5)):
         assert np.abs(left.p_d[:, k] - right.p_d[:, k]).max() < tol, k
         assert np.abs(left.psi_d[:, k] - right.psi_d[:, k]).max() < tol, k
+
+
+def test_constant_reference_is_a_hold_of_the_same_types():
+    """ConstantReference: the point held at rest, exactly what a mission Reference of one hold
+    segment gives at every time (the same RefSample / RefWindow types)."""
+    from missions.reference import ConstantReference, RefSample, RefWindow
+
+    start = np.array([1.0, -2.0, 1.5])
+    hold = build([{"kind": "hold", "duration": 4.0}], start=tuple(start), psi0=0.7, tracks="load")
+    const = ConstantReference(start, 0.7, tracks="load")
+    assert const.tracks == "load" and const.psi == 0.7 and np.array_equal(const.position, start)
+    sample = const.at(12.5)
+    assert isinstance(sample, RefSample) and sample.t == 12.5 and sample.psi == 0.7
+    np.testing.assert_array_equal(sample.p, start)
+    for t in (-1.0, 0.0, 2.0, 9.0):
+        np.testing.assert_allclose(const.at(t).p_d, hold.at(t).p_d, atol=1e-12)
+        np.testing.assert_allclose(const.at(t).psi_d, hold.at(t).psi_d, atol=1e-12)
+    window = const.window(0.5, 0.012, 7)
+    assert isinstance(window, RefWindow) and len(window) == 7 and window.tracks == "load"
+    np.testing.assert_allclose(window.t, 0.5 + 0.012 * np.arange(7))
+    np.testing.assert_allclose(window.p_d, hold.window(0.5, 0.012, 7).p_d, atol=1e-12)
+    np.testing.assert_array_equal(window.p_d[:, 1:], 0.0)
+    np.testing.assert_array_equal(window.psi, np.full(7, 0.7))
+    assert const.sample(np.array([0.0, 3.0])).p_d.shape == (2, 5, 3)
+    assert ConstantReference(start).tracks == "uav" and ConstantReference(start).duration == math.inf
+    with pytest.raises(ValueError, match="tracks"):
+        ConstantReference(start, tracks="rope")

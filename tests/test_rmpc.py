@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,18 +12,7 @@ from controllers.sets import HPolytope
 from controllers.tube.outer_model import OuterModel, ix
 from controllers.tube.outer_policy import OuterState
 from controllers.tube.rmpc import Rmpc
-
-
-class StillReference:
-    """Hover at the origin (the linear error model's reference)."""
-
-    tracks = "uav"
-
-    def window(self, t0, dt, n):
-        return SimpleNamespace(t=t0 + dt * np.arange(n), p_d=np.zeros((n, 5, 3)), psi_d=np.zeros((n, 5)))
-
-    def at(self, t):
-        return SimpleNamespace(t=t, p_d=np.zeros((5, 3)), psi_d=np.zeros(5))
+from missions import ConstantReference
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +75,7 @@ def test_tube_contains_the_error_on_the_linear_model(vehicle, rng):
     policy = Rmpc(vehicle)
     model = policy.model
     m = model.nominal()
-    reference = StillReference()
+    reference = ConstantReference(np.zeros(3))  # hover at the origin (the linear error model's reference)
     dx = np.zeros(10)
     policy.reset(_state(model, 0.0, dx), reference)
     W = policy.W

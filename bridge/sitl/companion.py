@@ -66,6 +66,7 @@ from bridge.sitl.mission_reference import (
 )
 from bridge.sitl.params import CONTROLLER_OVERRIDES, controller_overrides
 from bridge.sitl.protocol import Endpoint
+from missions.reference import ConstantReference
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.sensors import Measurement, SensorNoise
 
@@ -95,48 +96,6 @@ def companion_link(url: str) -> Link:
         component_id=protocol.COMPANION_COMPONENT_ID,
         connected=True,
     )
-
-
-@dataclasses.dataclass(frozen=True)
-class _Sample:
-    t: float
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str
-
-
-@dataclasses.dataclass(frozen=True)
-class _Window:
-    t: np.ndarray
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str
-
-
-class HoldReference:
-    """A constant reference of B: `position` [m], `psi` [rad], every derivative zero (OFFBOARD hold)."""
-
-    tracks = "uav"
-
-    def __init__(self, position, psi: float, duration: float = math.inf):
-        self.position = np.asarray(position, dtype=float)
-        self.psi = float(psi)
-        self.duration = duration
-
-    def at(self, t: float) -> _Sample:
-        p = np.zeros((5, 3))
-        p[0] = self.position
-        psi = np.zeros(5)
-        psi[0] = self.psi
-        return _Sample(float(t), p, psi, self.tracks)
-
-    def window(self, t0: float, dt: float, n: int) -> _Window:
-        t = t0 + dt * np.arange(n)
-        p = np.zeros((n, 5, 3))
-        p[:, 0, :] = self.position
-        psi = np.zeros((n, 5))
-        psi[:, 0] = self.psi
-        return _Window(t, p, psi, self.tracks)
 
 
 @dataclasses.dataclass
@@ -445,7 +404,7 @@ class Companion:
         else:
             self._reference = None
         if self._reference is None:
-            self._reference = HoldReference(position, psi)
+            self._reference = ConstantReference(position, psi)
         t = self._time(frame)
         try:
             self.controller.reset(self._measure(frame, t), self._reference)

@@ -1,17 +1,11 @@
-"""A small smooth reference for controller tests (missions have the full set)."""
+"""A small smooth reference for controller tests (missions have the full set; a point held is
+`missions.ConstantReference`), with the missions' sample and window types."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-
-@dataclasses.dataclass(frozen=True)
-class Window:
-    t: np.ndarray
-    p_d: np.ndarray
-    psi_d: np.ndarray
+from missions.reference import RefWindow
 
 
 class QuinticMove:
@@ -37,8 +31,7 @@ class QuinticMove:
         for k, c in enumerate(shape):
             p_d[:, k, :] = c[:, None] * d
         p_d[:, 0, :] += self.p0
-        return Window(t, p_d, np.zeros((n, 5)))
+        return RefWindow(t, p_d, np.zeros((n, 5)), self.tracks)
 
     def at(self, t):
-        w = self.window(t, 0.0, 1)
-        return Window(w.t[0], w.p_d[0], w.psi_d[0])
+        return self.window(t, 0.0, 1)[0]
