@@ -457,10 +457,10 @@ def remaining_figure(data: FlightData, path, dpi: int = 100) -> Path:
 def trajectory_figure(data: FlightData, path, dpi: int = 110) -> Path:
     """3-D path of B and of the load with the reference, obstacles and safe zones; top view beside."""
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Circle, Patch, Polygon
+    from matplotlib.patches import Circle, Polygon
 
     from missions.obstacles import Cylinder, Sphere
-    from missions.plot import OBSTACLE_COLOUR, SAFE_COLOUR, _draw_obstacle, _offset_polygon
+    from missions.plot import OBSTACLE_COLOUR, SAFE_COLOUR, _offset_polygon, draw_world
 
     B = data.x_uav[:, UAV.qs("x", "y", "z")]
     L = data.x_load[:, LOAD.qs("x_L", "y_L", "z_L")]
@@ -477,23 +477,10 @@ def trajectory_figure(data: FlightData, path, dpi: int = 110) -> Path:
     if len(B):
         ax.scatter(*B[0], color="tab:green", marker="o", s=40, depthshade=False, label="start")
         ax.scatter(*B[-1], color="tab:red", marker="s", s=40, depthshade=False, label="end")
-    for o in obstacles:
-        _draw_obstacle(ax, o, lo, hi)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)), zoom=0.85)
-    ax.set_xlabel("x (east) [m]")
-    ax.set_ylabel("y (north) [m]")
-    ax.set_zlabel("z (up) [m]")
+    obstacle_handles = draw_world(ax, obstacles, lo, hi, zoom=0.85)
     handles, _ = ax.get_legend_handles_labels()
     handles.append(Line2D([], [], color="0.4", lw=0.6, label="rope (every 1/12 of the flight)"))
-    if obstacles:
-        handles += [
-            Patch(color=OBSTACLE_COLOUR, alpha=0.6, label="obstacle"),
-            Patch(color=SAFE_COLOUR, alpha=0.25, label="safe zone (radius + d*)"),
-        ]
-    ax.legend(handles=handles, loc="upper left", fontsize=8)
+    ax.legend(handles=handles + obstacle_handles, loc="upper left", fontsize=8)
     top = fig.add_subplot(grid[0, 1])
     for o in obstacles:
         if isinstance(o, Sphere):

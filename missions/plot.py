@@ -25,7 +25,6 @@ def plot_mission(mission: Mission, out: str | Path, dpi: int = 110) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     out = Path(out)
     window = reference_samples(mission, dt=0.05)
@@ -60,22 +59,11 @@ def plot_mission(mission: Mission, out: str | Path, dpi: int = 110) -> Path:
         lw=0.8,
         normalize=True,
     )
-    for obstacle in mission.obstacles:
-        _draw_obstacle(ax, obstacle, lo, hi)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)), zoom=0.88)
-    ax.set_xlabel("x (east) [m]")
-    ax.set_ylabel("y (north) [m]")
-    ax.set_zlabel("z (up) [m]")
+    obstacle_handles = draw_world(ax, mission.obstacles, lo, hi, zoom=0.88)
     ax.set_title(f"{mission.name}: {mission.description}", fontsize=10, wrap=True)
     handles, _ = ax.get_legend_handles_labels()
     handles.append(Line2D([], [], color="tab:orange", lw=1.0, label="yaw psi (heading arrows)"))
-    if mission.obstacles:
-        handles.append(Patch(color=OBSTACLE_COLOUR, alpha=0.6, label="obstacle"))
-        handles.append(Patch(color=SAFE_COLOUR, alpha=0.25, label="safe zone (radius + d*)"))
-    ax.legend(handles=handles, loc="upper left", fontsize=8)
+    ax.legend(handles=handles + obstacle_handles, loc="upper left", fontsize=8)
 
     t = window.t
     ax_p = fig.add_subplot(grid[0, 1])
@@ -151,6 +139,28 @@ def _bounds(points: np.ndarray, mission: Mission) -> tuple[np.ndarray, np.ndarra
     lo, hi = lo - pad, hi + pad
     lo[2] = min(lo[2], 0.0)
     return lo, hi
+
+
+def draw_world(ax, obstacles, lo: np.ndarray, hi: np.ndarray, zoom: float) -> list:
+    """The world box lo..hi [m] (x east, y north, z up) in the 3-D axes `ax`, true to scale, with the
+    obstacles and their safe zones; returns the legend handles of the obstacles (none without)."""
+    from matplotlib.patches import Patch
+
+    for obstacle in obstacles:
+        _draw_obstacle(ax, obstacle, lo, hi)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)), zoom=zoom)
+    ax.set_xlabel("x (east) [m]")
+    ax.set_ylabel("y (north) [m]")
+    ax.set_zlabel("z (up) [m]")
+    if not len(obstacles):
+        return []
+    return [
+        Patch(color=OBSTACLE_COLOUR, alpha=0.6, label="obstacle"),
+        Patch(color=SAFE_COLOUR, alpha=0.25, label="safe zone (radius + d*)"),
+    ]
 
 
 def _draw_obstacle(ax, obstacle, lo: np.ndarray, hi: np.ndarray) -> None:

@@ -25,6 +25,13 @@ def rotation(theta: float) -> np.ndarray:
     return np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
 
 
+def assert_invariant_at_every_vertex(O: HPolytope, x: np.ndarray, A_vertices, w_vertices) -> None:
+    """A x + w stays in O for the sample points x of O, every vertex A of the model and every w given."""
+    for A in A_vertices:
+        for w in w_vertices:
+            assert np.all(O.contains(x @ A.T + w, tol=1e-7))
+
+
 def naive_stack(A_list, X: HPolytope, W, depth: int) -> HPolytope:
     """{x : H A_{i_j}⋯A_{i_1} x ≤ b - Σ h_W(…) for every vertex sequence of length ≤ depth}."""
     rows, rhs = [X.H], [X.b]
@@ -169,9 +176,7 @@ def test_polytopic_rpi_is_invariant_for_every_vertex_and_their_convex_hull(rng):
     O = result.polytope
     assert result.converged
     x = O.sample(1000, rng)
-    for A in A_vertices:
-        for w in W.vertices():
-            assert np.all(O.contains(x @ A.T + w, tol=1e-7))
+    assert_invariant_at_every_vertex(O, x, A_vertices, W.vertices())
     iota = rng.random(1000)[:, None, None]
     A_mix = iota * A_vertices[0] + (1 - iota) * A_vertices[1]
     w = W.sample(1000, rng)
@@ -194,9 +199,7 @@ def test_polytopic_rpi_four_vertices_six_states(rng):
     assert result.converged
     O = result.polytope
     x = O.sample(500, rng, steps=150)
-    for A in A_vertices:
-        for w in W.vertices()[::7]:
-            assert np.all(O.contains(x @ A.T + w, tol=1e-7))
+    assert_invariant_at_every_vertex(O, x, A_vertices, W.vertices()[::7])
 
 
 def test_mismatch_bound_rpi_is_sound_and_inside_the_maximal_one(rng):
@@ -207,9 +210,7 @@ def test_mismatch_bound_rpi_is_sound_and_inside_the_maximal_one(rng):
     O = result.polytope
     assert result.converged
     x = O.sample(1000, rng)
-    for A in A_vertices:
-        for w in W.vertices():
-            assert np.all(O.contains(x @ A.T + w, tol=1e-7))
+    assert_invariant_at_every_vertex(O, x, A_vertices, W.vertices())
     maximal = maximal_robust_positively_invariant_polytopic(A_vertices, X, W).polytope
     assert O.is_subset(maximal) and not maximal.is_subset(O)  # sound but conservative
     far_apart = polytopic_rpi_by_mismatch_bound([0.5 * np.eye(2), 0.95 * rotation(1.5)], X, W)

@@ -6,25 +6,18 @@ meet neither those of instances 0..9 (users, examples) nor 70..79 (the companion
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 from support.ports import instance_offset
+from support.sitl_process import ROOT, child_env
 
-ROOT = Path(__file__).resolve().parents[2]
+__all__ = ["FIRST_INSTANCE", "ROOT", "AutopilotProcess", "child_env"]
+
 FIRST_INSTANCE = 140 + instance_offset()
-
-
-def child_env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env["OPENBLAS_NUM_THREADS"] = "1"
-    return env
 
 
 class AutopilotProcess:
