@@ -32,7 +32,7 @@ from controllers.metrics import iadu, mse, timing
 from controllers.registry import make_controller
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
-from plant.sensors import SensorNoise, measure
+from plant.sensors import measure
 from plant.simulator import Simulator, State
 from plant.vehicle import Vehicle, load_vehicle
 
@@ -99,7 +99,7 @@ def mission_vehicle(mission) -> Vehicle:
 
 def mission_simulator(mission, vehicle: Vehicle, period_s: float) -> Simulator:
     """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)."""
-    return Simulator(vehicle, period=period_s, disturbance=mission.disturbance)
+    return Simulator(vehicle, period_s=period_s, disturbance=mission.disturbance)
 
 
 def reset_to_initial(simulator: Simulator, mission) -> State:
@@ -110,18 +110,6 @@ def reset_to_initial(simulator: Simulator, mission) -> State:
         return simulator.reset_on_ground(float(x), float(y), float(initial.psi))
     perspective = Perspective.LOAD if initial.tracks == "load" else Perspective.UAV
     return simulator.reset_hover(tuple(initial.position), float(initial.psi), perspective)
-
-
-def mission_noise(mission) -> SensorNoise:
-    """The measurement noise of a mission as `plant.sensors.SensorNoise`."""
-    spec = mission.noise
-    return SensorNoise(
-        enabled=spec.enabled,
-        position_3sigma=spec.position_3sigma,
-        angle_3sigma=spec.angle_3sigma,
-        velocity_3sigma=spec.velocity_3sigma,
-        angular_rate_3sigma=spec.angular_rate_3sigma,
-    )
 
 
 def fly(
@@ -156,7 +144,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     simulator = mission_simulator(mission, vehicle, controller.period_s)
     state = reset_to_initial(simulator, mission)
     rng = np.random.default_rng(seed)
-    noise = mission_noise(mission)
+    noise = mission.noise
     reference = mission.reference
     controller.reset(measure(state, noise, rng), reference)
     if observer is not None:

@@ -3,29 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from controllers.base import Status
-from controllers.linear.qp import make_backend
+from controllers.linear.qp import finite_bounds, make_backend
 from controllers.sets import HPolytope
 from controllers.tube.outer_model import OuterModel, ix
 from controllers.tube.outer_policy import OuterState
 from controllers.tube.rmpc import Rmpc
-
-
-class StillReference:
-    """Hover at the origin (the linear error model's reference)."""
-
-    tracks = "uav"
-
-    def window(self, t0, dt, n):
-        return SimpleNamespace(t=t0 + dt * np.arange(n), p_d=np.zeros((n, 5, 3)), psi_d=np.zeros((n, 5)))
-
-    def at(self, t):
-        return SimpleNamespace(t=t, p_d=np.zeros((5, 3)), psi_d=np.zeros(5))
+from missions import ConstantReference
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +37,9 @@ def test_unconstrained_nominal_mpc_is_its_closed_form(rmpc, rng):
     x0 = 0.01 * rng.normal(size=10)
     Lambda, f, rows, lower, upper, pred, tight = rmpc.nominal_qp(x0, A, B, K, K[0])
     qp = make_backend("daqp")
-    qp.setup(Lambda, rows, np.maximum(lower, -1e20), np.minimum(upper, 1e20))
-    result = qp.solve(f, np.maximum(lower, -1e20), np.minimum(upper, 1e20))
+    lower, upper = finite_bounds(lower, upper)
+    qp.setup(Lambda, rows, lower, upper)
+    result = qp.solve(f, lower, upper)
     assert result.ok
     closed = -np.linalg.solve(Lambda, f)
     assert np.allclose(result.z, closed, atol=1e-9)
@@ -65,8 +54,9 @@ def test_nominal_mpc_respects_the_tightened_constraints(rmpc):
     x0[ix("x")], x0[ix("x_dot")] = 0.3, 0.6  # feasible, with active constraints
     Lambda, f, rows, lower, upper, pred, tight = rmpc.nominal_qp(x0, A, B, K, K[0])
     qp = make_backend("daqp")
-    qp.setup(Lambda, rows, np.maximum(lower, -1e20), np.minimum(upper, 1e20))
-    result = qp.solve(f, np.maximum(lower, -1e20), np.minimum(upper, 1e20))
+    lower, upper = finite_bounds(lower, upper)
+    qp.setup(Lambda, rows, lower, upper)
+    result = qp.solve(f, lower, upper)
     assert result.ok
     g = rows @ result.z
     assert np.all(g >= lower - 1e-7) and np.all(g <= upper + 1e-7)
@@ -86,7 +76,7 @@ def test_tube_contains_the_error_on_the_linear_model(vehicle, rng):
     policy = Rmpc(vehicle)
     model = policy.model
     m = model.nominal()
-    reference = StillReference()
+    reference = ConstantReference(np.zeros(3))  # hover at the origin (the linear error model's reference)
     dx = np.zeros(10)
     policy.reset(_state(model, 0.0, dx), reference)
     W = policy.W

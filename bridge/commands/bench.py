@@ -90,7 +90,7 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
     u = state.u
     for _ in range(WARM_UP):
         sim.step(u)
-    n = max(1, int(round(seconds / sim.period)))
+    n = max(1, int(round(seconds / sim.period_s)))
     times = np.empty(n)
     for k in range(n):
         t0 = time.perf_counter()
@@ -100,26 +100,26 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
     return {
         "target": "plant",
         "machine": machine(),
-        "period_s": sim.period,
+        "period_s": sim.period_s,
         "integration_step_s": sim.dt,
         "steps": n,
         "step_time_ms": timing(times),
-        "real_time_factor_median": sim.period / median,
-        "real_time_factor_overall": n * sim.period / float(np.sum(times)),
+        "real_time_factor_median": sim.period_s / median,
+        "real_time_factor_overall": n * sim.period_s / float(np.sum(times)),
     }
 
 
 def bench_autopilot(seconds: float) -> dict:
     """Time `Autopilot.step` hovering in HOLD with the built-in stabiliser, no companion, its links bound
     to ephemeral local ports and sending to the discard port (nothing listens), not paced."""
+    from bridge.mission_files import load_mission_file
     from bridge.sitl.autopilot import Autopilot, AutopilotConfig
     from bridge.sitl.protocol import Endpoint
-    from missions import load_mission, resolve_mission
 
     nowhere, any_port = Endpoint("127.0.0.1", 9), Endpoint("127.0.0.1", 0)
     autopilot = Autopilot(
         AutopilotConfig(
-            mission=load_mission(resolve_mission("hover")),
+            mission=load_mission_file("hover"),
             lockstep=False,
             gcs_remote=nowhere,
             gcs_local=any_port,
@@ -159,12 +159,12 @@ def bench_autopilot(seconds: float) -> dict:
 def bench_controllers(names: list[str], mission_name: str, steps: int, backend: str | None = None) -> dict:
     """Time `update` of each controller along states recorded from one flight of the mission."""
     from bridge.flight import fly
-    from missions import load_mission, resolve_mission
+    from bridge.mission_files import load_mission_file
     from plant.sensors import Measurement
 
-    mission = load_mission(resolve_mission(mission_name))
-    period = 0.012
-    duration = min(mission.duration, (steps + WARM_UP + 1) * period)
+    mission = load_mission_file(mission_name)
+    period_s = 0.012
+    duration = min(mission.duration, (steps + WARM_UP + 1) * period_s)
     import dataclasses
 
     recorded = fly(dataclasses.replace(mission, duration=duration), names[0])
@@ -225,15 +225,15 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
     import tempfile
 
     from bridge.flight import fly
+    from bridge.mission_files import load_mission_file
     from bridge.telemetry.fly_telemetry import FlightTelemetry
     from bridge.telemetry.mcap_io import McapSink
     from bridge.telemetry.publisher import TeeSink, TelemetryPublisher
     from bridge.telemetry.zenoh_pub import ZenohSink, open_session
-    from missions import load_mission, resolve_mission
 
-    mission = load_mission(resolve_mission(mission_name))
-    period = 0.012
-    mission = dataclasses.replace(mission, duration=min(mission.duration, (steps + WARM_UP) * period))
+    mission = load_mission_file(mission_name)
+    period_s = 0.012
+    mission = dataclasses.replace(mission, duration=min(mission.duration, (steps + WARM_UP) * period_s))
     with tempfile.TemporaryDirectory() as tmp:
         sinks = []
         if sink_kind in ("zenoh", "both"):
@@ -261,9 +261,9 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
         "steps": len(times),
         "publish_time_ms": timing(times),
         "publish_cpu_ms": timing(cpu),
-        "budget_ms": period * 1e3,
-        "p50_fraction_of_budget": float(np.median(times)) / period,
-        "p99_fraction_of_budget": float(np.percentile(times, 99)) / period,
+        "budget_ms": period_s * 1e3,
+        "p50_fraction_of_budget": float(np.median(times)) / period_s,
+        "p99_fraction_of_budget": float(np.percentile(times, 99)) / period_s,
         "controller_step_time_ms": step,
         "messages": int(sum(counts.values())),
         "messages_per_step": sum(counts.values()) / max(1, len(result.log.t)),
