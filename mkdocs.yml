@@ -81,6 +81,8 @@ nav:
   - Telemetry:
       - telemetry/index.md
       - Recording, replay, reports: telemetry/recording.md
+      - Foxglove, live view and map: visualisation.md
+      - ULog export: ulog.md
   - Results against the thesis:
       - results/index.md
       - Chapter 3: results/chapter3.md
