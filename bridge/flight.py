@@ -28,7 +28,7 @@ import numpy as np
 
 from controllers.base import Controller, Diagnostics, Status
 from controllers.load_metrics import load_summary
-from controllers.metrics import iadu, mse, timing
+from controllers.metrics import DiagnosticsRecord, iadu, mse, timing
 from controllers.registry import make_controller
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
@@ -57,10 +57,14 @@ class FlightLog:
     plant_time_s: list = dataclasses.field(default_factory=list)
     status: list = dataclasses.field(default_factory=list)  # controllers.base.Status of each step
     detail: list = dataclasses.field(default_factory=list)  # its detail text ("" when none)
+    saturated: list = dataclasses.field(default_factory=list)  # Diagnostics.saturated (4 bools) of each step
+    raw_limit_violation: list = dataclasses.field(default_factory=list)  # Diagnostics.raw_limit_violation (None: none)
+    tube_check: list = dataclasses.field(default_factory=list)  # Diagnostics.tube_check (None between outer steps)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The numeric columns as numpy arrays."""
-        return {k: np.asarray(v) for k, v in dataclasses.asdict(self).items() if k not in ("mode", "status", "detail")}
+        objects = ("mode", "status", "detail", "raw_limit_violation", "tube_check")
+        return {k: np.asarray(getattr(self, k)) for k in (f.name for f in dataclasses.fields(self)) if k not in objects}
 
 
 class FlightObserver(Protocol):
@@ -151,9 +155,8 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         observer.flight_started(mission, vehicle, controller, seed, state)
     log = FlightLog()
     u_prev = state.u.copy()
-    limits_min, limits_max = vehicle.limits.u_min, vehicle.limits.u_max
-    violations = failures = errors = 0
-    loops = CascadeRecord()
+    failures = errors = 0
+    record = DiagnosticsRecord(vehicle.limits.u_min, vehicle.limits.u_max)
     wall_start = time.perf_counter()
     outcome, detail = RunOutcome.COMPLETED, ""
     while state.t < mission.duration - 1e-9:
@@ -171,8 +174,10 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
             u_cmd, diagnostics = u_prev, Diagnostics(status=Status.ERROR, detail=str(exc) or type(exc).__name__)
         step_time = time.perf_counter() - t0
-        if np.any(u_cmd < limits_min - 1e-9) or np.any(u_cmd > limits_max + 1e-9):
-            violations += 1
+        record.record(diagnostics, u_cmd, raised=command is None)
+        log.saturated.append(record.saturated[-1])
+        log.raw_limit_violation.append(record.raw[-1])
+        log.tube_check.append(diagnostics.tube_check)
         sample = reference.at(state.t)
         log.t.append(state.t)
         log.x_uav.append(state.x_uav)
@@ -193,7 +198,6 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         log.plant_time_s.append(time.perf_counter() - t1)
         log.u.append(state.u)
         u_prev = u_cmd
-        loops.record(command)
         if on_step is not None:
             on_step(state, command)
         if progress is not None:
@@ -223,9 +227,9 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         "step_time_ms": {
             name: timing(arrays["step_time_s"]),
             "plant": timing(arrays["plant_time_s"]),
-            **loops.step_times(),
+            **record.step_times(),
         },
-        "input_limit_violations": violations,
+        **record.summary(),
         "solver_failures": int(failures),
         "controller_errors": errors,
         **obstacle_clearance(arrays, mission.obstacles),
@@ -239,7 +243,6 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
             float(vehicle.l),
             controller.period_s,
         ),
-        **loops.tube(),
         "wall_time_s": wall,
         "real_time_factor": float(state.t) / wall if wall > 0 else None,
     }
@@ -256,42 +259,6 @@ def obstacle_clearance(arrays: dict, obstacles) -> dict:
     points = (arrays["x_uav"][:, UAV.qs("x", "y", "z")], arrays["x_load"][:, LOAD.qs("x_L", "y_L", "z_L")])
     per_step = np.min([np.atleast_1d(ob.distance(p)) for ob in obstacles for p in points], axis=0)
     return {"min_obstacle_clearance_m": float(np.min(per_step)), "no_fly_violations": int(np.sum(per_step < 0.0))}
-
-
-class CascadeRecord:
-    """Per-loop step times of cascade controllers (`Diagnostics.loops`: the inner loop's every step,
-    the outer loop's at the outer steps) and the tube containment of the tube MPCs
-    (`Diagnostics.in_tube` at each outer step): the summary's `step_time_ms` {"inner", "outer"} and
-    `tube_containment` (the fraction of outer steps at which the mismatch error lay in its
-    reachable set)."""
-
-    def __init__(self) -> None:
-        self.inner: list[float] = []
-        self.outer: list[float] = []
-        self.in_tube: list[bool] = []
-
-    def record(self, command) -> None:
-        if command is None:
-            return
-        diagnostics = command.diagnostics
-        loops = diagnostics.loops
-        if loops is not None:
-            self.inner.append(float(loops.inner_s))
-            if loops.outer_s is not None:
-                self.outer.append(float(loops.outer_s))
-        if diagnostics.in_tube is not None:
-            self.in_tube.append(bool(diagnostics.in_tube))
-
-    def step_times(self) -> dict:
-        out = {}
-        if self.inner:
-            out["inner"] = timing(np.array(self.inner))
-        if self.outer:
-            out["outer"] = timing(np.array(self.outer))
-        return out
-
-    def tube(self) -> dict:
-        return {"tube_containment": float(np.mean(self.in_tube))} if self.in_tube else {}
 
 
 def _tracked_from_rows(x_uav, x_load, tracks: str) -> np.ndarray:

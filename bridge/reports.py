@@ -17,8 +17,8 @@ state/load, reference, setpoint/actuators, controller/stats, mission and status)
   the load's swing (rope angle from the vertical) and its rate;
 - inputs.png: f_R, f_L, tau_alpha_R, tau_alpha_L commanded and applied, with the actuator limits;
 - overview.png: regulated variables, errors and inputs on one page (the `fly --plot` figure);
-- metrics.md: the metrics table of `fly` (MSE, IADU, step times, limit violations, solver failures,
-  controller errors, outcome), the load's swing, position error and rope tension range
+- metrics.md: the metrics table of `fly` (MSE, IADU, step times, limit violations, saturated
+  steps, solver failures, controller errors, outcome, the tube MPCs' containment), the load's swing, position error and rope tension range
   (`controllers.load_metrics`), plus the minimum clearance of B and of the load to each obstacle.
 The metrics are recomputed from the series with `controllers.metrics` (the same functions `fly`
 uses), so a recording of a `fly` reproduces its summary.
@@ -34,7 +34,7 @@ import numpy as np
 
 from controllers.base import Status
 from controllers.load_metrics import load_summary, swing
-from controllers.metrics import REGULATED_NAMES, iadu, mse, timing
+from controllers.metrics import REGULATED_NAMES, iadu, limit_summary, mse, timing, tube_summary
 from plant.coordinates import INPUT_NAMES, LOAD, UAV
 from plant.rotations import wrap_angle
 
@@ -80,6 +80,11 @@ class FlightData:
     solver_failures: int = 0
     source: str = ""
     modes: list = dataclasses.field(default_factory=list)  # plant contact mode per step (carried, tethered, slack)
+    saturated: np.ndarray | None = None  # (n, 4) bool: Diagnostics.saturated of each step (None if unknown)
+    raw_limit_violation: list = dataclasses.field(default_factory=list)  # per step, None where unknown
+    in_tube: list = dataclasses.field(default_factory=list)  # tube MPCs' outer steps (None elsewhere)
+    tube_in_first_section: list = dataclasses.field(default_factory=list)
+    tube_disturbance_in_W: list = dataclasses.field(default_factory=list)
 
     @property
     def tracks(self) -> str:
@@ -131,6 +136,11 @@ class FlightData:
             solver_failures=int(result.summary["solver_failures"]),
             source=str(result.mission.source),
             modes=list(result.log.mode),
+            saturated=np.array(result.log.saturated, dtype=bool).reshape(n, 4),
+            raw_limit_violation=list(result.log.raw_limit_violation),
+            in_tube=[None if c is None else c.in_reachable_set for c in result.log.tube_check],
+            tube_in_first_section=[None if c is None else c.in_first_section for c in result.log.tube_check],
+            tube_disturbance_in_W=[None if c is None else c.disturbance_in_W for c in result.log.tube_check],
         )
 
     @classmethod
@@ -200,6 +210,15 @@ class FlightData:
             solver_failures=max((s.get("solver_failures", 0) for s in stats.values()), default=0),
             source=str(path),
             modes=[uav[k].get("mode", "") for k in t],
+            saturated=np.array(
+                [stats[k].get("saturated", [False] * 4) if k in stats else [False] * 4 for k in t], dtype=bool
+            ).reshape(len(t), 4)
+            if stats
+            else None,
+            raw_limit_violation=[stats[k].get("raw_limit_violation") if k in stats else None for k in t],
+            in_tube=[stats[k].get("in_tube") if k in stats else None for k in t],
+            tube_in_first_section=[stats[k].get("tube_in_first_section") if k in stats else None for k in t],
+            tube_disturbance_in_W=[stats[k].get("tube_disturbance_in_W") if k in stats else None for k in t],
         )
 
 
@@ -221,7 +240,11 @@ def metrics(data: FlightData) -> dict:
     """The metrics of `fly`'s summary recomputed from the series, plus obstacle clearances."""
     n = len(data.t)
     lo, hi = np.asarray(data.mission.get("u_min", [-np.inf] * 4)), np.asarray(data.mission.get("u_max", [np.inf] * 4))
-    violations = int(np.sum(np.any((data.u_cmd < lo - 1e-9) | (data.u_cmd > hi + 1e-9), axis=1))) if n else 0
+    saturated = data.saturated if data.saturated is not None else np.zeros((n, 4), dtype=bool)
+    raw = data.raw_limit_violation if len(data.raw_limit_violation) == n else [None] * n
+    limits = limit_summary(data.u_cmd, saturated, raw, lo, hi)
+    if data.saturated is None:  # a recording without controller stats: saturation unknown
+        limits["saturated_steps"], limits["saturated_steps_by_input"] = None, None
     steps = data.step_time_s[np.isfinite(data.step_time_s)]
     clearances = []
     for k, obstacle in enumerate(obstacles_of(data.mission)):
@@ -252,7 +275,8 @@ def metrics(data: FlightData) -> dict:
         "mse": mse(data.tracked(), data.reference()) if n else {},
         "iadu": iadu(data.u) if n else {},
         "step_time_ms": timing(steps),
-        "input_limit_violations": violations,
+        **limits,
+        **tube_summary(data.in_tube, data.tube_in_first_section, data.tube_disturbance_in_W),
         "solver_failures": int(data.solver_failures),
         "controller_errors": int(np.sum(data.errors)) if data.errors is not None else 0,
         "clearances": clearances,
@@ -296,10 +320,18 @@ def metrics_markdown(data: FlightData, m: dict | None = None) -> str:
         "",
         "| count | value |",
         "|---|---|",
-        f"| input limit violations (steps) | {m['input_limit_violations']} |",
+        f"| input limit violations (steps whose request left the limits) | {m['input_limit_violations']} |",
+        f"| saturated steps (an actuator at its limit) | {_fmt(m['saturated_steps'], 'd')} |",
         f"| solver failures | {m['solver_failures']} |",
         f"| controller errors | {m['controller_errors']} |",
     ]
+    if m.get("tube_containment") is not None:
+        lines += [
+            f"| tube containment (outer steps with the mismatch in its reachable set) | {m['tube_containment']:.3f} |",
+            f"| mismatch in W (the cross-section the tightening assumed) | "
+            f"{_fmt(m.get('tube_first_section_containment'), '.3f')} |",
+            f"| one-step disturbance in W | {_fmt(m.get('tube_disturbance_in_W'), '.3f')} |",
+        ]
     lines += _load_lines(m)
     if m["clearances"]:
         lines += [

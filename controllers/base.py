@@ -137,6 +137,21 @@ class LoopTimes:
     outer_cpu_s: float | None = None
 
 
+@dataclasses.dataclass(frozen=True)
+class TubeCheck:
+    """The tube MPCs' flight-tube verdicts at an outer step (`controllers.tube.flight_tube`).
+
+    in_reachable_set: the mismatch error e_k lay in the reachable set R_k of (4.43) along the flight
+        (R_0 = {0}; = `Diagnostics.in_tube`); in_first_section: e_k lay in R_1 = W, the cross-section
+        the previous step's tightening (4.46) assumed (the error starting at zero each step);
+        disturbance_in_W: the one-step residual e_k - A_K e_{k-1} lay in W (None at the first step).
+    """
+
+    in_reachable_set: bool
+    in_first_section: bool
+    disturbance_in_W: bool | None = None
+
+
 NOT_SATURATED = (False, False, False, False)
 
 
@@ -158,7 +173,7 @@ class Diagnostics:
     raw_limit_violation: the controller's raw request left the actuator limits before its own
         clipping (None: the controller does not clip, its command is its request).
     in_tube: the tube MPCs' mismatch error e_k lay in the flight's reachable set (outer steps only;
-        None otherwise).
+        None otherwise); tube_check: the flight tube's three verdicts (`TubeCheck`) at those steps.
     extra: private values of the controller (read only by itself and its tests).
     """
 
@@ -175,6 +190,7 @@ class Diagnostics:
     saturated: tuple[bool, bool, bool, bool] = NOT_SATURATED
     raw_limit_violation: bool | None = None
     in_tube: bool | None = None
+    tube_check: TubeCheck | None = None
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @property

@@ -37,7 +37,7 @@ status OPTIMAL unless a loop fell back (the outer loop's status at its steps, wi
 planar; z is the altitude the inner loop holds, the reference of B at each step's time):
 `prediction` (B's nominal, Point.AIRCRAFT, dt_s = the outer period), `tube` (boxes and zonotopes
 of R_i around it, z half-width 0: the planar tube does not bound the altitude), `goal` (the
-REMPC's xi^goal_k .. xi^goal_{k+N_p}) and `in_tube`; `solve_time_s` is the outer solver's there
+REMPC's xi^goal_k .. xi^goal_{k+N_p}), `in_tube` and `tube_check`; `solve_time_s` is the outer solver's there
 and None at the other steps (the inner loop has no solver). extra (private): `phi_r`, `theta_r`,
 `Upsilon`, `outer_errors` and the outer policy's extra at the outer steps.
 """
@@ -245,6 +245,7 @@ class CascadeController(Controller):
             saturated=inner_diag.saturated,
             raw_limit_violation=inner_diag.raw_limit_violation,
             in_tube=None if outer_command is None else outer_command.diagnostics.in_tube,
+            tube_check=None if outer_command is None else outer_command.diagnostics.tube_check,
             extra=extra,
             **lifted,
         )

@@ -109,7 +109,8 @@ def print_table(summary: dict, out=None) -> None:
             file=out,
         )
     print(
-        f"  input limit violations {summary['input_limit_violations']}, solver failures "
+        f"  input limit violations {summary['input_limit_violations']} (requests outside the limits), "
+        f"saturated steps {summary.get('saturated_steps', 0)}, solver failures "
         f"{summary['solver_failures']}, controller errors {summary['controller_errors']}, "
         f"real-time factor {summary['real_time_factor']:.1f}x",
         file=out,
@@ -131,7 +132,9 @@ def print_table(summary: dict, out=None) -> None:
         )
     if summary.get("tube_containment") is not None:
         print(
-            f"  tube containment {summary['tube_containment']:.3f} (outer steps with the mismatch in its reachable set)",
+            f"  tube containment {summary['tube_containment']:.3f} (outer steps with the mismatch in its reachable set), "
+            f"in W {summary.get('tube_first_section_containment', float('nan')):.3f}, "
+            f"one-step disturbance in W {summary.get('tube_disturbance_in_W', float('nan')):.3f}",
             file=out,
         )
     if summary.get("min_obstacle_clearance_m") is not None:

@@ -66,6 +66,7 @@ from bridge.sitl.mission_reference import (
 )
 from bridge.sitl.params import CONTROLLER_OVERRIDES, controller_overrides
 from bridge.sitl.protocol import Endpoint
+from controllers.metrics import DiagnosticsRecord
 from controllers.registry import avoids_obstacles, make_controller
 from missions.reference import ConstantReference
 from plant.coordinates import LOAD, UAV, Perspective
@@ -113,6 +114,8 @@ class CompanionStats:
     frame_times_s: list = dataclasses.field(default_factory=list)  # decode -> setpoint sent [s]
     tracked: list = dataclasses.field(default_factory=list)  # MISSION frames: [x, y, z, psi] of the tracked point
     reference: list = dataclasses.field(default_factory=list)  # the reference at their mission times
+    # the controller's steps (limits, saturation, tube checks): `controllers.metrics.DiagnosticsRecord`
+    control: DiagnosticsRecord | None = None
 
     def summary(self, bad_packets: int = 0) -> dict:
         from controllers.metrics import mse
@@ -134,6 +137,7 @@ class CompanionStats:
             "step_time_ms_p99": float(np.percentile(times, 99)) if times.size else None,
             "frame_time_ms_p50": float(np.median(frames)) if frames.size else None,
             "frame_time_ms_p99": float(np.percentile(frames, 99)) if frames.size else None,
+            **(self.control.summary() if self.control is not None and self.control.u_cmd else {}),
         }
 
 
@@ -432,12 +436,20 @@ class Companion:
                 raise FloatingPointError(f"non-finite command {u}")
             self._u = u
             self._command_obj = command
+            self._control_record().record(command.diagnostics, u)
         except Exception as exc:  # noqa: BLE001 - a failed controller never stops the companion
             self._command_obj = True  # telemetry: the controller raised this frame
             self.stats.controller_errors += 1
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", t, self.controller_name, exc)
+            self._control_record().record(None, self._u, raised=True)
         self.stats.step_times_s.append(time.perf_counter() - start)
         return self._u
+
+    def _control_record(self) -> DiagnosticsRecord:
+        """The stats' record of controller steps (made with the vehicle's actuator limits)."""
+        if self.stats.control is None:
+            self.stats.control = DiagnosticsRecord(self.vehicle.limits.u_min, self.vehicle.limits.u_max)
+        return self.stats.control
 
     # ------------------------------------------------------------------ mission download
     def _mission_reference(self, frame: protocol.StateFrame):

@@ -247,6 +247,10 @@ def controller_stats(t: float, controller: str, diagnostics, error: bool = False
         "raw_limit_violation": diagnostics.raw_limit_violation,
         "in_tube": diagnostics.in_tube,
     }
+    check = diagnostics.tube_check
+    if check is not None:
+        out["tube_in_first_section"] = bool(check.in_first_section)
+        out["tube_disturbance_in_W"] = check.disturbance_in_W
     if loops is not None:
         out["inner_ms"] = 1e3 * float(loops.inner_s)
         out["outer_ms"] = None if loops.outer_s is None else 1e3 * float(loops.outer_s)

@@ -11,9 +11,11 @@ the inner loop, lifts it to the 3-D `controllers.base.Prediction`, `Tube` and go
 
 `OuterState` is the outer-loop measurement (q2, q2_dot) of `controllers.tube.outer_model.OuterModel.measure`
 at time t. `outer_reference` reads the planar reference of B (x, y with derivatives) from any
-`controllers.reference.ReferenceLike`. `FlightTube` follows the reachable set of the mismatch error
-along the flight, R_0 = {0}, R_{k+1} = A_K,k R_k ⊕ W (4.43) with the model used at each step, and
-says whether the true mismatch error e_k lies in it: the `tube_containment` of the flight summary.
+`controllers.reference.ReferenceLike`. `FlightTube` (`controllers.tube.flight_tube`) follows the
+reachable set of the mismatch error along the flight, R_0 = {0}, R_{k+1} = A_K,k R_k ⊕ W (4.43) with
+the model used at each step, and says whether the true mismatch error e_k lies in it (the
+`tube_containment` of the flight summary), in the first cross-section W, and whether the one-step
+residual lay in W.
 """
 
 from __future__ import annotations
@@ -25,8 +27,18 @@ import numpy as np
 
 from controllers.base import Diagnostics
 from controllers.reference import ReferenceLike
-from controllers.sets import Box, Zonotope
+from controllers.tube.flight_tube import FlightTube, zonotope_contains
 from controllers.tube.outer_model import OuterModel
+
+__all__ = [
+    "FlightTube",
+    "OuterCommand",
+    "OuterPlan",
+    "OuterPolicy",
+    "OuterState",
+    "outer_reference",
+    "zonotope_contains",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,66 +109,3 @@ def outer_reference(reference, t: float, period_s: float, n: int) -> np.ndarray:
     """
     window = reference.window(t, period_s, n)
     return np.asarray(window.p_d, dtype=float)[:, :3, :2]
-
-
-class FlightTube:
-    """The reachable set of the mismatch error since the start of the flight, as a zonotope.
-
-    Its generators are reduced (Girard, an outer approximation: sound) to `max_generators`.
-    `check(e)` decides e ∈ R_k by one LP (diagnostics, not part of the control law).
-    """
-
-    def __init__(self, W: Box, max_generators: int = 60):
-        self.W = W.as_zonotope()
-        self.max_generators = max_generators
-        self.R = Zonotope.point(np.zeros(W.dim))
-        self.steps = 0
-        self.inside = 0
-
-    def check(self, e: np.ndarray) -> bool:
-        """Is the mismatch error e_k in R_k? Counted for the containment fraction."""
-        ok = zonotope_contains(self.R, np.asarray(e, dtype=float))
-        self.steps += 1
-        self.inside += int(ok)
-        return ok
-
-    def advance(self, A_K: np.ndarray) -> None:
-        """R_{k+1} = A_K R_k ⊕ W (4.43)."""
-        self.R = self.R.linear_map(A_K).minkowski_sum(self.W).reduce_order(self.max_generators)
-
-    @property
-    def containment(self) -> float | None:
-        """Fraction of the checked steps at which e_k was in R_k (None before the first)."""
-        return self.inside / self.steps if self.steps else None
-
-
-def zonotope_contains(Z: Zonotope, x: np.ndarray, tol: float = 1e-6) -> bool:
-    """x ∈ Z = {c + G xi : |xi|_inf <= 1}: the feasibility LP  G xi = x - c, -1 - tol <= xi <= 1 + tol
-    (n equality rows, bounds on the p columns), on HiGHS's core binding; `Zonotope.contains`
-    (scipy, min |xi|_inf) when highspy is missing. About 10x cheaper than the scipy call here."""
-    try:
-        from highspy import _core as core
-    except ImportError:  # pragma: no cover - highspy is a dependency
-        return bool(Z.contains(x, tol=tol))
-    G = Z.generators
-    offset = x - Z.center
-    n, p = G.shape
-    if p == 0:
-        return bool(np.allclose(offset, 0.0, atol=tol))
-    h = core._Highs()
-    for name, value in (("output_flag", False), ("threads", 1)):
-        h.setOptionValue(name, value)
-    lp = core.HighsLp()
-    lp.num_col_, lp.num_row_ = p, n
-    lp.col_cost_ = np.zeros(p)
-    lp.col_lower_ = np.full(p, -1.0 - tol)
-    lp.col_upper_ = np.full(p, 1.0 + tol)
-    lp.row_lower_ = offset - tol
-    lp.row_upper_ = offset + tol
-    lp.a_matrix_.format_ = core.MatrixFormat.kColwise
-    lp.a_matrix_.start_ = np.arange(0, n * p + 1, n, dtype=np.int32)
-    lp.a_matrix_.index_ = np.tile(np.arange(n, dtype=np.int32), p)
-    lp.a_matrix_.value_ = np.asarray(G.T, dtype=float).ravel()
-    h.passModel(lp)
-    h.run()
-    return h.getModelStatus() == core.HighsModelStatus.kOptimal

@@ -242,7 +242,7 @@ class Rempc(TubeCore):
         )
         step_time = time.perf_counter() - t0
         t_check, cpu_check = time.perf_counter(), time.thread_time()
-        in_tube = self.tube.check(e)
+        tube_check = self.tube.check(e)
         tube_check_s, tube_check_cpu_s = time.perf_counter() - t_check, time.thread_time() - cpu_check
         extra = {
             "nominal": x_t0.copy(),
@@ -277,7 +277,8 @@ class Rempc(TubeCore):
             solve_time_s=solve_time,
             solver_failures=self._failures,
             raw_limit_violation=clipped,
-            in_tube=in_tube,
+            in_tube=tube_check.in_reachable_set,
+            tube_check=tube_check,
             extra=extra,
         )
         return OuterCommand(

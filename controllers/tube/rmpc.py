@@ -20,8 +20,9 @@ Every T_s = 120 ms, with zeta_k the reference acceleration of B (clipped to Delt
    saturated to V (4.114).
 
 If the QP fails, the shifted previous plan is used and counted (`solver_failures`). The flight tube
-(`controllers.tube.outer_policy.FlightTube`) records whether e_k lies in the reachable set of the
-mismatch since the start: `diagnostics.in_tube`. The command's `plan` (`OuterPlan`) has the nominal
+(`controllers.tube.flight_tube.FlightTube`) records whether e_k lies in the reachable set of the
+mismatch since the start (`diagnostics.in_tube`), in W (the first cross-section the tightening
+assumed) and whether the one-step residual lay in W (`diagnostics.tube_check`). The command's `plan` (`OuterPlan`) has the nominal
 positions of B over the horizon and the tube the constraints were tightened with (the boxes and
 zonotopes of R_i around the nominal, (4.43), R_0 = {0}); `diagnostics.raw_limit_violation` says
 whether Delta Upsilon was clipped to V. The private extra carries the nominal error `nominal`, the
@@ -211,7 +212,7 @@ class Rmpc(TubeCore):
         plan = self.plan(ref[1:, 0, :], predicted[:, POS], tight)
         step_time = time.perf_counter() - t0
         t_check, cpu_check = time.perf_counter(), time.thread_time()
-        in_tube = self.tube.check(e)
+        tube_check = self.tube.check(e)
         tube_check_s, tube_check_cpu_s = time.perf_counter() - t_check, time.thread_time() - cpu_check
         extra = {
             "nominal": x0.copy(),
@@ -235,7 +236,8 @@ class Rmpc(TubeCore):
             solve_time_s=result.solve_time_s,
             solver_failures=self._failures,
             raw_limit_violation=clipped,
-            in_tube=in_tube,
+            in_tube=tube_check.in_reachable_set,
+            tube_check=tube_check,
             extra=extra,
         )
         return OuterCommand(
