@@ -24,6 +24,8 @@ SUMMARY_KEYS = {
     "iadu",
     "step_time_ms",
     "input_limit_violations",
+    "saturated_steps",
+    "saturated_steps_by_input",
     "solver_failures",
 }
 
@@ -39,6 +41,7 @@ def test_fly_hover_mission_writes_summary(tmp_path, capsys):
     assert set(summary["mse"]) == {"x", "y", "z", "psi"} and max(summary["mse"].values()) < 1e-8
     assert set(summary["iadu"]) == {"f_R", "f_L", "tau_alpha_R", "tau_alpha_L"}
     assert set(summary["step_time_ms"]["lti-mpc"]) == {"mean", "p50", "p99", "max"}
+    assert summary["input_limit_violations"] == 0 and summary["saturated_steps"] == 0  # hover: far from the limits
     assert plot.stat().st_size > 10_000
     table = capsys.readouterr().out
     assert "MSE" in table and "IADU" in table and "completed" in table
@@ -67,6 +70,8 @@ def test_quick_start_flies_the_obstacle_scenario_and_writes_its_figures(tmp_path
     assert summary["mission"] == "ch4_obstacles" and summary["controller"] == "empc"
     assert summary["outcome"] == "completed" and summary["no_fly_violations"] == 0
     assert summary["min_obstacle_clearance_m"] > 0.0
+    # the EMPC touches the 15 N thrust limit near t = 14 s; it clips nothing it asked for beyond it
+    assert summary["saturated_steps"] > 0 and summary["saturated_steps_by_input"]["f_R"] > 0
     report = tmp_path / "report-ch4_obstacles-empc"
     for name in ("trajectory_3d.png", "regulated.png", "errors.png", "remaining_dof.png", "inputs.png", "overview.png"):
         assert (report / name).stat().st_size > 10_000, name

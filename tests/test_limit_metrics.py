@@ -1,0 +1,67 @@
+"""The flight summary's `input_limit_violations` and `saturated_steps` count real limit hits, for every
+controller family (controllers.metrics.limit_summary): a downward force on B of 15 N (weight 20.3 N,
+thrust limit 2 x 15 N) makes every controller ask for more thrust than it has."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from controllers.base import Diagnostics, Status
+from controllers.metrics import DiagnosticsRecord, limit_summary
+from controllers.registry import controller_names
+from missions import load_mission, resolve_mission
+from missions.disturbance import ConstantForce, DisturbanceProfile
+
+# the controllers that clip their own request (Diagnostics.raw_limit_violation is a bool)
+CLIPPING = {"empc", "inner-loop", "rmpc", "rempc"}
+
+
+def _flight(controller: str, force_n: float):
+    from bridge.flight import fly
+
+    mission = load_mission(resolve_mission("hover"))
+    push = DisturbanceProfile((ConstantForce("uav", np.array([0.0, 0.0, -force_n])),))
+    return fly(dataclasses.replace(mission, duration=0.6, disturbance=push), controller)
+
+
+@pytest.mark.parametrize("controller", controller_names())
+def test_every_controller_counts_the_thrust_limit_it_hits(vehicle, controller):
+    """(The same hover without the force saturates nothing: tests/test_flight.py.)"""
+    result = _flight(controller, 15.0)
+    s = result.summary
+    # recounted from the commands the plant got, independently of the diagnostics
+    u_cmd = np.array(result.log.u_cmd)
+    at_thrust_limit = np.any(u_cmd[:, :2] >= vehicle.limits.u_max[:2] - 1e-6, axis=1)
+    assert at_thrust_limit.sum() > 0
+    assert s["saturated_steps"] >= at_thrust_limit.sum() > 0
+    assert s["saturated_steps_by_input"]["f_R"] > 0 and s["saturated_steps_by_input"]["f_L"] > 0
+    assert s["input_limit_violations"] > 0  # the request (raw, or the command) left the limits
+    raw = [r for r in result.log.raw_limit_violation if r is not None]
+    if controller in CLIPPING:
+        assert raw and sum(raw) == s["input_limit_violations"]
+        assert np.all(u_cmd <= vehicle.limits.u_max + 1e-9)  # it clipped: the command itself never left
+    else:  # the chapter 3 MPCs and the stabiliser: their command is their request
+        outside = np.any((u_cmd < vehicle.limits.u_min - 1e-9) | (u_cmd > vehicle.limits.u_max + 1e-9), axis=1)
+        assert not raw and s["input_limit_violations"] == int(outside.sum())
+
+
+def test_limit_summary_counts_raw_requests_saturation_and_held_commands():
+    """Known answers: the raw flag where there is one, else the command; a raised step's held command."""
+    u_min, u_max = np.array([0.0, 0.0, -2.0, -2.0]), np.array([15.0, 15.0, 2.0, 2.0])
+    record = DiagnosticsRecord(u_min, u_max)
+    inside, at_limit, outside = np.array([7.0, 7.0, 0.0, 0.0]), np.array([15.0, 7.0, 0.0, -2.0]), np.array([16.0, 7, 0, 0])
+    record.record(Diagnostics(), inside)  # no raw request, command inside
+    record.record(Diagnostics(saturated=(True, False, False, True), raw_limit_violation=True), at_limit)
+    record.record(Diagnostics(saturated=(True, False, False, True), raw_limit_violation=False), at_limit)
+    record.record(Diagnostics(saturated=(True, False, False, False)), outside)  # a command beyond the limit
+    record.record(Diagnostics(status=Status.ERROR), at_limit, raised=True)  # held command at the limit
+    s = record.summary()
+    assert s["input_limit_violations"] == 2
+    assert s["saturated_steps"] == 4
+    assert s["saturated_steps_by_input"] == {"f_R": 4, "f_L": 0, "tau_alpha_R": 0, "tau_alpha_L": 3}
+    assert "tube_containment" not in s
+    direct = limit_summary(np.array([inside, outside]), np.zeros((2, 4), bool), [None, None], u_min, u_max)
+    assert direct["input_limit_violations"] == 1 and direct["saturated_steps"] == 0
