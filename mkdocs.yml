@@ -90,4 +90,5 @@ nav:
       - Step times: results/timing.md
       - Earlier measurements: results/earlier.md
   - Decisions: decisions.md
+  - Tests audit: tests-audit.md
   - Changelog: changelog.md

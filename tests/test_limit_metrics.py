@@ -52,7 +52,11 @@ def test_limit_summary_counts_raw_requests_saturation_and_held_commands():
     """Known answers: the raw flag where there is one, else the command; a raised step's held command."""
     u_min, u_max = np.array([0.0, 0.0, -2.0, -2.0]), np.array([15.0, 15.0, 2.0, 2.0])
     record = DiagnosticsRecord(u_min, u_max)
-    inside, at_limit, outside = np.array([7.0, 7.0, 0.0, 0.0]), np.array([15.0, 7.0, 0.0, -2.0]), np.array([16.0, 7, 0, 0])
+    inside, at_limit, outside = (
+        np.array([7.0, 7.0, 0.0, 0.0]),
+        np.array([15.0, 7.0, 0.0, -2.0]),
+        np.array([16.0, 7, 0, 0]),
+    )
     record.record(Diagnostics(), inside)  # no raw request, command inside
     record.record(Diagnostics(saturated=(True, False, False, True), raw_limit_violation=True), at_limit)
     record.record(Diagnostics(saturated=(True, False, False, True), raw_limit_violation=False), at_limit)

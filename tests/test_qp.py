@@ -15,18 +15,24 @@ def random_qp(rng, n=12, m=30):
     return H, A, -np.ones(m), np.ones(m), rng.normal(size=n) * 10
 
 
-@pytest.mark.parametrize("name", ["daqp", "osqp"])
-def test_backends_solve_and_satisfy_constraints(rng, name):
+@pytest.mark.parametrize("name, tol", [("daqp", 1e-6), ("osqp", 2e-3)])
+def test_backends_solve_and_satisfy_constraints(rng, name, tol):
+    """Each back-end within its own tolerance (DAQP: active set, exact to 1e-6; OSQP: ADMM, 1e-3)
+    of an independent solver (cvxpy + Clarabel), with constraints active at the solution."""
+    import cvxpy as cp
+
     H, A, lo, hi, f = random_qp(rng)
     backend = make_backend(name)
     backend.setup(H, A, lo, hi)
     result = backend.solve(f, lo, hi)
     assert result.ok
     z = result.z
-    assert np.all(A @ z <= hi + 1e-3) and np.all(A @ z >= lo - 1e-3)
-    reference = make_backend("daqp")
-    reference.setup(H, A, lo, hi)
-    assert np.allclose(z, reference.solve(f, lo, hi).z, atol=2e-3)
+    assert np.all(A @ z <= hi + tol) and np.all(A @ z >= lo - tol)
+    x = cp.Variable(len(f))
+    cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, H) + f @ x), [A @ x <= hi, A @ x >= lo]).solve(solver="CLARABEL")
+    assert np.allclose(z, x.value, atol=tol)
+    active = np.isclose(A @ x.value, hi, atol=1e-6) | np.isclose(A @ x.value, lo, atol=1e-6)
+    assert active.sum() >= 1 and not np.allclose(z, -np.linalg.solve(H, f), atol=1e-3)
 
 
 def test_unconstrained_solution_is_closed_form(rng):
@@ -46,6 +52,23 @@ def test_infeasible_problem_reports_failure(rng):
         backend.setup(H, A, lo, hi)
         result = backend.solve(f, lo, hi)
         assert not result.ok and result.z is None
+
+
+def test_infeasible_bounds_after_a_feasible_setup_report_failure(rng):
+    """The warm-started path (setup once, then new bounds every step, as the MPCs use it): bounds that
+    make the problem infeasible are reported as a failure, and feasible ones solve again. (The case
+    where DAQP's workspace itself says "optimal" on an infeasible problem is a chapter 3 QP:
+    tests/test_ch3_mpc.py::test_constraints_hold_on_the_solution_and_infeasibility_is_a_fallback.)"""
+    H, A, lo, hi, f = random_qp(rng, n=3, m=2)
+    A = np.vstack([A[0], A[0]])
+    lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    for name in ("daqp", "osqp"):
+        backend = make_backend(name)
+        backend.setup(H, A, lo, hi)
+        assert backend.solve(f, lo, hi).ok
+        result = backend.solve(f, np.array([0.5, -1.0]), np.array([1.0, 0.0]))  # row in [0.5, 1] and [-1, 0]
+        assert not result.ok and result.z is None, name
+        assert backend.solve(f, lo, hi).ok  # and it recovers when the bounds are feasible again
 
 
 def test_unknown_backend():

@@ -13,6 +13,11 @@ when the prediction model changes, as in the LTV-MPC). Back-ends:
   sparse problems, where it is the better tool.
 
 A failed solve never raises: the result has `ok = False` and a status text; controllers fall back.
+DAQP's persistent workspace, after `update` of the bounds, reports exit flag 1 ("optimal") on some
+infeasible problems with rows violated by up to 0.3 (52 of 63 infeasible chapter 3 problems in a
+sample; the one-shot `daqp.solve` says -1 on all of them): the DAQP back-end therefore checks the
+rows of every solution and reports "infeasible" when they leave the bounds by more than
+`PRIMAL_TOLERANCE` (docs/decisions.md, "QP results are checked against their rows").
 """
 
 from __future__ import annotations
@@ -25,6 +30,15 @@ import numpy as np
 INFINITE_BOUND = 1e20
 """A bound this large stands for +-infinity: the back-ends get finite numbers (far beyond any
 physical bound of the problems here) instead of inf."""
+
+
+PRIMAL_TOLERANCE = 1e-5
+"""A solution whose rows leave [lower, upper] by more than this is not accepted as optimal."""
+
+
+def constraint_violation(rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    """max(lower - A z, A z - upper, 0) over the rows A z: how far a point leaves its bounds."""
+    return float(max(0.0, np.max(lower - rows, initial=0.0), np.max(rows - upper, initial=0.0)))
 
 
 def finite_bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
@@ -102,6 +116,10 @@ class DaqpBackend:
         status = self._STATUS.get(int(exitflag), f"exitflag {exitflag}")
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         z = np.asarray(z, dtype=float) if status == "optimal" and np.all(np.isfinite(z)) else None
+        if z is not None:
+            violation = constraint_violation(self._A @ z, lower, upper)
+            if violation > PRIMAL_TOLERANCE:  # the warm-started workspace's "optimal" on an infeasible QP
+                z, status = None, f"infeasible (rows violated by {violation:.3g})"
         return QPResult(
             z, status if z is not None or status != "optimal" else "nan", iterations, time.perf_counter() - t0
         )

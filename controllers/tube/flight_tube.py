@@ -84,6 +84,12 @@ class FlightTube:
         self._previous_e: np.ndarray | None = None
         self._previous_A: np.ndarray | None = None
         self._counts = TubeCounts()
+        self.history: tuple[list, list] | None = None  # (e_k, A_K,k) per step once `keep_history()`
+
+    def keep_history(self) -> None:
+        """From now on keep every checked e_k and every A_K,k (`history`), for offline analysis
+        (`python -m benchmarks.tube_containment`); off by default (a flight may be long)."""
+        self.history = ([], [])
 
     # ------------------------------------------------------------------ the set
     @property
@@ -114,6 +120,8 @@ class FlightTube:
         self._generators = np.hstack(parts)
         self._hulls.append(np.abs(self._generators).sum(axis=1))
         self._previous_A = A_K
+        if self.history is not None:
+            self.history[1].append(A_K.copy())
 
     # ------------------------------------------------------------------ the checks
     def check(self, e: np.ndarray) -> TubeCheck:
@@ -133,6 +141,8 @@ class FlightTube:
             disturbance_in_W=c.disturbance_in_W + int(bool(residual_ok)),
         )
         self._previous_e = e.copy()
+        if self.history is not None:
+            self.history[0].append(e.copy())
         return TubeCheck(in_reachable_set=in_set, in_first_section=in_first, disturbance_in_W=residual_ok)
 
     @property
