@@ -112,7 +112,7 @@ def test_companion_identity_and_url_errors():
 
 def test_companion_flies_like_fly_with_the_same_seed(short_square):
     """The same mission, controller and seed: the lockstep flight over MAVLink and `fly` agree
-    (float32 wire rounding only), MSE within 10 %."""
+    (float32 wire rounding only), MSE within 1e-5 (measured 1.2e-7)."""
     vehicle = mission_vehicle(short_square)
     peer = Peer()
     companion, stop, thread, _ = start_companion(peer, controller_name="lti-mpc", mission=short_square, seed=7)
@@ -122,9 +122,13 @@ def test_companion_flies_like_fly_with_the_same_seed(short_square):
         stop.set()
         thread.join(5)
     sitl = mse(rows, refs)
-    direct = fly(short_square, "lti-mpc", seed=7).summary["mse"]
+    flown = fly(short_square, "lti-mpc", seed=7).summary
+    direct = flown["mse"]
+    reported = companion.stats.summary()
+    for key in ("input_limit_violations", "saturated_steps", "saturated_steps_by_input"):
+        assert reported[key] == flown[key], key
     for axis in ("x", "y", "z"):
-        assert sitl[axis] == pytest.approx(direct[axis], rel=0.10), axis
+        assert sitl[axis] == pytest.approx(direct[axis], rel=1e-5), axis  # measured: 1.2e-7 (float32 wire)
     assert companion.stats.controller_errors == 0 and companion.stats.bad_frames == 0
     assert companion.stats.setpoints == companion.stats.frames == len(rows)
 
@@ -161,7 +165,7 @@ def test_bad_packets_do_not_stop_it_and_offboard_holds(short_square):
         stop.set()
         thread.join(5)
     assert thread.is_alive() is False
-    assert companion.stats.bad_frames >= len(sent) // 50  # the NaN frames
+    assert companion.stats.bad_frames == len(range(0, len(sent), 50))  # the NaN frames, every one
     assert companion.link.bad_packets >= len(sent) // 50  # the garbage
     assert isinstance(companion._reference, ConstantReference)
 

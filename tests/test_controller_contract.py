@@ -292,18 +292,26 @@ def test_loops_and_in_tube_are_the_cascades_own(flown):
     name, result, steps, controller = flown
     for k, (_, d) in enumerate(steps):
         if name not in CASCADES:
-            assert d.loops is None and d.in_tube is None
+            assert d.loops is None and d.in_tube is None and d.tube_check is None
             continue
         assert isinstance(d.loops, LoopTimes)
         assert 0.0 < d.loops.inner_s <= d.step_time_s and d.loops.inner_cpu_s >= 0.0
         if k % controller.ratio == 0:
             assert 0.0 < d.loops.outer_s <= d.step_time_s and d.loops.outer_cpu_s >= 0.0
-            assert isinstance(d.in_tube, bool)
+            assert isinstance(d.in_tube, bool) and d.tube_check.in_reachable_set is d.in_tube
+            assert isinstance(d.tube_check.in_first_section, bool)
+            assert (d.tube_check.disturbance_in_W is None) == (k == 0)  # no residual before the second step
         else:
             assert d.loops.outer_s is None and d.loops.outer_cpu_s is None and d.in_tube is None
+            assert d.tube_check is None
     if name in CASCADES:
         in_tube = [d.in_tube for _, d in steps if d.in_tube is not None]
         assert result.summary["tube_containment"] == pytest.approx(np.mean(in_tube))
+        checks = [d.tube_check for _, d in steps if d.tube_check is not None]
+        first = np.mean([c.in_first_section for c in checks])
+        assert result.summary["tube_first_section_containment"] == pytest.approx(first)
+        residual = np.mean([c.disturbance_in_W for c in checks[1:]])
+        assert result.summary["tube_disturbance_in_W"] == pytest.approx(residual)
         assert set(result.summary["step_time_ms"]) >= {"inner", "outer"}
 
 
@@ -365,6 +373,7 @@ def _check_recording(path, controller: str, vehicle: str, duration_s: float) -> 
     for s in messages["stats"]:
         assert s["status"] in ("optimal", "fallback") and s["error"] is False
         assert (s.get("in_tube") is not None) == (controller in CASCADES and s.get("outer_ms") is not None)
+        assert ("tube_in_first_section" in s) == (s.get("in_tube") is not None)
 
 
 @pytest.mark.parametrize("controller", sorted(RECORDED))

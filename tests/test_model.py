@@ -107,12 +107,17 @@ def test_friction_and_disturbance_generalized_forces(models, rng):
 
 
 def test_energy_conserved_without_inputs_and_friction(vehicle, rng):
+    """Without inputs and friction the energy is constant (drift measured 4e-12 J over 2 s, on 2033 J
+    of which 1.6 J kinetic); with the hinge friction of Table A.1 the energy lost equals the work of
+    the friction forces -mu_gamma gamma_dot (A.28), the integral of mu_gamma (gamma_1_dot^2 + gamma_2_dot^2)."""
     v = vehicle
     import dataclasses
 
+    from plant.coordinates import FREE_UAV
+
     frictionless = dataclasses.replace(v, mu_gamma=0.0)
     uav = Model(frictionless, UAV)
-    free = Model(frictionless, __import__("plant.coordinates", fromlist=["FREE_UAV"]).FREE_UAV)
+    free = Model(frictionless, FREE_UAV)
     integ = build_integrators(uav, Model(frictionless, LOAD), free, 12, compiled=False)
     x = random_state(rng, UAV, rate_scale=0.8)
     x[UAV.q("z")] = 100.0
@@ -124,16 +129,20 @@ def test_energy_conserved_without_inputs_and_friction(vehicle, rng):
     for _ in range(int(2.0 / 0.012)):
         X, _ = integ.carried(x, np.zeros(4), np.zeros((6, 12)), 1.0, 0.001)
         x = X[:, -1]
-    assert abs(energy(x) - E0) < 1e-6 * max(1.0, abs(E0))
-    # with the hinge friction of Table A.1 the same motion loses energy
+    assert abs(energy(x) - E0) < 1e-9
+    # with the hinge friction of Table A.1: E0 - E = the friction's dissipation (trapezoid over the 1 ms sub-steps)
     integ_f = build_integrators(Model(v, UAV), Model(v, LOAD), Model(v, free.coords), 12, compiled=False)
     x = random_state(np.random.default_rng(1), UAV, rate_scale=0.8)
     x[UAV.q("z")] = 100.0
-    E0 = energy(x)
+    E0, dissipated = energy(x), 0.0
+    rates = [UAV.qdot("gamma_1"), UAV.qdot("gamma_2")]
     for _ in range(int(1.0 / 0.012)):
         X, _ = integ_f.carried(x, np.zeros(4), np.zeros((6, 12)), 1.0, 0.001)
+        power = v.mu_gamma * np.sum(np.column_stack([x, X])[rates] ** 2, axis=0)
+        dissipated += 0.001 * float(np.sum(power[1:] + power[:-1])) / 2
         x = X[:, -1]
-    assert energy(x) < E0 - 1e-6
+    assert dissipated > 1e-3  # the motion does swing the rope
+    assert E0 - energy(x) == pytest.approx(dissipated, rel=1e-5)  # measured: 4e-7
 
 
 @pytest.mark.parametrize("name", ["uav", "load"])

@@ -39,16 +39,18 @@ class FreeAircraftLQR:
         return u_ff - self.K @ (x8 - x_ref)
 
 
-def test_trim_holds_the_vehicle_within_1mm_for_10s(simulator):
+def test_trim_holds_the_vehicle_still_for_10s(simulator):
+    """At the trim (4.86) the plant does not move: B and the load stay within 1e-8 m for 10 s (the
+    drift measured is 1e-10 m, integration round-off; a thrust 1 ppm off the trim would move them 0.5 mm)."""
     state = simulator.reset_hover((1.0, 2.0, 3.0), 0.3)
-    x0, u = state.x_uav.copy(), state.u.copy()
+    x0, u, xi_L0 = state.x_uav.copy(), state.u.copy(), state.xi_L.copy()
     worst = 0.0
     while state.t < 10.0:
         state = simulator.step(u)
-        worst = max(worst, np.linalg.norm(state.xi_B - x0[:3]), np.linalg.norm(state.xi_L - state.xi_L))
+        worst = max(worst, np.linalg.norm(state.xi_B - x0[:3]), np.linalg.norm(state.xi_L - xi_L0))
     assert state.outcome is None and state.mode is ContactMode.CARRIED
-    assert worst < 1e-3
-    assert np.abs(state.x_uav - x0).max() < 1e-6
+    assert worst < 1e-8
+    assert np.abs(state.x_uav - x0).max() < 1e-8
     assert state.rope_tension == pytest.approx(0.09 * 9.81, rel=1e-6)
 
 
@@ -79,7 +81,8 @@ def test_disturbance_accelerates_the_centre_of_mass_by_newtons_law(vehicle, mode
     assert np.allclose(s1.d, d)
     _, J1 = model.centre_of_mass(s1.x_uav[:10], vehicle.l)
     v_com = np.asarray(J1) @ s1.x_uav[10:]
-    assert np.allclose(v_com / 0.004, force / vehicle.m_total, rtol=0.02, atol=1e-3)
+    # Newton's law to 5e-4 (measured 6e-5: the thrust turns with the body over the 4 ms)
+    assert np.allclose(v_com / 0.004, force / vehicle.m_total, rtol=5e-4, atol=1e-7)
     if where == "load":
         assert s1.x_load[LOAD.qdot("x_L")] > 0  # the load moves first
 
@@ -90,7 +93,9 @@ def test_measurement_noise_statistics_and_seed(simulator):
     samples = np.array([measure(state, noise, np.random.default_rng(k)).x_uav for k in range(4000)])
     err = samples - state.x_uav
     sigma = noise.sigma(UAV)
-    assert np.allclose(err.std(axis=0), sigma, rtol=0.08)
+    # 4000 samples: the standard error of a standard deviation is 1.1 %, of a mean sigma / 63
+    assert np.allclose(err.std(axis=0), sigma, rtol=0.05)  # measured: within 3.6 % on all 20
+    assert np.all(np.abs(err.mean(axis=0)) < 4 * sigma / np.sqrt(len(samples)))  # unbiased
     assert sigma[UAV.q("x")] == pytest.approx(0.05) and sigma[UAV.qdot("x")] == pytest.approx(0.01 / 3)
     assert sigma[UAV.q("gamma_1")] == pytest.approx(0.02 / 3) and sigma[UAV.qdot("psi")] == pytest.approx(0.02 / 3)
     a = measure(state, noise, np.random.default_rng(7)).x_load
