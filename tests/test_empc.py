@@ -147,13 +147,15 @@ def test_short_flight_of_the_obstacle_mission():
 
 @pytest.mark.slow
 def test_ch4_obstacles_passes_all_three_and_returns_to_the_path():
-    """Thesis Figures 4.7-4.9: past three spheres with clearance, back on the path, no saturation."""
+    """Thesis Figures 4.7-4.9: past three spheres with clearance, back on the path, every request inside
+    the input limits (the thrust touches its 15 N limit at a few steps near t = 14 s: saturated, not beyond)."""
     mission = load_mission(ROOT / "missions/thesis/ch4_obstacles.yaml")
     result = fly(mission, "empc")
     s = result.summary
     assert s["outcome"] == "completed"
     assert s["min_obstacle_clearance_m"] > 0.0 and s["no_fly_violations"] == 0
     assert s["input_limit_violations"] == 0 and s["controller_errors"] == 0
+    assert 0 < s["saturated_steps"] <= 10  # measured: 4 (f_R and f_L at 15 N)
     assert s["solver_failures"] <= 5
     log = result.log.arrays()
     t, x_uav, ref = log["t"], log["x_uav"], log["ref_p"]

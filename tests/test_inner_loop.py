@@ -265,6 +265,7 @@ def test_inner_loop_flies_and_benches_from_the_registry():
     s = result.summary
     assert s["outcome"] == "completed"
     assert s["input_limit_violations"] == 0 and s["solver_failures"] == 0 and s["controller_errors"] == 0
+    assert s["saturated_steps"] == 0
     assert s["mse"]["z"] < 1e-8 and s["mse"]["psi"] < 1e-8
     report = bench_controllers(["inner-loop"], "hover", 40)
     stats = report["controllers"]["inner-loop"]

@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from bridge.reports import FlightData, metrics
 from controllers.base import Diagnostics, Status
 from controllers.metrics import DiagnosticsRecord, limit_summary
 from controllers.registry import controller_names
@@ -39,6 +40,9 @@ def test_every_controller_counts_the_thrust_limit_it_hits(vehicle, controller):
     assert s["saturated_steps"] >= at_thrust_limit.sum() > 0
     assert s["saturated_steps_by_input"]["f_R"] > 0 and s["saturated_steps_by_input"]["f_L"] > 0
     assert s["input_limit_violations"] > 0  # the request (raw, or the command) left the limits
+    report = metrics(FlightData.from_result(result))  # the report counts the same from the series
+    for key in ("input_limit_violations", "saturated_steps", "saturated_steps_by_input"):
+        assert report[key] == s[key], key
     raw = [r for r in result.log.raw_limit_violation if r is not None]
     if controller in CLIPPING:
         assert raw and sum(raw) == s["input_limit_violations"]
@@ -69,3 +73,26 @@ def test_limit_summary_counts_raw_requests_saturation_and_held_commands():
     assert "tube_containment" not in s
     direct = limit_summary(np.array([inside, outside]), np.zeros((2, 4), bool), [None, None], u_min, u_max)
     assert direct["input_limit_violations"] == 1 and direct["saturated_steps"] == 0
+
+
+def test_a_recording_reports_the_same_limit_counts(tmp_path):
+    """`tiltrotor fly --record` of a saturating flight, then `FlightData.from_mcap`: the counts come back
+    from the recorded controller/stats (saturated, raw_limit_violation) and setpoints."""
+    import json
+
+    import yaml
+
+    from bridge.cli import main
+
+    data = yaml.safe_load(resolve_mission("hover").read_text())
+    data["duration"] = 0.6
+    data["disturbance"] = [{"kind": "constant", "body": "uav", "force": [0.0, 0.0, -15.0]}]
+    path = tmp_path / "pushed.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out, summary = tmp_path / "out.mcap", tmp_path / "s.json"
+    main(["fly", str(path), "--controller", "inner-loop", "--record", str(out), "--summary", str(summary), "--quiet"])
+    s = json.loads(summary.read_text())
+    m = metrics(FlightData.from_mcap(out))
+    assert s["saturated_steps"] > 0 and s["input_limit_violations"] > 0
+    for key in ("input_limit_violations", "saturated_steps", "saturated_steps_by_input"):
+        assert m[key] == s[key], key

@@ -141,6 +141,8 @@ def test_a_pushed_load_hangs_at_atan_f_over_mg_and_misses_its_reference_by_the_c
     report = metrics(FlightData.from_result(result))
     for key in ("load_swing", "load_position_error_m", "rope_tension"):
         assert report[key] == pytest.approx(summary[key])
+    for key in ("input_limit_violations", "saturated_steps", "saturated_steps_by_input"):
+        assert report[key] == summary[key]
     assert "swing: rope angle from the vertical" in metrics_markdown(FlightData.from_result(result), report)
     columns = flat_columns(summary)
     assert columns["load_swing_max_rad"] == summary["load_swing"]["max_rad"] and columns["slack_events"] == 0

@@ -187,6 +187,8 @@ def test_report_reproduces_the_fly_metrics_and_draws_every_figure(recorded, caps
     for k, v in summary["iadu"].items():
         assert m["iadu"][k] == pytest.approx(v, rel=1e-9)
     assert m["outcome"] == summary["outcome"] == "completed"
+    for key in ("input_limit_violations", "saturated_steps", "saturated_steps_by_input"):
+        assert m[key] == summary[key], key  # from the recorded controller/stats and setpoints
     assert m["steps"] == round(DURATION / CONTROL_PERIOD_S)
     # B starts 2.1 m from the first sphere's surface and holds (the reference waits 3 s): known distance
     first = m["clearances"][0]
