@@ -119,8 +119,13 @@ def test_rempc_short_flight_on_the_plant(vehicle, mission):
     result = fly(dataclasses.replace(mission, duration=8.0), "rempc")
     s = result.summary
     assert s["outcome"] == "completed"
-    assert s["controller_errors"] == 0 and s["input_limit_violations"] == 0
-    assert {"inner", "outer"} <= set(s["step_time_ms"]) and "tube_containment" in s
+    assert s["controller_errors"] == 0 and s["input_limit_violations"] == 0 and s["saturated_steps"] == 0
+    assert {"inner", "outer"} <= set(s["step_time_ms"])
+    # the noisy start is off the nominal: the first outer steps are out of R_k, then it holds (measured
+    # 0.91); the one-step residual is rarely in W (0.06): W does not bound the flight's mismatch
+    verdicts = [c.in_reachable_set for c in result.log.tube_check if c is not None]
+    assert verdicts[0] is False and 0.8 < s["tube_containment"] < 1.0
+    assert s["tube_first_section_containment"] == 0.0 and s["tube_disturbance_in_W"] < 0.2
 
 
 @pytest.mark.slow
@@ -137,7 +142,9 @@ def test_ch4_obstacles_rempc(mission):
     x = np.array(result.log.x_uav)
     assert x[-1, 0] > 9.8 and abs(x[-1, 1]) < 0.15  # returned to the path at its end
     assert np.ptp(x[int(5 / 0.012) :, 2]) < 0.3  # in the plane: altitude held by the inner loop
-    assert "tube_containment" in s
+    assert s["saturated_steps"] == 0
+    assert 0.9 < s["tube_containment"] < 0.97  # measured 0.940 (the exact reachable set: 0.934)
+    assert s["tube_disturbance_in_W"] < 0.1  # measured 0.045
 
 
 def test_ipopt_and_sqp_agree_where_the_problem_is_convex(vehicle, mission):

@@ -72,7 +72,8 @@ def test_nominal_mpc_respects_the_tightened_constraints(rmpc):
 
 def test_tube_contains_the_error_on_the_linear_model(vehicle, rng):
     """On the linear outer model with w in W, the mismatch error stays in the flight's reachable set
-    at every step (the tube is exact there), the state converges, and Upsilon stays in V."""
+    at every step, every one-step residual is in W, the state converges, and Upsilon stays in V;
+    with w at 3 W (random signs) the residuals are never in W and the error leaves the set."""
     policy = Rmpc(vehicle)
     model = policy.model
     m = model.nominal()
@@ -89,7 +90,18 @@ def test_tube_contains_the_error_on_the_linear_model(vehicle, rng):
         dx = m.A @ dx + m.B @ command.Upsilon + w
         dx[8:] = policy._integral  # what the controller will use at the next step
     assert policy.tube.containment == 1.0
+    counts = policy.tube.counts
+    assert counts.disturbance_in_W == counts.residuals == 59
     assert np.all(np.abs(dx[:2]) < 0.3)
+    dx = np.zeros(10)
+    policy.reset(_state(model, 0.0, dx), reference)
+    for k in range(60):
+        command = policy.update(_state(model, 0.12 * k, dx), reference)
+        w = 3.0 * W.upper * rng.choice([-1.0, 1.0], 10)
+        w[8:] = 0.0
+        dx = m.A @ dx + m.B @ command.Upsilon + w
+        dx[8:] = policy._integral
+    assert policy.tube.counts.disturbance_in_W == 0 and policy.tube.containment < 0.5
 
 
 def test_rmpc_short_flight_on_the_plant(vehicle):
@@ -103,7 +115,12 @@ def test_rmpc_short_flight_on_the_plant(vehicle):
     assert s["outcome"] == "completed"
     assert s["solver_failures"] == 0 and s["controller_errors"] == 0 and s["input_limit_violations"] == 0
     assert set(s["step_time_ms"]) >= {"rmpc", "plant", "inner", "outer"}
-    assert 0.0 <= s["tube_containment"] <= 1.0
+    # the noisy start is off the nominal (which starts at 0): e_0 is not in R_0 = {0}, the first
+    # outer steps are out; then the tube holds, while the one-step residual is rarely in W
+    verdicts = [c.in_reachable_set for c in result.log.tube_check if c is not None]
+    assert len(verdicts) == 50 and verdicts[0] is False
+    assert s["tube_containment"] == pytest.approx(np.mean(verdicts)) and 0.9 < s["tube_containment"] < 1.0
+    assert s["tube_first_section_containment"] == 0.0 and s["tube_disturbance_in_W"] < 0.2
     xy = np.array(result.log.x_uav)[:, :2] - np.array(result.log.ref_p)[:, :2]
     assert np.max(np.abs(xy)) < 0.2
 
@@ -123,7 +140,8 @@ def test_ch4_square_yaw_with_gusts():
     assert np.max(np.abs(err[:, :2])) < 0.3  # bounded planar error [m]
     assert s["mse"]["x"] < 5e-3 and s["mse"]["y"] < 5e-3
     assert s["mse"]["z"] < 1e-3 and s["mse"]["psi"] < 5e-3
-    assert s["tube_containment"] > 0.9
+    assert 0.85 < s["tube_containment"] < 0.95  # measured 0.914 (the exact reachable set: 0.892)
+    assert s["tube_disturbance_in_W"] < 0.1  # measured 0.022: W does not bound the flight's residuals
 
 
 def test_fast_zonotope_membership_agrees_with_the_set_layer(rng):

@@ -41,8 +41,18 @@ def test_scenario_2_ltv_takes_off_tracks_yaw_and_sets_the_load_down():
 
 
 def test_scenario_2_lti_goes_unstable_as_the_thesis_reports():
+    """The thesis (3.3.2): the LTI-MPC "became unstable ... due to the inability to cope with the rope's
+    length variation at take-off and landing and, mainly, ... yaw". Here it loses the plant during the
+    take-off with the load still on the ground (the state leaves its bounds at 0.1 s, the QP
+    infeasible from the sixth step), long before the first yaw turn (t = 25 s): the rope-length
+    reason. A loss of control, not any failure: no controller error, no time-out."""
+    from plant.outcome import RunOutcome
+
     result = fly(load_mission(resolve_mission("ch3_takeoff_yaw_landing")), "lti-mpc")
-    assert not result.outcome.ok
+    assert result.outcome in (RunOutcome.STATE_BOUND, RunOutcome.GROUND_IMPACT, RunOutcome.NAN), result.outcome
+    assert result.summary["controller_errors"] == 0
+    assert result.summary["duration_s"] < 6.0  # during the take-off (the rope slack), before any yaw
+    assert result.log.mode[0] == "slack"
 
 
 def test_scenario_3_short_horizon_tracks_as_well_with_noise():

@@ -113,8 +113,11 @@ def test_zonotope_reachable_sets_hold_sampled_disturbed_trajectories(rng):
     R = reachable_sets(A_K, W)
     e = np.zeros((2000, 3))
     for i, A in enumerate(A_K):
-        e = e @ A.T + W.sample(2000, rng)
+        w = W.sample(2000, rng)
+        w[:40] = np.where(rng.random((40, 3)) < 0.5, W.lower, W.upper)  # corners: points on R's boundary
+        e = e @ A.T + w
         box = R[i + 1].interval_hull()
         assert np.all(box.contains(e, tol=1e-12))
+        assert np.all(R[i + 1].contains(e[:40], tol=1e-9))  # in the zonotope itself, not only its box
         np.testing.assert_allclose(box.upper, E.upper - tightened.state_upper[i], atol=1e-12)
     assert isinstance(tightened.R_N, Zonotope)

@@ -71,7 +71,7 @@ def test_step_reaches_the_setpoint_and_is_yaw_invariant(simulator, stabiliser, r
     rotated = _step(simulator, stabiliser, rng, 1.0)
     assert np.linalg.norm(body[-1] - [1.5, 0, 0]) < 0.05
     assert body[:, 0].max() < 1.5 + 0.25  # overshoot of the load-carrying aircraft
-    assert np.max(np.abs(body - rotated)) < 1e-3
+    assert np.max(np.abs(body - rotated)) < 1e-9  # the same response to rounding (measured < 1e-12)
 
 
 def test_take_off_from_the_ground_lifts_the_load(simulator, stabiliser, rng):

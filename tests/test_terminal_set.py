@@ -29,9 +29,13 @@ def test_terminal_set_is_invariant_and_admissible(mpc, rng):
         assert np.all(x <= x_max + 1e-9) and np.all(x >= x_min - 1e-9)  # inside E_hat and U_hat
         assert np.all(np.abs(mpc.K @ x) <= V + 1e-9)  # the terminal law's increments are in V
         assert np.all(H @ (A_K @ x) <= b + 1e-7 * scale)  # and the next state is in Omega again
-    # Omega is not all of X: some admissible box points are not invariant
+    # Omega is inside X but not all of it: some admissible points of X are not invariant (the input
+    # rows' bounds are 0.64 of X's), and it bounds every coordinate X leaves free (14 of 28)
     lo, hi = omega.bounds()
     assert np.all(hi <= x_max + 1e-9) and np.all(lo >= x_min - 1e-9)
+    finite = np.isfinite(x_max)
+    assert np.any(hi[finite] < x_max[finite] - 1e-3) and np.any(lo[finite] > x_min[finite] + 1e-3)
+    assert np.all(np.isfinite(hi)) and np.all(np.isfinite(lo)) and not np.all(finite)
 
 
 def test_lti_mpc_uses_the_terminal_constraint(mpc, simulator):
