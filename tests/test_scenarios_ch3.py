@@ -17,13 +17,20 @@ from missions import load_mission, resolve_mission
 pytestmark = pytest.mark.slow
 
 
+TABLE_3_1 = {"lti-mpc": {"x": 2.4e-3, "y": 1.1e-2}, "ltv-mpc": {"x": 3.4e-3, "y": 1.8e-2}}  # MSE [m^2]
+
+
 @pytest.mark.parametrize("controller", ["lti-mpc", "ltv-mpc"])
 def test_scenario_1_square_without_noise(controller):
+    """x and y within a factor of 10 of Table 3.1, both ways (measured: LTI x 4.0e-3, y 2.3e-3; LTV
+    x 6.8e-3, y 4.9e-3). z and psi are bounded only: ours are below the thesis's in z (3.5e-6 and
+    6.9e-6 against 3.1e-5 and 1.7e-4) and the LTV's psi is 27x above (2.1e-5 against 7.6e-7)."""
     result = fly(load_mission(resolve_mission("ch3_square")), controller)
     s = result.summary
     assert result.outcome.ok, result.detail
-    assert s["input_limit_violations"] == 0 and s["solver_failures"] == 0
-    assert s["mse"]["x"] < 1e-2 and s["mse"]["y"] < 5e-2  # Table 3.1: x ~ 1e-3, y ~ 1e-2
+    assert s["input_limit_violations"] == 0 and s["solver_failures"] == 0 and s["saturated_steps"] == 0
+    for axis, thesis in TABLE_3_1[controller].items():
+        assert thesis / 10 < s["mse"][axis] < 10 * thesis, axis
     assert s["mse"]["z"] < 1e-3
     assert s["mse"]["psi"] < (1e-5 if controller == "lti-mpc" else 1e-4)
 
@@ -56,12 +63,15 @@ def test_scenario_2_lti_goes_unstable_as_the_thesis_reports():
 
 
 def test_scenario_3_short_horizon_tracks_as_well_with_noise():
+    """N_p = 2 against N_p = 100 with the thesis's noise: the same MSEs (measured: to 1e-11)."""
     mission = load_mission(resolve_mission("ch3_square"))
     noisy = dataclasses.replace(mission, noise=dataclasses.replace(mission.noise, enabled=True))
     long_, short = fly(noisy, "lti-mpc"), fly(noisy, "lti-mpc-short")
     assert long_.outcome.ok and short.outcome.ok
-    for axis in ("x", "y", "z"):
-        assert short.summary["mse"][axis] < 2.0 * long_.summary["mse"][axis] + 1e-4
+    # "as well" exactly: no constraint becomes active, so both are the LQR of the terminal cost
+    # (the dual-mode MPC with the Riccati terminal weight, test_ch3_mpc.py): the same flight
+    for axis in ("x", "y", "z", "psi"):
+        assert short.summary["mse"][axis] == pytest.approx(long_.summary["mse"][axis], rel=1e-6), axis
 
 
 def test_sample_qgc_plan_flies_as_a_reference():

@@ -188,17 +188,23 @@ def zonotope_contains(Z: Zonotope, x: np.ndarray, tol: float = 1e-6) -> bool:
     h = core._Highs()
     for name, value in (("output_flag", False), ("threads", 1), ("presolve", "off")):
         h.setOptionValue(name, value)
-    lp = core.HighsLp()
-    lp.num_col_, lp.num_row_ = p, n
-    lp.col_cost_ = np.zeros(p)
-    lp.col_lower_ = np.full(p, -1.0 - tol)
-    lp.col_upper_ = np.full(p, 1.0 + tol)
-    lp.row_lower_ = offset - tol
-    lp.row_upper_ = offset + tol
-    lp.a_matrix_.format_ = core.MatrixFormat.kColwise
-    lp.a_matrix_.start_ = np.arange(0, n * p + 1, n, dtype=np.int32)
-    lp.a_matrix_.index_ = np.tile(np.arange(n, dtype=np.int32), p)
-    lp.a_matrix_.value_ = np.asarray(G.T, dtype=float).ravel()
-    h.passModel(lp)
+    # the array form of passModel (a HighsLp built field by field costs ~6x more in the binding)
+    h.passModel(
+        p,
+        n,
+        n * p,
+        int(core.MatrixFormat.kColwise),
+        int(core.ObjSense.kMinimize),
+        0.0,
+        np.zeros(p),
+        np.full(p, -1.0 - tol),
+        np.full(p, 1.0 + tol),
+        offset - tol,
+        offset + tol,
+        np.arange(0, n * p, n, dtype=np.int32),
+        np.tile(np.arange(n, dtype=np.int32), p),
+        np.ascontiguousarray(G.T, dtype=float).ravel(),
+        np.zeros(p, dtype=np.int32),
+    )
     h.run()
     return h.getModelStatus() == core.HighsModelStatus.kOptimal
