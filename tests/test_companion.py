@@ -285,3 +285,25 @@ def test_a_controller_that_raises_does_not_stop_it(short_square, monkeypatch):
     assert companion.stats.controller_errors == Flaky.calls // 10 > 30
     assert companion.stats.setpoints == companion.stats.frames == len(rows)
     assert max(mse(rows, refs)[a] for a in ("x", "y", "z")) < 0.01  # it still flew the mission
+
+
+def test_the_companion_counts_the_limits_it_hits_as_fly_does(tmp_path):
+    """Pushed down by 15 N (more than the thrust can carry), the hover saturates: the companion's
+    summary counts the same requests beyond the limits and saturated steps as `fly` (lti-mpc: 7, 26)."""
+    data = yaml.safe_load(resolve_mission("hover").read_text())
+    data["duration"] = 0.6
+    data["disturbance"] = [{"kind": "constant", "body": "uav", "force": [0.0, 0.0, -15.0]}]
+    path = tmp_path / "pushed.yaml"
+    path.write_text(yaml.safe_dump(data))
+    pushed = load_mission(path)
+    peer = Peer()
+    companion, stop, thread, _ = start_companion(peer, controller_name="lti-mpc", mission=pushed, seed=0)
+    try:
+        lockstep(peer, pushed, mission_vehicle(pushed))
+    finally:
+        stop.set()
+        thread.join(5)
+    reported, flown = companion.stats.summary(), fly(pushed, "lti-mpc", seed=0).summary
+    assert flown["saturated_steps"] > 0 and flown["input_limit_violations"] > 0
+    for key in ("input_limit_violations", "saturated_steps", "saturated_steps_by_input"):
+        assert reported[key] == flown[key], key
