@@ -82,10 +82,39 @@ def incremental(A_d: np.ndarray, B_d: np.ndarray):
     return A_bar, B_bar
 
 
-def incremental_model(A: np.ndarray, B: np.ndarray, Ts: float, layout: IncrementalLayout):
-    """(A_bar, B_bar) from the continuous Jacobians: integral action, ZOH at Ts [s], incremental form."""
+def zoh_taylor(A: np.ndarray, B: np.ndarray, Ts: float, order: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """(A_d, B_d) of the zero-order hold at Ts [s], like `plant.linearize.zoh`, by scaling and squaring
+    a Taylor series of the Van Loan block exponential: 2^-s ||M||_1 <= 1/2, then `order` terms
+    (truncation below 0.5^17/17! = 2e-20 relative), then s squarings.
+
+    For the one step model the LTV-MPC linearises per step: about 20 small products, where scipy's
+    `expm` spends most of its time in Python-level norm estimates (and, fed the Jacobians' 1e-41
+    round-off, ~20x longer: entries below 1e-30 are set to zero first, as `incremental_model` does
+    with the result). Agrees with `zoh` to ~1e-13 relative (tests/test_sliding.py).
+    """
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A * Ts
+    M[:n, n:] = B * Ts
+    M[np.abs(M) < 1e-30] = 0.0
+    norm = float(np.abs(M).sum(axis=0).max())
+    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    M /= 2.0**s
+    E = np.eye(n + m) + M / order
+    for j in range(order - 1, 0, -1):  # Horner: I + M (I + M/2 (I + ... (I + M/order)))
+        E = np.eye(n + m) + (M @ E) / j
+    for _ in range(s):
+        E = E @ E
+    return E[:n, :n], E[:n, n:]
+
+
+def incremental_model(A: np.ndarray, B: np.ndarray, Ts: float, layout: IncrementalLayout, fast: bool = False):
+    """(A_bar, B_bar) from the continuous Jacobians: integral action, ZOH at Ts [s], incremental form.
+
+    fast: the ZOH by `zoh_taylor` (the LTV-MPC's per-step model) instead of scipy's `expm`.
+    """
     A_hat, B_hat = integral_augmentation(A, B, layout)
-    A_d, B_d = zoh(A_hat, B_hat, Ts)
+    A_d, B_d = (zoh_taylor if fast else zoh)(A_hat, B_hat, Ts)
     # round-off below 1e-30 would become subnormal in long products and slow every later product
     A_d[np.abs(A_d) < 1e-30] = 0.0
     B_d[np.abs(B_d) < 1e-30] = 0.0

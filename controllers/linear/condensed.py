@@ -48,7 +48,8 @@ class Prediction:
 
 def prediction_matrices(A_seq: np.ndarray, B_seq: np.ndarray, N_c: int, K: np.ndarray | None = None) -> Prediction:
     """The stacked prediction of the step models A_seq (N_p, n, n), B_seq (N_p, n, m) with increments
-    delta_u_i = K x_i + z_i (K = None: the thesis's open-loop increments).
+    delta_u_i = K_i x_i + z_i: K (m, n) one gain for every step, (N_p, m, n) one per step, or None
+    (the thesis's open-loop increments).
 
     One product per step: [P_i | H_i] = (A_i + B_i K) [P_{i-1} | H_{i-1}] + B_i E_i, with E_i selecting z_i;
     then P_u = K P_{i-1}, H_u = K H_{i-1} + E_i for all steps at once.
@@ -69,7 +70,7 @@ def prediction_matrices(A_seq: np.ndarray, B_seq: np.ndarray, N_c: int, K: np.nd
     if K is None:
         U = np.zeros((N_p, m, n + k))
     else:
-        U = np.matmul(K, blocks[:-1])
+        U = np.matmul(K, blocks[:-1])  # K (m, n) broadcasts; K (N_p, m, n) pairs step by step
     for i in range(N_c):
         U[i, :, n + i * m : n + (i + 1) * m] += np.eye(m)
     return Prediction(blocks[1:, :, :n], blocks[1:, :, n:], U[:, :, :n], U[:, :, n:])

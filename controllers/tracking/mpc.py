@@ -29,17 +29,18 @@ already used) and the failure is counted in the diagnostics; the flight goes on.
 
 from __future__ import annotations
 
-import collections
+import dataclasses
 import time
 from pathlib import Path
 
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics
+from controllers.base import Command, Controller, Diagnostics, Preparation
 from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
 from controllers.linear.qp import make_backend
 from controllers.linear.riccati import cached_riccati_terminal
+from controllers.linear.sliding import SlidingCondensed
 from controllers.reference import load_reference_states
 from controllers.tracking.tuning import Chapter3Tuning
 from plant.codegen import compile_function
@@ -57,8 +58,34 @@ def _wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
+@dataclasses.dataclass
+class _Prepared:
+    """What one step needs that does not depend on its measurement (the preparation phase)."""
+
+    t: float  # the step's time [s]
+    l: float  # rope length the reference and feed-forward were formed with [m]
+    reference: object
+    q_tr: np.ndarray  # reference state at t (3.57)
+    qd_tr: np.ndarray
+    psi_ref: float  # [rad]
+    u_tr: np.ndarray  # feed-forward inputs over the control horizon (N_c x 4) (3.58)
+    solve_time_s: float = 0.0  # time in the QP solver's matrix update while preparing [s]
+    bounds: tuple[np.ndarray, np.ndarray] | None = None  # LTI-MPC: constraint bounds less U u_tr
+
+
 class Chapter3Mpc(Controller):
-    """What the LTI-MPC and the LTV-MPC share: error state, integrals, feed-forward, QP, fallback."""
+    """What the LTI-MPC and the LTV-MPC share: error state, integrals, feed-forward, QP, fallback.
+
+    Real-time iteration split: `prepare()` (called after the command is sent, or by `update` itself
+    when nobody called it) forms everything of the next step that does not depend on its measurement:
+    the reference and feed-forward over the control horizon, and for the LTV-MPC the new step model,
+    the slid prediction, Hessian and constraint rows and the QP solver's update of its matrices. The
+    feedback phase (`update`) then only forms the error state, applies it to the prepared products
+    (free response, linear term, bounds) and solves the QP. The prediction of step k + 1 uses the
+    rope length measured at step k; if the measured one differs, the reference and feed-forward are
+    formed again in the feedback phase (the step models keep the rope length they entered with, as
+    they always did: the newest one enters N_p - 1 steps ahead). See docs/decisions.md.
+    """
 
     perspective = Perspective.LOAD
 
@@ -82,6 +109,9 @@ class Chapter3Mpc(Controller):
         self._failures = 0
         self._psi_ref = 0.0
         self._backend = None
+        self._prepared: _Prepared | None = None
+        self._last: tuple[float, float, object] | None = None  # (t, l, reference) of the last step
+        self._i_psi = LOAD.q("psi_L")
 
     # -------------------------------------------------------------- reference
     def _reference(self, reference, t: float, n: int, l: float):
@@ -95,8 +125,7 @@ class Chapter3Mpc(Controller):
     def _x_bar(self, x_meas: np.ndarray, q_tr: np.ndarray, qd_tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_bar_k, dx_k): the incremental state (3.8), (3.53) and the state error."""
         dx = x_meas - np.concatenate([q_tr, qd_tr])
-        i_psi = LOAD.q("psi_L")
-        dx[i_psi] = _wrap(dx[i_psi])
+        dx[self._i_psi] = _wrap(dx[self._i_psi])
         return np.concatenate([dx, self._integral, self._du_prev]), dx
 
     def _virtual_load_state(self, measurement, l: float) -> np.ndarray:
@@ -107,42 +136,72 @@ class Chapter3Mpc(Controller):
             x_uav[UAV.qdot(name)] = 0.0
         return self._to_load(x_uav, max(l, 1e-3))[0]
 
-    # -------------------------------------------------------------- the loop
+    # -------------------------------------------------------------- preparation
     def reset(self, measurement, reference) -> None:
         self._integral = np.zeros(self.layout.n_i)
         self._du_prev = np.zeros(self._m)
         self._plan = np.zeros(self.tuning.N_c * self._m)
         self._failures = 0
+        self._last = None
+        self._prepared = None
         self._prepare(measurement, reference)
+        self._prepared = self._prepare_step(float(measurement.t), float(measurement.rope_length), reference)
 
     def _prepare(self, measurement, reference) -> None:
         """Set up what the controller needs before its first step."""
 
-    def _solve(self, t: float, x_bar: np.ndarray, u_tr: np.ndarray, measurement, reference):
-        """(QPResult, predicted x_bar deviations (N_p x n_bar) or None)."""
+    def _prepare_model(self, t: float, l: float, reference) -> float:
+        """Move the prediction model to the step at t [s]; returns the time spent in the QP solver [s]."""
+        return 0.0
+
+    def _prepare_step(self, t: float, l: float, reference) -> _Prepared:
+        solve_time = self._prepare_model(t, l, reference)
+        return self._prepare_reference(t, l, reference, solve_time)
+
+    def _prepare_reference(self, t: float, l: float, reference, solve_time: float = 0.0) -> _Prepared:
+        Q, Qd, Qdd = self._reference(reference, t, self.tuning.N_c, l)
+        u_tr = self._u_tr(Q, Qd, Qdd, l)
+        return _Prepared(t, l, reference, Q[0], Qd[0], float(Q[0, self._i_psi]), u_tr, solve_time)
+
+    def prepare(self) -> Preparation | None:
+        """The next step's preparation (see the class docstring); None before the first step."""
+        if self._last is None or (self._prepared is not None and self._prepared.t > self._last[0] + 1e-9):
+            return None
+        t0 = time.perf_counter()
+        t_last, l, reference = self._last
+        self._prepared = self._prepare_step(t_last + self.period_s, l, reference)
+        return Preparation(time.perf_counter() - t0, self._prepared.solve_time_s)
+
+    # -------------------------------------------------------------- feedback
+    def _solve(self, x_bar: np.ndarray, prepared: _Prepared):
+        """(QPResult, free response x_bar part P x_bar (N_p n,) or None, P_u x_bar (N_p m,) or None)."""
         raise NotImplementedError
 
-    def _first_increment(self, x_bar: np.ndarray) -> np.ndarray:
-        """delta_u_k = P_u[0] x_bar + H_u[0] z (K x_bar + z_0 in the closed-loop parametrisation)."""
-        return self.prediction.P_u[0] @ x_bar + self.prediction.H_u[0] @ self._plan
-
-    def _predicted(self, x_bar: np.ndarray, result) -> np.ndarray | None:
+    def _predicted(self, x_bar: np.ndarray, result, Px: np.ndarray) -> np.ndarray | None:
         """Predicted x_bar_{k+1..k+N_p} (deviations from the reference), N_p x n_bar."""
         if not result.ok:
             return None
-        return self.prediction.P @ x_bar + self.prediction.H @ result.z
+        pred = self.prediction
+        N_p, n, k = pred.H.shape
+        return (Px + pred.H.reshape(-1, k) @ result.z).reshape(N_p, n)
 
     def update(self, t: float, measurement, reference) -> Command:
         t0 = time.perf_counter()
         l = float(measurement.rope_length)
-        N_c = self.tuning.N_c
-        Q, Qd, Qdd = self._reference(reference, t, N_c, l)
-        u_tr = self._u_tr(Q, Qd, Qdd, l)
+        prepared = self._prepared
+        inline_solve = 0.0
+        if prepared is None or abs(prepared.t - t) > 1e-9 or prepared.reference is not reference:
+            prepared = self._prepare_step(t, l, reference)  # nobody prepared this step: do it now
+            inline_solve = prepared.solve_time_s
+        elif abs(prepared.l - l) > 1e-12:
+            prepared = self._prepare_reference(t, l, reference)  # the rope length moved since
+        self._prepared = None
+        self._last = (t, l, reference)
         slack = l < self.vehicle.l - 1e-6
         x_meas = self._virtual_load_state(measurement, l) if slack else np.asarray(measurement.x_load, dtype=float)
-        self._psi_ref = float(Q[0, LOAD.q("psi_L")])
-        x_bar, dx = self._x_bar(x_meas, Q[0], Qd[0])
-        result, predicted = self._solve(t, x_bar, u_tr, measurement, reference)
+        self._psi_ref = prepared.psi_ref
+        x_bar, dx = self._x_bar(x_meas, prepared.q_tr, prepared.qd_tr)
+        result, Px, Pux = self._solve(x_bar, prepared)
         if result.ok:
             self._plan = result.z
             status = "optimal"
@@ -150,20 +209,27 @@ class Chapter3Mpc(Controller):
             self._failures += 1
             self._plan = np.concatenate([self._plan[self._m :], np.zeros(self._m)])
             status = f"fallback ({result.status})"
-        delta_u = self._first_increment(x_bar)
+        m = self._m
+        delta_u = Pux[:m] + self.prediction.H_u[0] @ self._plan  # K x_bar + z_0, (3.19)
         self._du_prev = self._du_prev + delta_u
-        u = u_tr[0] + self._du_prev
+        u = prepared.u_tr[0] + self._du_prev
         if not slack:
             self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
+        predicted = self._predicted(x_bar, result, Px)
         diagnostics = Diagnostics(
             status=status,
             iterations=result.iterations,
             step_time_s=time.perf_counter() - t0,
+            solve_time_s=result.solve_time_s + inline_solve,
             solver_failures=self._failures,
             predicted=predicted,
-            extra={"qp_time_s": result.solve_time_s},
+            extra={"qp_time_s": result.solve_time_s, "prepared_inline": inline_solve > 0 or prepared.t != t},
         )
         return Command(u=u, diagnostics=diagnostics)
+
+    @staticmethod
+    def _clip(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.maximum(lower, -BIG), np.minimum(upper, BIG)
 
 
 class LtiMpc(Chapter3Mpc):
@@ -199,6 +265,11 @@ class LtiMpc(Chapter3Mpc):
             terminal=terminal_set,
         )
         self.constraints = condensed_constraints(self.prediction, spec)
+        n = self.layout.n_bar
+        self._P_flat = np.ascontiguousarray(self.prediction.P.reshape(-1, n))
+        self._P_u0 = np.ascontiguousarray(self.prediction.P_u[0])
+        self._G = np.ascontiguousarray(self.constraints.G)
+        self._n_input_rows = tuning.N_c * self._m
 
     def terminal_constraint_box(self) -> tuple[np.ndarray, np.ndarray]:
         """(x_min, x_max) of X for the terminal set: (3.48) and the actuator limits on du (3.18)."""
@@ -225,16 +296,35 @@ class LtiMpc(Chapter3Mpc):
     def _prepare(self, measurement, reference) -> None:
         self._backend = make_backend(self.tuning.backend)
         c = self.constraints
-        self._backend.setup(self.Lambda, c.A, np.maximum(c.lower0, -BIG), np.minimum(c.upper0, BIG))
+        self._backend.setup(self.Lambda, c.A, *self._clip(c.lower0, c.upper0))
 
-    def _solve(self, t, x_bar, u_tr, measurement, reference):
-        lower, upper = self.constraints.bounds(x_bar, u_tr)
-        result = self._backend.solve(self.F @ x_bar, np.maximum(lower, -BIG), np.minimum(upper, BIG))
-        return result, self._predicted(x_bar, result)
+    def _prepare_reference(self, t, l, reference, solve_time=0.0):
+        prepared = super()._prepare_reference(t, l, reference, solve_time)
+        # the feed-forward part of the bounds, U u_tr (input rows only), formed before the measurement
+        c = self.constraints
+        lower, upper = c.lower0.copy(), c.upper0.copy()
+        u_flat = np.ravel(prepared.u_tr)
+        lower[: self._n_input_rows] -= u_flat
+        upper[: self._n_input_rows] -= u_flat
+        prepared.bounds = (lower, upper)
+        return prepared
+
+    def _solve(self, x_bar, prepared):
+        shift = self._G @ x_bar
+        lower, upper = prepared.bounds
+        result = self._backend.solve(self.F @ x_bar, *self._clip(lower - shift, upper - shift))
+        Px = self._P_flat @ x_bar if result.ok else None
+        return result, Px, self._P_u0 @ x_bar
 
 
 class LtvMpc(Chapter3Mpc):
-    """LTV-MPC: linearised along the reference each step with a FIFO of step models."""
+    """LTV-MPC: linearised along the reference each step with a FIFO of step models.
+
+    The prediction of the window is updated, not rebuilt, when the FIFO slides
+    (`controllers.linear.sliding`). The prestabilising gain of each step model is fixed when the
+    model enters: the gain for the rope length in use and the model's own reference yaw
+    (`_gain`), so that the closed-loop step models A_i + B_i K_i never change inside the window.
+    """
 
     def __init__(
         self,
@@ -267,35 +357,59 @@ class LtvMpc(Chapter3Mpc):
             A_bar, B_bar = self.step_model(self.trim.q, np.zeros(LOAD.n_q), np.zeros(LOAD.n_q), float(l))
             self._K_grid.append(cached_riccati_terminal(A_bar, B_bar, self.Q, self.R, cache_dir)[1])
         self.K = self._K_grid[-1] if tuning.prestabilize else None
-        self._fifo: collections.deque = collections.deque(maxlen=tuning.N_p)
-        self._fifo_t = 0.0  # time of the newest model in the FIFO [s]
+        self._window = SlidingCondensed(tuning.N_p, tuning.N_c, self.Q, self.R, self.Q, self.spec)
+        self._fifo_t = 0.0  # time of the newest model in the window [s]
+
+    @property
+    def prediction(self):
+        return self._window.prediction
 
     def step_model(self, q_tr, qd_tr, qdd_tr, l: float):
         """(A_bar, B_bar) at the reference point zeta = (x_tr, u_tr, l)."""
         u_tr = self._feedforward(q_tr, qd_tr, qdd_tr, l)[0]
         AB = self._jacobian(np.concatenate([q_tr, qd_tr]), u_tr, np.zeros(N_DIST), l)[0]
         n = LOAD.n_x
-        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.Ts, self.layout)
+        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.Ts, self.layout, fast=True)
+
+    def _closed_step_model(self, q_tr, qd_tr, qdd_tr, l: float):
+        """(A_bar + B_bar K, B_bar, K) of one step model, K for its rope length and reference yaw."""
+        A_bar, B_bar = self.step_model(q_tr, qd_tr, qdd_tr, l)
+        K = self._gain(l, float(q_tr[self._i_psi]))
+        if K is None:
+            K = np.zeros((self._m, self.layout.n_bar))
+        return A_bar + B_bar @ K, B_bar, K
 
     def _prepare(self, measurement, reference) -> None:
         l = float(measurement.rope_length)
-        t0 = measurement.t
+        t0 = float(measurement.t)
         N_p = self.tuning.N_p
         Q, Qd, Qdd = self._reference(reference, t0, N_p, l)
-        self._fifo.clear()
-        for q, qd, qdd in zip(Q, Qd, Qdd, strict=False):
-            self._fifo.append(self.step_model(q, qd, qdd, l))
+        models = [self._closed_step_model(q, qd, qdd, l) for q, qd, qdd in zip(Q, Qd, Qdd, strict=False)]
+        self._window.rebuild(*(np.array(x) for x in zip(*models, strict=True)))
         self._fifo_t = t0 + (N_p - 1) * self.period_s
         self._backend = make_backend(self.tuning.backend)
-        self._build(first=True, l=l, psi=float(Q[0, LOAD.q("psi_L")]))
+        w = self._window
+        self._backend.setup(w.Lambda, w.A_rows, *self._clip(w.lower0, w.upper0))
 
-    def _advance_fifo(self, t: float, reference, l: float) -> None:
-        """Slide the horizon to start at t: one new step model per elapsed period."""
+    def _prepare_model(self, t: float, l: float, reference) -> float:
+        """Slide the window to start at t: one new step model per elapsed period; then the QP's matrices."""
         target = t + (self.tuning.N_p - 1) * self.period_s
-        while self._fifo_t < target - 1e-9:
-            self._fifo_t += self.period_s
-            Q, Qd, Qdd = self._reference(reference, self._fifo_t, 1, l)
-            self._fifo.append(self.step_model(Q[0], Qd[0], Qdd[0], l))
+        steps = int(round((target - self._fifo_t) / self.period_s))
+        if steps <= 0:
+            return 0.0
+        N_p = self.tuning.N_p
+        if steps >= N_p:  # a jump longer than the horizon: build the window anew
+            Q, Qd, Qdd = self._reference(reference, t, N_p, l)
+            models = [self._closed_step_model(q, qd, qdd, l) for q, qd, qdd in zip(Q, Qd, Qdd, strict=False)]
+            self._window.rebuild(*(np.array(x) for x in zip(*models, strict=True)))
+        else:
+            Q, Qd, Qdd = self._reference(reference, self._fifo_t + self.period_s, steps, l)
+            for q, qd, qdd in zip(Q, Qd, Qdd, strict=False):
+                self._window.slide(*self._closed_step_model(q, qd, qdd, l))
+        self._fifo_t = target
+        t0 = time.perf_counter()
+        self._backend.update_matrices(H=self._window.Lambda, A=self._window.A_rows)
+        return time.perf_counter() - t0
 
     def _gain(self, l: float, psi: float):
         """The prestabilising gain for the rope length in use l [m] and yaw psi [rad] (None: open loop).
@@ -318,22 +432,10 @@ class LtvMpc(Chapter3Mpc):
             S[np.ix_([i, j], [i, j])] = R_T
         return S
 
-    def _build(self, first: bool = False, l: float | None = None, psi: float = 0.0) -> None:
-        self.K = self._gain(self.vehicle.l if l is None else l, psi)
-        A_seq = np.array([a for a, _ in self._fifo])
-        B_seq = np.array([b for _, b in self._fifo])
-        self.prediction = prediction_matrices(A_seq, B_seq, self.tuning.N_c, self.K)
-        Lambda, self.F = condensed_cost(self.prediction, self.Q, self.R, self.Q)
-        self.constraints = condensed_constraints(self.prediction, self.spec)
-        c = self.constraints
-        if first:
-            self._backend.setup(Lambda, c.A, np.maximum(c.lower0, -BIG), np.minimum(c.upper0, BIG))
-        else:
-            self._backend.update_matrices(H=Lambda, A=c.A)
-
-    def _solve(self, t, x_bar, u_tr, measurement, reference):
-        self._advance_fifo(t, reference, float(measurement.rope_length))
-        self._build(l=float(measurement.rope_length), psi=self._psi_ref)
-        lower, upper = self.constraints.bounds(x_bar, u_tr)
-        result = self._backend.solve(self.F @ x_bar, np.maximum(lower, -BIG), np.minimum(upper, BIG))
-        return result, self._predicted(x_bar, result)
+    def _solve(self, x_bar, prepared):
+        w = self._window
+        Px, Pux = w.free_response(x_bar)
+        shift = w.state_shift(Px)
+        shift[: w.n_input_rows] += np.ravel(prepared.u_tr)
+        result = self._backend.solve(w.linear_term(Px, Pux), *self._clip(w.lower0 - shift, w.upper0 - shift))
+        return result, Px, Pux
