@@ -1,7 +1,8 @@
 """The in-process lockstep flight: mission -> simulator -> controller, one period at a time.
 
     state = simulator.reset(...);  controller.reset(measure(state), reference)
-    repeat: command = controller.update(t, measure(state), reference); state = simulator.step(command.u)
+    repeat: command = controller.update(t, measure(state), reference); controller.prepare()
+            state = simulator.step(command.u)
 
 Deterministic for a given seed (the one `numpy.random.Generator` of the run draws the measurement
 noise). A controller that raises does not end the flight: the previous command is held, the error
@@ -50,7 +51,8 @@ class FlightLog:
     rope_length: list = dataclasses.field(default_factory=list)
     rope_tension: list = dataclasses.field(default_factory=list)
     mode: list = dataclasses.field(default_factory=list)
-    step_time_s: list = dataclasses.field(default_factory=list)
+    step_time_s: list = dataclasses.field(default_factory=list)  # update + prepare [s]
+    feedback_time_s: list = dataclasses.field(default_factory=list)  # update alone: measurement -> command [s]
     plant_time_s: list = dataclasses.field(default_factory=list)
     status: list = dataclasses.field(default_factory=list)
 
@@ -178,6 +180,13 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
             u_cmd, status = u_prev, f"error: {exc}"
         step_time = time.perf_counter() - t0
+        t_prepared = time.perf_counter()
+        try:  # the next step's preparation (real-time iteration), after the command
+            controller.prepare()
+        except Exception as exc:  # noqa: BLE001 - update() prepares again if this failed
+            errors += 1
+            LOG.warning("t=%.3f controller %s preparation failed (%s)", state.t, name, exc)
+        preparation_time = time.perf_counter() - t_prepared
         if np.any(u_cmd < limits_min - 1e-9) or np.any(u_cmd > limits_max + 1e-9):
             violations += 1
         sample = reference.at(state.t)
@@ -190,7 +199,8 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         log.rope_tension.append(state.rope_tension)
         log.mode.append(state.mode.value)
         log.u_cmd.append(u_cmd)
-        log.step_time_s.append(step_time)
+        log.step_time_s.append(step_time + preparation_time)
+        log.feedback_time_s.append(step_time)
         log.status.append(status)
         if observer is not None:
             observer.control_step(state.t, state, command, u_cmd, status)
@@ -228,6 +238,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         "iadu": iadu(arrays["u"]) if len(log.t) else {},
         "step_time_ms": {
             name: timing(arrays["step_time_s"]),
+            "feedback": timing(arrays["feedback_time_s"]),
             "plant": timing(arrays["plant_time_s"]),
             **loops.step_times(),
         },

@@ -31,6 +31,7 @@ class Diagnostics:
     status: "optimal", "fallback" (solver failed; the shifted previous plan was used), ...;
     iterations: solver iterations; step_time_s: wall-clock time of `update` [s];
     solve_time_s: of which inside the QP/NLP solver [s] (None: no solver);
+    active_constraints: rows of the controller's QP active at its solution (None: not known);
     solver_failures: failures since `reset`; predicted: predicted states (N x n) or None;
     extra: controller-specific values (tube, xi_goal, ...).
     """
@@ -39,6 +40,7 @@ class Diagnostics:
     iterations: int = 0
     step_time_s: float = 0.0
     solve_time_s: float | None = None  # time inside the QP/NLP solver during this call [s]
+    active_constraints: int | None = None  # constraint rows active at the solution (None: not known)
     solver_failures: int = 0
     predicted: np.ndarray | None = None
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)

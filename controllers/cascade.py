@@ -199,6 +199,11 @@ class CascadeController(Controller):
             status=status,
             iterations=inner_cmd.diagnostics.iterations,
             step_time_s=time.perf_counter() - t0,
+            solve_time_s=(
+                (outer_diag.solve_time_s or 0.0) + (inner_cmd.diagnostics.solve_time_s or 0.0)
+                if outer_time is not None
+                else inner_cmd.diagnostics.solve_time_s
+            ),
             solver_failures=(inner_cmd.diagnostics.solver_failures + outer_diag.solver_failures + self._outer_errors),
             predicted=outer_diag.predicted if outer_time is not None else None,
             extra=extra,

@@ -42,9 +42,10 @@ def register(subparsers) -> None:
     p.add_argument(
         "target",
         nargs="?",
-        choices=["plant", "telemetry", "autopilot"],
+        choices=["plant", "telemetry", "autopilot", "versus"],
         help="plant: the simulator alone (RK4 at 1 kHz, 12 ms steps); telemetry: publishing cost per "
-        "control step; autopilot: one SITL autopilot period",
+        "control step; autopilot: one SITL autopilot period; versus: the chapter 3 MPC step against "
+        "do-mpc, cvxpy (OSQP, Clarabel), CasADi Opti (bundled QP solvers) and our QP on OSQP",
     )
     p.add_argument(
         "--sink",
@@ -59,12 +60,25 @@ def register(subparsers) -> None:
         choices=controller_names(),
         help=f"controllers to time on recorded states: {', '.join(controller_names())}",
     )
-    p.add_argument("--mission", default="ch3_square", help="mission to record the states from (default ch3_square)")
+    p.add_argument(
+        "--mission",
+        nargs="+",
+        default=["ch3_square"],
+        help="mission(s) to record the states from (default ch3_square; versus times every one given)",
+    )
+    p.add_argument("--peer-steps", type=int, default=10, help="versus: recorded steps handed to each peer (default 10)")
+    p.add_argument("--peers", nargs="+", metavar="PEER", help="versus: only these peers (default: every one)")
     p.add_argument("--steps", type=int, default=1500, help="controller steps to time (default 1500)")
     p.add_argument("--backend", choices=["daqp", "osqp"], help="QP back-end of the MPCs (default: each one's own)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle YAML for the plant benchmark (default: the shipped one)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated time of the plant benchmark [s] (default 20)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--profile",
+        action="store_true",
+        help="controllers: also profile the steps and report the share of each phase (linearisation, "
+        "prediction and condensing, QP set-up, solve, reference, feedback products, Python overhead)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -155,63 +169,149 @@ def bench_autopilot(seconds: float) -> dict:
     }
 
 
-def bench_controllers(names: list[str], mission_name: str, steps: int, backend: str | None = None) -> dict:
-    """Time `update` of each controller along states recorded from one flight of the mission."""
+PHASES = {  # `--profile`: functions whose cumulative time makes up each phase of a step
+    "linearisation": ("step_model",),
+    "prediction_and_condensing": ("slide", "rebuild"),
+    "qp_setup": ("update_matrices", "setup"),
+    "solve": ("solve",),
+    "reference_and_feedforward": ("_prepare_reference",),
+    "feedback_products": ("free_response", "linear_term", "_predicted", "_x_bar"),
+}
+PHASE_FILES = {"solve": "qp.py", "setup": "qp.py", "update_matrices": "qp.py"}
+
+
+def _recorded(mission_name: str, steps: int, controller: str):
+    """The mission and the measurements of one flight of it with `controller` (steps + warm-up)."""
+    import dataclasses
+
     from bridge.flight import fly
     from missions import load_mission, resolve_mission
     from plant.sensors import Measurement
 
     mission = load_mission(resolve_mission(mission_name))
-    period = 0.012
-    duration = min(mission.duration, (steps + WARM_UP + 1) * period)
-    import dataclasses
-
-    recorded = fly(dataclasses.replace(mission, duration=duration), names[0])
+    duration = min(mission.duration, (steps + WARM_UP + 1) * 0.012)
+    recorded = fly(dataclasses.replace(mission, duration=duration), controller)
     log = recorded.log
     measurements = [
         Measurement(t=t, x_uav=xu, x_load=xl, rope_length=l)
         for t, xu, xl, l in zip(log.t, log.x_uav, log.x_load, log.rope_length, strict=False)
     ]
+    return mission, recorded.vehicle, measurements
+
+
+def _profile_phases(controller, measurements, reference) -> dict:
+    """Share of each phase (PHASES) in the profiled steps (cProfile: relative, not absolute, times)."""
+    import cProfile
+    import pstats
+
+    profile = cProfile.Profile()
+    profile.enable()
+    for meas in measurements:
+        controller.update(meas.t, meas, reference)
+        controller.prepare()
+    profile.disable()
+    stats = pstats.Stats(profile).stats
+    total = sum(v[2] for v in stats.values())  # total internal time = the profiled wall time
+    phases = {}
+    for phase, names in PHASES.items():
+        # per function name the outermost entry (an override calling its base has the same name)
+        phases[phase] = sum(
+            max(
+                (
+                    v[3]
+                    for (file, _, func), v in stats.items()
+                    if func == name and (func not in PHASE_FILES or file.endswith(PHASE_FILES[func]))
+                ),
+                default=0.0,
+            )
+            for name in names
+        )
+    phases["python_overhead"] = max(0.0, total - sum(phases.values()))
+    return {k: v / total for k, v in phases.items()} if total > 0 else phases
+
+
+def bench_controllers(
+    names: list[str], mission_name: str, steps: int, backend: str | None = None, profile: bool = False
+) -> dict:
+    """Time `update` (feedback: measurement -> command) and `prepare` (the next step's preparation,
+    after the command) of each controller along states recorded from one flight of the mission."""
+    mission, vehicle, measurements = _recorded(mission_name, steps, names[0])
     results = {}
     for name in names:
         overrides = {"backend": backend} if backend and name not in NO_QP else None
-        controller = make_controller(name, recorded.vehicle, overrides, obstacles=mission.obstacles)
+        controller = make_controller(name, vehicle, overrides, obstacles=mission.obstacles)
         controller.reset(measurements[0], mission.reference)
-        times, cpu_times, failures = [], [], 0
+        feedback, preparation, solve, cpu_times, active, failures = [], [], [], [], [], 0
         loops = {"inner": [], "outer": [], "outer_cpu": []}  # cascade controllers: the loops' own step times
+        has_split = False
         for k, meas in enumerate(measurements):
             t0, c0 = time.perf_counter(), time.thread_time()
             command = controller.update(meas.t, meas, mission.reference)
-            elapsed, cpu = time.perf_counter() - t0, time.thread_time() - c0
-            failures = command.diagnostics.solver_failures
-            if k >= WARM_UP:
-                times.append(elapsed)
-                cpu_times.append(cpu)
-                for loop in loops:
-                    key = "cpu_time_outer_s" if loop == "outer_cpu" else f"step_time_{loop}_s"
-                    value = command.diagnostics.extra.get(key)
-                    if value is not None:
-                        loops[loop].append(value)
+            t1 = time.perf_counter()
+            prepared = controller.prepare()
+            t2, c2 = time.perf_counter(), time.thread_time()
+            d = command.diagnostics
+            failures = d.solver_failures
+            if k < WARM_UP:
+                continue
+            has_split = has_split or prepared is not None
+            feedback.append(t1 - t0)
+            preparation.append(t2 - t1)
+            cpu_times.append(c2 - c0)
+            solve.append((d.solve_time_s or 0.0) + (prepared.solve_time_s if prepared is not None else 0.0))
+            active.append(d.active_constraints)
+            for loop in loops:
+                key = "cpu_time_outer_s" if loop == "outer_cpu" else f"step_time_{loop}_s"
+                value = d.extra.get(key)
+                if value is not None:
+                    loops[loop].append(value)
+        step = np.array(feedback) + np.array(preparation)
+        solve_s = np.array(solve)
+        outside = step - solve_s
+        known = [a for a in active if a is not None]
         # wall-clock times, and the thread's CPU time (without the time other processes ran)
         results[name] = {
-            **timing(np.array(times)),
-            "steps": len(times),
+            **timing(step),
+            "steps": len(step),
             "solver_failures": failures,
             "budget_ms": controller.period_s * 1e3,
             "cpu_ms": timing(np.array(cpu_times)),
+            "solve_ms": timing(solve_s),
+            "outside_solver_ms": timing(outside),
+            # time outside the solver / time inside it, over all timed steps (and of the medians)
+            "outside_solver_ratio": float(outside.sum() / solve_s.sum()) if solve_s.sum() > 0 else None,
+            "outside_solver_ratio_p50": (
+                float(np.median(outside) / np.median(solve_s)) if np.median(solve_s) > 0 else None
+            ),
+            "active_share": float(np.mean(np.array(known) > 0)) if known else None,
         }
+        if has_split:
+            results[name]["feedback_ms"] = timing(np.array(feedback))
+            results[name]["preparation_ms"] = timing(np.array(preparation))
         outer = getattr(controller, "outer", None)
         for loop, values in loops.items():
             if values:
                 budget = outer.period_s if loop.startswith("outer") and outer is not None else controller.period_s
                 results[name][loop] = {**timing(np.array(values)), "steps": len(values), "budget_ms": budget * 1e3}
+        if profile:
+            controller.reset(measurements[0], mission.reference)
+            results[name]["phases"] = _profile_phases(controller, measurements, mission.reference)
     return {
         "target": "controllers",
         "machine": machine(),
+        "load": load_average(),
         "mission": mission.name,
         "backend": backend or "default",
         "controllers": results,
     }
+
+
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 minute load averages (None where the OS does not say)."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
 
 
 def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: str = "lti-mpc") -> dict:
@@ -263,8 +363,19 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.target == "versus":
+        from bridge.commands.versus import bench_versus, print_versus
+
+        result = bench_versus(
+            args.controller or ["lti-mpc", "ltv-mpc"], args.mission, args.steps, args.peer_steps, args.peers
+        )
+        if args.json:
+            print(json.dumps(result))
+        else:
+            print_versus(result)
+        return 0
     if args.target == "telemetry":
-        result = bench_telemetry(args.mission, args.steps, args.sink, (args.controller or ["lti-mpc"])[0])
+        result = bench_telemetry(args.mission[0], args.steps, args.sink, (args.controller or ["lti-mpc"])[0])
         if args.json:
             print(json.dumps(result))
             return 0
@@ -286,7 +397,7 @@ def run(args: argparse.Namespace) -> int:
         )
         return 0
     if args.controller:
-        result = bench_controllers(args.controller, args.mission, args.steps, args.backend)
+        result = bench_controllers(args.controller, args.mission[0], args.steps, args.backend, args.profile)
     elif args.target == "plant":
         result = bench_plant(args.seconds, args.vehicle)
     elif args.target == "autopilot":
@@ -324,7 +435,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(
         f"controller steps on states recorded from {result['mission']} (QP back-end: {result['backend']}), "
-        f"on {result['machine']}"
+        f"on {result['machine']}, load {result['load']}"
     )
     for name, s in result["controllers"].items():
         print(
@@ -333,6 +444,22 @@ def run(args: argparse.Namespace) -> int:
         )
         c = s["cpu_ms"]
         print(f"  {'':<14} CPU  p50 {c['p50']:.3f}  p99 {c['p99']:.3f}  max {c['max']:.3f} ms (this thread only)")
+        v = s["solve_ms"]
+        ratio = s["outside_solver_ratio"]
+        active = s["active_share"]
+        print(
+            f"  {'':<14} solver p50 {v['p50']:.3f}  p99 {v['p99']:.3f} ms; outside/solver "
+            f"{'-' if ratio is None else f'{ratio:.2f}'}; steps with active constraints "
+            f"{'-' if active is None else f'{100 * active:.1f} %'}"
+        )
+        if "feedback_ms" in s:
+            f, p = s["feedback_ms"], s["preparation_ms"]
+            print(
+                f"  {'':<14} feedback (measurement -> command) p50 {f['p50']:.3f}  p99 {f['p99']:.3f} ms; "
+                f"preparation p50 {p['p50']:.3f}  p99 {p['p99']:.3f} ms"
+            )
+        if "phases" in s:
+            print(f"  {'':<14} phases: " + ", ".join(f"{k} {100 * v:.0f} %" for k, v in s["phases"].items()))
         for loop in ("inner", "outer", "outer_cpu"):
             if loop in s:
                 q = s[loop]

@@ -210,6 +210,7 @@ class CompanionStats:
     downloads: int = 0
     download_failures: int = 0
     step_times_s: list = dataclasses.field(default_factory=list)  # controller.update [s]
+    preparation_times_s: list = dataclasses.field(default_factory=list)  # controller.prepare, after the setpoint [s]
     frame_times_s: list = dataclasses.field(default_factory=list)  # decode -> setpoint sent [s]
     tracked: list = dataclasses.field(default_factory=list)  # MISSION frames: [x, y, z, psi] of the tracked point
     reference: list = dataclasses.field(default_factory=list)  # the reference at their mission times
@@ -232,6 +233,11 @@ class CompanionStats:
             "controller_steps": int(times.size),
             "step_time_ms_p50": float(np.median(times)) if times.size else None,
             "step_time_ms_p99": float(np.percentile(times, 99)) if times.size else None,
+            "preparation_time_ms_p99": (
+                float(np.percentile(np.asarray(self.preparation_times_s) * 1e3, 99))
+                if self.preparation_times_s
+                else None
+            ),
             "frame_time_ms_p50": float(np.median(frames)) if frames.size else None,
             "frame_time_ms_p99": float(np.percentile(frames, 99)) if frames.size else None,
         }
@@ -291,6 +297,7 @@ class Companion:
         self.telemetry = None  # bridge.telemetry.sitl.CompanionTelemetry (tiltrotor companion --zenoh / --record)
         self._flown_mission = None  # the Mission of the reference flown (file or download), for telemetry
         self._command_obj = None  # the controller's Command of this frame (None: no update, True: it raised)
+        self._command_prepared = True  # no controller step is waiting for its preparation
 
     # ------------------------------------------------------------------ messages
     def heartbeat(self) -> None:
@@ -320,6 +327,7 @@ class Companion:
                 return
             self.on_frame(frame)
             self.stats.frame_times_s.append(time.perf_counter() - start)
+            self._prepare_next()
         elif kind == "HOME_POSITION":
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == protocol.AUTOPILOT_COMPONENT_ID:
@@ -524,6 +532,7 @@ class Companion:
             self._frames_since_update += 1
             return self._u
         self._frames_since_update = 1
+        self._command_prepared = False
         t = self._time(frame)
         measurement = self._measure(frame, t)
         start = time.perf_counter()
@@ -540,6 +549,21 @@ class Companion:
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", t, self.controller_name, exc)
         self.stats.step_times_s.append(time.perf_counter() - start)
         return self._u
+
+    def _prepare_next(self) -> None:
+        """The controller's preparation of its next step (`Controller.prepare`), after the setpoint
+        of a frame that ran the controller was sent; a failure is counted, never raised."""
+        if self._command_prepared or self._active is None:
+            return
+        self._command_prepared = True
+        try:
+            preparation = self.controller.prepare()
+        except Exception as exc:  # noqa: BLE001 - update() prepares again if this failed
+            self.stats.controller_errors += 1
+            LOG.warning("controller %s preparation failed: %s", self.controller_name, exc)
+            return
+        if preparation is not None:
+            self.stats.preparation_times_s.append(preparation.time_s)
 
     # ------------------------------------------------------------------ mission download
     def _mission_reference(self, frame: protocol.StateFrame):

@@ -490,6 +490,7 @@ class Empc(Controller):
             status=status,
             iterations=int(result.get("iterations", 0)),
             step_time_s=time.perf_counter() - t0,
+            solve_time_s=float(result.get("qp_time_s", 0.0)),
             solver_failures=self._failures,
             predicted=predicted,
             extra={

@@ -25,12 +25,14 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True)
 class QPResult:
-    """Solution z (None when failed), status text, iterations and solve time [s]."""
+    """Solution z (None when failed), status text, iterations, solve time [s] and the number of
+    constraint rows active at the solution (nonzero multiplier; None if the back-end does not say)."""
 
     z: np.ndarray | None
     status: str
     iterations: int
     solve_time_s: float
+    active: int | None = None
 
     @property
     def ok(self) -> bool:
@@ -91,11 +93,12 @@ class DaqpBackend:
         except Exception as exc:  # a solver error never stops a flight
             return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
         status = self._STATUS.get(int(exitflag), f"exitflag {exitflag}")
+        elapsed = time.perf_counter() - t0
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+        lam = info.get("lam") if isinstance(info, dict) else None
+        active = int(np.count_nonzero(lam)) if lam is not None else None
         z = np.asarray(z, dtype=float) if status == "optimal" and np.all(np.isfinite(z)) else None
-        return QPResult(
-            z, status if z is not None or status != "optimal" else "nan", iterations, time.perf_counter() - t0
-        )
+        return QPResult(z, status if z is not None or status != "optimal" else "nan", iterations, elapsed, active)
 
 
 class OsqpBackend:
@@ -147,13 +150,16 @@ class OsqpBackend:
             result = self._solver.solve(raise_error=False)
         except Exception as exc:
             return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
+        elapsed = time.perf_counter() - t0
         status = str(result.info.status)
         ok = status.startswith("solved") and result.x is not None and np.all(np.isfinite(result.x))
+        active = int(np.count_nonzero(np.abs(result.y) > 10 * self._eps)) if ok and result.y is not None else None
         return QPResult(
             np.asarray(result.x, dtype=float) if ok else None,
             "optimal" if ok else status,
             int(result.info.iter),
-            time.perf_counter() - t0,
+            elapsed,
+            active,
         )
 
 

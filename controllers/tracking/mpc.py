@@ -73,6 +73,42 @@ class _Prepared:
     bounds: tuple[np.ndarray, np.ndarray] | None = None  # LTI-MPC: constraint bounds less U u_tr
 
 
+@dataclasses.dataclass(frozen=True)
+class StepProblem:
+    """The MPC problem of the last step, for peers and benchmarks (`tiltrotor bench versus`).
+
+    x_bar (n,): incremental state (3.8); A, B (N_p, n, n), (N_p, n, m): the open-loop step models;
+    K (N_p, m, n): the prestabilising gains (delta_u_i = K_i x_i + z_i, z_i = 0 for i >= N_c);
+    Q, R, Q_terminal: weights of (3.12); terminal: (H_Omega, b) or None; u_tr (N_c, m): feed-forward;
+    u_min, u_max, x_min, x_max: bounds (3.18), (3.48); du_slice: du_{k-1} in x_bar;
+    the condensed QP as solved: 1/2 z^T H z + f^T z, lower <= A_rows z <= upper; z (or None) its
+    solution and delta_u (m,) the first increment applied.
+    """
+
+    x_bar: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    K: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    Q_terminal: np.ndarray
+    terminal: tuple[np.ndarray, np.ndarray] | None
+    u_tr: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    x_min: np.ndarray
+    x_max: np.ndarray
+    du_slice: slice
+    N_c: int
+    H: np.ndarray
+    f: np.ndarray
+    A_rows: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    z: np.ndarray | None
+    delta_u: np.ndarray
+
+
 class Chapter3Mpc(Controller):
     """What the LTI-MPC and the LTV-MPC share: error state, integrals, feed-forward, QP, fallback.
 
@@ -112,6 +148,7 @@ class Chapter3Mpc(Controller):
         self._prepared: _Prepared | None = None
         self._last: tuple[float, float, object] | None = None  # (t, l, reference) of the last step
         self._i_psi = LOAD.q("psi_L")
+        self._last_qp = None  # (x_bar, f, lower, upper, u_tr, z, delta_u) of the last step
 
     # -------------------------------------------------------------- reference
     def _reference(self, reference, t: float, n: int, l: float):
@@ -211,6 +248,8 @@ class Chapter3Mpc(Controller):
             status = f"fallback ({result.status})"
         m = self._m
         delta_u = Pux[:m] + self.prediction.H_u[0] @ self._plan  # K x_bar + z_0, (3.19)
+        f, lower, upper = self._qp_vectors
+        self._last_qp = (x_bar, f, lower, upper, prepared.u_tr, result.z, delta_u)
         self._du_prev = self._du_prev + delta_u
         u = prepared.u_tr[0] + self._du_prev
         if not slack:
@@ -221,11 +260,47 @@ class Chapter3Mpc(Controller):
             iterations=result.iterations,
             step_time_s=time.perf_counter() - t0,
             solve_time_s=result.solve_time_s + inline_solve,
+            active_constraints=result.active if result.ok else None,
             solver_failures=self._failures,
             predicted=predicted,
             extra={"qp_time_s": result.solve_time_s, "prepared_inline": inline_solve > 0 or prepared.t != t},
         )
         return Command(u=u, diagnostics=diagnostics)
+
+    def step_problem(self) -> StepProblem:
+        """The problem of the last `update` (call it before `prepare`, which moves the LTV window)."""
+        if self._last_qp is None:
+            raise RuntimeError("step_problem() needs a step: call update() first")
+        x_bar, f, lower, upper, u_tr, z, delta_u = self._last_qp
+        A, B, K, Q_T, terminal, H, A_rows = self._horizon()
+        return StepProblem(
+            x_bar=x_bar.copy(),
+            A=A,
+            B=B,
+            K=K,
+            Q=self.Q,
+            R=self.R,
+            Q_terminal=Q_T,
+            terminal=terminal,
+            u_tr=np.array(u_tr),
+            u_min=np.asarray(self.vehicle.limits.u_min, dtype=float),
+            u_max=np.asarray(self.vehicle.limits.u_max, dtype=float),
+            x_min=self.x_min,
+            x_max=self.x_max,
+            du_slice=self.layout.du_slice,
+            N_c=self.tuning.N_c,
+            H=np.array(H),
+            f=np.array(f),
+            A_rows=np.array(A_rows),
+            lower=np.array(lower),
+            upper=np.array(upper),
+            z=None if z is None else np.array(z),
+            delta_u=np.array(delta_u),
+        )
+
+    def _horizon(self):
+        """(A, B, K, Q_terminal, terminal, H, A_rows) of the current horizon (copies)."""
+        raise NotImplementedError
 
     @staticmethod
     def _clip(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,6 +368,19 @@ class LtiMpc(Chapter3Mpc):
             cache_dir=cache_dir,
         )
 
+    def _horizon(self):
+        N_p, (n, m) = self.tuning.N_p, self.B_bar.shape
+        K = self.K if self.tuning.prestabilize else np.zeros((m, n))
+        return (
+            np.repeat(self.A_bar[None], N_p, axis=0),
+            np.repeat(self.B_bar[None], N_p, axis=0),
+            np.repeat(K[None], N_p, axis=0),
+            self.P_terminal,
+            self.terminal_set,
+            self.Lambda,
+            self.constraints.A,
+        )
+
     def _prepare(self, measurement, reference) -> None:
         self._backend = make_backend(self.tuning.backend)
         c = self.constraints
@@ -312,7 +400,8 @@ class LtiMpc(Chapter3Mpc):
     def _solve(self, x_bar, prepared):
         shift = self._G @ x_bar
         lower, upper = prepared.bounds
-        result = self._backend.solve(self.F @ x_bar, *self._clip(lower - shift, upper - shift))
+        self._qp_vectors = (self.F @ x_bar, *self._clip(lower - shift, upper - shift))
+        result = self._backend.solve(*self._qp_vectors)
         Px = self._P_flat @ x_bar if result.ok else None
         return result, Px, self._P_u0 @ x_bar
 
@@ -379,6 +468,11 @@ class LtvMpc(Chapter3Mpc):
             K = np.zeros((self._m, self.layout.n_bar))
         return A_bar + B_bar @ K, B_bar, K
 
+    def _horizon(self):
+        w = self._window
+        A = w.A_K - np.matmul(w.B, w.K)
+        return A, w.B.copy(), w.K.copy(), self.Q, None, w.Lambda, w.A_rows
+
     def _prepare(self, measurement, reference) -> None:
         l = float(measurement.rope_length)
         t0 = float(measurement.t)
@@ -437,5 +531,6 @@ class LtvMpc(Chapter3Mpc):
         Px, Pux = w.free_response(x_bar)
         shift = w.state_shift(Px)
         shift[: w.n_input_rows] += np.ravel(prepared.u_tr)
-        result = self._backend.solve(w.linear_term(Px, Pux), *self._clip(w.lower0 - shift, w.upper0 - shift))
+        self._qp_vectors = (w.linear_term(Px, Pux), *self._clip(w.lower0 - shift, w.upper0 - shift))
+        result = self._backend.solve(*self._qp_vectors)
         return result, Px, Pux

@@ -278,6 +278,7 @@ class Rempc(TubeCore):
             status=status,
             iterations=iterations,
             step_time_s=step_time,
+            solve_time_s=solve_time,
             solver_failures=self._failures,
             predicted=predicted,
             extra=extra,

@@ -216,6 +216,8 @@ class Rmpc(TubeCore):
             status=status,
             iterations=result.iterations,
             step_time_s=step_time,
+            solve_time_s=result.solve_time_s,
+            active_constraints=result.active if result.ok else None,
             solver_failures=self._failures,
             predicted=predicted,
             extra=extra,

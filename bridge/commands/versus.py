@@ -1,0 +1,408 @@
+"""`tiltrotor bench versus`: the chapter 3 MPC step against other tools, all in one process run.
+
+For each controller (lti-mpc, ltv-mpc) and mission (the thesis square; `--mission` adds others),
+the states are recorded by flying the mission with the controller; our controller is stepped along
+them (update + prepare, timed), and at each timed step the same problem (`StepProblem`: same
+model, horizons, weights, constraints, terminal ingredients, the same state) is handed to peers,
+each formulated as a user of that tool would write it: the sparse multistage MPC with states and
+increments as variables, x_{i+1} = A_i x_i + B_i v_i, v_i = K_i x_i for i >= N_c (the tail policy of
+our parametrisation, `controllers.linear.condensed`), cost sum |x_i|^2_Q + |v_i|^2_R, the input,
+state-error and terminal rows:
+
+- `cvxpy-osqp`, `cvxpy-clarabel`: cvxpy, the problem built anew every step (the usual cvxpy loop);
+- `casadi-opti-<plugin>`: CasADi `Opti('conic')` built once with parameters (the step models, the
+  state, the feed-forward), re-solved each step by a bundled QP solver (qpOASES, OSQP, HPIPM, ...);
+- `do-mpc`: do-mpc's discrete model and MPC templates (time-varying parameters for the step
+  models, IPOPT as do-mpc uses it), built once;
+- `ours-osqp`: this project's condensed QP handed to OSQP (`controllers.linear.qp.OsqpBackend`).
+
+Every peer's first move v_0 is compared with ours (delta_u_0); a row says how much it differs
+(`first_move_max_abs_diff`, N and N m) and whether that is within `FIRST_MOVE_TOL`. The floor:
+the QP solved with its optimal active set given (one KKT solve), and the arithmetic of forming the
+problem (the products the LTV-MPC's preparation cannot avoid), both timed here.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+
+import numpy as np
+
+from bridge.commands.bench import WARM_UP, load_average, machine
+
+LOG = logging.getLogger(__name__)
+FIRST_MOVE_TOL = 1e-3  # |v_0 - delta_u_0| allowed [N, N m]
+CASADI_CONIC = ("qpoases", "osqp", "hpipm", "proxqp")
+
+
+# ---------------------------------------------------------------------- formulation helpers
+def _bounded(sp) -> np.ndarray:
+    return np.flatnonzero(np.isfinite(sp.x_min) | np.isfinite(sp.x_max))
+
+
+class CvxpyPeer:
+    """cvxpy: the multistage QP built anew every step (as a cvxpy user writes the MPC loop)."""
+
+    def __init__(self, solver: str):
+        import cvxpy as cp
+
+        self.cp = cp
+        self.solver = solver
+        self.name = f"cvxpy-{solver.lower()}"
+
+    def solve(self, sp) -> np.ndarray:
+        cp = self.cp
+        N, n, m = sp.B.shape[0], sp.B.shape[1], sp.B.shape[2]
+        X = cp.Variable((N, n))
+        V = cp.Variable((N, m))
+        cons = []
+        for i in range(N):
+            x_prev = sp.x_bar if i == 0 else X[i - 1]
+            cons.append(X[i] == sp.A[i] @ x_prev + sp.B[i] @ V[i])
+            if i >= sp.N_c:
+                cons.append(V[i] == sp.K[i] @ x_prev)
+        b = _bounded(sp)
+        cons += [X[:, b] <= np.tile(sp.x_max[b], (N, 1)), X[:, b] >= np.tile(sp.x_min[b], (N, 1))]
+        du = X[: sp.N_c, sp.du_slice]
+        cons += [sp.u_tr + du <= np.tile(sp.u_max, (sp.N_c, 1)), sp.u_tr + du >= np.tile(sp.u_min, (sp.N_c, 1))]
+        if sp.terminal is not None:
+            cons.append(sp.terminal[0] @ X[N - 1] <= sp.terminal[1])
+        q, r = np.diag(sp.Q), np.diag(sp.R)
+        cost = cp.sum(cp.square(X[: N - 1]) @ q) + cp.quad_form(X[N - 1], cp.psd_wrap(sp.Q_terminal))
+        cost = cost + cp.sum(cp.square(V) @ r)
+        problem = cp.Problem(cp.Minimize(cost), cons)
+        if self.solver == "OSQP":
+            problem.solve(solver=cp.OSQP, eps_abs=1e-7, eps_rel=1e-7, max_iter=200000, polish=True)
+        else:
+            problem.solve(solver=getattr(cp, self.solver))
+        if V.value is None:
+            raise RuntimeError(f"{self.name}: {problem.status}")
+        return np.asarray(V.value[0])
+
+
+class OptiPeer:
+    """CasADi Opti('conic') built once with parameters, re-solved each step by a bundled QP solver."""
+
+    def __init__(self, plugin: str, sp):
+        import casadi as ca
+
+        self.ca = ca
+        self.name = f"casadi-opti-{plugin}"
+        N, n, m = sp.B.shape
+        opti = ca.Opti("conic")
+        X = opti.variable(n, N)
+        V = opti.variable(m, N)
+        self.x0 = opti.parameter(n)
+        self.A = [opti.parameter(n, n) for _ in range(N)]
+        self.B = [opti.parameter(n, m) for _ in range(N)]
+        self.K = [opti.parameter(m, n) for _ in range(N)]
+        self.u_tr = opti.parameter(m, sp.N_c)
+        b = _bounded(sp)
+        du = list(range(n))[sp.du_slice]
+        cost = 0
+        for i in range(N):
+            x_prev = self.x0 if i == 0 else X[:, i - 1]
+            opti.subject_to(X[:, i] == self.A[i] @ x_prev + self.B[i] @ V[:, i])
+            if i >= sp.N_c:
+                opti.subject_to(V[:, i] == self.K[i] @ x_prev)
+            opti.subject_to(opti.bounded(sp.x_min[b], X[b, i], sp.x_max[b]))
+            if i < sp.N_c:
+                opti.subject_to(opti.bounded(sp.u_min, self.u_tr[:, i] + X[du, i], sp.u_max))
+            W = sp.Q_terminal if i == N - 1 else sp.Q
+            cost += X[:, i].T @ W @ X[:, i] + V[:, i].T @ sp.R @ V[:, i]
+        if sp.terminal is not None:
+            opti.subject_to(sp.terminal[0] @ X[:, N - 1] <= sp.terminal[1])
+        opti.minimize(cost)
+        options = {
+            "qpoases": ({"printLevel": "none", "error_on_fail": False}, {}),
+            "osqp": (
+                {
+                    "error_on_fail": False,
+                    "osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 200000, "polishing": True},
+                },
+                {},
+            ),
+            "hpipm": ({"error_on_fail": False}, {}),
+            "proxqp": ({"error_on_fail": False}, {}),
+        }[plugin]
+        opti.solver(plugin, *options)
+        self.opti, self.V = opti, V
+
+    def solve(self, sp) -> np.ndarray:
+        opti = self.opti
+        opti.set_value(self.x0, sp.x_bar)
+        for i in range(sp.B.shape[0]):
+            opti.set_value(self.A[i], sp.A[i])
+            opti.set_value(self.B[i], sp.B[i])
+            opti.set_value(self.K[i], sp.K[i])
+        opti.set_value(self.u_tr, sp.u_tr.T)
+        solution = opti.solve()
+        return np.asarray(solution.value(self.V[:, 0])).ravel()
+
+
+class DoMpcPeer:
+    """do-mpc: its discrete model and MPC templates, the step models as time-varying parameters."""
+
+    name = "do-mpc"
+
+    def __init__(self, sp):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import do_mpc
+        N, n, m = sp.B.shape
+        model = do_mpc.model.Model("discrete")
+        x = model.set_variable("_x", "x", shape=(n, 1))
+        v = model.set_variable("_u", "v", shape=(m, 1))
+        A = model.set_variable("_tvp", "A", shape=(n, n))
+        B = model.set_variable("_tvp", "B", shape=(n, m))
+        K = model.set_variable("_tvp", "K", shape=(m, n))
+        tail = model.set_variable("_tvp", "tail")  # 1 for stages >= N_c: v = K x
+        head = model.set_variable("_tvp", "head")  # 1 for stages < N_c: the input rows
+        u_tr = model.set_variable("_tvp", "u_tr", shape=(m, 1))
+        last = model.set_variable("_tvp", "last")  # 1 at stage N_p - 1: the terminal rows on x_N
+        model.set_rhs("x", A @ x + B @ v)
+        model.set_expression("stage", x.T @ sp.Q @ x + v.T @ sp.R @ v)
+        model.set_expression("terminal", x.T @ sp.Q_terminal @ x)
+        du = list(range(n))[sp.du_slice]
+        model.setup()
+        mpc = do_mpc.controller.MPC(model)
+        mpc.settings.n_horizon = N
+        mpc.settings.t_step = 0.012
+        mpc.settings.store_full_solution = False
+        mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ipopt.tol": 1e-10}
+        mpc.set_objective(lterm=model.aux["stage"], mterm=model.aux["terminal"])
+        residual = v - K @ x
+        mpc.set_nl_cons("tail_hi", tail * residual, ub=0)
+        mpc.set_nl_cons("tail_lo", -tail * residual, ub=0)
+        u_next = u_tr + x[du] + v  # u_{k+j} = u_tr + du part of x_{j+1} = u_tr + du_j-1 + v_j
+        mpc.set_nl_cons("u_hi", head * (u_next - sp.u_max), ub=0)
+        mpc.set_nl_cons("u_lo", head * (sp.u_min - u_next), ub=0)
+        b = _bounded(sp)
+        lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+        lower[b], upper[b] = sp.x_min[b], sp.x_max[b]
+        mpc.bounds["lower", "_x", "x"] = lower
+        mpc.bounds["upper", "_x", "x"] = upper
+        if sp.terminal is not None:  # H_Omega x_N <= b with x_N = A x_{N-1} + B v_{N-1}
+            H_omega, b_omega = sp.terminal
+            mpc.set_nl_cons("terminal", last * (H_omega @ (A @ x + B @ v) - b_omega), ub=0)
+        self._template = mpc.get_tvp_template()
+        self._sp = sp
+        mpc.set_tvp_fun(self._tvp)
+        mpc.setup()
+        self.mpc = mpc
+
+    def _tvp(self, t_now):
+        sp = self._sp
+        N = sp.B.shape[0]
+        for i in range(N + 1):
+            j = min(i, N - 1)
+            self._template["_tvp", i, "A"] = sp.A[j]
+            self._template["_tvp", i, "B"] = sp.B[j]
+            self._template["_tvp", i, "K"] = sp.K[j]
+            self._template["_tvp", i, "tail"] = 1.0 if i >= sp.N_c else 0.0
+            self._template["_tvp", i, "head"] = 1.0 if i < sp.N_c else 0.0
+            self._template["_tvp", i, "u_tr"] = sp.u_tr[min(i, sp.N_c - 1)]
+            self._template["_tvp", i, "last"] = 1.0 if i == N - 1 else 0.0
+        return self._template
+
+    def solve(self, sp) -> np.ndarray:
+        self._sp = sp
+        return np.asarray(self.mpc.make_step(sp.x_bar.reshape(-1, 1))).ravel()
+
+
+class OursOsqpPeer:
+    """This project's condensed QP on OSQP (the design card's solver), set up once per step."""
+
+    name = "ours-osqp"
+
+    def __init__(self):
+        from controllers.linear.qp import OsqpBackend
+
+        self.backend = OsqpBackend(eps=1e-7, max_iter=200000)
+
+    def solve(self, sp) -> np.ndarray:
+        self.backend.setup(sp.H, sp.A_rows, sp.lower, sp.upper)
+        result = self.backend.solve(sp.f, sp.lower, sp.upper)
+        if not result.ok:
+            raise RuntimeError(f"ours-osqp: {result.status}")
+        K0_x = sp.K[0] @ sp.x_bar
+        return K0_x + result.z[: sp.B.shape[2]]
+
+
+# ---------------------------------------------------------------------- floor
+def floor_of(sp, repeats: int = 50) -> dict:
+    """The step's floor: the QP with its optimal active set given (one KKT solve, numpy), and the
+    arithmetic of forming the problem (the new window products of the LTV-MPC, or the LTI's products
+    with x_bar), each the median of `repeats` runs [ms]."""
+    z = sp.z
+    Az = sp.A_rows @ z
+    active = np.flatnonzero((np.abs(Az - sp.lower) < 1e-7) | (np.abs(sp.upper - Az) < 1e-7))
+    A_act = sp.A_rows[active]
+    bound = np.where(np.abs(Az[active] - sp.lower[active]) < 1e-7, sp.lower[active], sp.upper[active])
+    k = sp.H.shape[0]
+    kkt = np.block([[sp.H, A_act.T], [A_act, np.zeros((len(active), len(active)))]])
+    rhs = np.concatenate([-sp.f, bound])
+
+    def kkt_solve():
+        return np.linalg.solve(kkt, rhs)[:k]
+
+    z_kkt = kkt_solve()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        kkt_solve()
+        times.append(time.perf_counter() - t0)
+    N, n, m = sp.B.shape
+    A_K = sp.A + np.matmul(sp.B, sp.K)
+    PC = np.zeros((N, n, n + m))
+    H_flat = np.zeros((N * n, k))
+
+    def forming():  # the products one slide of the window cannot avoid: the free response and one new column
+        prev = np.hstack([np.eye(n), sp.B[0]])
+        for i in range(N):
+            np.matmul(A_K[i], prev, out=PC[i])
+            prev = PC[i]
+        col = PC[:, :, n:].reshape(-1, m)
+        return H_flat.T @ col
+
+    forming_times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        forming()
+        forming_times.append(time.perf_counter() - t0)
+    return {
+        "active_rows": int(len(active)),
+        "kkt_solve_ms": float(np.median(times) * 1e3),
+        "kkt_matches_solution": bool(np.allclose(z_kkt, z, atol=1e-6)),
+        "forming_ms": float(np.median(forming_times) * 1e3),
+        "forming_note": "N_p products (n x n) @ (n x n+m) for the free response and the new column, "
+        "and one (N_p n x k)^T (N_p n x m) product for the new Hessian column",
+    }
+
+
+# ---------------------------------------------------------------------- the run
+def _make_peers(sp, only: list[str] | None):
+    makers = {
+        "cvxpy-osqp": lambda: CvxpyPeer("OSQP"),
+        "cvxpy-clarabel": lambda: CvxpyPeer("CLARABEL"),
+        **{f"casadi-opti-{p}": (lambda p=p: OptiPeer(p, sp)) for p in CASADI_CONIC},
+        "do-mpc": lambda: DoMpcPeer(sp),
+        "ours-osqp": OursOsqpPeer,
+    }
+    peers, errors = [], {}
+    for name, make in makers.items():
+        if only and name not in only:
+            continue
+        try:
+            peers.append(make())
+        except Exception as exc:  # noqa: BLE001 - a peer that cannot be built is reported, not fatal
+            errors[name] = f"{type(exc).__name__}: {exc}"[:300]
+    return peers, errors
+
+
+def bench_versus(
+    controllers: list[str], missions: list[str], steps: int, peer_steps: int, only: list[str] | None = None
+) -> dict:
+    """Ours and every peer on the same recorded states; one row per (peer, controller, mission)."""
+    from bridge.commands.bench import _recorded
+    from controllers.registry import make_controller
+
+    rows, ours_rows, floors, errors = [], [], {}, {}
+    for mission_name in missions:
+        for name in controllers:
+            mission, vehicle, measurements = _recorded(mission_name, steps, name)
+            controller = make_controller(name, vehicle, None, obstacles=mission.obstacles)
+            controller.reset(measurements[0], mission.reference)
+            ours, problems = [], []
+            stride = max(1, (len(measurements) - WARM_UP) // max(1, peer_steps))
+            for k, meas in enumerate(measurements):
+                t0 = time.perf_counter()
+                controller.update(meas.t, meas, mission.reference)
+                t1 = time.perf_counter()
+                problem = controller.step_problem() if k >= WARM_UP and (k - WARM_UP) % stride == 0 else None
+                t2 = time.perf_counter()
+                controller.prepare()
+                t3 = time.perf_counter()
+                if k >= WARM_UP:
+                    ours.append((t1 - t0) + (t3 - t2))
+                if problem is not None and len(problems) < peer_steps:
+                    problems.append(problem)
+            ours = np.array(ours) * 1e3
+            ours_p50 = float(np.median(ours))
+            ours_rows.append(
+                {
+                    "controller": name,
+                    "mission": mission.name,
+                    "p50": ours_p50,
+                    "p99": float(np.percentile(ours, 99)),
+                    "steps": int(ours.size),
+                }
+            )
+            floors[f"{name}/{mission.name}"] = floor_of(problems[0])
+            peers, build_errors = _make_peers(problems[0], only)
+            for peer_name, err in build_errors.items():
+                errors[f"{peer_name}/{name}/{mission.name}"] = err
+            for peer in peers:
+                times, diffs = [], []
+                failure = None
+                for sp in problems:
+                    try:
+                        t0 = time.perf_counter()
+                        v0 = peer.solve(sp)
+                        times.append(time.perf_counter() - t0)
+                        diffs.append(float(np.max(np.abs(v0 - sp.delta_u))))
+                    except Exception as exc:  # noqa: BLE001 - a failed peer step is reported
+                        failure = f"{type(exc).__name__}: {exc}"[:300]
+                if not times:
+                    errors[f"{peer.name}/{name}/{mission.name}"] = failure or "no step"
+                    continue
+                times_ms = np.array(times) * 1e3
+                p50 = float(np.median(times_ms))
+                rows.append(
+                    {
+                        "peer": peer.name,
+                        "controller": name,
+                        "mission": mission.name,
+                        "p50": p50,
+                        "p99": float(np.percentile(times_ms, 99)),
+                        "ratio_p50": p50 / ours_p50,
+                        "first_move_max_abs_diff": max(diffs),
+                        "first_move_equal": max(diffs) <= FIRST_MOVE_TOL,
+                        "steps": len(times),
+                        **({"failed_steps_note": failure} if failure else {}),
+                    }
+                )
+                LOG.info("%s on %s/%s: p50 %.2f ms", peer.name, name, mission.name, p50)
+    return {
+        "target": "versus",
+        "machine": machine(),
+        "load": load_average(),
+        "first_move_tolerance": FIRST_MOVE_TOL,
+        "ours": ours_rows,
+        "rows": rows,
+        "floor": floors,
+        "errors": errors,
+    }
+
+
+def print_versus(result: dict) -> None:
+    print(f"bench versus on {result['machine']}, load {result['load']} (one process run)")
+    for o in result["ours"]:
+        print(
+            f"  ours {o['controller']:<8} {o['mission']:<16} p50 {o['p50']:8.3f}  p99 {o['p99']:8.3f} ms ({o['steps']} steps)"
+        )
+    for r in result["rows"]:
+        eq = "equal" if r["first_move_equal"] else "DIFFERS"
+        print(
+            f"  {r['peer']:<22} {r['controller']:<8} {r['mission']:<16} p50 {r['p50']:9.2f}  p99 {r['p99']:9.2f} ms  "
+            f"x{r['ratio_p50']:8.1f}  first move {eq} ({r['first_move_max_abs_diff']:.1e}, {r['steps']} steps)"
+        )
+    for key, f in result["floor"].items():
+        print(
+            f"  floor {key}: KKT solve with the active set given {f['kkt_solve_ms']:.3f} ms "
+            f"({f['active_rows']} active rows), forming arithmetic {f['forming_ms']:.3f} ms"
+        )
+    for key, err in result["errors"].items():
+        print(f"  not measured: {key}: {err}")
