@@ -1,0 +1,74 @@
+"""`tiltrotor bench versus` and the timing fields of `tiltrotor bench` (known answers, not timings)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from support.refs import QuinticMove
+
+from bridge.commands.bench import bench_controllers
+from bridge.commands.versus import FIRST_MOVE_TOL, bench_versus
+from controllers.linear.qp import make_backend
+from controllers.tracking.mpc import LtiMpc, LtvMpc
+from plant.coordinates import Perspective
+from plant.sensors import SensorNoise, measure
+
+
+def test_peers_find_our_first_move_on_the_short_lti_mpc():
+    """Peers formulated independently (sparse multistage) reach our condensed QP's first move."""
+    peers = ["cvxpy-clarabel", "casadi-opti-qpoases", "ours-osqp"]
+    result = bench_versus(["lti-mpc-short"], ["ch3_square"], steps=25, peer_steps=2, only=peers)
+    assert {r["peer"] for r in result["rows"]} == set(peers), result["errors"]
+    for row in result["rows"]:
+        assert set(row) >= {"peer", "controller", "p50", "p99", "ratio_p50", "first_move_max_abs_diff"}
+        assert row["first_move_max_abs_diff"] <= FIRST_MOVE_TOL and row["first_move_equal"]
+    floor = result["floor"]["lti-mpc-short/ch3_square"]
+    assert floor["kkt_matches_solution"]
+
+
+def test_bench_reports_solve_time_split_and_active_share():
+    result = bench_controllers(["lti-mpc-short"], "ch3_square", steps=30)
+    s = result["controllers"]["lti-mpc-short"]
+    assert 0 < s["solve_ms"]["p50"] <= s["p50"]
+    assert s["feedback_ms"]["p50"] > 0 and s["preparation_ms"]["p50"] > 0
+    assert s["active_share"] == 0.0  # the thesis square: no constraint is ever active
+    assert s["outside_solver_ratio"] > 0 and result["load"] is not None
+
+
+@pytest.mark.parametrize("backend", ["daqp", "osqp"])
+def test_active_rows_are_counted_where_the_bound_binds(backend):
+    """min 1/2 |z|^2 - c^T z on the box [-1, 1]^4: rows with |c_i| > 1 bind (z_i = sign c_i), the others not."""
+    qp = make_backend(backend)
+    c = np.array([2.0, 0.5, -3.0, -0.2])
+    qp.setup(np.eye(4), np.eye(4), -np.ones(4), np.ones(4))
+    result = qp.solve(-c, -np.ones(4), np.ones(4))
+    assert result.ok and np.allclose(result.z, np.clip(c, -1, 1), atol=1e-4)
+    assert result.active == 2
+
+
+def test_lti_mpc_reports_no_active_row_in_hover(vehicle, simulator):
+    state = simulator.reset_hover((0, 0, 2), 0.0, Perspective.LOAD)
+    meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(0))
+    mpc = LtiMpc(vehicle)
+    here = QuinticMove(state.xi_L, state.xi_L, t_start=100.0)
+    mpc.reset(meas, here)
+    assert mpc.update(meas.t, meas, here).diagnostics.active_constraints == 0
+
+
+@pytest.mark.parametrize("kind", ["lti-mpc", "ltv-mpc"])
+def test_prepare_after_the_command_gives_the_same_commands(vehicle, simulator, kind):
+    """update() alone and update() + prepare() (real-time iteration split) command the same inputs."""
+    state = simulator.reset_hover((0, 0, 1.0), 0.0, Perspective.LOAD)
+    ref = QuinticMove(state.xi_L, state.xi_L + np.array([0.5, -0.3, 0.4]), t_start=0.05, T=1.0)
+    noise, rng = SensorNoise(enabled=False), np.random.default_rng(1)
+    a, b = (LtvMpc(vehicle), LtvMpc(vehicle)) if kind == "ltv-mpc" else (LtiMpc(vehicle), LtiMpc(vehicle))
+    meas = measure(state, noise, rng)
+    a.reset(meas, ref)
+    b.reset(meas, ref)
+    for _ in range(15):
+        meas = measure(state, noise, rng)
+        ua = a.update(meas.t, meas, ref).u
+        assert a.prepare() is not None
+        ub = b.update(meas.t, meas, ref).u
+        assert np.allclose(ua, ub, atol=1e-12)
+        state = simulator.step(ua)
