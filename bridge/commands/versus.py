@@ -24,7 +24,10 @@ problem (the products the LTV-MPC's preparation cannot avoid), both timed here.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
+import sys
 import time
 import warnings
 
@@ -35,6 +38,23 @@ from bridge.commands.bench import WARM_UP, load_average, machine
 LOG = logging.getLogger(__name__)
 FIRST_MOVE_TOL = 1e-3  # |v_0 - delta_u_0| allowed [N, N m]
 CASADI_CONIC = ("qpoases", "osqp", "hpipm", "proxqp")
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Peers' C libraries print banners (qpOASES) and progress to file descriptor 1: send them to
+    /dev/null so that `--json` prints one clean JSON object."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 # ---------------------------------------------------------------------- formulation helpers
@@ -341,7 +361,8 @@ def bench_versus(
                 }
             )
             floors[f"{name}/{mission.name}"] = floor_of(problems[0])
-            peers, build_errors = _make_peers(problems[0], only)
+            with _quiet_stdout():
+                peers, build_errors = _make_peers(problems[0], only)
             for peer_name, err in build_errors.items():
                 errors[f"{peer_name}/{name}/{mission.name}"] = err
             for peer in peers:
@@ -349,9 +370,10 @@ def bench_versus(
                 failure = None
                 for sp in problems:
                     try:
-                        t0 = time.perf_counter()
-                        v0 = peer.solve(sp)
-                        times.append(time.perf_counter() - t0)
+                        with _quiet_stdout():
+                            t0 = time.perf_counter()
+                            v0 = peer.solve(sp)
+                            times.append(time.perf_counter() - t0)
                         diffs.append(float(np.max(np.abs(v0 - sp.delta_u))))
                     except Exception as exc:  # noqa: BLE001 - a failed peer step is reported
                         failure = f"{type(exc).__name__}: {exc}"[:300]
