@@ -391,7 +391,7 @@ def bench_versus(
                         "p99": float(np.percentile(times_ms, 99)),
                         "ratio_p50": p50 / ours_p50,
                         "first_move_max_abs_diff": max(diffs),
-                        "first_move_equal": max(diffs) <= FIRST_MOVE_TOL,
+                        "first_move_equal": bool(max(diffs) <= FIRST_MOVE_TOL),
                         "steps": len(times),
                         **({"failed_steps_note": failure} if failure else {}),
                     }
