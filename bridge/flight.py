@@ -11,8 +11,10 @@ plant reports an outcome (ground impact, NaN, state bound) or when the wall-cloc
 (TIMEOUT).
 
 An `observer` (`FlightObserver`, e.g. `bridge.telemetry.fly_telemetry.FlightTelemetry`) sees the flight
-start, every control step (the state at t and the command for [t, t + T_s), before the plant
-steps) and the result; its time is not counted in the controller's step time.
+start, every control step (the state at t, the command for [t, t + T_s) and the step's
+`controllers.base.Diagnostics`, before the plant steps) and the result; its time is not counted in
+the controller's step time. A step where the controller raised has diagnostics with
+`Status.ERROR` and the exception as detail (and no command).
 """
 
 from __future__ import annotations
@@ -25,12 +27,13 @@ from typing import Protocol
 
 import numpy as np
 
-from controllers.base import Controller
+from controllers.base import Controller, Diagnostics, Status
+from controllers.load_metrics import load_summary
 from controllers.metrics import iadu, mse, timing
 from controllers.registry import make_controller
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
-from plant.sensors import SensorNoise, measure
+from plant.sensors import measure
 from plant.simulator import Simulator, State
 from plant.vehicle import Vehicle, load_vehicle
 
@@ -54,11 +57,12 @@ class FlightLog:
     step_time_s: list = dataclasses.field(default_factory=list)  # update + prepare [s]
     feedback_time_s: list = dataclasses.field(default_factory=list)  # update alone: measurement -> command [s]
     plant_time_s: list = dataclasses.field(default_factory=list)
-    status: list = dataclasses.field(default_factory=list)
+    status: list = dataclasses.field(default_factory=list)  # controllers.base.Status of each step
+    detail: list = dataclasses.field(default_factory=list)  # its detail text ("" when none)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The numeric columns as numpy arrays."""
-        return {k: np.asarray(v) for k, v in dataclasses.asdict(self).items() if k not in ("mode", "status")}
+        return {k: np.asarray(v) for k, v in dataclasses.asdict(self).items() if k not in ("mode", "status", "detail")}
 
 
 class FlightObserver(Protocol):
@@ -66,8 +70,9 @@ class FlightObserver(Protocol):
 
     def flight_started(self, mission, vehicle: Vehicle, controller: Controller, seed: int, state: State) -> None: ...
 
-    def control_step(self, t: float, state: State, command, u_cmd: np.ndarray, status: str) -> None:
-        """command: the controller's `Command` (None when it raised and u_cmd is the held one)."""
+    def control_step(self, t: float, state: State, command, u_cmd: np.ndarray, diagnostics: Diagnostics) -> None:
+        """command: the controller's `Command` (None when it raised and u_cmd is the held one);
+        diagnostics: the command's, or Status.ERROR with the exception as detail when it raised."""
 
     def flight_ended(self, result: FlightResult) -> None: ...
 
@@ -96,7 +101,7 @@ def mission_vehicle(mission) -> Vehicle:
 
 def mission_simulator(mission, vehicle: Vehicle, period_s: float) -> Simulator:
     """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)."""
-    return Simulator(vehicle, period=period_s, disturbance=mission.disturbance)
+    return Simulator(vehicle, period_s=period_s, disturbance=mission.disturbance)
 
 
 def reset_to_initial(simulator: Simulator, mission) -> State:
@@ -107,18 +112,6 @@ def reset_to_initial(simulator: Simulator, mission) -> State:
         return simulator.reset_on_ground(float(x), float(y), float(initial.psi))
     perspective = Perspective.LOAD if initial.tracks == "load" else Perspective.UAV
     return simulator.reset_hover(tuple(initial.position), float(initial.psi), perspective)
-
-
-def mission_noise(mission) -> SensorNoise:
-    """The measurement noise of a mission as `plant.sensors.SensorNoise`."""
-    spec = mission.noise
-    return SensorNoise(
-        enabled=spec.enabled,
-        position_3sigma=spec.position_3sigma,
-        angle_3sigma=spec.angle_3sigma,
-        velocity_3sigma=spec.velocity_3sigma,
-        angular_rate_3sigma=spec.angular_rate_3sigma,
-    )
 
 
 def fly(
@@ -153,7 +146,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     simulator = mission_simulator(mission, vehicle, controller.period_s)
     state = reset_to_initial(simulator, mission)
     rng = np.random.default_rng(seed)
-    noise = mission_noise(mission)
+    noise = mission.noise
     reference = mission.reference
     controller.reset(measure(state, noise, rng), reference)
     if observer is not None:
@@ -170,15 +163,15 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         t0 = time.perf_counter()
         try:
             command = controller.update(state.t, meas, reference)
-            u_cmd, status = np.asarray(command.u, dtype=float), command.diagnostics.status
-            failures = command.diagnostics.solver_failures
+            u_cmd, diagnostics = np.asarray(command.u, dtype=float), command.diagnostics
+            failures = diagnostics.solver_failures
             if not np.all(np.isfinite(u_cmd)):
                 raise FloatingPointError("non-finite command")
         except Exception as exc:  # noqa: BLE001 - a controller error never ends the flight
             command = None
             errors += 1
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
-            u_cmd, status = u_prev, f"error: {exc}"
+            u_cmd, diagnostics = u_prev, Diagnostics(status=Status.ERROR, detail=str(exc) or type(exc).__name__)
         step_time = time.perf_counter() - t0
         t_prepared = time.perf_counter()
         try:  # the next step's preparation (real-time iteration), after the command
@@ -201,9 +194,10 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         log.u_cmd.append(u_cmd)
         log.step_time_s.append(step_time + preparation_time)
         log.feedback_time_s.append(step_time)
-        log.status.append(status)
+        log.status.append(diagnostics.status)
+        log.detail.append(diagnostics.detail)
         if observer is not None:
-            observer.control_step(state.t, state, command, u_cmd, status)
+            observer.control_step(state.t, state, command, u_cmd, diagnostics)
         t1 = time.perf_counter()
         state = simulator.step(u_cmd, until_t=min(state.t + controller.period_s, mission.duration))
         log.plant_time_s.append(time.perf_counter() - t1)
@@ -246,6 +240,16 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         "solver_failures": int(failures),
         "controller_errors": errors,
         **obstacle_clearance(arrays, mission.obstacles),
+        **load_summary(
+            arrays["x_uav"].reshape(len(log.t), -1),
+            arrays["x_load"].reshape(len(log.t), -1),
+            log.mode,
+            arrays["rope_tension"],
+            arrays["ref_p"].reshape(len(log.t), 3),
+            mission.tracks,
+            float(vehicle.l),
+            controller.period_s,
+        ),
         **loops.tube(),
         "wall_time_s": wall,
         "real_time_factor": float(state.t) / wall if wall > 0 else None,
@@ -266,10 +270,11 @@ def obstacle_clearance(arrays: dict, obstacles) -> dict:
 
 
 class CascadeRecord:
-    """Per-loop step times of cascade controllers (diagnostics.extra `step_time_inner_s`, and
-    `step_time_outer_s` at the outer steps) and the tube containment of the tube MPCs (`in_tube`
-    at each outer step): the summary's `step_time_ms` {"inner", "outer"} and `tube_containment`
-    (the fraction of outer steps at which the mismatch error lay in its reachable set)."""
+    """Per-loop step times of cascade controllers (`Diagnostics.loops`: the inner loop's every step,
+    the outer loop's at the outer steps) and the tube containment of the tube MPCs
+    (`Diagnostics.in_tube` at each outer step): the summary's `step_time_ms` {"inner", "outer"} and
+    `tube_containment` (the fraction of outer steps at which the mismatch error lay in its
+    reachable set)."""
 
     def __init__(self) -> None:
         self.inner: list[float] = []
@@ -277,13 +282,16 @@ class CascadeRecord:
         self.in_tube: list[bool] = []
 
     def record(self, command) -> None:
-        extra = command.diagnostics.extra if command is not None else {}
-        if extra.get("step_time_inner_s") is not None:
-            self.inner.append(float(extra["step_time_inner_s"]))
-        if extra.get("step_time_outer_s") is not None:
-            self.outer.append(float(extra["step_time_outer_s"]))
-        if extra.get("in_tube") is not None and extra.get("step_time_outer_s") is not None:
-            self.in_tube.append(bool(extra["in_tube"]))
+        if command is None:
+            return
+        diagnostics = command.diagnostics
+        loops = diagnostics.loops
+        if loops is not None:
+            self.inner.append(float(loops.inner_s))
+            if loops.outer_s is not None:
+                self.outer.append(float(loops.outer_s))
+        if diagnostics.in_tube is not None:
+            self.in_tube.append(bool(diagnostics.in_tube))
 
     def step_times(self) -> dict:
         out = {}

@@ -13,11 +13,13 @@ state/load, reference, setpoint/actuators, controller/stats, mission and status)
 - regulated.png: x, y, z, psi of the tracked point (load or B) against the reference;
 - errors.png: the tracking errors of those four;
 - remaining_dof.png: the other degrees of freedom: roll and pitch of the aircraft, the tilt angles
-  alpha_R, alpha_L, the rope angles gamma_1, gamma_2, the load's roll and pitch, the rope tension;
+  alpha_R, alpha_L, the rope angles gamma_1, gamma_2, the load's roll and pitch, the rope tension,
+  the load's swing (rope angle from the vertical) and its rate;
 - inputs.png: f_R, f_L, tau_alpha_R, tau_alpha_L commanded and applied, with the actuator limits;
 - overview.png: regulated variables, errors and inputs on one page (the `fly --plot` figure);
 - metrics.md: the metrics table of `fly` (MSE, IADU, step times, limit violations, solver failures,
-  controller errors, outcome) plus the minimum clearance of B and of the load to each obstacle.
+  controller errors, outcome), the load's swing, position error and rope tension range
+  (`controllers.load_metrics`), plus the minimum clearance of B and of the load to each obstacle.
 The metrics are recomputed from the series with `controllers.metrics` (the same functions `fly`
 uses), so a recording of a `fly` reproduces its summary.
 """
@@ -30,8 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.base import Status
+from controllers.load_metrics import load_summary, swing
 from controllers.metrics import REGULATED_NAMES, iadu, mse, timing
 from plant.coordinates import INPUT_NAMES, LOAD, UAV
+from plant.rotations import wrap_angle
 
 UNITS = {"x": "m", "y": "m", "z": "m", "psi": "rad", "f_R": "N", "f_L": "N", "tau_alpha_R": "N m", "tau_alpha_L": "N m"}
 REMAINING = (
@@ -54,7 +59,8 @@ class FlightData:
     x_uav, x_load: (n, 20) states (A.11), (A.31); ref_p (n, 3) [m], ref_psi (n,) [rad] of the tracked
     point; u_cmd, u (n, 4): commanded and applied inputs; step_time_s (n,) of the controller (NaN
     where unknown); rope_tension (n,) [N]; mission: a tiltrotor.Mission record (dict); outcome,
-    outcome_detail: how the flight ended ("" if unknown); status (n,) of the controller; errors (n,) bool.
+    outcome_detail: how the flight ended ("" if unknown); status (n,): the controller's
+    `controllers.base.Status` of each step (None where unknown); errors (n,) bool: the controller raised.
     """
 
     t: np.ndarray
@@ -73,6 +79,7 @@ class FlightData:
     errors: np.ndarray | None = None
     solver_failures: int = 0
     source: str = ""
+    modes: list = dataclasses.field(default_factory=list)  # plant contact mode per step (carried, tethered, slack)
 
     @property
     def tracks(self) -> str:
@@ -93,7 +100,7 @@ class FlightData:
 
     def errors_tracked(self) -> np.ndarray:
         err = self.tracked() - self.reference()
-        err[:, 3] = (err[:, 3] + np.pi) % (2 * np.pi) - np.pi
+        err[:, 3] = wrap_angle(err[:, 3])
         return err
 
     # ------------------------------------------------------------------ builders
@@ -120,9 +127,10 @@ class FlightData:
             outcome=result.outcome.value,
             outcome_detail=result.summary["outcome_detail"],
             status=list(result.log.status),
-            errors=np.array([str(s).startswith("error") for s in result.log.status]),
+            errors=np.array([s is Status.ERROR for s in result.log.status], dtype=bool),
             solver_failures=int(result.summary["solver_failures"]),
             source=str(result.mission.source),
+            modes=list(result.log.mode),
         )
 
     @classmethod
@@ -187,11 +195,20 @@ class FlightData:
             mission=mission,
             outcome=outcome,
             outcome_detail=detail,
-            status=[stats[k]["status"] if k in stats else "" for k in t],
+            status=[_status(stats[k].get("status")) if k in stats else None for k in t],
             errors=np.array([bool(stats[k].get("error")) if k in stats else False for k in t]),
             solver_failures=max((s.get("solver_failures", 0) for s in stats.values()), default=0),
             source=str(path),
+            modes=[uav[k].get("mode", "") for k in t],
         )
+
+
+def _status(value) -> Status | None:
+    """The `Status` of a tiltrotor.ControllerStats `status` (None for a value it does not name)."""
+    try:
+        return Status(value)
+    except ValueError:
+        return None
 
 
 def _by_time(messages: list[dict]) -> dict[float, dict]:
@@ -226,7 +243,7 @@ def metrics(data: FlightData) -> dict:
         "outcome": data.outcome or "unknown",
         "outcome_detail": data.outcome_detail,
         "duration_s": min(
-            float(data.t[-1] + data.mission.get("control_period_s", 0.012)),
+            float(data.t[-1] + data.mission.get("period_s", 0.012)),
             float(data.mission.get("duration_s", math.inf)),
         )
         if n
@@ -239,6 +256,16 @@ def metrics(data: FlightData) -> dict:
         "solver_failures": int(data.solver_failures),
         "controller_errors": int(np.sum(data.errors)) if data.errors is not None else 0,
         "clearances": clearances,
+        **load_summary(
+            data.x_uav,
+            data.x_load,
+            data.modes,
+            data.rope_tension,
+            data.ref_p,
+            data.tracks,
+            float(data.mission.get("rope_length_m", 1.0)),
+            float(data.mission.get("control_period_s", 0.012)),
+        ),
     }
 
 
@@ -273,6 +300,7 @@ def metrics_markdown(data: FlightData, m: dict | None = None) -> str:
         f"| solver failures | {m['solver_failures']} |",
         f"| controller errors | {m['controller_errors']} |",
     ]
+    lines += _load_lines(m)
     if m["clearances"]:
         lines += [
             "",
@@ -285,6 +313,31 @@ def metrics_markdown(data: FlightData, m: dict | None = None) -> str:
             for c in m["clearances"]
         ]
     return "\n".join(lines) + "\n"
+
+
+def _fmt(value, spec: str) -> str:
+    return "n/a" if value is None else format(value, spec)
+
+
+def _load_lines(m: dict) -> list[str]:
+    """The load's table: swing (rope from the vertical, while carried), position error, rope tension."""
+    swing, error, rope = m["load_swing"], m["load_position_error_m"], m["rope_tension"]
+    return [
+        "",
+        "| the load | RMS | max |",
+        "|---|---|---|",
+        f"| swing: rope angle from the vertical [rad] ({swing['steps']} carried steps) | "
+        f"{_fmt(swing['rms_rad'], '.4f')} | {_fmt(swing['max_rad'], '.4f')} |",
+        f"| swing rate [rad/s] | {_fmt(swing['rms_rate_rad_s'], '.4f')} | {_fmt(swing['max_rate_rad_s'], '.4f')} |",
+        f"| position error of the load [m] (reference: {error['reference']}) | {_fmt(error['rms'], '.4f')} | "
+        f"{_fmt(error['max'], '.4f')} |",
+        "",
+        "| rope | value |",
+        "|---|---|",
+        f"| tension range [N] | {_fmt(rope['min_n'], '.3f')} .. {_fmt(rope['max_n'], '.3f')} |",
+        f"| slack events (taut -> slack) | {rope['slack_events']} |",
+        f"| time slack [s] | {rope['slack_time_s']:.3f} |",
+    ]
 
 
 def obstacles_of(mission: dict) -> list:
@@ -427,8 +480,8 @@ def inputs_figure(data: FlightData, path, dpi: int = 100) -> Path:
 
 def remaining_figure(data: FlightData, path, dpi: int = 100) -> Path:
     """The degrees of freedom that are not regulated: attitude, tilts, rope angles, load attitude, tension."""
-    fig = _figure((13, 10))
-    axes = fig.subplots(5, 2, sharex=True).ravel()
+    fig = _figure((13, 12))
+    axes = fig.subplots(6, 2, sharex=True).ravel()
     for ax, (which, name, label) in zip(axes, REMAINING, strict=False):
         x = data.x_uav[:, UAV.q(name)] if which == "uav" else data.x_load[:, LOAD.q(name)]
         ax.plot(data.t, x, label=label)
@@ -446,6 +499,18 @@ def remaining_figure(data: FlightData, path, dpi: int = 100) -> Path:
     ax.set_ylabel("yaw [rad]")
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, alpha=0.3)
+    theta_s, rate = swing(data.x_uav, data.x_load) if len(data.t) else (np.zeros(0), np.zeros(0))
+    carried = np.array([m == "carried" for m in data.modes], dtype=bool)
+    if len(carried) != len(data.t):
+        carried = np.ones(len(data.t), dtype=bool)
+    for ax, values, label, unit in (
+        (axes[len(REMAINING) + 2], theta_s, "swing: rope angle from the vertical theta_s", "rad"),
+        (axes[len(REMAINING) + 3], rate, "swing rate |d r_hat / dt|", "rad/s"),
+    ):
+        ax.plot(data.t, np.where(carried, values, np.nan), color="tab:purple", label=label + " (load carried)")
+        ax.set_ylabel(f"[{unit}]")
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(True, alpha=0.3)
     for ax in axes[-2:]:
         ax.set_xlabel("t [s]")
     fig.suptitle(_title(data, "remaining degrees of freedom"))
@@ -456,10 +521,10 @@ def remaining_figure(data: FlightData, path, dpi: int = 100) -> Path:
 def trajectory_figure(data: FlightData, path, dpi: int = 110) -> Path:
     """3-D path of B and of the load with the reference, obstacles and safe zones; top view beside."""
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Circle, Patch, Polygon
+    from matplotlib.patches import Circle, Polygon
 
     from missions.obstacles import Cylinder, Sphere
-    from missions.plot import OBSTACLE_COLOUR, SAFE_COLOUR, _draw_obstacle, _offset_polygon
+    from missions.plot import OBSTACLE_COLOUR, SAFE_COLOUR, _offset_polygon, draw_world
 
     B = data.x_uav[:, UAV.qs("x", "y", "z")]
     L = data.x_load[:, LOAD.qs("x_L", "y_L", "z_L")]
@@ -476,23 +541,10 @@ def trajectory_figure(data: FlightData, path, dpi: int = 110) -> Path:
     if len(B):
         ax.scatter(*B[0], color="tab:green", marker="o", s=40, depthshade=False, label="start")
         ax.scatter(*B[-1], color="tab:red", marker="s", s=40, depthshade=False, label="end")
-    for o in obstacles:
-        _draw_obstacle(ax, o, lo, hi)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)), zoom=0.85)
-    ax.set_xlabel("x (east) [m]")
-    ax.set_ylabel("y (north) [m]")
-    ax.set_zlabel("z (up) [m]")
+    obstacle_handles = draw_world(ax, obstacles, lo, hi, zoom=0.85)
     handles, _ = ax.get_legend_handles_labels()
     handles.append(Line2D([], [], color="0.4", lw=0.6, label="rope (every 1/12 of the flight)"))
-    if obstacles:
-        handles += [
-            Patch(color=OBSTACLE_COLOUR, alpha=0.6, label="obstacle"),
-            Patch(color=SAFE_COLOUR, alpha=0.25, label="safe zone (radius + d*)"),
-        ]
-    ax.legend(handles=handles, loc="upper left", fontsize=8)
+    ax.legend(handles=handles + obstacle_handles, loc="upper left", fontsize=8)
     top = fig.add_subplot(grid[0, 1])
     for o in obstacles:
         if isinstance(o, Sphere):

@@ -9,48 +9,16 @@ import numpy as np
 import pytest
 
 from bridge.flight import fly, obstacle_clearance
+from controllers.base import Point, Status
 from controllers.economic.empc import Empc
 from controllers.registry import make_controller
-from missions import load_mission
+from missions import ConstantReference, load_mission
 from missions.obstacles import Sphere
 from plant.coordinates import UAV
 from plant.sensors import SensorNoise, measure
 from plant.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@dataclasses.dataclass(frozen=True)
-class _Sample:
-    t: float
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str = "uav"
-
-
-@dataclasses.dataclass(frozen=True)
-class _Window:
-    t: np.ndarray
-    p_d: np.ndarray
-    psi_d: np.ndarray
-
-
-class FixedPoint:
-    """A reference that holds B at one point p [m] with yaw psi [rad] (ReferenceLike)."""
-
-    tracks = "uav"
-
-    def __init__(self, p, psi=0.0):
-        self.p_d = np.zeros((5, 3))
-        self.p_d[0] = p
-        self.psi_d = np.zeros(5)
-        self.psi_d[0] = psi
-
-    def at(self, t):
-        return _Sample(t, self.p_d.copy(), self.psi_d.copy())
-
-    def window(self, t0, dt, n):
-        return _Window(t0 + dt * np.arange(n), np.tile(self.p_d, (n, 1, 1)), np.tile(self.psi_d, (n, 1)))
 
 
 @pytest.fixture(scope="module")
@@ -94,10 +62,10 @@ def test_without_obstacles_the_empc_is_the_lqr(vehicle, empc_free):
     x[UAV.qdot("y")] -= 0.03
     x[UAV.q("psi")] += 0.02
     meas = dataclasses.replace(meas, x_uav=x)
-    reference = FixedPoint([0.0, 0.0, 1.5])
+    reference = ConstantReference([0.0, 0.0, 1.5])
     c.reset(meas, reference)
     command = c.update(0.0, meas, reference)
-    assert command.diagnostics.status == "optimal"
+    assert command.diagnostics.status is Status.OPTIMAL and command.diagnostics.detail == ""
     assert not command.diagnostics.extra["avoiding"]
     dx_hat = np.concatenate([x - _trim_x(c), np.zeros(4)])
     u_lqr = c.trim.u + c.K @ dx_hat
@@ -107,10 +75,14 @@ def test_without_obstacles_the_empc_is_the_lqr(vehicle, empc_free):
     rollout = [dx_hat]
     for _ in range(c.L.N_p):
         rollout.append(A_K @ rollout[-1])
-    predicted = command.diagnostics.predicted - _trim_x(c)
+    predicted = command.diagnostics.extra["x_predicted"] - _trim_x(c)
     assert predicted == pytest.approx(np.array(rollout[1:])[:, :20], abs=1e-6)
+    # the typed prediction is B's positions of that rollout, one control period apart
+    prediction = command.diagnostics.prediction
+    assert prediction.point is Point.AIRCRAFT and prediction.dt_s == c.period_s
+    assert prediction.points == pytest.approx(predicted[:, UAV.qs("x", "y", "z")] + [0.0, 0.0, 1.5], abs=1e-9)
     # the goal is the path
-    assert command.diagnostics.extra["xi_goal"] == pytest.approx(np.tile([0.0, 0.0, 1.5], (11, 1)), abs=1e-12)
+    assert command.diagnostics.goal == pytest.approx(np.tile([0.0, 0.0, 1.5], (11, 1)), abs=1e-12)
 
 
 def _trim_x(c):
@@ -123,21 +95,21 @@ def test_no_fly_zones_hold_on_the_solution(vehicle):
     """The reference sits inside a sphere: the predicted B, load and goal stay out of the grown sphere."""
     sphere = Sphere(centre=np.array([0.6, 0.0, 2.5]), radius=0.3, d_star=0.5)
     c = make_controller("empc", vehicle, {}, obstacles=[sphere])
-    reference = FixedPoint([0.6, 0.02, 2.5])
+    reference = ConstantReference([0.6, 0.02, 2.5])
     sim, state, meas = _hover_measurement(vehicle, position=(0.0, 0.0, 2.5))
     c.reset(meas, reference)
     margin = c.tuning.no_fly_margin
     for k in range(150):
         command = c.update(state.t, meas, reference)
         d = command.diagnostics
-        assert d.status.startswith("optimal"), d.status
+        assert d.status is Status.OPTIMAL, d.status_text
         assert d.extra["avoiding"]
-        assert np.min(sphere.distance(d.predicted[:, :3])) >= margin - 1e-6
+        assert np.min(sphere.distance(d.prediction.points)) >= margin - 1e-6
         # the goal starts on the reference, deep inside; it moves out at the goal's speed bound (soft rows
         # relaxed meanwhile), and then stays out with every row satisfied
         if k >= 60:
-            assert d.status == "optimal", (k, d.status)
-            assert np.min(sphere.distance(d.extra["xi_goal"][1:])) >= margin - 1e-6
+            assert d.status is Status.OPTIMAL and d.detail == "", (k, d.status_text)
+            assert np.min(sphere.distance(d.goal[1:])) >= margin - 1e-6
         # the load's kinematics are linearised: its rows hold to second order
         assert np.min(sphere.distance(d.extra["predicted_load"])) >= margin - 0.01
         state = sim.step(command.u)

@@ -51,10 +51,10 @@ def test_slide_equals_rebuild_after_many_slides(rng, N_c, terminal):
 
 
 def test_zoh_taylor_equals_the_matrix_exponential(rng):
-    """The scaled Taylor ZOH agrees with scipy's expm, also for a stiff block (|A Ts| ~ 30)."""
+    """The scaled Taylor ZOH agrees with scipy's expm, also for a stiff block (|A period_s| ~ 30)."""
     A = rng.normal(size=(8, 8))
     A[0, 0] = -2500.0
     B = rng.normal(size=(8, 3))
-    for Ts in (0.001, 0.012):
-        (A1, B1), (A2, B2) = zoh(A, B, Ts), zoh_taylor(A, B, Ts)
+    for period_s in (0.001, 0.012):
+        (A1, B1), (A2, B2) = zoh(A, B, period_s), zoh_taylor(A, B, period_s)
         assert np.allclose(A1, A2, rtol=1e-12, atol=1e-13) and np.allclose(B1, B2, rtol=1e-12, atol=1e-13)

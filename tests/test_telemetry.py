@@ -164,7 +164,7 @@ def test_fly_record_payloads_follow_their_schemas_and_times_increase(recorded):
             validators[r.schema].validate(payload)
         seen[r.key] += 1
         assert r.log_time == r.publish_time
-        if "timestamp" in payload and not r.key.endswith(("mission", "scene/world")):
+        if "timestamp" in payload and not r.key.endswith(("mission", "scene/world", "geo/world", "mode")):  # latched
             assert payload["timestamp"]["sec"] * 10**9 + payload["timestamp"]["nsec"] == r.log_time
         if r.key in last and not r.key.endswith("status"):
             assert r.log_time > last[r.key], r.key
@@ -253,8 +253,9 @@ def test_bench_telemetry_counts_the_messages_of_the_table():
 
     result = bench_telemetry("ch3_square", 230, "mcap")  # 250 steps flown, 20 of warm-up not timed
     assert result["steps"] == 230 and result["errors"] == 0
-    # per step: 5 topics every step, 3 every 2nd, 1 every 4th, 2 every 10th, 2 every 1 s (83.3 steps)
-    expected = 5 + 3 / 2 + 1 / 4 + 2 / 10 + 2 / (1 / CONTROL_PERIOD_S)
+    # per step: 5 topics every step, 3 every 2nd, 1 every 4th, 2 every 8th, 2 every 10th, 4 every 1 s
+    # (83.3 steps)
+    expected = 5 + 3 / 2 + 1 / 4 + 2 / 8 + 2 / 10 + 4 / (1 / CONTROL_PERIOD_S)
     assert result["messages_per_step"] == pytest.approx(expected, rel=0.02)
     assert set(result["publish_cpu_ms"]) == {"mean", "p50", "p99", "max"}
 
@@ -282,7 +283,7 @@ def test_sitl_adapters_record_a_flight_that_reports_like_fly(tmp_path):
             )
             companion.started(state.t, mission, controller.name, seed, controller.period_s)
 
-        def control_step(self, t, state, command, u_cmd, status):
+        def control_step(self, t, state, command, u_cmd, diagnostics):
             autopilot.step(t, state, "MISSION", True)
             companion.step(t, mission.reference, t, mission.tracks, u_cmd, command, error=command is None)
 

@@ -49,9 +49,10 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--sink",
-        choices=["zenoh", "mcap", "both"],
+        choices=["zenoh", "mcap", "both", "foxglove"],
         default="zenoh",
-        help="telemetry benchmark: where the messages go (default zenoh: the default loopback peer)",
+        help="telemetry benchmark: where the messages go (default zenoh: the default loopback peer; foxglove: "
+        "a Foxglove WebSocket server on a free loopback port, no client)",
     )
     p.add_argument(
         "--controller",
@@ -103,7 +104,7 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
     u = state.u
     for _ in range(WARM_UP):
         sim.step(u)
-    n = max(1, int(round(seconds / sim.period)))
+    n = max(1, int(round(seconds / sim.period_s)))
     times = np.empty(n)
     for k in range(n):
         t0 = time.perf_counter()
@@ -113,26 +114,26 @@ def bench_plant(seconds: float, vehicle_file: str | None = None) -> dict:
     return {
         "target": "plant",
         "machine": machine(),
-        "period_s": sim.period,
+        "period_s": sim.period_s,
         "integration_step_s": sim.dt,
         "steps": n,
         "step_time_ms": timing(times),
-        "real_time_factor_median": sim.period / median,
-        "real_time_factor_overall": n * sim.period / float(np.sum(times)),
+        "real_time_factor_median": sim.period_s / median,
+        "real_time_factor_overall": n * sim.period_s / float(np.sum(times)),
     }
 
 
 def bench_autopilot(seconds: float) -> dict:
     """Time `Autopilot.step` hovering in HOLD with the built-in stabiliser, no companion, its links bound
     to ephemeral local ports and sending to the discard port (nothing listens), not paced."""
+    from bridge.mission_files import load_mission_file
     from bridge.sitl.autopilot import Autopilot, AutopilotConfig
     from bridge.sitl.protocol import Endpoint
-    from missions import load_mission, resolve_mission
 
     nowhere, any_port = Endpoint("127.0.0.1", 9), Endpoint("127.0.0.1", 0)
     autopilot = Autopilot(
         AutopilotConfig(
-            mission=load_mission(resolve_mission("hover")),
+            mission=load_mission_file("hover"),
             lockstep=False,
             gcs_remote=nowhere,
             gcs_local=any_port,
@@ -185,11 +186,12 @@ def _recorded(mission_name: str, steps: int, controller: str):
     import dataclasses
 
     from bridge.flight import fly
-    from missions import load_mission, resolve_mission
+    from bridge.mission_files import load_mission_file
     from plant.sensors import Measurement
 
-    mission = load_mission(resolve_mission(mission_name))
-    duration = min(mission.duration, (steps + WARM_UP + 1) * 0.012)
+    mission = load_mission_file(mission_name)
+    period_s = 0.012
+    duration = min(mission.duration, (steps + WARM_UP + 1) * period_s)
     recorded = fly(dataclasses.replace(mission, duration=duration), controller)
     log = recorded.log
     measurements = [
@@ -260,11 +262,14 @@ def bench_controllers(
             cpu_times.append(c2 - c0)
             solve.append((d.solve_time_s or 0.0) + (prepared.solve_time_s if prepared is not None else 0.0))
             active.append(d.active_constraints)
-            for loop in loops:
-                key = "cpu_time_outer_s" if loop == "outer_cpu" else f"step_time_{loop}_s"
-                value = d.extra.get(key)
-                if value is not None:
-                    loops[loop].append(value)
+            if d.loops is not None:  # LoopTimes of a cascade, None otherwise
+                for loop, value in (
+                    ("inner", d.loops.inner_s),
+                    ("outer", d.loops.outer_s),
+                    ("outer_cpu", d.loops.outer_cpu_s),
+                ):
+                    if value is not None:
+                        loops[loop].append(value)
         step = np.array(feedback) + np.array(preparation)
         solve_s = np.array(solve)
         outside = step - solve_s
@@ -320,21 +325,25 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
     import tempfile
 
     from bridge.flight import fly
+    from bridge.mission_files import load_mission_file
     from bridge.telemetry.fly_telemetry import FlightTelemetry
     from bridge.telemetry.mcap_io import McapSink
     from bridge.telemetry.publisher import TeeSink, TelemetryPublisher
     from bridge.telemetry.zenoh_pub import ZenohSink, open_session
-    from missions import load_mission, resolve_mission
 
-    mission = load_mission(resolve_mission(mission_name))
-    period = 0.012
-    mission = dataclasses.replace(mission, duration=min(mission.duration, (steps + WARM_UP) * period))
+    mission = load_mission_file(mission_name)
+    period_s = 0.012
+    mission = dataclasses.replace(mission, duration=min(mission.duration, (steps + WARM_UP) * period_s))
     with tempfile.TemporaryDirectory() as tmp:
         sinks = []
         if sink_kind in ("zenoh", "both"):
             sinks.append(ZenohSink(open_session(), owns_session=True))
         if sink_kind in ("mcap", "both"):
             sinks.append(McapSink(f"{tmp}/bench.mcap"))
+        if sink_kind == "foxglove":
+            from bridge.telemetry.foxglove_ws import FoxgloveSink
+
+            sinks.append(FoxgloveSink(port=0))
         sink = sinks[0] if len(sinks) == 1 else TeeSink(sinks)
         publisher = TelemetryPublisher(f"bench{os.getpid()}", sink, controller=controller)
         observer = FlightTelemetry(publisher)
@@ -352,9 +361,9 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
         "steps": len(times),
         "publish_time_ms": timing(times),
         "publish_cpu_ms": timing(cpu),
-        "budget_ms": period * 1e3,
-        "p50_fraction_of_budget": float(np.median(times)) / period,
-        "p99_fraction_of_budget": float(np.percentile(times, 99)) / period,
+        "budget_ms": period_s * 1e3,
+        "p50_fraction_of_budget": float(np.median(times)) / period_s,
+        "p99_fraction_of_budget": float(np.percentile(times, 99)) / period_s,
         "controller_step_time_ms": step,
         "messages": int(sum(counts.values())),
         "messages_per_step": sum(counts.values()) / max(1, len(result.log.t)),

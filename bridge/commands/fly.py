@@ -1,14 +1,25 @@
-"""`tiltrotor fly`: the in-process lockstep flight of a mission, with its metrics table."""
+"""`tiltrotor fly`: the in-process lockstep flight of a mission, with its metrics table.
+
+Without a MISSION, `tiltrotor fly` is the quick start: it flies the thesis's obstacle scenario
+(`DEFAULT_MISSION`, Figure 4.4, with the mission's own controller, the EMPC of section 4.1) and
+writes the report figures to `report-<mission>-<controller>/` in the current directory (or to
+`--report DIR`; `--no-report` skips them), then prints where they are. With a MISSION nothing is
+written unless asked (`--report`, `--plot`, `--summary`, `--record`).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from bridge.errors import UserError
 from bridge.telemetry import zenoh_pub
 from controllers.registry import controller_names
+
+#: The mission of `tiltrotor fly` without arguments (the quick start): obstacle avoidance, chapter 4.
+DEFAULT_MISSION = "ch4_obstacles"
 
 
 def register(subparsers) -> None:
@@ -21,7 +32,8 @@ def register(subparsers) -> None:
         "mission",
         nargs="?",
         default=None,
-        help="mission file or shipped mission name (default: the shipped hover mission)",
+        help=f"mission file or shipped mission name (default: {DEFAULT_MISSION}, the thesis's obstacle scenario, "
+        "with its report figures written to report-<mission>-<controller>/)",
     )
     p.add_argument("--controller", help=f"controller name (default: the mission's): {', '.join(controller_names())}")
     p.add_argument("--seed", type=int, help="seed of the run's random generator (default: the mission's)")
@@ -30,6 +42,11 @@ def register(subparsers) -> None:
         "--plot", metavar="OUT.png", help="write a figure of the flight (the overview of `tiltrotor report`)"
     )
     p.add_argument("--report", metavar="DIR", help="write the figures and metrics.md of `tiltrotor report` to DIR")
+    p.add_argument(
+        "--no-report",
+        action="store_true",
+        help="without MISSION: do not write the default report directory",
+    )
     p.add_argument(
         "--record", metavar="OUT.mcap", help="write the telemetry (every topic of the table) to an MCAP file"
     )
@@ -45,6 +62,16 @@ def register(subparsers) -> None:
         "--vehicle-name",
         metavar="NAME",
         help="the {vehicle} chunk of the telemetry keys (default: the vehicle file's name)",
+    )
+    from bridge.telemetry import foxglove_ws
+
+    foxglove_ws.add_arguments(p)
+    p.add_argument(
+        "--foxglove-wait",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="with --foxglove: wait up to S seconds for a Foxglove client to subscribe before flying (default 0)",
     )
     p.add_argument("--timeout", type=float, metavar="S", help="wall-clock limit [s]; the run ends as timeout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -87,6 +114,21 @@ def print_table(summary: dict, out=None) -> None:
         f"real-time factor {summary['real_time_factor']:.1f}x",
         file=out,
     )
+    swing, rope = summary.get("load_swing"), summary.get("rope_tension")
+    if swing is not None and swing.get("steps"):
+        error = summary["load_position_error_m"]
+        print(
+            f"  load swing (rope from vertical) rms {swing['rms_rad']:.4f}  max {swing['max_rad']:.4f} rad, "
+            f"max rate {swing['max_rate_rad_s']:.3f} rad/s; load position error rms {error['rms']:.3f}  "
+            f"max {error['max']:.3f} m",
+            file=out,
+        )
+    if rope is not None:
+        print(
+            f"  rope tension {rope['min_n']:.3f} .. {rope['max_n']:.3f} N, slack events {rope['slack_events']} "
+            f"({rope['slack_time_s']:.2f} s slack)",
+            file=out,
+        )
     if summary.get("tube_containment") is not None:
         print(
             f"  tube containment {summary['tube_containment']:.3f} (outer steps with the mismatch in its reachable set)",
@@ -102,22 +144,14 @@ def print_table(summary: dict, out=None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bridge.flight import fly
-    from missions import MissionError, load_mission, resolve_mission
+    from bridge.mission_files import load_mission_file
 
-    try:
-        path = resolve_mission(args.mission) if args.mission else resolve_mission("hover")
-        mission = load_mission(path)
-    except MissionError as exc:
-        raise UserError(str(exc)) from None
     if args.controller and args.controller not in controller_names():
         raise UserError(
             f"--controller: unknown controller {args.controller!r}; available: {', '.join(controller_names())}"
         )
-    if not args.controller and mission.controller not in controller_names():
-        raise UserError(
-            f"{mission.source}: controller: {mission.controller!r} is not available yet; "
-            f"choose one with --controller ({', '.join(controller_names())})"
-        )
+    mission = load_mission_file(args.mission or DEFAULT_MISSION)
+    report_dir = _report_dir(args, mission)
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     observer = _telemetry(args, mission)
     try:
@@ -133,21 +167,32 @@ def run(args: argparse.Namespace) -> int:
     if args.summary:
         with open(args.summary, "w") as f:
             json.dump(result.summary, f, indent=2)
-    if args.plot or args.report:
+    if args.plot or report_dir:
         from bridge.reports import FlightData, overview_figure, write_report
 
         data = FlightData.from_result(result)
         if args.plot:
             overview_figure(data, args.plot)
-        if args.report:
-            write_report(data, args.report)
+        if report_dir:
+            try:
+                paths = write_report(data, report_dir)
+            except OSError as exc:
+                raise UserError(f"--report {report_dir}: cannot write the report ({exc.strerror or exc})") from None
+            print(f"report: {Path(report_dir).resolve()}/ ({', '.join(paths)}; start with overview.png)")
     return 0 if result.outcome.ok else 1
+
+
+def _report_dir(args: argparse.Namespace, mission) -> str | None:
+    """--report DIR; without MISSION (the quick start) report-<mission>-<controller>, unless --no-report."""
+    if args.report:
+        return args.report
+    if args.mission or args.no_report:
+        return None
+    return f"report-{mission.name}-{args.controller or mission.controller}"
 
 
 def vehicle_name(mission, override: str | None) -> str:
     """The {vehicle} key chunk: --vehicle-name, else the vehicle file's stem (e.g. provant2_load)."""
-    from pathlib import Path
-
     name = override or Path(str(mission.vehicle)).stem
     bad = set("/*?#$ ") & set(name)
     if not name or bad:
@@ -158,8 +203,9 @@ def vehicle_name(mission, override: str | None) -> str:
 
 
 def _telemetry(args, mission):
-    """The FlightTelemetry observer for --record / --zenoh, or None."""
-    if not (args.record or args.zenoh):
+    """The FlightTelemetry observer for --record / --zenoh / --foxglove, or None."""
+    foxglove_port = getattr(args, "foxglove", None)
+    if not (args.record or args.zenoh or foxglove_port is not None):
         return None
     from bridge.telemetry.fly_telemetry import FlightTelemetry
     from bridge.telemetry.mcap_io import McapSink
@@ -171,9 +217,25 @@ def _telemetry(args, mission):
         sinks.append(ZenohSink(zenoh_pub.session_from_args(args), owns_session=True))
     if args.record:
         sinks.append(McapSink(args.record))
+    if foxglove_port is not None:
+        sinks.append(_foxglove_sink(args, foxglove_port))
     sink = sinks[0] if len(sinks) == 1 else TeeSink(sinks)
     name = args.controller or mission.controller
     publisher = TelemetryPublisher(vehicle_name(mission, args.vehicle_name), sink, controller=name)
     if args.zenoh and args.zenoh_wait > 0 and not sinks[0].wait_for_subscribers(args.zenoh_wait):
         print(f"no Zenoh subscriber for every topic after {args.zenoh_wait:g} s; flying anyway", file=sys.stderr)
+    foxglove = sinks[-1] if foxglove_port is not None else None
+    if foxglove is not None and foxglove.server is not None and args.foxglove_wait > 0:
+        if not foxglove.wait_for_client(args.foxglove_wait):
+            print(f"no Foxglove client after {args.foxglove_wait:g} s; flying anyway", file=sys.stderr)
     return FlightTelemetry(publisher)
+
+
+def _foxglove_sink(args, port: int):
+    """The Foxglove WebSocket sink of --foxglove (one line on stderr: where to connect)."""
+    from bridge.telemetry.foxglove_ws import FoxgloveSink
+
+    sink = FoxgloveSink(port, args.foxglove_host)  # a server that cannot start logs one warning
+    if sink.server is not None:
+        print(f"Foxglove: open a connection to {sink.url} (Foxglove WebSocket)", file=sys.stderr, flush=True)
+    return sink

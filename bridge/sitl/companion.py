@@ -47,8 +47,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import select
-import socket
 import threading
 import time
 from collections.abc import Callable
@@ -57,8 +55,8 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.errors import UserError
 from bridge.sitl import protocol
+from bridge.sitl.links import Link, parse_address
 from bridge.sitl.mission_reference import (
     MISSION_TYPE_FENCE,
     MISSION_TYPE_MISSION,
@@ -67,6 +65,9 @@ from bridge.sitl.mission_reference import (
     mission_start,
 )
 from bridge.sitl.params import CONTROLLER_OVERRIDES, controller_overrides
+from bridge.sitl.protocol import Endpoint
+from controllers.registry import avoids_obstacles, make_controller
+from missions.reference import ConstantReference
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.sensors import Measurement, SensorNoise
 
@@ -84,119 +85,18 @@ CONTROLLER_PARAMS = ("TR_CTRL", *CONTROLLER_OVERRIDES, ROPE_PARAM)
 CHAPTER3_MPCS = ("lti-mpc", "lti-mpc-short", "ltv-mpc")
 
 
-def parse_udp_url(url: str) -> tuple[str, int]:
-    """(host, port) of `udpout:HOST:PORT` (or `udp:HOST:PORT`); UserError naming the address."""
-    parts = url.split(":")
-    if len(parts) != 3 or parts[0] not in ("udpout", "udp"):
-        raise UserError(f"--connect {url!r}: expected udpout:HOST:PORT")
-    try:
-        port = int(parts[2])
-    except ValueError:
-        raise UserError(f"--connect {url!r}: port {parts[2]!r} is not a number") from None
-    if not 0 < port < 65536:
-        raise UserError(f"--connect {url!r}: port {port} out of range")
-    return parts[1], port
-
-
-class Link:
-    """A connected UDP socket speaking MAVLink 2 as system 1, component 191."""
-
-    def __init__(self, url: str):
-        self.address = parse_udp_url(url)
-        self.mav = protocol.new_mavlink(protocol.COMPANION_COMPONENT_ID)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.connect(self.address)
-        except OSError as exc:
-            raise UserError(f"--connect {url!r}: {exc.strerror or exc}") from None
-        self.sock.setblocking(False)
-        self.bad_packets = 0
-
-    def send(self, msg) -> None:
-        try:
-            self.sock.send(msg.pack(self.mav))
-        except OSError as exc:  # nobody listening yet (ICMP refused) or a full buffer: drop it
-            LOG.debug("send failed: %s", exc)
-
-    def receive(self, timeout: float) -> list:
-        """The messages that arrive within `timeout` [s] (all that are queued once one arrived)."""
-        out = []
-        ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
-        while ready:
-            try:
-                data = self.sock.recv(65535)
-            except BlockingIOError:
-                break
-            except OSError:  # ICMP port unreachable from an earlier send
-                break
-            try:
-                msgs = self.mav.parse_buffer(data) or []
-            except Exception as exc:  # noqa: BLE001 - a bad packet never stops the companion
-                self.bad_packets += 1
-                self._reset_parser()
-                LOG.debug("undecodable packet: %s", exc)
-                continue
-            if self.mav.buf_len() > 0:  # a truncated message: UDP datagrams do not continue each other
-                self.bad_packets += 1
-                self._reset_parser()
-            for msg in msgs:
-                if msg.get_type() == "BAD_DATA":
-                    self.bad_packets += 1
-                else:
-                    out.append(msg)
-            ready, _, _ = select.select([self.sock], [], [], 0.0)
-        return out
-
-    def _reset_parser(self) -> None:
-        self.mav.buf = bytearray()
-        self.mav.buf_index = 0
-        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        self.mav.have_prefix_error = False
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-@dataclasses.dataclass(frozen=True)
-class _Sample:
-    t: float
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str
-
-
-@dataclasses.dataclass(frozen=True)
-class _Window:
-    t: np.ndarray
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str
-
-
-class HoldReference:
-    """A constant reference of B: `position` [m], `psi` [rad], every derivative zero (OFFBOARD hold)."""
-
-    tracks = "uav"
-
-    def __init__(self, position, psi: float, duration: float = math.inf):
-        self.position = np.asarray(position, dtype=float)
-        self.psi = float(psi)
-        self.duration = duration
-
-    def at(self, t: float) -> _Sample:
-        p = np.zeros((5, 3))
-        p[0] = self.position
-        psi = np.zeros(5)
-        psi[0] = self.psi
-        return _Sample(float(t), p, psi, self.tracks)
-
-    def window(self, t0: float, dt: float, n: int) -> _Window:
-        t = t0 + dt * np.arange(n)
-        p = np.zeros((n, 5, 3))
-        p[:, 0, :] = self.position
-        psi = np.zeros((n, 5))
-        psi[:, 0] = self.psi
-        return _Window(t, p, psi, self.tracks)
+def companion_link(url: str) -> Link:
+    """The companion's link to the autopilot's companion port `url` (udpout:HOST:PORT, or any form
+    `bridge.sitl.links.parse_address` takes), from any free local port, as component 191;
+    `UserError` naming --connect when the address is not one."""
+    return Link(
+        "autopilot",
+        Endpoint("0.0.0.0", 0),
+        parse_address(url, "--connect"),
+        "--connect",
+        component_id=protocol.COMPANION_COMPONENT_ID,
+        connected=True,
+    )
 
 
 @dataclasses.dataclass
@@ -256,7 +156,7 @@ class Companion:
         overrides: dict | None = None,
         vehicle=None,
     ):
-        from bridge.flight import mission_noise, mission_vehicle
+        from bridge.flight import mission_vehicle
         from plant.model import Model
         from plant.trim import hover_trim
         from plant.vehicle import load_vehicle
@@ -270,16 +170,14 @@ class Companion:
         self._overrides = dict(overrides or {})
         self._explicit_controller = controller_name is not None
         self._obstacles: tuple = tuple(mission.obstacles) if mission is not None else ()
-        self.controller = make_controller_with_obstacles(
-            self.controller_name, self.vehicle, self._overrides, self._obstacles
-        )
+        self.controller = make_controller(self.controller_name, self.vehicle, self._overrides, self._obstacles)
         self.params: dict[str, float] = {}  # the autopilot's TR_* controller parameters, as last seen
         self._params_requested = False
         self._rebuild: tuple[str, dict] | None = None
         self._rope_l: float | None = None  # a new rope length to rebuild with
         self._announced: int | None = None
         self.seed = int(seed if seed is not None else (mission.seed if mission is not None else 0))
-        self.noise = mission_noise(mission) if mission is not None else SensorNoise(enabled=False)
+        self.noise = mission.noise if mission is not None else SensorNoise(enabled=False)
         self.rng = np.random.default_rng(self.seed)
         self.trim_u = hover_trim(Model(self.vehicle, Perspective.UAV), (0.0, 0.0, 0.0), 0.0).u.copy()
         self.stats = CompanionStats()
@@ -431,7 +329,7 @@ class Companion:
         vehicle = self.vehicle if self._rope_l is None else self.vehicle.with_rope_length(self._rope_l)
         self._rebuild = self._rope_l = None
         try:
-            controller = make_controller_with_obstacles(name, vehicle, overrides, self._obstacles)
+            controller = make_controller(name, vehicle, overrides, self._obstacles)
             trim_u = hover_trim(Model(vehicle, Perspective.UAV), (0.0, 0.0, 0.0), 0.0).u.copy()
         except Exception as exc:  # noqa: BLE001 - a bad parameter combination keeps the old controller
             LOG.warning("cannot build controller %s %s (%s); keeping %s", name, overrides, exc, self.controller_name)
@@ -513,7 +411,7 @@ class Companion:
         else:
             self._reference = None
         if self._reference is None:
-            self._reference = HoldReference(position, psi)
+            self._reference = ConstantReference(position, psi)
         t = self._time(frame)
         try:
             self.controller.reset(self._measure(frame, t), self._reference)
@@ -596,12 +494,12 @@ class Companion:
 
     def _use_obstacles(self, obstacles: tuple) -> None:
         """Rebuild an obstacle-avoiding controller (EMPC, REMPC) for the downloaded fences, if they changed."""
-        if obstacles == self._obstacles or not takes_obstacles(self.controller_name):
+        if obstacles == self._obstacles or not avoids_obstacles(self.controller_name):
             self._obstacles = obstacles
             return
         start = time.perf_counter()
         try:
-            controller = make_controller_with_obstacles(self.controller_name, self.vehicle, self._overrides, obstacles)
+            controller = make_controller(self.controller_name, self.vehicle, self._overrides, obstacles)
         except Exception as exc:  # noqa: BLE001 - keep flying with the previous obstacles
             LOG.warning("cannot rebuild %s with %d obstacles (%s)", self.controller_name, len(obstacles), exc)
             return
@@ -691,21 +589,6 @@ class Companion:
         )
         self.handle(msg)
         return self.home
-
-
-def takes_obstacles(name: str) -> bool:
-    """Whether registry controller `name` is built with the mission's obstacles (`ControllerInfo.obstacles`)."""
-    from controllers.registry import REGISTRY
-
-    info = REGISTRY.get(name)
-    return bool(getattr(info, "obstacles", False))
-
-
-def make_controller_with_obstacles(name: str, vehicle, overrides: dict, obstacles: tuple):
-    """`controllers.registry.make_controller` with the obstacles (used by the controllers that avoid them)."""
-    from controllers.registry import make_controller
-
-    return make_controller(name, vehicle, dict(overrides), obstacles=tuple(obstacles))
 
 
 def run(companion: Companion, stop: threading.Event, max_frames: int | None = None) -> CompanionStats:

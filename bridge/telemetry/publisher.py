@@ -4,15 +4,16 @@
     from bridge.telemetry.zenoh_pub import ZenohSink, open_session
     from bridge.telemetry.mcap_io import McapSink
 
-    sink = ZenohSink(open_session())                     # or McapSink("out.mcap"), or TeeSink([a, b])
+    sink = ZenohSink(open_session())                     # or McapSink("out.mcap"), FoxgloveSink(8765), TeeSink([a, b])
     pub = TelemetryPublisher("sitl0", sink, controller="ltv-mpc", limits=(vehicle.limits.u_min, vehicle.limits.u_max))
     pub.publish_mission(0.0, mission, vehicle, "ltv-mpc", seed, 0.012)   # mission + obstacles scene, repeated at 1 Hz
     every control step at simulated time t [s]:
         pub.publish_state(t, state)                       # autopilot: plant.simulator.State
         pub.publish_reference(t, mission.reference.at(t), mission.tracks)      # companion
         pub.publish_setpoint(t, u_cmd)                    # companion: the command for [t, t + T_s)
-        pub.publish_controller(t, command.diagnostics, reference=mission.reference)  # companion
+        pub.publish_controller(t, command.diagnostics)    # companion: controllers.base.Diagnostics
     pub.publish_status(t, "warning", "switched to HOLD")  # any time
+    pub.publish_mode(t, "MISSION", armed=True)            # autopilot: on every mode / arming change
     pub.close()                                           # closes the sink
 
 Every method is cheap when the topic is not due: each topic of `topics.TOPICS` is published at
@@ -26,13 +27,11 @@ than the wall); `clock="wall"` stamps them with the wall clock at publication (r
 both processes then agree without sharing an epoch). The stamp is the payload's `timestamp`, the
 MCAP publish/log time of `McapSink`, and the 8-byte little-endian attachment of Zenoh samples.
 
-Controller diagnostics understood by `publish_controller` (all optional, in `Diagnostics.extra`):
-- "predicted_xi": (N, 3) predicted positions [m] of the controlled point in the world frame;
-  without it, `Diagnostics.predicted` (N, >= 20) is read as load-perspective state deviations from
-  the load reference (the chapter 3 MPCs' x_bar (3.53)) when `reference` is given;
-- "tube": {"centres": (N, 3), "half_widths": (N, 3)} [m]: the robust MPCs' position boxes;
-- "xi_goal": (3,) [m]: the economic MPCs' goal point;
-- "qp_time_s": time in the QP solver [s].
+`publish_controller` reads the typed fields of `controllers.base.Diagnostics` and nothing else:
+status, detail, iterations, step and solve times, failures, saturation, loop times and `in_tube`
+(the stats topic, every step); `prediction` (world positions of B or the load, thinned to at most
+MAX_PATH_POINTS points), `tube` (its boxes) and `goal` (goal[0], the goal now, and the goal over the
+horizon) when due and present, and their 3-D scene.
 
 Sinks implement `register(topic, key) -> handle`, `write(handle, payload: bytes, time_ns: int)`
 and `close()`.
@@ -54,6 +53,16 @@ from bridge.telemetry.topics import TOPICS, Topic
 
 LOG = logging.getLogger(__name__)
 
+STATE_TOPICS = (
+    "state_uav",
+    "state_load",
+    "pose_uav",
+    "pose_load",
+    "tf",
+    "scene_vehicle",
+    "location_uav",
+    "location_load",
+)
 MAX_PATH_POINTS = 25  # predicted paths are thinned to at most this many points
 ATTACHMENT_BYTES = 8  # the publish time [ns] as little-endian uint64 on every Zenoh sample
 
@@ -76,12 +85,23 @@ class TeeSink:
         return [s.register(topic, key) for s in self.sinks]
 
     def write(self, handle, payload: bytes, time_ns: int) -> None:
+        """Write to every sink; a sink that raises does not keep the message from the others (the
+        first error is raised after all were tried, so the publisher counts it)."""
+        error = None
         for s, h in zip(self.sinks, handle, strict=False):
-            s.write(h, payload, time_ns)
+            try:
+                s.write(h, payload, time_ns)
+            except Exception as exc:  # noqa: BLE001
+                error = error or exc
+        if error is not None:
+            raise error
 
     def close(self) -> None:
         for s in self.sinks:
-            s.close()
+            try:
+                s.close()
+            except Exception:  # noqa: BLE001 - one sink failing to close never keeps the others open
+                LOG.exception("telemetry: closing %s failed", type(s).__name__)
 
 
 class TelemetryPublisher:
@@ -97,6 +117,7 @@ class TelemetryPublisher:
         clock: str = "simulated",
         epoch_ns: int | None = None,
         topics: Sequence[str] | None = None,
+        origin=None,
     ):
         if clock not in ("simulated", "wall"):
             raise ValueError(f"clock must be 'simulated' or 'wall', not {clock!r}")
@@ -106,6 +127,7 @@ class TelemetryPublisher:
         self.clock = clock
         self.epoch_ns = time.time_ns() if epoch_ns is None else int(epoch_ns)
         self.limits = limits
+        self.origin = origin  # missions.geodesy.LocalFrame of the map topics (None: the mission's, else DEFAULT_HOME)
         wanted = set(topics) if topics is not None else None
         self.topics = {t.name: t for t in TOPICS if wanted is None or t.name in wanted}
         self.keys = {name: t.key_for(vehicle_name, controller) for name, t in self.topics.items()}
@@ -166,32 +188,40 @@ class TelemetryPublisher:
                     LOG.warning("telemetry topic %s: %s", self.keys.get(name), exc)
 
     # ------------------------------------------------------------------ the API
-    def publish_mission(self, t: float, mission, vehicle, controller: str, seed: int, control_period_s: float) -> None:
+    def publish_mission(self, t: float, mission, vehicle, controller: str, seed: int, period_s: float) -> None:
         """The mission (tiltrotor.Mission) and the world scene, now and then every period (latched;
         a new mission replaces the previous one at once)."""
         try:
-            record = msg.mission_record(mission, vehicle, controller, seed, control_period_s)
+            record = msg.mission_record(mission, vehicle, controller, seed, period_s)
             record["t"] = float(t)
             self.limits = (record["u_min"], record["u_max"])
             scene = msg.world_scene(msg.stamp(self.time_ns(t)), record["obstacles"], msg.reference_path(mission))
+            if mission.origin is not None and self.origin is None:
+                self.origin = mission.origin
+            geo = msg.obstacles_geojson(self.map_origin(), record["obstacles"])
         except Exception as exc:  # noqa: BLE001
             self.errors += 1
             LOG.warning("telemetry: cannot describe the mission (%s)", exc)
             return
-        ts = msg.stamp(self.time_ns(t))
-        for name, payload in (("mission", record), ("scene_world", scene)):
-            if name in self.topics:
-                payload["timestamp"] = ts
+        for name, payload in (("mission", record), ("scene_world", scene), ("geo_world", geo)):
+            self._latch(t, name, payload)
+        self._tick(t)
+
+    def _latch(self, t: float, name: str, payload: dict) -> None:
+        """Make `payload` (stamped now) the latched message of topic `name`, due at once."""
+        if name in self.topics:
+            try:
+                payload["timestamp"] = msg.stamp(self.time_ns(t))
                 self._latched[name] = orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
                 self._due[name] = -math.inf
-        self._tick(t)
+            except Exception as exc:  # noqa: BLE001
+                self.errors += 1
+                LOG.warning("telemetry topic %s: %s", self.keys.get(name), exc)
 
     def publish_state(self, t: float, state) -> None:
         """The plant state (`plant.simulator.State`): state_uav, state_load, poses, tf, vehicle scene."""
         self._tick(t)
-        names = [
-            n for n in ("state_uav", "state_load", "pose_uav", "pose_load", "tf", "scene_vehicle") if self.due(n, t)
-        ]
+        names = [n for n in STATE_TOPICS if self.due(n, t)]
         if not names:
             return
         ts_ns = self.time_ns(t)
@@ -214,6 +244,10 @@ class TelemetryPublisher:
                 self._send(name, msg.pose_in_frame(*load), ts_ns)
             elif name == "tf":
                 self._send(name, msg.frame_transforms(ts, uav, load), ts_ns)
+            elif name == "location_uav":
+                self._send(name, msg.location_fix(self.map_origin(), uav[0], "uav", msg.UAV_MAP_COLOUR), ts_ns)
+            elif name == "location_load":
+                self._send(name, msg.location_fix(self.map_origin(), load[0], "load", msg.LOAD_MAP_COLOUR), ts_ns)
             else:
                 self._send(name, msg.vehicle_scene(ts, uav, load), ts_ns)
 
@@ -233,21 +267,11 @@ class TelemetryPublisher:
             lo, hi = (np.asarray(v, dtype=float).tolist() for v in self.limits)
         self._send("setpoint", msg.setpoint(t, u, lo, hi), self.time_ns(t))
 
-    def publish_controller(
-        self,
-        t: float,
-        diagnostics,
-        *,
-        reference=None,
-        tracks: str = "load",
-        rope_length: float | None = None,
-        period_s: float = 0.012,
-        error: bool = False,
-    ) -> None:
-        """Controller step: stats every step; prediction, tube, goal and their scene when due and available.
+    def publish_controller(self, t: float, diagnostics, *, error: bool = False) -> None:
+        """Controller step: stats every step; prediction, tube, goal and their scene when due and present.
 
-        diagnostics: `controllers.base.Diagnostics` (None when the controller raised: error=True);
-        reference/tracks/rope_length: to turn chapter 3 deviations into world positions (see module doc).
+        diagnostics: the step's `controllers.base.Diagnostics` (None, or Status.ERROR, when the
+        controller raised: error=True).
         """
         self._tick(t)
         ts_ns = self.time_ns(t)
@@ -255,42 +279,54 @@ class TelemetryPublisher:
             self._send("stats", msg.controller_stats(t, self.controller, diagnostics, error), ts_ns)
         if diagnostics is None:
             return
-        extra = diagnostics.extra or {}
         scene_due = self.is_due("scene_controller", t)
-        want_path = self.is_due("prediction", t) or scene_due
-        want_tube = extra.get("tube") is not None and (self.is_due("tube", t) or scene_due)
-        want_goal = extra.get("xi_goal") is not None and (self.is_due("goal", t) or scene_due)
-        if not (want_path or want_tube or want_goal):
+        prediction = diagnostics.prediction if (self.is_due("prediction", t) or scene_due) else None
+        tube = diagnostics.tube if (self.is_due("tube", t) or scene_due) else None
+        goal = diagnostics.goal if (self.is_due("goal", t) or scene_due) else None
+        if prediction is None and tube is None and goal is None:
             return
         try:
-            positions, point, path_dt = (
-                _predicted_positions(diagnostics, reference, t, period_s, tracks, rope_length)
-                if want_path
-                else (None, "", period_s)
-            )
-            boxes = extra.get("tube") if want_tube else None
-            boxes = (
-                None
-                if boxes is None
-                else (np.asarray(boxes["centres"], dtype=float), np.asarray(boxes["half_widths"], dtype=float))
-            )
-            goal = extra.get("xi_goal") if want_goal else None
+            path = None if prediction is None else thinned(prediction)
+            boxes = None if tube is None else (tube.centres, tube.half_widths)
+            goal = None if goal is None else np.atleast_2d(np.asarray(goal, dtype=float))
         except Exception as exc:  # noqa: BLE001
             self.errors += 1
             LOG.warning("telemetry: cannot read the controller's diagnostics at t = %.3f (%s)", t, exc)
             return
-        if positions is not None and self.due("prediction", t):
-            self._send("prediction", msg.prediction(t, self.controller, positions, path_dt, point), ts_ns)
-        if boxes is not None and self.due("tube", t):
-            self._send("tube", msg.tube(t, self.controller, boxes[0], boxes[1], period_s), ts_ns)
+        if path is not None and self.due("prediction", t):
+            points, dt = path
+            self._send("prediction", msg.prediction(t, self.controller, points, dt, prediction.point.value), ts_ns)
+        if tube is not None and self.due("tube", t):
+            self._send(
+                "tube", msg.tube(t, self.controller, tube.centres, tube.half_widths, tube.dt_s, tube.point.value), ts_ns
+            )
         if goal is not None and self.due("goal", t):
-            self._send("goal", msg.goal(t, self.controller, goal), ts_ns)
-        if (
-            scene_due
-            and (positions is not None or boxes is not None or goal is not None)
-            and self.due("scene_controller", t)
-        ):
-            self._send("scene_controller", msg.controller_scene(msg.stamp(ts_ns), positions, boxes, goal), ts_ns)
+            self._send("goal", msg.goal(t, self.controller, goal[0], goal[1:]), ts_ns)
+        if scene_due and self.due("scene_controller", t):
+            try:
+                scene = msg.controller_scene(msg.stamp(ts_ns), None if path is None else path[0], boxes, goal)
+            except Exception as exc:  # noqa: BLE001 - telemetry never stops a flight
+                self.errors += 1
+                LOG.warning("telemetry: cannot draw the controller's scene at t = %.3f (%s)", t, exc)
+                return
+            self._send("scene_controller", scene, ts_ns)
+
+    def publish_mode(self, t: float, mode: str, armed: bool) -> None:
+        """The flight mode (a `bridge.sitl.protocol.FlightMode` name) and arming state; call it on changes
+        (latched: repeated every period with its first stamp, so a late subscriber knows the mode)."""
+        if "mode" in self.topics:
+            self._latch(t, "mode", msg.flight_mode(t, mode, armed))
+            self._tick(t)
+
+    def map_origin(self):
+        """The geodetic origin of the map topics: `origin` if set (the mission's, or the autopilot's
+        home), else the autopilot's default home."""
+        if self.origin is None:
+            from bridge.sitl.autopilot import DEFAULT_HOME
+            from missions.geodesy import LocalFrame
+
+            self.origin = LocalFrame(*DEFAULT_HOME)
+        return self.origin
 
     def publish_status(self, t: float, level: str, text: str) -> None:
         """A status line (foxglove.Log); level: debug, info, warning, error, fatal."""
@@ -304,29 +340,13 @@ class TelemetryPublisher:
             self.sink.close()
 
 
-def _predicted_positions(diagnostics, reference, t: float, period_s: float, tracks: str, rope_length):
-    """((n, 3) world positions, point, dt) of the controller's prediction, or (None, "", dt).
+def thinned(prediction) -> tuple[np.ndarray, float]:
+    """((n, 3) world positions [m], dt [s]) of a `controllers.base.Prediction`, at most MAX_PATH_POINTS.
 
-    At most MAX_PATH_POINTS points: a horizon of N steps is thinned to every ceil(N / MAX)-th point
-    (dt = that stride times the control period), which draws the same path for a fraction of the cost.
+    A horizon of N steps is thinned to every ceil(N / MAX)-th point (dt = that stride times the
+    prediction's dt_s; point k is still at t + (k + 1) dt), which draws the same path for a fraction
+    of the cost.
     """
-    from plant.coordinates import LOAD
-
-    extra = diagnostics.extra or {}
-    if extra.get("predicted_xi") is not None:
-        xi = np.asarray(extra["predicted_xi"], dtype=float)
-        stride = max(1, math.ceil(len(xi) / MAX_PATH_POINTS))
-        return xi[stride - 1 :: stride], extra.get("predicted_point", tracks), stride * period_s
-    predicted = diagnostics.predicted
-    if predicted is None or reference is None:
-        return None, "", period_s
-    predicted = np.asarray(predicted, dtype=float)
-    if predicted.ndim != 2 or predicted.shape[1] < LOAD.n_x:
-        return None, "", period_s
-    stride = max(1, math.ceil(predicted.shape[0] / MAX_PATH_POINTS))
-    kept = predicted[stride - 1 :: stride]
-    dt = stride * period_s
-    p_ref = np.asarray(reference.window(t + dt, dt, len(kept)).p, dtype=float)
-    if tracks == "uav":  # the chapter 3 reference of the load hangs the rope length below B (3.57)
-        p_ref = p_ref - np.array([0.0, 0.0, float(rope_length or 0.0)])
-    return p_ref + kept[:, LOAD.qs("x_L", "y_L", "z_L")], "load", dt
+    points = prediction.points
+    stride = max(1, math.ceil(len(points) / MAX_PATH_POINTS))
+    return points[stride - 1 :: stride], stride * prediction.dt_s

@@ -82,16 +82,18 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics
+from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Status, outside, saturation
 from controllers.economic.potentials import distance_gradient, obstacle_switch, residual_from_distance, signed_distance
 from controllers.economic.tuning import EmpcTuning
 from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
+from controllers.linear.qp import INFINITE_BOUND
 from controllers.linear.riccati import cached_riccati_terminal
 from controllers.reference import uav_reference_states
 from plant.codegen import compile_function
 from plant.coordinates import UAV, Perspective
 from plant.linearize import linearize, zoh
 from plant.model import Model
+from plant.rotations import wrap_angle
 from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
 
@@ -99,17 +101,13 @@ LOG = logging.getLogger(__name__)
 
 HARD, SOFT = 0, 8  # DAQP constraint senses
 ROPE_POINTS = (0.25, 0.5, 0.75, 1.0)  # points of the rope below B, as fractions of l (1.0: the load) [-]
-_DAQP_OK = {1: "optimal", 2: "optimal (soft constraints relaxed)"}
+_DAQP_OK = {1: "", 2: "soft constraints relaxed"}  # DAQP's success exit flags -> the detail of Status.OPTIMAL
 
 
 def _vertically_unbounded(obstacle) -> bool:
     """True for vertical cylinders and prisms without a floor or a ceiling (geofences): the load,
     hanging below B, is as far from their walls as B is (up to its swing, covered by the margin)."""
     return obstacle.kind != "sphere" and (np.isinf(obstacle.z_min) or np.isinf(obstacle.z_max))
-
-
-def _wrap(angle):
-    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,7 +174,7 @@ def stacked_prediction(
     K: np.ndarray | None,
     layout: EmpcLayout,
     E_v: np.ndarray | None = None,
-    Ts: float = 0.012,
+    period_s: float = 0.012,
 ) -> StackedPrediction:
     """The prediction (4.107) with the goal offsets eta and Delta u_i = K Delta x_tilde_i + z_i.
 
@@ -193,8 +191,8 @@ def stacked_prediction(
         T_e[i][:, layout.eta(i)] -= E
         if E_v is not None:
             a, b = (i, i + 1) if i < N_p else (i - 1, i)
-            T_e[i][:, layout.eta(b)] -= E_v / Ts
-            T_e[i][:, layout.eta(a)] += E_v / Ts
+            T_e[i][:, layout.eta(b)] -= E_v / period_s
+            T_e[i][:, layout.eta(a)] += E_v / period_s
         if i == N_p:
             break
         if K is not None:
@@ -229,7 +227,7 @@ class Empc(Controller):
         self.name = name
         self.vehicle = vehicle
         self.tuning = tuning
-        self.period_s = tuning.Ts
+        self.period_s = tuning.period_s
         self.obstacles = tuple(obstacles)
         self.model = Model(vehicle, Perspective.UAV)
         self.trim = hover_trim(self.model)
@@ -244,7 +242,7 @@ class Empc(Controller):
         self.i_int = np.arange(n_x, n_x + 3)
         B_eta_c = np.zeros((n, 3))
         B_eta_c[self.i_int, [0, 1, 2]] = -1.0
-        A_d, B_all = zoh(A_hat, np.hstack([B_hat, B_eta_c]), tuning.Ts)
+        A_d, B_all = zoh(A_hat, np.hstack([B_hat, B_eta_c]), tuning.period_s)
         A_d[np.abs(A_d) < 1e-30] = 0.0
         B_all[np.abs(B_all) < 1e-30] = 0.0
         self.A_d, self.B_d, self.B_eta = A_d, B_all[:, :4], B_all[:, 4:]
@@ -267,7 +265,7 @@ class Empc(Controller):
             self.K if tuning.prestabilize else None,
             self.L,
             self.E_v if tuning.goal_velocity else None,
-            tuning.Ts,
+            tuning.period_s,
         )
         self.W = self._cost_matrix()
         self._build_constant_rows()
@@ -411,7 +409,7 @@ class Empc(Controller):
         xi_tr = Qr[:, self.i_pos]  # (N_p + 1, 3)
         self._zdot_tr = Qdr[:, UAV.q("z")]
         dx = x - np.concatenate([Qr[0], Qdr[0]])
-        dx[UAV.q("psi")] = _wrap(dx[UAV.q("psi")])
+        dx[UAV.q("psi")] = wrap_angle(dx[UAV.q("psi")])
         x0 = self._to_model(np.concatenate([dx, self._integral]), psi_tr)
 
         # chi_l (4.10) and the goal's mode
@@ -436,6 +434,7 @@ class Empc(Controller):
             eta_bar[1:] = rho ** np.arange(1, L.N_p + 1)[:, None] * eta_bar[0]
         v_bar[L.eta_block] = eta_bar.ravel()
         result = None
+        solve_time = 0.0  # [s] in DAQP over the step's QPs
         for _ in range(max(1, tun.sqp_iterations)):
             geometry = self._geometry(v_bar, Qr, R2, l)
             if self.obstacles:
@@ -453,21 +452,23 @@ class Empc(Controller):
                     v_bar[L.eta_block][3:] = eta_guess.ravel()
                     geometry = self._geometry(v_bar, Qr, R2, l)
             result = self._solve_qp(v_bar, u_tr, xi_tr, geometry, R3, chi, avoid)
+            solve_time += result.get("qp_time_s", 0.0)
             if result["ok"]:
                 v_bar = result["v"]
             else:
                 break
         if result["ok"]:
             v = result["v"]
-            status = result["status"]
+            status, detail = Status.OPTIMAL, result["detail"]
         else:
             self._failures += 1
             v = v_bar  # the shifted previous plan
-            status = f"fallback ({result['status']})"
+            status, detail = Status.FALLBACK, result["status"]
         u = u_tr[0] + pred.T_u[0] @ v
         limits = self.vehicle.limits
         u_sat = np.clip(u, limits.u_min, limits.u_max)
-        if np.any(u_sat != u):
+        clipped = outside(u, limits.u_min, limits.u_max)
+        if clipped:
             self._clipped += 1
         # store the plan (world frame) and advance the goal (Algorithm 4.1, step 11)
         eta_world = v[L.eta_block].reshape(L.N_p + 1, 3) @ R3.T
@@ -488,17 +489,20 @@ class Empc(Controller):
         )
         diagnostics = Diagnostics(
             status=status,
+            detail=detail,
             iterations=int(result.get("iterations", 0)),
             step_time_s=time.perf_counter() - t0,
-            solve_time_s=float(result.get("qp_time_s", 0.0)),
+            solve_time_s=solve_time,
             solver_failures=self._failures,
-            predicted=predicted,
+            prediction=Prediction(geometry["xi_B"], Point.AIRCRAFT, self.period_s),
+            goal=xi_goal,
+            saturated=saturation(u_sat, limits.u_min, limits.u_max),
+            raw_limit_violation=clipped,
             extra={
-                "xi_goal": xi_goal,
+                "x_predicted": predicted,
                 "xi_tr": xi_tr,
                 "avoiding": avoid,
                 "active_obstacles": np.flatnonzero(chi),
-                "qp_time_s": result.get("qp_time_s", 0.0),
                 "clipped_commands": self._clipped,
                 "no_fly_slack_m": result.get("no_fly_slack_m", 0.0),
                 "predicted_load": geometry["xi_L"],
@@ -707,7 +711,7 @@ class Empc(Controller):
             n_dyn = len(dyn)
             A_D = np.vstack([mode["C_D"], dyn[:, D]])
             lo_all = np.concatenate([mode["lo"] - shift, np.concatenate(lo) - dyn[:, F] @ v_F])
-            hi_all = np.concatenate([mode["hi"] - shift, np.full(n_dyn, 1e20)])
+            hi_all = np.concatenate([mode["hi"] - shift, np.full(n_dyn, INFINITE_BOUND)])
             sense_all = np.concatenate([mode["sense"], np.full(n_dyn, SOFT, dtype=np.int32)])
             if n_nofly:
                 # one slack sigma >= 0 for every no-fly row, penalised by rho_1 sigma + rho_2 sigma^2: with a
@@ -718,7 +722,7 @@ class Empc(Controller):
                 sense_all[n_c : n_c + n_nofly] = HARD
                 A_D = np.vstack([np.hstack([A_D, col]), np.eye(1, len(D) + 1, len(D))])
                 lo_all = np.concatenate([lo_all, [0.0]])
-                hi_all = np.concatenate([hi_all, [1e20]])
+                hi_all = np.concatenate([hi_all, [INFINITE_BOUND]])
                 sense_all = np.concatenate([sense_all, np.array([HARD], dtype=np.int32)])
                 H = np.block(
                     [[H, np.zeros((len(D), 1))], [np.zeros((1, len(D))), 2.0 * tun.slack_weight * np.ones((1, 1))]]
@@ -740,7 +744,7 @@ class Empc(Controller):
                     H,
                     f,
                     np.vstack([A_D, O_D]),
-                    np.concatenate([lo_all, np.full(len(omega_hi), -1e20)]),
+                    np.concatenate([lo_all, np.full(len(omega_hi), -INFINITE_BOUND)]),
                     np.concatenate([hi_all, omega_hi]),
                     np.concatenate([sense_all, np.full(len(omega_hi), SOFT, dtype=np.int32)]),
                     result["w"],
@@ -756,13 +760,21 @@ class Empc(Controller):
 
 
 def _daqp_solve(H, f, A, lo, hi, sense, start) -> dict:
-    """One DAQP solve from the primal start; {"ok", "w", "status", "qp_time_s", "iterations"}."""
+    """One DAQP solve from the primal start; {"ok", "w", "detail", "qp_time_s", "iterations"} or, failed,
+    {"ok": False, "status", "qp_time_s"[, "iterations"]}."""
     import daqp
 
     t0 = time.perf_counter()
     try:
         w, _, exitflag, info = daqp.solve(
-            H, f, A, np.minimum(hi, 1e20), np.maximum(lo, -1e20), sense, iter_limit=2000, primal_start=start
+            H,
+            f,
+            A,
+            np.minimum(hi, INFINITE_BOUND),
+            np.maximum(lo, -INFINITE_BOUND),
+            sense,
+            iter_limit=2000,
+            primal_start=start,
         )
     except Exception as exc:  # noqa: BLE001 - a solver error never stops a flight
         return {"ok": False, "status": f"error: {exc}", "qp_time_s": time.perf_counter() - t0}
@@ -773,7 +785,7 @@ def _daqp_solve(H, f, A, lo, hi, sense, start) -> dict:
     return {
         "ok": True,
         "w": np.asarray(w, dtype=float),
-        "status": _DAQP_OK[int(exitflag)],
+        "detail": _DAQP_OK[int(exitflag)],
         "qp_time_s": qp_time,
         "iterations": iterations,
     }

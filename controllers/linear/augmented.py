@@ -82,8 +82,8 @@ def incremental(A_d: np.ndarray, B_d: np.ndarray):
     return A_bar, B_bar
 
 
-def zoh_taylor(A: np.ndarray, B: np.ndarray, Ts: float, order: int = 16) -> tuple[np.ndarray, np.ndarray]:
-    """(A_d, B_d) of the zero-order hold at Ts [s], like `plant.linearize.zoh`, by scaling and squaring
+def zoh_taylor(A: np.ndarray, B: np.ndarray, period_s: float, order: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """(A_d, B_d) of the zero-order hold at period_s [s], like `plant.linearize.zoh`, by scaling and squaring
     a Taylor series of the Van Loan block exponential: 2^-s ||M||_1 <= 1/2, then `order` terms
     (truncation below 0.5^17/17! = 2e-20 relative), then s squarings.
 
@@ -94,8 +94,8 @@ def zoh_taylor(A: np.ndarray, B: np.ndarray, Ts: float, order: int = 16) -> tupl
     """
     n, m = B.shape
     M = np.zeros((n + m, n + m))
-    M[:n, :n] = A * Ts
-    M[:n, n:] = B * Ts
+    M[:n, :n] = A * period_s
+    M[:n, n:] = B * period_s
     M[np.abs(M) < 1e-30] = 0.0
     norm = float(np.abs(M).sum(axis=0).max())
     s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
@@ -108,13 +108,13 @@ def zoh_taylor(A: np.ndarray, B: np.ndarray, Ts: float, order: int = 16) -> tupl
     return E[:n, :n], E[:n, n:]
 
 
-def incremental_model(A: np.ndarray, B: np.ndarray, Ts: float, layout: IncrementalLayout, fast: bool = False):
-    """(A_bar, B_bar) from the continuous Jacobians: integral action, ZOH at Ts [s], incremental form.
+def incremental_model(A: np.ndarray, B: np.ndarray, period_s: float, layout: IncrementalLayout, fast: bool = False):
+    """(A_bar, B_bar) from the continuous Jacobians: integral action, ZOH at period_s [s], incremental form.
 
     fast: the ZOH by `zoh_taylor` (the LTV-MPC's per-step model) instead of scipy's `expm`.
     """
     A_hat, B_hat = integral_augmentation(A, B, layout)
-    A_d, B_d = (zoh_taylor if fast else zoh)(A_hat, B_hat, Ts)
+    A_d, B_d = (zoh_taylor if fast else zoh)(A_hat, B_hat, period_s)
     # round-off below 1e-30 would become subnormal in long products and slow every later product
     A_d[np.abs(A_d) < 1e-30] = 0.0
     B_d[np.abs(B_d) < 1e-30] = 0.0

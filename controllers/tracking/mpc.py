@@ -35,10 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics, Preparation
+from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Preparation, Status, saturation
 from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
-from controllers.linear.qp import make_backend
+from controllers.linear.qp import finite_bounds, make_backend
 from controllers.linear.riccati import cached_riccati_terminal
 from controllers.linear.sliding import SlidingCondensed
 from controllers.reference import load_reference_states
@@ -48,14 +48,9 @@ from plant.coordinates import LOAD, UAV, Perspective
 from plant.linearize import linearize
 from plant.model import N_DIST, Model
 from plant.perspectives import PerspectiveMap
+from plant.rotations import wrap_angle
 from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
-
-BIG = 1e20  # stands for an infinite bound in the QP back-ends
-
-
-def _wrap(angle):
-    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclasses.dataclass
@@ -128,7 +123,7 @@ class Chapter3Mpc(Controller):
     def __init__(self, vehicle: Vehicle, tuning: Chapter3Tuning = Chapter3Tuning(), cache_dir: Path | None = None):
         self.vehicle = vehicle
         self.tuning = tuning
-        self.period_s = tuning.Ts
+        self.period_s = tuning.period_s
         self.model = Model(vehicle, Perspective.LOAD)
         self.layout = IncrementalLayout(LOAD, REGULATED["load"])
         self.trim = hover_trim(self.model)
@@ -162,7 +157,7 @@ class Chapter3Mpc(Controller):
     def _x_bar(self, x_meas: np.ndarray, q_tr: np.ndarray, qd_tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_bar_k, dx_k): the incremental state (3.8), (3.53) and the state error."""
         dx = x_meas - np.concatenate([q_tr, qd_tr])
-        dx[self._i_psi] = _wrap(dx[self._i_psi])
+        dx[self._i_psi] = wrap_angle(dx[self._i_psi])
         return np.concatenate([dx, self._integral, self._du_prev]), dx
 
     def _virtual_load_state(self, measurement, l: float) -> np.ndarray:
@@ -222,6 +217,22 @@ class Chapter3Mpc(Controller):
         N_p, n, k = pred.H.shape
         return (Px + pred.H.reshape(-1, k) @ result.z).reshape(N_p, n)
 
+    def _load_prediction(self, t: float, reference, predicted: np.ndarray, l: float) -> Prediction:
+        """The predicted load positions in the world frame: the load reference xi_tr_{k+i} (3.57) (a
+        reference of B lowered by the rope length in use l [m], as `load_reference_states` does) plus
+        the predicted position deviations of x_bar_{k+i} (3.53), i = 1..N_p. Computed when read
+        (a reference window of N_p = 100 points costs about a fifth of an LTI-MPC step)."""
+        dt = self.period_s
+        lowered = reference.tracks == "uav"
+
+        def points() -> np.ndarray:  # `predicted` is this step's own array, never changed afterwards
+            xi_tr = np.array(reference.window(t + dt, dt, len(predicted)).p_d, dtype=float)[:, 0, :]
+            if lowered:
+                xi_tr[:, 2] -= l
+            return xi_tr + predicted[:, LOAD.qs("x_L", "y_L", "z_L")]
+
+        return Prediction(points, Point.LOAD, dt)
+
     def update(self, t: float, measurement, reference) -> Command:
         t0 = time.perf_counter()
         l = float(measurement.rope_length)
@@ -241,11 +252,11 @@ class Chapter3Mpc(Controller):
         result, Px, Pux = self._solve(x_bar, prepared)
         if result.ok:
             self._plan = result.z
-            status = "optimal"
+            status, detail = Status.OPTIMAL, ""
         else:
             self._failures += 1
             self._plan = np.concatenate([self._plan[self._m :], np.zeros(self._m)])
-            status = f"fallback ({result.status})"
+            status, detail = Status.FALLBACK, str(result.status)
         m = self._m
         delta_u = Pux[:m] + self.prediction.H_u[0] @ self._plan  # K x_bar + z_0, (3.19)
         f, lower, upper = self._qp_vectors
@@ -255,15 +266,23 @@ class Chapter3Mpc(Controller):
         if not slack:
             self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
         predicted = self._predicted(x_bar, result, Px)
+        limits = self.vehicle.limits
+        prediction = None if predicted is None else self._load_prediction(t, reference, predicted, l)
         diagnostics = Diagnostics(
             status=status,
+            detail=detail,
             iterations=result.iterations,
             step_time_s=time.perf_counter() - t0,
             solve_time_s=result.solve_time_s + inline_solve,
             active_constraints=result.active if result.ok else None,
             solver_failures=self._failures,
-            predicted=predicted,
-            extra={"qp_time_s": result.solve_time_s, "prepared_inline": inline_solve > 0 or prepared.t != t},
+            prediction=prediction,
+            saturated=saturation(u, limits.u_min, limits.u_max),
+            extra={
+                "x_bar_predicted": predicted,
+                "qp_time_s": result.solve_time_s,
+                "prepared_inline": inline_solve > 0 or prepared.t != t,
+            },
         )
         return Command(u=u, diagnostics=diagnostics)
 
@@ -302,10 +321,6 @@ class Chapter3Mpc(Controller):
         """(A, B, K, Q_terminal, terminal, H, A_rows) of the current horizon (copies)."""
         raise NotImplementedError
 
-    @staticmethod
-    def _clip(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return np.maximum(lower, -BIG), np.minimum(upper, BIG)
-
 
 class LtiMpc(Chapter3Mpc):
     """LTI-MPC: one hover linearisation, Riccati terminal cost, optional terminal set (H_Omega, b)."""
@@ -321,7 +336,7 @@ class LtiMpc(Chapter3Mpc):
         super().__init__(vehicle, tuning, cache_dir)
         self.name = name
         lin = linearize(self.model, self.trim.x, self.trim.u)
-        self.A_bar, self.B_bar = incremental_model(lin.A, lin.B, tuning.Ts, self.layout)
+        self.A_bar, self.B_bar = incremental_model(lin.A, lin.B, tuning.period_s, self.layout)
         self.P_terminal, self.K = cached_riccati_terminal(self.A_bar, self.B_bar, self.Q, self.R, cache_dir)
         if isinstance(terminal_set, str):  # "auto": the MPI set of the terminal law, if the tuning asks for it
             terminal_set = self._terminal_set(cache_dir) if tuning.terminal_set else None
@@ -384,7 +399,7 @@ class LtiMpc(Chapter3Mpc):
     def _prepare(self, measurement, reference) -> None:
         self._backend = make_backend(self.tuning.backend)
         c = self.constraints
-        self._backend.setup(self.Lambda, c.A, *self._clip(c.lower0, c.upper0))
+        self._backend.setup(self.Lambda, c.A, *finite_bounds(c.lower0, c.upper0))
 
     def _prepare_reference(self, t, l, reference, solve_time=0.0):
         prepared = super()._prepare_reference(t, l, reference, solve_time)
@@ -400,7 +415,7 @@ class LtiMpc(Chapter3Mpc):
     def _solve(self, x_bar, prepared):
         shift = self._G @ x_bar
         lower, upper = prepared.bounds
-        self._qp_vectors = (self.F @ x_bar, *self._clip(lower - shift, upper - shift))
+        self._qp_vectors = (self.F @ x_bar, *finite_bounds(lower - shift, upper - shift))
         result = self._backend.solve(*self._qp_vectors)
         Px = self._P_flat @ x_bar if result.ok else None
         return result, Px, self._P_u0 @ x_bar
@@ -458,7 +473,7 @@ class LtvMpc(Chapter3Mpc):
         u_tr = self._feedforward(q_tr, qd_tr, qdd_tr, l)[0]
         AB = self._jacobian(np.concatenate([q_tr, qd_tr]), u_tr, np.zeros(N_DIST), l)[0]
         n = LOAD.n_x
-        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.Ts, self.layout, fast=True)
+        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.period_s, self.layout, fast=True)
 
     def _closed_step_model(self, q_tr, qd_tr, qdd_tr, l: float):
         """(A_bar + B_bar K, B_bar, K) of one step model, K for its rope length and reference yaw."""
@@ -483,7 +498,7 @@ class LtvMpc(Chapter3Mpc):
         self._fifo_t = t0 + (N_p - 1) * self.period_s
         self._backend = make_backend(self.tuning.backend)
         w = self._window
-        self._backend.setup(w.Lambda, w.A_rows, *self._clip(w.lower0, w.upper0))
+        self._backend.setup(w.Lambda, w.A_rows, *finite_bounds(w.lower0, w.upper0))
 
     def _prepare_model(self, t: float, l: float, reference) -> float:
         """Slide the window to start at t: one new step model per elapsed period; then the QP's matrices."""
@@ -531,6 +546,6 @@ class LtvMpc(Chapter3Mpc):
         Px, Pux = w.free_response(x_bar)
         shift = w.state_shift(Px)
         shift[: w.n_input_rows] += np.ravel(prepared.u_tr)
-        self._qp_vectors = (w.linear_term(Px, Pux), *self._clip(w.lower0 - shift, w.upper0 - shift))
+        self._qp_vectors = (w.linear_term(Px, Pux), *finite_bounds(w.lower0 - shift, w.upper0 - shift))
         result = self._backend.solve(*self._qp_vectors)
         return result, Px, Pux
