@@ -51,3 +51,18 @@ def test_infeasible_problem_reports_failure(rng):
 def test_unknown_backend():
     with pytest.raises(ValueError, match="unknown QP back-end"):
         make_backend("quadprog2")
+
+
+@pytest.mark.parametrize("name", ["daqp", "osqp"])
+def test_bounds_that_become_infeasible_report_failure_not_the_previous_solution(rng, name):
+    """DAQP's workspace update refuses infeasible bounds (its presolve); solving then would return
+    the previous problem's solution as "optimal". The back-end must report the failure instead."""
+    H, A, lo, hi, f = random_qp(rng, n=3, m=2)
+    A = np.vstack([A[0], A[0]])
+    lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    backend = make_backend(name)
+    backend.setup(H, A, lo, hi)
+    assert backend.solve(f, lo, hi).ok  # feasible first
+    result = backend.solve(f, np.array([1.0, -3.0]), np.array([2.0, -2.0]))  # same row in [1, 2] and [-3, -2]
+    assert not result.ok and result.z is None
+    assert backend.solve(f, lo, hi).ok  # and it recovers when the bounds are feasible again

@@ -181,8 +181,26 @@ PHASES = {  # `--profile`: functions whose cumulative time makes up each phase o
 PHASE_FILES = {"solve": "qp.py", "setup": "qp.py", "update_matrices": "qp.py"}
 
 
+CHAPTER3 = ("lti-mpc", "lti-mpc-short", "ltv-mpc")  # one tuning (controllers.tracking.tuning.Chapter3Tuning)
+HORIZON_KEYS = ("N_p", "N_c")  # what makes lti-mpc-short short: never carried over to another controller
+
+
+def mission_overrides(mission, name: str) -> dict:
+    """The mission's `controller_overrides` as they apply to controller `name`: all of them for the
+    mission's own controller; for another chapter 3 MPC, when the mission's controller is one too,
+    all but the horizons (so `bench` and `bench versus` time every chapter 3 MPC under the mission's
+    bounds, e.g. the tightened position-error bound of ch3_fast_square); none otherwise."""
+    overrides = dict(mission.controller_overrides or {})
+    if name == mission.controller:
+        return overrides
+    if name in CHAPTER3 and mission.controller in CHAPTER3:
+        return {k: v for k, v in overrides.items() if k not in HORIZON_KEYS}
+    return {}
+
+
 def _recorded(mission_name: str, steps: int, controller: str):
-    """The mission and the measurements of one flight of it with `controller` (steps + warm-up)."""
+    """The mission and the measurements of one flight of it with `controller` (steps + warm-up),
+    flown with `mission_overrides` of that controller."""
     import dataclasses
 
     from bridge.flight import fly
@@ -192,7 +210,10 @@ def _recorded(mission_name: str, steps: int, controller: str):
     mission = load_mission_file(mission_name)
     period_s = 0.012
     duration = min(mission.duration, (steps + WARM_UP + 1) * period_s)
-    recorded = fly(dataclasses.replace(mission, duration=duration), controller)
+    flown = dataclasses.replace(
+        mission, duration=duration, controller=controller, controller_overrides=mission_overrides(mission, controller)
+    )
+    recorded = fly(flown, controller)
     log = recorded.log
     measurements = [
         Measurement(t=t, x_uav=xu, x_load=xl, rope_length=l)
@@ -240,7 +261,9 @@ def bench_controllers(
     mission, vehicle, measurements = _recorded(mission_name, steps, names[0])
     results = {}
     for name in names:
-        overrides = {"backend": backend} if backend and name not in NO_QP else None
+        overrides = mission_overrides(mission, name)
+        if backend and name not in NO_QP:
+            overrides["backend"] = backend
         controller = make_controller(name, vehicle, overrides, obstacles=mission.obstacles)
         controller.reset(measurements[0], mission.reference)
         feedback, preparation, solve, cpu_times, active, failures = [], [], [], [], [], 0

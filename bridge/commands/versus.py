@@ -326,14 +326,14 @@ def bench_versus(
     controllers: list[str], missions: list[str], steps: int, peer_steps: int, only: list[str] | None = None
 ) -> dict:
     """Ours and every peer on the same recorded states; one row per (peer, controller, mission)."""
-    from bridge.commands.bench import _recorded
+    from bridge.commands.bench import _recorded, mission_overrides
     from controllers.registry import make_controller
 
     rows, ours_rows, floors, errors = [], [], {}, {}
     for mission_name in missions:
         for name in controllers:
             mission, vehicle, measurements = _recorded(mission_name, steps, name)
-            controller = make_controller(name, vehicle, None, obstacles=mission.obstacles)
+            controller = make_controller(name, vehicle, mission_overrides(mission, name), obstacles=mission.obstacles)
             controller.reset(measurements[0], mission.reference)
             ours, problems = [], []
             stride = max(1, (len(measurements) - WARM_UP) // max(1, peer_steps))

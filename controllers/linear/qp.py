@@ -35,13 +35,15 @@ def finite_bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
 @dataclasses.dataclass(frozen=True)
 class QPResult:
     """Solution z (None when failed), status text, iterations, solve time [s] and the number of
-    constraint rows active at the solution (nonzero multiplier; None if the back-end does not say)."""
+    constraint rows active at the solution (nonzero multiplier; None if the back-end does not say);
+    slack: the soft rows' slack sigma of `controllers.linear.soft` (None: no soft rows)."""
 
     z: np.ndarray | None
     status: str
     iterations: int
     solve_time_s: float
     active: int | None = None
+    slack: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -71,6 +73,8 @@ class DaqpBackend:
         self._iter_limit = iter_limit
         self._model = None
         self._H = self._A = None
+        self.last_multipliers = None  # the rows' multipliers of the last solve (None: failed)
+        self._pending = {}  # matrices DAQP did not take yet (see update_matrices)
 
     def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         self._H = np.ascontiguousarray(H, dtype=float)
@@ -81,30 +85,48 @@ class DaqpBackend:
             self._H, f, self._A, np.ascontiguousarray(upper, dtype=float), np.ascontiguousarray(lower, dtype=float)
         )
         self._model.settings = {"iter_limit": self._iter_limit}
+        self._pending = {}
 
     def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
-        kwargs = {}
+        """New H and/or A. DAQP refreshes its transformed problem with them at once; if that fails
+        (its presolve may find the previous step's bounds infeasible with the new rows) they are
+        handed over again with the next step's vectors."""
+        kwargs = dict(self._pending)
         if H is not None:
             kwargs["H"] = np.ascontiguousarray(H, dtype=float)
         if A is not None:
             kwargs["A"] = np.ascontiguousarray(A, dtype=float)
-        self._model.update(**kwargs)
+        try:
+            rc = self._model.update(**kwargs)
+        except Exception:  # noqa: BLE001 - handed over again, and reported, by the next solve
+            rc = -1
+        self._pending = {} if rc is None or rc >= 0 else kwargs
 
     def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
         t0 = time.perf_counter()
         try:
-            self._model.update(
+            # DAQP's update returns < 0 when it finds the problem infeasible before solving (its
+            # presolve); `solve` would then solve the previous, stale problem: that is a failure
+            rc = self._model.update(
                 f=np.ascontiguousarray(f, dtype=float),
                 bupper=np.ascontiguousarray(upper, dtype=float),
                 blower=np.ascontiguousarray(lower, dtype=float),
+                **self._pending,
             )
+            if rc is not None and rc < 0:
+                self.last_multipliers = None
+                status = self._STATUS.get(int(rc), f"exitflag {rc}")
+                return QPResult(None, status, 0, time.perf_counter() - t0)
+            self._pending = {}
             z, _, exitflag, info = self._model.solve()
         except Exception as exc:  # a solver error never stops a flight
+            self.last_multipliers = None
             return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
         status = self._STATUS.get(int(exitflag), f"exitflag {exitflag}")
         elapsed = time.perf_counter() - t0
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         lam = info.get("lam") if isinstance(info, dict) else None
+        self.last_multipliers = lam
         active = int(np.count_nonzero(lam)) if lam is not None else None
         z = np.asarray(z, dtype=float) if status == "optimal" and np.all(np.isfinite(z)) else None
         return QPResult(z, status if z is not None or status != "optimal" else "nan", iterations, elapsed, active)
@@ -124,6 +146,7 @@ class OsqpBackend:
         self._eps = eps
         self._max_iter = max_iter
         self._solver = None
+        self.last_multipliers = None  # the rows' multipliers of the last solve, below 10 eps set to 0
 
     def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         self._H_dense, self._A_dense = np.asarray(H, dtype=float), np.asarray(A, dtype=float)
@@ -162,7 +185,10 @@ class OsqpBackend:
         elapsed = time.perf_counter() - t0
         status = str(result.info.status)
         ok = status.startswith("solved") and result.x is not None and np.all(np.isfinite(result.x))
-        active = int(np.count_nonzero(np.abs(result.y) > 10 * self._eps)) if ok and result.y is not None else None
+        self.last_multipliers = None
+        if ok and result.y is not None:
+            self.last_multipliers = np.where(np.abs(result.y) > 10 * self._eps, result.y, 0.0)
+        active = int(np.count_nonzero(self.last_multipliers)) if self.last_multipliers is not None else None
         return QPResult(
             np.asarray(result.x, dtype=float) if ok else None,
             "optimal" if ok else status,

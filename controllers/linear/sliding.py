@@ -17,10 +17,12 @@ zero, so no term leaves the sums of the blocks (j, l >= 1), and
     Lambda'[:, -1]    = sum_i H'_i^T Q_i H'_i[:, new] + the increment terms   (one n x m column of sums)
 
 That is O(N_p n^2 m) per step instead of O(N_p n^2 N_c m) for H and O(N_p n N_c^2 m^2) for Lambda.
-The free response P[i] = Phi(i+1, 0) loses its first factor at every slide and is propagated anew
-(one n x n product per step model). The linear term F x_bar (3.12) and the state-dependent part of
-the constraint bounds are applied to x_bar directly in the feedback phase (`linear_term`,
-`state_shift`): one product with the stacked P instead of forming F.
+The free response P[i] = Phi(i+1, 0) loses its first factor at every slide; it is never formed as a
+matrix (that was N_p products of n x n by n x n per step, most of the preparation): the feedback
+phase propagates the measured x_bar itself, x_{i+1} = A_K,i x_i (N_p matrix-vector products,
+`free_response`), and applies it to the linear term F x_bar (3.12) and to the state-dependent part
+of the constraint bounds (`linear_term`, `state_shift`). The new column needs only the response to
+z_{N_c-1}, an n x m block propagated from step N_c on.
 
 No sums are subtracted and every block leaves the window after N_c slides, so the update does not
 drift: `tests/test_sliding.py` checks it against a full rebuild after many slides.
@@ -64,7 +66,7 @@ class SlidingCondensed:
         self.n_input_rows = N_c * len(du)
         self._dQ_terminal = Q - Q_terminal
         self.A_K = self.B = self.K = None
-        self.H = self.H_u = self._PC = self._P_u = None
+        self.H = self.H_u = self._C = None
         self.Lambda = None
 
     # ------------------------------------------------------------------ full build
@@ -73,14 +75,11 @@ class SlidingCondensed:
         self.A_K, self.B, self.K = np.array(A_K), np.array(B), np.array(K)
         pred = prediction_matrices(self.A_K, self.B, self.N_c)  # A_K is closed already: no K here
         # the increments: dU_i = K_i x_i + z_i (prediction_matrices with K = None gave z_i only)
-        P_prev = np.concatenate([np.eye(self.n)[None], pred.P[:-1]])
         H_prev = np.concatenate([np.zeros((1, self.n, self.k)), pred.H[:-1]])
         n, m, N_p = self.n, self.m, self.N_p
         self.H = np.ascontiguousarray(pred.H)
-        self._PC = np.zeros((N_p, n, n + m))  # [P_i | c_i], see `slide`
-        self._PC[:, :, :n] = pred.P
-        self._PC0 = np.hstack([np.eye(n), np.zeros((n, m))])
-        self._P_u = np.matmul(self.K, P_prev)
+        self._C = np.zeros((N_p, n, m))  # response of x_bar_{i+1} to the newest z, see `slide`
+        self._X = np.empty((N_p + 1, n))  # free response buffer: x_bar_0 .. x_bar_{N_p}
         self.H_u = np.matmul(self.K, H_prev) + pred.H_u
         QH = self._weigh_rows(self.H)
         RH = np.matmul(self.R, self.H_u)
@@ -93,7 +92,7 @@ class SlidingCondensed:
     # ------------------------------------------------------------------ the slide
     def slide(self, A_K_new: np.ndarray, B_new: np.ndarray, K_new: np.ndarray) -> None:
         """Drop the oldest step model, append (A_K_new, B_new, K_new); update everything (see module)."""
-        N_p, N_c, n, m, k = self.N_p, self.N_c, self.n, self.m, self.k
+        N_p, N_c, m, k = self.N_p, self.N_c, self.m, self.k
         new_col = slice(k - m, k)
         old_cols = slice(0, k - m)
         for window in (self.A_K, self.B, self.K):  # the FIFO (small: N_p models)
@@ -104,25 +103,19 @@ class SlidingCondensed:
         H, Hu = self._spare_H, self._spare_Hu  # double buffers: no large allocation per step
         H[:-1, :, old_cols] = H_old[1:, :, m:]
         Hu[:-1, :, old_cols] = Hu_old[1:, :, m:]
-        # the free response P and the new column c (x response to z_{N_c-1}): one product per model
-        # on the stacked [P_i | c_i]; c is zero before step N_c - 1, where it starts at B_{N_c-1}
-        PC = self._PC
-        np.matmul(A_K[0], self._PC0, out=PC[0])
-        if N_c == 1:
-            PC[0, :, n:] = B[0]
-        for i in range(1, N_p):
-            np.matmul(A_K[i], PC[i - 1], out=PC[i])
-            if i == N_c - 1:
-                PC[i, :, n:] = B[i]
-        H[:, :, new_col] = PC[:, :, n:]
+        # the new column c (x response to z_{N_c-1}): zero before step N_c - 1, B_{N_c-1} there, then
+        # one n x m product per later model
+        C = self._C
+        C[N_c - 1] = B[N_c - 1]
+        for i in range(N_c, N_p):
+            np.matmul(A_K[i], C[i - 1], out=C[i])
+        H[:, :, new_col] = C
         np.matmul(A_K[-1], H[-2, :, old_cols], out=H[-1, :, old_cols])
         # increments: H_u[i] = K_i H[i-1] + E_i; old blocks copied, the new column and row computed
         Hu[0, :, new_col] = 0.0
-        np.matmul(K[1:], PC[:-1, :, n:], out=Hu[1:, :, new_col])
+        np.matmul(K[1:], C[:-1], out=Hu[1:, :, new_col])
         Hu[N_c - 1, :, new_col] += np.eye(m)
         np.matmul(K[-1], H[-2, :, old_cols], out=Hu[-1, :, old_cols])
-        self._P_u[0] = K[0]
-        np.matmul(K[1:], PC[:-1, :, :n], out=self._P_u[1:])
         # Hessian: old blocks shifted, plus the new last row, plus the change of weight of the old last row
         Lam = np.empty((k, k))
         h_last, hu_last = H[-1, :, old_cols], Hu[-1, :, old_cols]
@@ -153,9 +146,14 @@ class SlidingCondensed:
         return 2.0 * (self.H.reshape(-1, k).T @ QPx + self.H_u.reshape(-1, k).T @ RPux)
 
     def free_response(self, x_bar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(P x_bar, P_u x_bar), stacked over the horizon (N_p n,), (N_p m,)."""
-        P_flat = self._PC.reshape(-1, self.n + self.m)[:, : self.n]  # a strided view: no copy
-        return P_flat @ x_bar, self._P_u.reshape(-1, self.n) @ x_bar
+        """(P x_bar, P_u x_bar), stacked over the horizon (N_p n,), (N_p m,): x_bar propagated through
+        the closed-loop models, x_{i+1} = A_K,i x_i, and the increments K_i x_i."""
+        X, A_K = self._X, self.A_K
+        X[0] = x_bar
+        for i in range(self.N_p):
+            np.dot(A_K[i], X[i], out=X[i + 1])
+        Pux = np.matmul(self.K, X[:-1, :, None])
+        return X[1:].reshape(-1).copy(), Pux.reshape(-1)
 
     def state_shift(self, Px: np.ndarray) -> np.ndarray:
         """G x_bar: the part of every constraint row's bound that the state moves (same row order)."""
@@ -163,12 +161,19 @@ class SlidingCondensed:
 
     @property
     def P(self) -> np.ndarray:
-        """Free response P[i]: x_bar_{i+1} = P[i] x_bar_0 + H[i] z (N_p, n, n), a view."""
-        return self._PC[:, :, : self.n]
+        """Free response P[i]: x_bar_{i+1} = P[i] x_bar_0 + H[i] z (N_p, n, n), formed when read
+        (not on the controller's path)."""
+        P = np.empty((self.N_p, self.n, self.n))
+        np.matmul(self.A_K[0], np.eye(self.n), out=P[0])
+        for i in range(1, self.N_p):
+            np.matmul(self.A_K[i], P[i - 1], out=P[i])
+        return P
 
     @property
     def P_u(self) -> np.ndarray:
-        return self._P_u
+        """P_u[i] = K_i P[i-1] (P[-1] = I), formed when read."""
+        P_prev = np.concatenate([np.eye(self.n)[None], self.P[:-1]])
+        return np.matmul(self.K, P_prev)
 
     @property
     def prediction(self) -> Prediction:

@@ -41,6 +41,7 @@ from controllers.linear.condensed import ConstraintSpec, condensed_constraints, 
 from controllers.linear.qp import finite_bounds, make_backend
 from controllers.linear.riccati import cached_riccati_terminal
 from controllers.linear.sliding import SlidingCondensed
+from controllers.linear.soft import ExactPenaltyBackend
 from controllers.reference import load_reference_states
 from controllers.tracking.tuning import Chapter3Tuning
 from plant.codegen import compile_function
@@ -182,6 +183,16 @@ class Chapter3Mpc(Controller):
     def _prepare(self, measurement, reference) -> None:
         """Set up what the controller needs before its first step."""
 
+    def _make_backend(self, n_hard: int, soft_scale: np.ndarray, groups: np.ndarray):
+        """The QP back-end: rows from `n_hard` on (state errors, terminal set) soft with the exact
+        penalty of `controllers.linear.soft` (the tuning's `soft_state_constraints`), else all hard;
+        `groups`: the slack of each soft row (one per bounded coordinate, one for the terminal set)."""
+        backend = make_backend(self.tuning.backend)
+        if not self.tuning.soft_state_constraints:
+            return backend
+        relaxed = make_backend(self.tuning.backend)
+        return ExactPenaltyBackend(backend, relaxed, n_hard, soft_scale, groups, self.tuning.soft_penalty)
+
     def _prepare_model(self, t: float, l: float, reference) -> float:
         """Move the prediction model to the step at t [s]; returns the time spent in the QP solver [s]."""
         return 0.0
@@ -213,9 +224,13 @@ class Chapter3Mpc(Controller):
         """Predicted x_bar_{k+1..k+N_p} (deviations from the reference), N_p x n_bar."""
         if not result.ok:
             return None
-        pred = self.prediction
-        N_p, n, k = pred.H.shape
-        return (Px + pred.H.reshape(-1, k) @ result.z).reshape(N_p, n)
+        H = self._responses()[0]
+        N_p, n, k = H.shape
+        return (Px + H.reshape(-1, k) @ result.z).reshape(N_p, n)
+
+    def _responses(self) -> tuple[np.ndarray, np.ndarray]:
+        """(H, H_u) of the prediction (3.38): the responses of the states and increments to z."""
+        return self.prediction.H, self.prediction.H_u
 
     def _load_prediction(self, t: float, reference, predicted: np.ndarray, l: float) -> Prediction:
         """The predicted load positions in the world frame: the load reference xi_tr_{k+i} (3.57) (a
@@ -258,7 +273,7 @@ class Chapter3Mpc(Controller):
             self._plan = np.concatenate([self._plan[self._m :], np.zeros(self._m)])
             status, detail = Status.FALLBACK, str(result.status)
         m = self._m
-        delta_u = Pux[:m] + self.prediction.H_u[0] @ self._plan  # K x_bar + z_0, (3.19)
+        delta_u = Pux[:m] + self._responses()[1][0] @ self._plan  # K x_bar + z_0, (3.19)
         f, lower, upper = self._qp_vectors
         self._last_qp = (x_bar, f, lower, upper, prepared.u_tr, result.z, delta_u)
         self._du_prev = self._du_prev + delta_u
@@ -280,6 +295,7 @@ class Chapter3Mpc(Controller):
             saturated=saturation(u, limits.u_min, limits.u_max),
             extra={
                 "x_bar_predicted": predicted,
+                "slack": result.slack,
                 "qp_time_s": result.solve_time_s,
                 "prepared_inline": inline_solve > 0 or prepared.t != t,
             },
@@ -360,6 +376,7 @@ class LtiMpc(Chapter3Mpc):
         self._P_u0 = np.ascontiguousarray(self.prediction.P_u[0])
         self._G = np.ascontiguousarray(self.constraints.G)
         self._n_input_rows = tuning.N_c * self._m
+        self._bounded = np.flatnonzero(np.isfinite(self.x_min) | np.isfinite(self.x_max))
 
     def terminal_constraint_box(self) -> tuple[np.ndarray, np.ndarray]:
         """(x_min, x_max) of X for the terminal set: (3.48) and the actuator limits on du (3.18)."""
@@ -397,8 +414,15 @@ class LtiMpc(Chapter3Mpc):
         )
 
     def _prepare(self, measurement, reference) -> None:
-        self._backend = make_backend(self.tuning.backend)
         c = self.constraints
+        n_b, N_p = len(self._bounded), self.tuning.N_p
+        scale = [np.tile(self.x_max[self._bounded], N_p)]
+        groups = [np.tile(np.arange(n_b), N_p)]
+        if self.terminal_set is not None:
+            b = self.terminal_set[1]
+            scale.append(np.maximum(np.abs(b), 1e-6))  # H_Omega x <= b (1 + sigma)
+            groups.append(np.full(len(b), n_b))
+        self._backend = self._make_backend(self._n_input_rows, np.concatenate(scale), np.concatenate(groups))
         self._backend.setup(self.Lambda, c.A, *finite_bounds(c.lower0, c.upper0))
 
     def _prepare_reference(self, t, l, reference, solve_time=0.0):
@@ -466,7 +490,11 @@ class LtvMpc(Chapter3Mpc):
 
     @property
     def prediction(self):
+        """The window's prediction (forms P and P_u: for tests and peers, not the controller's path)."""
         return self._window.prediction
+
+    def _responses(self):
+        return self._window.H, self._window.H_u
 
     def step_model(self, q_tr, qd_tr, qdd_tr, l: float):
         """(A_bar, B_bar) at the reference point zeta = (x_tr, u_tr, l)."""
@@ -496,8 +524,11 @@ class LtvMpc(Chapter3Mpc):
         models = [self._closed_step_model(q, qd, qdd, l) for q, qd, qdd in zip(Q, Qd, Qdd, strict=False)]
         self._window.rebuild(*(np.array(x) for x in zip(*models, strict=True)))
         self._fifo_t = t0 + (N_p - 1) * self.period_s
-        self._backend = make_backend(self.tuning.backend)
         w = self._window
+        n_b = len(w.bounded)
+        self._backend = self._make_backend(
+            w.n_input_rows, np.tile(self.x_max[w.bounded], N_p), np.tile(np.arange(n_b), N_p)
+        )
         self._backend.setup(w.Lambda, w.A_rows, *finite_bounds(w.lower0, w.upper0))
 
     def _prepare_model(self, t: float, l: float, reference) -> float:
@@ -518,7 +549,8 @@ class LtvMpc(Chapter3Mpc):
         self._fifo_t = target
         t0 = time.perf_counter()
         self._backend.update_matrices(H=self._window.Lambda, A=self._window.A_rows)
-        return time.perf_counter() - t0
+        # the time inside the solver proper (the soft rows' augmentation is ours, not the solver's)
+        return getattr(self._backend, "update_solver_time_s", time.perf_counter() - t0)
 
     def _gain(self, l: float, psi: float):
         """The prestabilising gain for the rope length in use l [m] and yaw psi [rad] (None: open loop).

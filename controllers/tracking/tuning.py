@@ -6,7 +6,8 @@ phi, theta: 5, psi: 10, gamma: 10, alpha: 0.1 over (pi/2)^2), and the rest is ou
 same rule with chapter 4's complete (4.108) as pattern: rates 10/2^2 (linear), 1/(pi/2)^2 (angular,
 psi_dot 10, alpha_dot 0.1), integrals 10, 10, 10, 5, previous input deviations R/10.
 R is (3.50) as printed, with the equilibrium inputs of our model.
-State-error bounds (3.48): position errors +-1 m, angle errors +-0.8 rad; rates free.
+State-error bounds (3.48): position errors +-1 m, angle errors +-0.8 rad; rates free; soft by
+default, with an exact penalty (see `controllers.linear.soft` and docs/decisions.md).
 """
 
 from __future__ import annotations
@@ -36,6 +37,10 @@ class Chapter3Tuning:
     delta_u_max: tuple[float, float, float, float] = (1.0, 1.0, 0.2, 0.2)  # V for the terminal set [N, N m]
     position_weight: float = 1.0  # scales the position weights of Q (3.49) [-] (SITL parameter TR_MPC_QPOS)
     input_weight: float = 1.0  # scales R (3.50) and its copy in Q [-] (SITL parameter TR_MPC_R)
+    # the state-error rows (3.30)/(3.45) (and the terminal set (3.29)) soft with one slack and an exact
+    # penalty (controllers.linear.soft); False: hard, as printed in the thesis
+    soft_state_constraints: bool = True
+    soft_penalty: float = 1e3  # rho_1 of the slack [cost units per unit of relative violation]
 
     def weights(self, u_eq: np.ndarray, layout: IncrementalLayout) -> tuple[np.ndarray, np.ndarray]:
         """(Q, R): Q (n_bar x n_bar) of (3.49) completed as documented, R of (3.50)."""
