@@ -164,3 +164,28 @@ def compile_function(function: ca.Function, cache_dir: Path | None = None) -> Na
             shutil.move(str(partial), str(target.with_suffix(".tmp")))
             os.replace(target.with_suffix(".tmp"), target)
     return NativeFunction(target, function)
+
+
+def compile_c_library(name: str, source: str, cache_dir: Path | None = None, flags=("-O2", "-fPIC", "-shared")):
+    """A small hand-written C library (`source`) compiled once and cached like the CasADi functions
+    (key: SHA-256 of the source and the flags); the loaded `ctypes.CDLL`, or None without a C
+    compiler or when compiling fails (the caller then uses its numpy path)."""
+    cc = compiler()
+    if cc is None:
+        return None
+    cache_dir = cache_dir or default_cache_dir()
+    digest = hashlib.sha256(source.encode() + " ".join(flags).encode()).hexdigest()[:20]
+    target = cache_dir / f"{name}-{digest}.so"
+    if not target.exists():
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / f"{name}.c"
+            path.write_text(source)
+            partial = Path(tmp) / target.name
+            result = subprocess.run([cc, *flags, str(path), "-o", str(partial)], capture_output=True, text=True)
+            if result.returncode != 0:
+                LOG.warning("compiling %s failed, using numpy: %s", name, result.stderr.strip()[:300])
+                return None
+            shutil.move(str(partial), str(target.with_suffix(".tmp")))
+            os.replace(target.with_suffix(".tmp"), target)
+    return ctypes.CDLL(str(target))

@@ -58,3 +58,26 @@ def test_zoh_taylor_equals_the_matrix_exponential(rng):
     for period_s in (0.001, 0.012):
         (A1, B1), (A2, B2) = zoh(A, B, period_s), zoh_taylor(A, B, period_s)
         assert np.allclose(A1, A2, rtol=1e-12, atol=1e-13) and np.allclose(B1, B2, rtol=1e-12, atol=1e-13)
+
+
+def test_compiled_window_recursions_equal_the_numpy_loops(rng):
+    """controllers.linear.kernels: C[i] = A_K[i] C[i-1] and X[i+1] = A_K[i] X[i], compiled and in numpy."""
+    from controllers.linear.kernels import Kernels
+
+    kernels = Kernels()
+    assert kernels.compiled  # a C compiler is part of this project's machine
+    N, n, m = 30, 7, 3
+    A_K = np.ascontiguousarray(rng.normal(size=(N, n, n)) * 0.4)
+    C = np.zeros((N, n, m))
+    C[4] = rng.normal(size=(n, m))
+    expected = C.copy()
+    for i in range(5, N):
+        expected[i] = A_K[i] @ expected[i - 1]
+    kernels.propagate(A_K, C, 5)
+    assert np.abs(C - expected).max() <= 1e-12 * np.abs(expected).max()
+    x0, X = rng.normal(size=n), np.empty((N + 1, n))
+    kernels.free_response(A_K, x0, X)
+    x = x0
+    for i in range(N):
+        x = A_K[i] @ x
+        assert np.abs(X[i + 1] - x).max() <= 1e-12 * max(1.0, np.abs(x).max())

@@ -13,9 +13,13 @@ state-error and terminal rows:
 - `casadi-opti-<plugin>`: CasADi `Opti('conic')` built once with parameters (the step models, the
   state, the feed-forward), re-solved each step by a bundled QP solver (qpOASES, OSQP, HPIPM, ...);
 - `do-mpc`: do-mpc's discrete model and MPC templates (time-varying parameters for the step
-  models, IPOPT as do-mpc uses it), built once;
+  models, IPOPT as do-mpc uses it), built once; with soft state rows, do-mpc's own soft constraints
+  (its slacks, linear penalty rho_1), which are not our one-slack-per-coordinate penalty: where
+  a row must be relaxed its first move may differ, and the row says by how much;
 - `ours-osqp`: this project's condensed QP handed to OSQP (`controllers.linear.qp.OsqpBackend`).
 
+With the chapter 3 MPCs' soft state rows (`controllers.linear.soft`) every peer writes the same
+exact penalty (one slack per bounded coordinate, rho_1 sigma + 1/2 rho_2 sigma^2), except do-mpc.
 Every peer's first move v_0 is compared with ours (delta_u_0); a row says how much it differs
 (`first_move_max_abs_diff`, N and N m) and whether that is within `FIRST_MOVE_TOL`. The floor:
 the QP solved with its optimal active set given (one KKT solve), and the arithmetic of forming the
@@ -62,6 +66,19 @@ def _bounded(sp) -> np.ndarray:
     return np.flatnonzero(np.isfinite(sp.x_min) | np.isfinite(sp.x_max))
 
 
+def _soft(sp):
+    """The exact penalty of the state rows as the peers write it (controllers.linear.soft): one slack
+    per bounded coordinate over the horizon (and one for the terminal set), each in units of its
+    bound, cost rho_1 sigma + 1/2 rho_2 sigma^2; None when the problem's rows are hard."""
+    if sp.soft is None:
+        return None
+    _, _, _, rho_1, rho_2 = sp.soft
+    b = _bounded(sp)
+    scale = np.abs(sp.x_max[b])
+    terminal_scale = None if sp.terminal is None else np.maximum(np.abs(sp.terminal[1]), 1e-6)
+    return scale, terminal_scale, rho_1, rho_2
+
+
 class CvxpyPeer:
     """cvxpy: the multistage QP built anew every step (as a cvxpy user writes the MPC loop)."""
 
@@ -84,14 +101,24 @@ class CvxpyPeer:
             if i >= sp.N_c:
                 cons.append(V[i] == sp.K[i] @ x_prev)
         b = _bounded(sp)
-        cons += [X[:, b] <= np.tile(sp.x_max[b], (N, 1)), X[:, b] >= np.tile(sp.x_min[b], (N, 1))]
-        du = X[: sp.N_c, sp.du_slice]
-        cons += [sp.u_tr + du <= np.tile(sp.u_max, (sp.N_c, 1)), sp.u_tr + du >= np.tile(sp.u_min, (sp.N_c, 1))]
-        if sp.terminal is not None:
-            cons.append(sp.terminal[0] @ X[N - 1] <= sp.terminal[1])
+        soft = _soft(sp)
         q, r = np.diag(sp.Q), np.diag(sp.R)
         cost = cp.sum(cp.square(X[: N - 1]) @ q) + cp.quad_form(X[N - 1], cp.psd_wrap(sp.Q_terminal))
         cost = cost + cp.sum(cp.square(V) @ r)
+        if soft is None:
+            cons += [X[:, b] <= np.tile(sp.x_max[b], (N, 1)), X[:, b] >= np.tile(sp.x_min[b], (N, 1))]
+        else:
+            scale, terminal_scale, rho_1, rho_2 = soft
+            S = cp.Variable(len(b) + (sp.terminal is not None), nonneg=True)
+            relax = cp.multiply(scale, S[: len(b)])
+            for i in range(N):
+                cons += [X[i, b] <= sp.x_max[b] + relax, X[i, b] >= sp.x_min[b] - relax]
+            cost = cost + rho_1 * cp.sum(S) + 0.5 * rho_2 * cp.sum_squares(S)
+        du = X[: sp.N_c, sp.du_slice]
+        cons += [sp.u_tr + du <= np.tile(sp.u_max, (sp.N_c, 1)), sp.u_tr + du >= np.tile(sp.u_min, (sp.N_c, 1))]
+        if sp.terminal is not None:
+            bound = sp.terminal[1] if soft is None else sp.terminal[1] + terminal_scale * S[len(b)]
+            cons.append(sp.terminal[0] @ X[N - 1] <= bound)
         problem = cp.Problem(cp.Minimize(cost), cons)
         if self.solver == "OSQP":
             problem.solve(solver=cp.OSQP, eps_abs=1e-7, eps_rel=1e-7, max_iter=200000, polish=True)
@@ -121,19 +148,31 @@ class OptiPeer:
         self.u_tr = opti.parameter(m, sp.N_c)
         b = _bounded(sp)
         du = list(range(n))[sp.du_slice]
+        soft = _soft(sp)
         cost = 0
+        if soft is not None:
+            scale, terminal_scale, rho_1, rho_2 = soft
+            S = opti.variable(len(b) + (sp.terminal is not None))
+            opti.subject_to(S >= 0)
+            relax = scale * S[: len(b)]
+            cost += rho_1 * ca.sum1(S) + 0.5 * rho_2 * ca.sumsqr(S)
         for i in range(N):
             x_prev = self.x0 if i == 0 else X[:, i - 1]
             opti.subject_to(X[:, i] == self.A[i] @ x_prev + self.B[i] @ V[:, i])
             if i >= sp.N_c:
                 opti.subject_to(V[:, i] == self.K[i] @ x_prev)
-            opti.subject_to(opti.bounded(sp.x_min[b], X[b, i], sp.x_max[b]))
+            if soft is None:
+                opti.subject_to(opti.bounded(sp.x_min[b], X[b, i], sp.x_max[b]))
+            else:
+                opti.subject_to(X[b, i] <= sp.x_max[b] + relax)
+                opti.subject_to(X[b, i] >= sp.x_min[b] - relax)
             if i < sp.N_c:
                 opti.subject_to(opti.bounded(sp.u_min, self.u_tr[:, i] + X[du, i], sp.u_max))
             W = sp.Q_terminal if i == N - 1 else sp.Q
             cost += X[:, i].T @ W @ X[:, i] + V[:, i].T @ sp.R @ V[:, i]
         if sp.terminal is not None:
-            opti.subject_to(sp.terminal[0] @ X[:, N - 1] <= sp.terminal[1])
+            bound = sp.terminal[1] if soft is None else sp.terminal[1] + terminal_scale * S[len(b)]
+            opti.subject_to(sp.terminal[0] @ X[:, N - 1] <= bound)
         opti.minimize(cost)
         options = {
             "qpoases": ({"printLevel": "none", "error_on_fail": False}, {}),
@@ -200,13 +239,23 @@ class DoMpcPeer:
         mpc.set_nl_cons("u_hi", head * (u_next - sp.u_max), ub=0)
         mpc.set_nl_cons("u_lo", head * (sp.u_min - u_next), ub=0)
         b = _bounded(sp)
-        lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
-        lower[b], upper[b] = sp.x_min[b], sp.x_max[b]
-        mpc.bounds["lower", "_x", "x"] = lower
-        mpc.bounds["upper", "_x", "x"] = upper
+        soft = _soft(sp)
+        if soft is None:
+            lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+            lower[b], upper[b] = sp.x_min[b], sp.x_max[b]
+            mpc.bounds["lower", "_x", "x"] = lower
+            mpc.bounds["upper", "_x", "x"] = upper
+        else:  # do-mpc's own soft constraints: its slacks (per constraint) with a linear penalty rho_1
+            scale, terminal_scale, rho_1, _ = soft
+            for name, expr in (("x_hi", (x[b] - sp.x_max[b]) / scale), ("x_lo", (sp.x_min[b] - x[b]) / scale)):
+                mpc.set_nl_cons(name, expr, ub=0, soft_constraint=True, penalty_term_cons=rho_1)
         if sp.terminal is not None:  # H_Omega x_N <= b with x_N = A x_{N-1} + B v_{N-1}
             H_omega, b_omega = sp.terminal
-            mpc.set_nl_cons("terminal", last * (H_omega @ (A @ x + B @ v) - b_omega), ub=0)
+            expr = last * (H_omega @ (A @ x + B @ v) - b_omega)
+            if soft is None:
+                mpc.set_nl_cons("terminal", expr, ub=0)
+            else:
+                mpc.set_nl_cons("terminal", expr / terminal_scale, ub=0, soft_constraint=True, penalty_term_cons=rho_1)
         self._template = mpc.get_tvp_template()
         self._sp = sp
         mpc.set_tvp_fun(self._tvp)
@@ -243,8 +292,17 @@ class OursOsqpPeer:
         self.backend = OsqpBackend(eps=1e-7, max_iter=200000)
 
     def solve(self, sp) -> np.ndarray:
-        self.backend.setup(sp.H, sp.A_rows, sp.lower, sp.upper)
-        result = self.backend.solve(sp.f, sp.lower, sp.upper)
+        backend = self.backend
+        if sp.soft is not None:  # the same exact penalty of the soft rows, both QPs on OSQP
+            from controllers.linear.qp import OsqpBackend
+            from controllers.linear.soft import ExactPenaltyBackend
+
+            n_hard, scale, groups, rho_1, rho_2 = sp.soft
+            backend = ExactPenaltyBackend(
+                self.backend, OsqpBackend(eps=1e-7, max_iter=200000), n_hard, scale, groups, rho_1, rho_2
+            )
+        backend.setup(sp.H, sp.A_rows, sp.lower, sp.upper)
+        result = backend.solve(sp.f, sp.lower, sp.upper)
         if not result.ok:
             raise RuntimeError(f"ours-osqp: {result.status}")
         K0_x = sp.K[0] @ sp.x_bar
@@ -393,6 +451,10 @@ def bench_versus(
                         "first_move_max_abs_diff": max(diffs),
                         "first_move_equal": bool(max(diffs) <= FIRST_MOVE_TOL),
                         "steps": len(times),
+                        # of the peer's steps, those where our soft state rows had to be relaxed (sigma > 0)
+                        "relaxed_steps": sum(
+                            1 for sp in problems if sp.slack is not None and float(sp.slack.max()) > 0
+                        ),
                         **({"failed_steps_note": failure} if failure else {}),
                     }
                 )

@@ -33,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.linear.condensed import ConstraintSpec, Prediction, prediction_matrices
+from controllers.linear.kernels import Kernels
 
 
 class SlidingCondensed:
@@ -44,7 +45,16 @@ class SlidingCondensed:
     `A_rows` (lower <= A_rows z <= upper), `prediction` (for the first increment and the plan).
     """
 
-    def __init__(self, N_p: int, N_c: int, Q: np.ndarray, R: np.ndarray, Q_terminal: np.ndarray, spec: ConstraintSpec):
+    def __init__(
+        self,
+        N_p: int,
+        N_c: int,
+        Q: np.ndarray,
+        R: np.ndarray,
+        Q_terminal: np.ndarray,
+        spec: ConstraintSpec,
+        kernels: Kernels | None = None,
+    ):
         if not 1 <= N_c < N_p:
             raise ValueError(f"need 1 <= N_c < N_p, got N_c={N_c}, N_p={N_p}")
         self.N_p, self.N_c = N_p, N_c
@@ -52,6 +62,7 @@ class SlidingCondensed:
         self.n, self.m = Q.shape[0], R.shape[0]
         self.k = N_c * self.m
         self.spec = spec
+        self.kernels = kernels or Kernels()  # the recursions through the window, compiled
         self._q_diag = np.diag(Q) if np.count_nonzero(Q - np.diag(np.diag(Q))) == 0 else None
         self.bounded = np.flatnonzero(np.isfinite(spec.x_min) | np.isfinite(spec.x_max))
         du = np.arange(self.n)[spec.du_index]
@@ -92,7 +103,7 @@ class SlidingCondensed:
     # ------------------------------------------------------------------ the slide
     def slide(self, A_K_new: np.ndarray, B_new: np.ndarray, K_new: np.ndarray) -> None:
         """Drop the oldest step model, append (A_K_new, B_new, K_new); update everything (see module)."""
-        N_p, N_c, m, k = self.N_p, self.N_c, self.m, self.k
+        N_c, m, k = self.N_c, self.m, self.k
         new_col = slice(k - m, k)
         old_cols = slice(0, k - m)
         for window in (self.A_K, self.B, self.K):  # the FIFO (small: N_p models)
@@ -107,8 +118,7 @@ class SlidingCondensed:
         # one n x m product per later model
         C = self._C
         C[N_c - 1] = B[N_c - 1]
-        for i in range(N_c, N_p):
-            np.matmul(A_K[i], C[i - 1], out=C[i])
+        self.kernels.propagate(A_K, C, N_c)
         H[:, :, new_col] = C
         np.matmul(A_K[-1], H[-2, :, old_cols], out=H[-1, :, old_cols])
         # increments: H_u[i] = K_i H[i-1] + E_i; old blocks copied, the new column and row computed
@@ -148,10 +158,8 @@ class SlidingCondensed:
     def free_response(self, x_bar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P x_bar, P_u x_bar), stacked over the horizon (N_p n,), (N_p m,): x_bar propagated through
         the closed-loop models, x_{i+1} = A_K,i x_i, and the increments K_i x_i."""
-        X, A_K = self._X, self.A_K
-        X[0] = x_bar
-        for i in range(self.N_p):
-            np.dot(A_K[i], X[i], out=X[i + 1])
+        X = self._X
+        self.kernels.free_response(self.A_K, x_bar, X)
         Pux = np.matmul(self.K, X[:-1, :, None])
         return X[1:].reshape(-1).copy(), Pux.reshape(-1)
 

@@ -38,6 +38,7 @@ import numpy as np
 from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Preparation, Status, saturation
 from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
+from controllers.linear.kernels import Kernels
 from controllers.linear.qp import finite_bounds, make_backend
 from controllers.linear.riccati import cached_riccati_terminal
 from controllers.linear.sliding import SlidingCondensed
@@ -78,7 +79,10 @@ class StepProblem:
     Q, R, Q_terminal: weights of (3.12); terminal: (H_Omega, b) or None; u_tr (N_c, m): feed-forward;
     u_min, u_max, x_min, x_max: bounds (3.18), (3.48); du_slice: du_{k-1} in x_bar;
     the condensed QP as solved: 1/2 z^T H z + f^T z, lower <= A_rows z <= upper; z (or None) its
-    solution and delta_u (m,) the first increment applied.
+    solution and delta_u (m,) the first increment applied. soft: None (hard rows), else the exact
+    penalty of `controllers.linear.soft`: (n_hard, scale, groups, rho_linear, rho_quadratic) of the
+    condensed rows (the state rows' slack g is that of the g-th bounded coordinate, the terminal
+    set's the last), and slack: sigma_g of the step.
     """
 
     x_bar: np.ndarray
@@ -103,6 +107,8 @@ class StepProblem:
     upper: np.ndarray
     z: np.ndarray | None
     delta_u: np.ndarray
+    soft: tuple | None = None
+    slack: np.ndarray | None = None
 
 
 class Chapter3Mpc(Controller):
@@ -142,6 +148,9 @@ class Chapter3Mpc(Controller):
         self._psi_ref = 0.0
         self._backend = None
         self._prepared: _Prepared | None = None
+        self._ff: dict[int, tuple] = {}  # step index -> (q_tr, qd_tr, u_tr) (see _prepare_reference)
+        self._ff_reference = None
+        self._ff_l = None
         self._last: tuple[float, float, object] | None = None  # (t, l, reference) of the last step
         self._i_psi = LOAD.q("psi_L")
         self._last_qp = None  # (x_bar, f, lower, upper, u_tr, z, delta_u) of the last step
@@ -177,6 +186,8 @@ class Chapter3Mpc(Controller):
         self._failures = 0
         self._last = None
         self._prepared = None
+        self._ff.clear()
+        self._ff_reference = None
         self._prepare(measurement, reference)
         self._prepared = self._prepare_step(float(measurement.t), float(measurement.rope_length), reference)
 
@@ -202,9 +213,25 @@ class Chapter3Mpc(Controller):
         return self._prepare_reference(t, l, reference, solve_time)
 
     def _prepare_reference(self, t: float, l: float, reference, solve_time: float = 0.0) -> _Prepared:
-        Q, Qd, Qdd = self._reference(reference, t, self.tuning.N_c, l)
-        u_tr = self._u_tr(Q, Qd, Qdd, l)
-        return _Prepared(t, l, reference, Q[0], Qd[0], float(Q[0, self._i_psi]), u_tr, solve_time)
+        """The reference state at t and the feed-forward (3.58) over the control horizon. The samples
+        of the steps k..k + N_c - 1 slide too: each step forms only those it has not formed before
+        (one, when the reference and the rope length l are the same as at the step before)."""
+        N_c, T = self.tuning.N_c, self.period_s
+        k0 = round(t / T)
+        if self._ff_reference is not reference or self._ff_l != l:
+            self._ff.clear()
+            self._ff_reference, self._ff_l = reference, l
+        ff = self._ff
+        first_missing = next((j for j in range(N_c) if k0 + j not in ff), N_c)
+        if first_missing < N_c:
+            Q, Qd, Qdd = self._reference(reference, t + first_missing * T, N_c - first_missing, l)
+            for j, (q, qd, qdd) in enumerate(zip(Q, Qd, Qdd, strict=True)):
+                ff[k0 + first_missing + j] = (q, qd, self._feedforward(q, qd, qdd, l)[0])
+        for key in [key for key in ff if key < k0]:
+            del ff[key]
+        q0, qd0, _ = ff[k0]
+        u_tr = np.array([ff[k0 + j][2] for j in range(N_c)])
+        return _Prepared(t, l, reference, q0, qd0, float(q0[self._i_psi]), u_tr, solve_time)
 
     def prepare(self) -> Preparation | None:
         """The next step's preparation (see the class docstring); None before the first step."""
@@ -331,7 +358,15 @@ class Chapter3Mpc(Controller):
             upper=np.array(upper),
             z=None if z is None else np.array(z),
             delta_u=np.array(delta_u),
+            soft=self._soft_layout(),
+            slack=None if getattr(self._backend, "last_slacks", None) is None else self._backend.last_slacks.copy(),
         )
+
+    def _soft_layout(self) -> tuple | None:
+        b = self._backend
+        if not isinstance(b, ExactPenaltyBackend):
+            return None
+        return (b.n_hard, b.scale.copy(), b.groups.copy(), b.rho_linear, b.rho_quadratic)
 
     def _horizon(self):
         """(A, B, K, Q_terminal, terminal, H, A_rows) of the current horizon (copies)."""
@@ -485,7 +520,10 @@ class LtvMpc(Chapter3Mpc):
             A_bar, B_bar = self.step_model(self.trim.q, np.zeros(LOAD.n_q), np.zeros(LOAD.n_q), float(l))
             self._K_grid.append(cached_riccati_terminal(A_bar, B_bar, self.Q, self.R, cache_dir)[1])
         self.K = self._K_grid[-1] if tuning.prestabilize else None
-        self._window = SlidingCondensed(tuning.N_p, tuning.N_c, self.Q, self.R, self.Q, self.spec)
+        self._gain_key, self._gain_value = None, None
+        self._window = SlidingCondensed(
+            tuning.N_p, tuning.N_c, self.Q, self.R, self.Q, self.spec, kernels=Kernels(cache_dir)
+        )
         self._fifo_t = 0.0  # time of the newest model in the window [s]
 
     @property
@@ -561,8 +599,11 @@ class LtvMpc(Chapter3Mpc):
         """
         if not self.tuning.prestabilize:
             return None
-        K0 = self._K_grid[int(np.argmin(np.abs(self._l_grid - l)))]
-        return K0 @ self._heading_rotation(psi)
+        index = int(np.argmin(np.abs(self._l_grid - l)))
+        if self._gain_key != (index, psi):  # a constant yaw and rope length: the same gain every step
+            self._gain_key = (index, psi)
+            self._gain_value = self._K_grid[index] @ self._heading_rotation(psi)
+        return self._gain_value
 
     def _heading_rotation(self, psi: float) -> np.ndarray:
         c, s = np.cos(psi), np.sin(psi)

@@ -1,0 +1,97 @@
+"""The LTV-MPC's per-step recursions through the window of step models, compiled (C, cached).
+
+Both are chains of N_p small products that numpy runs as N_p separate calls (~1-2 us of call
+overhead each, more than the arithmetic):
+
+- `propagate(A_K, C, first)`: C[i] = A_K[i] C[i-1] for i = first..N_p-1 (the response of the
+  predictions to the newest free increment, `controllers.linear.sliding`), C (N_p, n, m);
+- `free_response(A_K, x0, X)`: X[0] = x0, X[i+1] = A_K[i] X[i] (the free response of the measured
+  x_bar, the feedback phase), X (N_p + 1, n).
+
+`Kernels(cache_dir)` compiles them once (`plant.codegen.compile_c_library`) and falls back on the
+same loops in numpy when there is no C compiler; the results agree to round-off (tests/test_sliding.py).
+Arrays must be C-contiguous float64.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+
+from plant.codegen import compile_c_library
+
+SOURCE = r"""
+/* row-major: A (N, n, n), C (N, n, m), X (N + 1, n) */
+void propagate(const double *A, double *C, int N, int n, int m, int first) {
+    for (int i = first; i < N; ++i) {
+        const double *a = A + (long)i * n * n;
+        const double *prev = C + (long)(i - 1) * n * m;
+        double *out = C + (long)i * n * m;
+        for (int r = 0; r < n; ++r) {
+            double acc[64];
+            for (int c = 0; c < m; ++c) acc[c] = 0.0;
+            for (int s = 0; s < n; ++s) {
+                const double ars = a[r * n + s];
+                const double *p = prev + s * m;
+                for (int c = 0; c < m; ++c) acc[c] += ars * p[c];
+            }
+            for (int c = 0; c < m; ++c) out[r * m + c] = acc[c];
+        }
+    }
+}
+
+void free_response(const double *A, const double *x0, double *X, int N, int n) {
+    for (int s = 0; s < n; ++s) X[s] = x0[s];
+    for (int i = 0; i < N; ++i) {
+        const double *a = A + (long)i * n * n;
+        const double *x = X + (long)i * n;
+        double *y = X + (long)(i + 1) * n;
+        for (int r = 0; r < n; ++r) {
+            double acc = 0.0;
+            for (int s = 0; s < n; ++s) acc += a[r * n + s] * x[s];
+            y[r] = acc;
+        }
+    }
+}
+"""
+MAX_COLUMNS = 64  # m of `propagate` (the C accumulator)
+
+
+class Kernels:
+    """The two recursions, compiled if possible (see module)."""
+
+    def __init__(self, cache_dir: Path | None = None):
+        self._lib = compile_c_library("ltv_window_kernels", SOURCE, cache_dir)
+        if self._lib is not None:
+            double_p = ctypes.POINTER(ctypes.c_double)
+            self._lib.propagate.argtypes = [double_p, double_p] + [ctypes.c_int] * 4
+            self._lib.propagate.restype = None
+            self._lib.free_response.argtypes = [double_p, double_p, double_p, ctypes.c_int, ctypes.c_int]
+            self._lib.free_response.restype = None
+            self._p = double_p
+
+    @property
+    def compiled(self) -> bool:
+        return self._lib is not None
+
+    def propagate(self, A_K: np.ndarray, C: np.ndarray, first: int) -> None:
+        N, n, m = C.shape
+        if self._lib is None or m > MAX_COLUMNS:
+            for i in range(first, N):
+                np.matmul(A_K[i], C[i - 1], out=C[i])
+            return
+        p = self._p
+        self._lib.propagate(A_K.ctypes.data_as(p), C.ctypes.data_as(p), N, n, m, first)
+
+    def free_response(self, A_K: np.ndarray, x0: np.ndarray, X: np.ndarray) -> None:
+        N, n = A_K.shape[0], A_K.shape[1]
+        if self._lib is None:
+            X[0] = x0
+            for i in range(N):
+                np.dot(A_K[i], X[i], out=X[i + 1])
+            return
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        p = self._p
+        self._lib.free_response(A_K.ctypes.data_as(p), x0.ctypes.data_as(p), X.ctypes.data_as(p), N, n)
