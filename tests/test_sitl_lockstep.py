@@ -38,12 +38,13 @@ INSTANCE = FIRST_INSTANCE + 1
 class PymavlinkCompanion(threading.Thread):
     """Answers every state frame until `stop_answering` is set (then stays silent, like a killed process)."""
 
-    def __init__(self, port: int, vehicle, wobble: float = 0.0):
+    def __init__(self, port: int, vehicle, wobble: float = 0.0, delay_s: float = 0.0):
         super().__init__(daemon=True)
         self.client = Client("udpout", port, system_id=1, component_id=COMPANION_COMPONENT_ID)
         self.vehicle = vehicle
         self.stabiliser = Stabiliser(vehicle)
         self.wobble = wobble  # [N] deterministic thrust perturbation, so the trajectory is not trivial
+        self.delay_s = delay_s  # [s] wall time before each answer (a slow controller)
         self.stop_answering = threading.Event()
         self.done = threading.Event()
         self.answered = 0
@@ -86,6 +87,8 @@ class PymavlinkCompanion(threading.Thread):
                 self.stabiliser.set_setpoint(self.setpoint)
             u = np.asarray(self.stabiliser.update(frame.t, meas).u, dtype=float)
             u[:2] += self.wobble * math.sin(7.0 * frame.t)
+            if self.delay_s:
+                time.sleep(self.delay_s)
             self.client.send(encode_setpoint(self.client.mav, frame.time_usec, u, self.vehicle))
             self.answered += 1
 
@@ -103,11 +106,11 @@ def _start(config: AutopilotConfig):
     return autopilot, stop, thread
 
 
-def _run_hover_lockstep(until_t: float, lockstep: bool = True) -> tuple[np.ndarray, Autopilot]:
+def _run_hover_lockstep(until_t: float, lockstep: bool = True, delay_s: float = 0.0) -> tuple[np.ndarray, Autopilot]:
     mission = load_mission(resolve_mission("hover"))
     autopilot = Autopilot(AutopilotConfig(mission=mission, lockstep=lockstep, instance=INSTANCE, autostart=True))
     autopilot.open_links()
-    companion = PymavlinkCompanion(autopilot.ports.companion.port, autopilot.vehicle, wobble=0.3)
+    companion = PymavlinkCompanion(autopilot.ports.companion.port, autopilot.vehicle, wobble=0.3, delay_s=delay_s)
     companion.start()
     try:
         deadline = time.monotonic() + 10
@@ -144,7 +147,17 @@ def test_realtime_applies_the_answer_of_each_frame():
     assert ap.stats.steps == round(2.0 / CONTROL_PERIOD_S)
     assert ap.stats.companion_steps >= ap.stats.steps - 3  # the first frames may come before any answer
     assert ap.stats.realtime_answered > 0
+    assert ap.stats.realtime_frames == ap.stats.steps  # every period sent its frame
+    assert ap.stats.realtime_late == ap.stats.realtime_frames - ap.stats.realtime_answered
     assert abs(x[UAV.q("z")] - 2.0) < 0.1 and np.linalg.norm(x[UAV.qs("x", "y")]) < 0.1
+
+
+def test_realtime_counts_the_late_answers_of_a_slow_companion():
+    """A companion that answers each frame 15 ms after it came (more than the 9 ms it has, 3/4 of the
+    12 ms period): every real-time frame is counted late (`AutopilotStats.realtime_late`)."""
+    _, ap = _run_hover_lockstep(1.0, lockstep=False, delay_s=0.015)
+    assert ap.stats.realtime_frames == ap.stats.steps
+    assert ap.stats.realtime_late >= ap.stats.realtime_frames - 2
 
 
 def test_offboard_loss_holds_then_lands():

@@ -191,7 +191,8 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
     print(
         f"autopilot stopped at t = {autopilot.state.t:.3f} s: {stats.steps} steps, {stats.lockstep_steps} in "
-        f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets",
+        f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets, "
+        f"{stats.realtime_late} of {stats.realtime_frames} real-time frames answered late",
         file=sys.stderr,
         flush=True,
     )

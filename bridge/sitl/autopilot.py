@@ -116,7 +116,13 @@ class AutopilotStats:
     steps: int = 0
     lockstep_steps: int = 0
     lockstep_timeouts: int = 0
+    realtime_frames: int = 0  # real-time periods that sent the companion a state frame
     realtime_answered: int = 0  # real-time periods whose own frame was answered in time
+
+    @property
+    def realtime_late(self) -> int:
+        """Real-time periods whose frame the companion did not answer within its share of the period."""
+        return self.realtime_frames - self.realtime_answered
     companion_steps: int = 0
     bad_setpoints: int = 0
     handler_errors: int = 0
@@ -604,6 +610,7 @@ class Autopilot:
             # real-time pacing: give the companion part of this period to answer this frame (else the
             # setpoint of the previous frame would always be applied one period late), then hold
             answered = self._wait_setpoint(t_usec, REALTIME_ANSWER_FRACTION * CONTROL_PERIOD_S)
+            self.stats.realtime_frames += 1
             self.stats.realtime_answered += int(answered)
             if answered and self._degraded:
                 self._degraded = False
