@@ -123,6 +123,7 @@ class AutopilotStats:
     def realtime_late(self) -> int:
         """Real-time periods whose frame the companion did not answer within its share of the period."""
         return self.realtime_frames - self.realtime_answered
+
     companion_steps: int = 0
     bad_setpoints: int = 0
     handler_errors: int = 0
