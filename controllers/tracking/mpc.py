@@ -23,6 +23,11 @@ then sees, as the thesis's model of take-off does, a virtual load hanging plumb 
 in use: the UAV state with the rope angles at their hover values, mapped to load coordinates with
 l = l_k. The error integrals are held while the rope is slack (anti-windup).
 
+The state-error rows of (3.30)/(3.45) (and the LTI-MPC's terminal set (3.29)) are soft with an
+exact penalty by default (`controllers.linear.soft`, `Chapter3Tuning.soft_state_constraints`): the
+hard QP is solved first and is the answer whenever it is feasible with small enough multipliers
+(always while no row binds); otherwise the relaxed QP keeps the flight going (docs/decisions.md).
+
 If the QP fails, the shifted previous plan is applied (its first increment after dropping the one
 already used) and the failure is counted in the diagnostics; the flight goes on.
 """
@@ -160,9 +165,6 @@ class Chapter3Mpc(Controller):
         window = reference.window(t, self.period_s, n)
         Q, Qd, Qdd = load_reference_states(window, self.trim.q, reference.tracks, l)
         return Q, Qd, Qdd
-
-    def _u_tr(self, Q, Qd, Qdd, l: float) -> np.ndarray:
-        return np.array([self._feedforward(q, qd, qdd, l)[0] for q, qd, qdd in zip(Q, Qd, Qdd, strict=False)])
 
     def _x_bar(self, x_meas: np.ndarray, q_tr: np.ndarray, qd_tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_bar_k, dx_k): the incremental state (3.8), (3.53) and the state error."""
