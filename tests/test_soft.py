@@ -82,3 +82,38 @@ def test_chapter3_mpc_flies_on_when_the_state_error_already_exceeds_its_bound(ve
     assert d.extra["slack"] == pytest.approx(0.5, abs=0.02)
     assert abs(d.extra["x_bar_predicted"][0, LOAD.q("x_L")]) > 1.0
     assert np.all(command.u >= vehicle.limits.u_min - 1e-9) and np.all(command.u <= vehicle.limits.u_max + 1e-9)
+
+
+class _Active:
+    """Observer of `fly`: per control step, whether a QP row was active and the soft rows' slack."""
+
+    def __init__(self):
+        self.active, self.slack = [], []
+
+    def flight_started(self, *args) -> None: ...
+
+    def control_step(self, t, state, command, u_cmd, diagnostics) -> None:
+        self.active.append(bool(diagnostics.active_constraints))
+        self.slack.append(diagnostics.extra.get("slack") or 0.0)
+
+    def flight_ended(self, result) -> None: ...
+
+
+@pytest.mark.parametrize("duration", [8.0, pytest.param(None, marks=pytest.mark.slow)])
+def test_fast_square_binds_the_constraints_and_flies(duration):
+    """missions/examples/ch3_fast_square.yaml (issue 15): rows active at >= 20 % of the steps, the
+    relaxed QP needed at some, and the LTV-MPC flies it without a fallback (the whole mission: slow)."""
+    import dataclasses
+
+    from bridge.flight import fly
+    from bridge.mission_files import load_mission_file
+
+    mission = load_mission_file("missions/examples/ch3_fast_square.yaml")
+    if duration is not None:
+        mission = dataclasses.replace(mission, duration=duration)
+    observer = _Active()
+    result = fly(mission, observer=observer)
+    assert result.outcome.ok, result.detail
+    assert result.summary["solver_failures"] == 0 and result.summary["input_limit_violations"] == 0
+    assert np.mean(observer.active) >= 0.2
+    assert 0.05 <= np.mean(np.array(observer.slack) > 0) < 1.0 and max(observer.slack) < 2.0
