@@ -100,12 +100,18 @@ def zoh_taylor(A: np.ndarray, B: np.ndarray, period_s: float, order: int = 16) -
     norm = float(np.abs(M).sum(axis=0).max())
     s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
     M /= 2.0**s
-    E = np.eye(n + m) + M / order
-    for j in range(order - 1, 0, -1):  # Horner: I + M (I + M/2 (I + ... (I + M/order)))
-        E = np.eye(n + m) + (M @ E) / j
+    eye = np.eye(n + m)
+    E = eye + M / order
+    T = np.empty_like(E)
+    for j in range(order - 1, 0, -1):  # Horner: I + M (I + M/2 (I + ... (I + M/order))), in place
+        np.matmul(M, E, out=T)
+        T /= j
+        T += eye
+        E, T = T, E
     for _ in range(s):
-        E = E @ E
-    return E[:n, :n], E[:n, n:]
+        np.matmul(E, E, out=T)
+        E, T = T, E
+    return E[:n, :n].copy(), E[:n, n:].copy()
 
 
 def incremental_model(A: np.ndarray, B: np.ndarray, period_s: float, layout: IncrementalLayout, fast: bool = False):

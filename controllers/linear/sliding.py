@@ -136,7 +136,7 @@ class SlidingCondensed:
             + hu_last.T @ (self.R @ hu_last)
             + h_moved.T @ (self._dQ_terminal @ h_moved)
         )
-        QH_col = self._weigh_rows(H[:, :, new_col])
+        QH_col = self._weigh_rows(C)  # = H[:, :, new_col], contiguous
         new = H.reshape(-1, k).T @ QH_col.reshape(-1, m) + Hu.reshape(-1, k).T @ (
             np.matmul(self.R, Hu[:, :, new_col]).reshape(-1, m)
         )
