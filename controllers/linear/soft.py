@@ -37,7 +37,6 @@ hard QP while no soft row needs relaxing, and the answers are always those of th
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
@@ -189,7 +188,7 @@ class ExactPenaltyBackend:
         if self.exact(first):
             self.last_multipliers = self.hard.last_multipliers
             self.last_slacks = np.zeros(self.n_slack)
-            return dataclasses.replace(first, slack=0.0)
+            return QPResult(first.z, first.status, first.iterations, first.solve_time_s, first.active, 0.0)
         self.relaxed_steps += 1
         t0 = time.perf_counter()
         if not self._relaxed_ready:
@@ -206,7 +205,7 @@ class ExactPenaltyBackend:
         solve_time = first.solve_time_s + update_time + result.solve_time_s
         if result.z is None:
             self.last_multipliers = None
-            return dataclasses.replace(result, solve_time_s=solve_time, iterations=first.iterations + result.iterations)
+            return QPResult(None, result.status, first.iterations + result.iterations, solve_time, result.active)
         self.last_slacks = np.maximum(result.z[self._k :], 0.0)
         lam = getattr(self.relaxed, "last_multipliers", None)
         active = result.active
