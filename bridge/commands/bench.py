@@ -267,6 +267,7 @@ def bench_controllers(
         controller = make_controller(name, vehicle, overrides, obstacles=mission.obstacles)
         controller.reset(measurements[0], mission.reference)
         feedback, preparation, solve, cpu_times, active, failures = [], [], [], [], [], 0
+        solved, solved_step = [], []  # steps with a solver call; their step (or outer-loop) time [s]
         loops = {"inner": [], "outer": [], "outer_cpu": []}  # cascade controllers: the loops' own step times
         has_split = False
         for k, meas in enumerate(measurements):
@@ -284,6 +285,10 @@ def bench_controllers(
             preparation.append(t2 - t1)
             cpu_times.append(c2 - c0)
             solve.append((d.solve_time_s or 0.0) + (prepared.solve_time_s if prepared is not None else 0.0))
+            solved.append(d.solve_time_s is not None)
+            # the step time the solve belongs to: a cascade's outer loop at its outer steps, else the step
+            outer_s = d.loops.outer_s if d.loops is not None else None
+            solved_step.append(outer_s if outer_s is not None else (t2 - t0))
             active.append(d.active_constraints)
             if d.loops is not None:  # LoopTimes of a cascade, None otherwise
                 for loop, value in (
@@ -296,6 +301,11 @@ def bench_controllers(
         step = np.array(feedback) + np.array(preparation)
         solve_s = np.array(solve)
         outside = step - solve_s
+        mask = np.array(solved, dtype=bool)
+        # the ratio over the steps that called a solver (all of a chapter 3 MPC's; a cascade's outer
+        # steps, with the outer loop's own time): time outside the solver / time inside it
+        s_in = solve_s[mask]
+        s_out = np.array(solved_step)[mask] - s_in
         known = [a for a in active if a is not None]
         # wall-clock times, and the thread's CPU time (without the time other processes ran)
         results[name] = {
@@ -306,11 +316,12 @@ def bench_controllers(
             "cpu_ms": timing(np.array(cpu_times)),
             "solve_ms": timing(solve_s),
             "outside_solver_ms": timing(outside),
-            # time outside the solver / time inside it, over all timed steps (and of the medians)
-            "outside_solver_ratio": float(outside.sum() / solve_s.sum()) if solve_s.sum() > 0 else None,
+            # time outside the solver / time inside it, summed over the solver's steps (and of the medians)
+            "outside_solver_ratio": float(s_out.sum() / s_in.sum()) if s_in.sum() > 0 else None,
             "outside_solver_ratio_p50": (
-                float(np.median(outside) / np.median(solve_s)) if np.median(solve_s) > 0 else None
+                float(np.median(s_out) / np.median(s_in)) if s_in.size and np.median(s_in) > 0 else None
             ),
+            "solver_steps": int(mask.sum()),
             "active_share": float(np.mean(np.array(known) > 0)) if known else None,
         }
         if has_split:
