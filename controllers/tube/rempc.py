@@ -335,7 +335,8 @@ class Rempc(TubeCore):
     def _solve_sqp(self, plan: AffinePlan, ref, chi, tight, b_term, extent):
         """Sequential QP on DAQP: quadratic cost exact, repulsive potentials by Gauss-Newton, no-fly
         zones by halfspaces outside each disc (see `_normals`; a convex inner approximation of the free
-        space near the obstacle). Returns (w, ok, detail, QP iterations, time inside DAQP [s])."""
+        space near the obstacle). Returns (w, ok, detail, QP iterations, time inside DAQP [s]: its
+        set-up (factorisation) and its solves)."""
         tu = self.tuning
         N, Nc, m = tu.N_p, tu.N_c, self.m
         nw = self._n_w
@@ -400,7 +401,10 @@ class Rempc(TubeCore):
             hi = np.concatenate(upper + [np.full(len(extra_lo), np.inf)])
             qp = make_backend("daqp")
             lo, hi = finite_bounds(lo, hi)
-            qp.setup(0.5 * (H_k + H_k.T), A_qp, lo, hi)
+            H_sym = 0.5 * (H_k + H_k.T)
+            t_setup = time.perf_counter()
+            qp.setup(H_sym, A_qp, lo, hi)  # DAQP's factorisation and transform of the rows: solver time
+            solve_time += time.perf_counter() - t_setup
             result = qp.solve(f_k, lo, hi)
             iterations += 1
             solve_time += result.solve_time_s

@@ -191,12 +191,14 @@ class Rmpc(TubeCore):
         x0 = self._nominal
         Lambda, f, rows, lower, upper, pred, tight = self.nominal_qp(x0, A, B, K, K[0])
         lower, upper = finite_bounds(lower, upper)
+        t_setup = time.perf_counter()
         if self._shape != rows.shape:
             self._backend = make_backend(tu.backend)
             self._backend.setup(Lambda, rows, lower, upper)
             self._shape = rows.shape
         else:
             self._backend.update_matrices(Lambda, rows)
+        setup_time = time.perf_counter() - t_setup  # the solver's factorisation: solver time
         result = self._backend.solve(f, lower, upper)
         if result.ok and tight.feasible:
             self._plan = result.z
@@ -232,7 +234,7 @@ class Rmpc(TubeCore):
             detail=detail,
             iterations=result.iterations,
             step_time_s=step_time,
-            solve_time_s=result.solve_time_s,
+            solve_time_s=setup_time + result.solve_time_s,
             active_constraints=result.active if result.ok else None,
             solver_failures=self._failures,
             raw_limit_violation=clipped,
