@@ -95,6 +95,7 @@ class ExactPenaltyBackend:
         self._relaxed_stale = True
         self._relaxed_ready = False
         self.relaxed_steps = 0
+        self._relaxed_last = False  # the last solve needed the relaxed QP
         self.update_solver_time_s = 0.0  # time of the last `update_matrices` inside the solver [s]
         self.last_multipliers = None
         self.last_slacks = None  # sigma_g of the last solve (zeros when the hard QP was exact)
@@ -167,7 +168,13 @@ class ExactPenaltyBackend:
         self.update_solver_time_s = time.perf_counter() - t0
         self._H = self._H if H is None else H
         self._A = self._A if A is None else A
-        self._relaxed_stale = True  # brought up to date when a step needs it
+        self._relaxed_stale = True  # brought up to date when a step needs it ...
+        if self._relaxed_last:  # ... or now, when the last step needed it (a binding row tends to bind on)
+            H_aug, A_aug = self._hessian(self._H), self._matrix(self._A)
+            t0 = time.perf_counter()
+            self.relaxed.update_matrices(H=H_aug, A=A_aug)
+            self._relaxed_stale = False
+            self.update_solver_time_s += time.perf_counter() - t0
 
     def exact(self, result) -> bool:
         """The hard QP's solution solves the relaxed QP (sigma = 0): it is optimal and its soft rows'
@@ -185,7 +192,8 @@ class ExactPenaltyBackend:
 
     def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
         first = self.hard.solve(f, lower, upper)
-        if self.exact(first):
+        self._relaxed_last = not self.exact(first)
+        if not self._relaxed_last:
             self.last_multipliers = self.hard.last_multipliers
             self.last_slacks = np.zeros(self.n_slack)
             return QPResult(first.z, first.status, first.iterations, first.solve_time_s, first.active, 0.0)
