@@ -7,7 +7,8 @@ Deterministic for a given seed (the one `numpy.random.Generator` of the run draw
 noise). A controller that raises does not end the flight: the previous command is held, the error
 is logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
 plant reports an outcome (ground impact, NaN, state bound) or when the wall-clock limit passes
-(TIMEOUT).
+(TIMEOUT). Obstacles are solid: the simulator ends the run with COLLISION when a ball of the
+vehicle's body or the load touches one (`plant.collision`; the decision in docs/obstacles.md).
 
 An `observer` (`FlightObserver`, e.g. `bridge.telemetry.fly_telemetry.FlightTelemetry`) sees the flight
 start, every control step (the state at t and the command for [t, t + T_s), before the plant
@@ -27,11 +28,12 @@ import numpy as np
 from controllers.base import Controller
 from controllers.metrics import iadu, mse, timing
 from controllers.registry import make_controller
+from plant.collision import body_points, clearances, rotations_zyx
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
 from plant.sensors import SensorNoise, measure
 from plant.simulator import Simulator, State
-from plant.vehicle import Vehicle, load_vehicle
+from plant.vehicle import BodyGeometry, Vehicle, load_vehicle
 
 LOG = logging.getLogger(__name__)
 
@@ -93,8 +95,30 @@ def mission_vehicle(mission) -> Vehicle:
 
 
 def mission_simulator(mission, vehicle: Vehicle, period_s: float) -> Simulator:
-    """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)."""
-    return Simulator(vehicle, period=period_s, disturbance=mission.disturbance)
+    """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)
+    and its obstacles as solids (touching one ends the run with COLLISION)."""
+    return Simulator(vehicle, period=period_s, disturbance=mission.disturbance, solids=mission.obstacles)
+
+
+def ignored_obstacles_warning(controller_name: str, obstacles) -> str | None:
+    """One line warning that controller `controller_name` does not avoid the mission's obstacles
+    (`ControllerInfo.obstacles` False), or None (no obstacles, or a controller that avoids them)."""
+    from controllers.registry import REGISTRY
+
+    info = REGISTRY.get(controller_name)
+    if not obstacles or info is None or info.obstacles:
+        return None
+    return (
+        f"warning: controller {controller_name} does not avoid obstacles; the mission has {len(obstacles)}, "
+        f"so the flight may end in a collision (obstacle-avoiding controllers: {', '.join(avoiding_controllers())})"
+    )
+
+
+def avoiding_controllers() -> list[str]:
+    """Names of the registered controllers that avoid obstacles."""
+    from controllers.registry import REGISTRY
+
+    return [name for name, info in REGISTRY.items() if info.obstacles]
 
 
 def reset_to_initial(simulator: Simulator, mission) -> State:
@@ -234,7 +258,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         "input_limit_violations": violations,
         "solver_failures": int(failures),
         "controller_errors": errors,
-        **obstacle_clearance(arrays, mission.obstacles),
+        **obstacle_clearance(arrays, mission.obstacles, vehicle.body, final=state),
         **loops.tube(),
         "wall_time_s": wall,
         "real_time_factor": float(state.t) / wall if wall > 0 else None,
@@ -242,16 +266,45 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     return FlightResult(mission, name, seed, outcome, detail, log, summary, vehicle)
 
 
-def obstacle_clearance(arrays: dict, obstacles) -> dict:
-    """`min_obstacle_clearance_m`: the least signed distance [m] of the aircraft's point B and of the
-    load's centre to every obstacle surface over the control steps (negative inside; None without
-    obstacles); `no_fly_violations`: the number of control steps at which B or the load was inside
-    an obstacle."""
-    if not obstacles or len(arrays["t"]) == 0:
-        return {"min_obstacle_clearance_m": None, "no_fly_violations": 0}
-    points = (arrays["x_uav"][:, UAV.qs("x", "y", "z")], arrays["x_load"][:, LOAD.qs("x_L", "y_L", "z_L")])
-    per_step = np.min([np.atleast_1d(ob.distance(p)) for ob in obstacles for p in points], axis=0)
-    return {"min_obstacle_clearance_m": float(np.min(per_step)), "no_fly_violations": int(np.sum(per_step < 0.0))}
+def obstacle_clearance(arrays: dict, obstacles, body: BodyGeometry, final: State | None = None) -> dict:
+    """The obstacle metrics of a flight from its logged states (and the `final` state, where the run
+    may have ended in a collision):
+
+    `min_obstacle_clearance_m`: the least clearance d_l(p_k) - r_k [m] of every body ball (B, the rotor
+    centres, ... of `Vehicle.body`) and of the load's ball to every obstacle over the control steps
+    (negative inside; None without obstacles); `no_fly_violations`: the number of those states with
+    any ball inside an obstacle; `collisions`: 1 if the run ended in a collision, else 0;
+    `collision`: {"obstacle": index in the mission's list, "obstacle_text", "point", "t_s", "depth_m"}
+    of that collision, or None.
+    """
+    contact = final.contact if final is not None else None
+    out = {
+        "min_obstacle_clearance_m": None,
+        "no_fly_violations": 0,
+        "collisions": int(contact is not None),
+        "collision": None
+        if contact is None
+        else {
+            "obstacle": contact.solid,
+            "obstacle_text": contact.solid_text,
+            "point": contact.point,
+            "t_s": contact.t,
+            "depth_m": contact.depth_m,
+        },
+    }
+    x_uav, x_load = np.asarray(arrays["x_uav"]), np.asarray(arrays["x_load"])
+    if final is not None:
+        x_uav = np.vstack([x_uav.reshape(-1, UAV.n_x), final.x_uav])
+        x_load = np.vstack([x_load.reshape(-1, LOAD.n_x), final.x_load])
+    if not obstacles or len(x_uav) == 0:
+        return out
+    c = UAV
+    R_B = rotations_zyx(x_uav[:, c.q("phi")], x_uav[:, c.q("theta")], x_uav[:, c.q("psi")])
+    points = body_points(body, x_uav[:, c.qs("x", "y", "z")], R_B, x_load[:, LOAD.qs("x_L", "y_L", "z_L")])
+    per_step = clearances(obstacles, body, points).min(axis=(1, 2))
+    out["min_obstacle_clearance_m"] = float(np.min(per_step))
+    out["no_fly_violations"] = int(np.sum(per_step < 0.0))
+    return out
 
 
 class CascadeRecord:

@@ -10,6 +10,7 @@ class RunOutcome(enum.Enum):
 
     COMPLETED = "completed"
     GROUND_IMPACT = "ground_impact"
+    COLLISION = "collision"
     NAN = "nan"
     STATE_BOUND = "state_bound"
     TIMEOUT = "timeout"
@@ -20,6 +21,7 @@ class RunOutcome(enum.Enum):
         return {
             RunOutcome.COMPLETED: "the flight ran to the end of the mission",
             RunOutcome.GROUND_IMPACT: "the aircraft hit the ground",
+            RunOutcome.COLLISION: "the aircraft or its load hit an obstacle",
             RunOutcome.NAN: "the state became NaN or infinite",
             RunOutcome.STATE_BOUND: "the state left its physical bounds (attitude, rope angle, speed or distance)",
             RunOutcome.TIMEOUT: "the run exceeded its wall-clock time limit",

@@ -27,6 +27,12 @@ is a hybrid system of three modes (`ContactMode`), all derived from the same Lag
 
 The rope is rigid while taut; in the air it goes slack only if its tension drops below
 -`slack_tension` (checked once per sub-step): the aircraft would have to push the load down.
+
+Obstacles are solid (`solids`: plain geometry, `plant.collision.Solid`, e.g. a mission's spheres,
+cylinders and prisms): when a ball of the vehicle's body (`Vehicle.body`: B, the rotor centres, ...,
+and the load) touches one, the run ends with COLLISION, the `State.contact` saying which obstacle,
+which body point and when. The check runs on the state after every sub-step, in every contact mode.
+
 Events are located to the sub-step (1 ms) in which they occur.
 """
 
@@ -36,12 +42,13 @@ import dataclasses
 import enum
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from plant.codegen import InterpretedFunction, compile_function
+from plant.collision import Contact, ContactChecker, Solid, rope_rotations, rotations_zyx
 from plant.coordinates import FREE_UAV, LOAD, N_U, UAV, Perspective
 from plant.integrator import build_integrators
 from plant.model import N_DIST, Model
@@ -89,8 +96,9 @@ class State:
     rope_tension: float  # pull of the rope on the load [N] (0 when slack)
     u: np.ndarray  # input applied over the last period, after saturation
     d: np.ndarray  # disturbance [d_B, d_L] at t [N]
-    outcome: RunOutcome | None = None  # set when the run ended (ground impact, NaN, bound)
+    outcome: RunOutcome | None = None  # set when the run ended (ground impact, collision, NaN, bound)
     detail: str = ""  # what happened, for people
+    contact: Contact | None = None  # the collision that ended the run (outcome COLLISION)
 
     @property
     def xi_B(self) -> np.ndarray:
@@ -118,6 +126,7 @@ class Simulator:
         slack_tension: float = 0.05,
         compiled: bool = True,
         cache_dir: Path | None = None,
+        solids: Sequence[Solid] = (),
     ):
         substeps = round(period / dt)
         if substeps < 1 or not math.isclose(substeps * dt, period, rel_tol=1e-9):
@@ -159,8 +168,16 @@ class Simulator:
         self._u = np.zeros(N_U)
         self._outcome: RunOutcome | None = None
         self._detail = ""
+        self._contact: Contact | None = None
+        self._pending_contact: Contact | None = None  # found by the last check, kept if the event is accepted
+        self.set_solids(solids)
 
     # ------------------------------------------------------------------ set-up
+    def set_solids(self, solids: Sequence[Solid]) -> None:
+        """The obstacles the vehicle collides with from now on (`plant.collision.Solid`s; () for none)."""
+        self.solids = tuple(solids)
+        self._contacts = ContactChecker(self.solids, self.vehicle.body, self.vehicle.l)
+
     def trim(self, position=(0.0, 0.0, 2.0), psi: float = 0.0, perspective: Perspective = Perspective.UAV) -> Trim:
         """Hover equilibrium with B (UAV) or the load (LOAD) at `position` [m] and yaw `psi` [rad]."""
         model = self.model_uav if perspective is Perspective.UAV else self.model_load
@@ -208,6 +225,8 @@ class Simulator:
         self._u = np.zeros(N_U)
         self._outcome = None
         self._detail = ""
+        self._contact = None
+        self._contacts.forget()
         self._load_resting = False
         self._uav_landed = False
         self._tension = 0.0
@@ -317,11 +336,16 @@ class Simulator:
             chunk,
             h,
             T,
-            state_events={"impact": X[UAV.q("z")] <= self.ground_height + self.vehicle.ground.clearance},
+            state_events={
+                "impact": X[UAV.q("z")] <= self.ground_height + self.vehicle.ground.clearance,
+                "collision": self._collisions(*self._bodies_uav(X), h),
+            },
             signal_events={"touchdown": (z_L <= self.ground_height) & (zd_L < 0), "slack": T < -self.slack_tension},
         )
         if kind == "impact":
             self._end(RunOutcome.GROUND_IMPACT, "the aircraft hit the ground while carrying the load")
+        elif kind == "collision":
+            self._end_collision()
         elif kind == "touchdown":
             self._load_touchdown()
         elif kind == "slack":
@@ -337,11 +361,16 @@ class Simulator:
             chunk,
             h,
             T,
-            state_events={"impact": self._z_B_load_coords(X) <= self.ground_height + self.vehicle.ground.clearance},
+            state_events={
+                "impact": self._z_B_load_coords(X) <= self.ground_height + self.vehicle.ground.clearance,
+                "collision": self._collisions(*self._bodies_load(X), h),
+            },
             signal_events={"lift": lam_z < 0, "slack": T < 0},
         )
         if kind == "impact":
             self._end(RunOutcome.GROUND_IMPACT, "the aircraft hit the ground with the rope taut")
+        elif kind == "collision":
+            self._end_collision()
         elif kind == "lift":
             self._x = self._to_uav(self._x, self.vehicle.l)[0]
             self._mode = ContactMode.CARRIED
@@ -367,18 +396,61 @@ class Simulator:
         r = np.linalg.norm(X[FREE_UAV.qs("x", "y", "z")] - P, axis=0)
         r_before = np.concatenate([[np.linalg.norm(self._x[FREE_UAV.qs("x", "y", "z")] - self._load_p)], r[:-1]])
         taut = np.flatnonzero((r >= self.vehicle.l) & (r > r_before))  # reaching l while separating
-        kind, j = _earliest({"bad": bad, "touchdown": _first(touchdown), "taut": _first(taut)})
+        xi_B, R_B = self._bodies_free(X)
+        collision = _first(np.flatnonzero(self._collisions(xi_B, R_B, P.T, h)))
+        kind, j = _earliest({"bad": bad, "collision": collision, "touchdown": _first(touchdown), "taut": _first(taut)})
         last = chunk - 1 if kind is None else j
         self._load_p, self._load_v = P[:, last].copy(), V[:, last].copy()
         self._load_resting = bool(self._load_p[2] <= self.ground_height and np.all(self._load_v == 0))
         self._accept(X[:, last], last + 1, h)
         if kind == "bad":
             self._end_bad(X[:, last])
+        elif kind == "collision":
+            self._end_collision()
         elif kind == "touchdown":
             self._uav_touchdown()
         elif kind == "taut":
             self._rope_jerk()
         return last + 1
+
+    # ------------------------------------------------------------------ collisions
+    def _bodies_uav(self, X: np.ndarray):
+        """(xi_B (n, 3), R_B (n, 3, 3), xi_L (n, 3)) of UAV-coordinate states X (20, n) (A.20, A.21)."""
+        c = UAV
+        xi_B = X[c.qs("x", "y", "z")].T
+        R_B = rotations_zyx(X[c.q("phi")], X[c.q("theta")], X[c.q("psi")])
+        R_L = R_B @ rope_rotations(X[c.q("gamma_1")], X[c.q("gamma_2")])
+        return xi_B, R_B, xi_B - self.vehicle.l * R_L[:, :, 2]
+
+    def _bodies_load(self, X: np.ndarray):
+        """The same of load-coordinate states (A.32), (A.34): B = xi_L + R_L [0, 0, l]."""
+        c = LOAD
+        xi_L = X[c.qs("x_L", "y_L", "z_L")].T
+        R_L = rotations_zyx(X[c.q("phi_L")], X[c.q("theta_L")], X[c.q("psi_L")])
+        R_B = R_L @ rope_rotations(X[c.q("gamma_1")], X[c.q("gamma_2")]).transpose(0, 2, 1)
+        return xi_L + self.vehicle.l * R_L[:, :, 2], R_B, xi_L
+
+    def _bodies_free(self, X: np.ndarray):
+        """(xi_B, R_B) of free-aircraft states X (16, n); the slack load is a point of its own."""
+        c = FREE_UAV
+        return X[c.qs("x", "y", "z")].T, rotations_zyx(X[c.q("phi")], X[c.q("theta")], X[c.q("psi")])
+
+    def _collisions(self, xi_B: np.ndarray, R_B: np.ndarray, xi_L: np.ndarray, h: float) -> np.ndarray:
+        """Flags (n,) of the sub-step states in contact with a solid: True from the first contact on
+        (whose `Contact` is kept for `_end_collision`)."""
+        flags = np.zeros(len(xi_B), dtype=bool)
+        if not self.solids:
+            return flags
+        times = self._t + h * np.arange(1, len(xi_B) + 1)
+        found = self._contacts.first_contact(xi_B, R_B, xi_L, times)
+        if found is not None:
+            j, self._pending_contact = found
+            flags[j:] = True
+        return flags
+
+    def _end_collision(self) -> None:
+        self._contact = self._pending_contact
+        self._end(RunOutcome.COLLISION, self._contact.describe())
 
     # ------------------------------------------------------------------ events
     def _fly_load(self, chunk: int, h: float, D: np.ndarray, commit: bool = True):
@@ -560,6 +632,7 @@ class Simulator:
             d=d,
             outcome=self._outcome,
             detail=self._detail,
+            contact=self._contact,
         )
 
     def _slack_gamma(self, q8, p_L):

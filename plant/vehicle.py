@@ -90,6 +90,46 @@ class Ground:
 
 
 @dataclasses.dataclass(frozen=True)
+class BodyPoint:
+    """A point of the aircraft that obstacles must not touch (not in Table A.1).
+
+    name: a short identifier ("B", "rotor_R", ...); position_B: the point in the body frame B [m]
+    (fixed in the main body: the rotor centres d_C2^B, d_C3^B do not move when the thrusters tilt);
+    radius: the part around it is the ball of this radius [m] (0: the point alone).
+    """
+
+    name: str
+    position_B: np.ndarray
+    radius: float
+
+
+@dataclasses.dataclass(frozen=True)
+class BodyGeometry:
+    """The vehicle's extent for obstacles: the aircraft's `points` (balls fixed in B, B first) and the
+    load, a ball of `load_radius` [m] at its centre of mass. Used by the simulator's collision check,
+    the flight's clearance metric and the obstacle-avoiding MPCs."""
+
+    points: tuple[BodyPoint, ...]
+    load_radius: float
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The aircraft's point names, then "load"."""
+        return tuple(p.name for p in self.points) + ("load",)
+
+    @property
+    def radii(self) -> np.ndarray:
+        """The radii of the aircraft's points, then the load's [m]."""
+        return np.array([p.radius for p in self.points] + [self.load_radius])
+
+    @property
+    def bounding_radius(self) -> float:
+        """Radius of the smallest ball about B holding every aircraft point's ball, max |d_k| + r_k [m]
+        (the load not included)."""
+        return float(max(np.linalg.norm(p.position_B) + p.radius for p in self.points))
+
+
+@dataclasses.dataclass(frozen=True)
 class Vehicle:
     """Parameters of the tilt-rotor UAV with suspended load (Table A.1), SI units."""
 
@@ -109,6 +149,7 @@ class Vehicle:
     thrust_moments: ThrustMoments
     limits: Limits
     ground: Ground
+    body: BodyGeometry  # extent for obstacles (geometry only: not part of the fingerprint)
     source: str = ""  # the file it came from
 
     @property
@@ -135,10 +176,13 @@ class Vehicle:
         """A stable text of every parameter, used to key caches of compiled code and offline sets."""
         parts = []
         for field in dataclasses.fields(self):
-            if field.name == "source":
+            if field.name in _NOT_DYNAMICS:
                 continue
             parts.append(f"{field.name}={_canonical(getattr(self, field.name))}")
         return ";".join(parts)
+
+
+_NOT_DYNAMICS = ("source", "body")  # fields that change no model, compiled code or offline set
 
 
 def _canonical(value: Any) -> str:
@@ -208,22 +252,28 @@ def vehicle_from_dict(data: Any, source: str = "<dict>") -> Vehicle:
             max_touchdown_speed=reader.positive("ground.max_touchdown_speed"),
             max_touchdown_tilt=reader.positive("ground.max_touchdown_tilt"),
         ),
+        body=reader.body_geometry("body"),
         source=source,
     )
     return vehicle
 
 
+_POSITIONED_BODIES = ("main_body", "right_thruster", "left_thruster")
+
+
 class _Reader:
     """Reads dotted fields from the parsed YAML, raising one-line errors that name the field."""
 
-    def __init__(self, source: str, data: Any):
+    def __init__(self, source: str, data: Any, prefix: str = ""):
         self.source = source
+        self.prefix = prefix  # where `data` sits in the file ("body.points[1]."; "" at the top level)
         if not isinstance(data, dict):
-            self.fail("(top level)", "expected a mapping of fields")
+            self.fail("(top level)" if not prefix else "", "expected a mapping of fields")
         self.data = data
 
     def fail(self, field: str, problem: str):
-        raise VehicleFileError(f"{self.source}: {field}: {problem}")
+        where = (self.prefix + field).rstrip(".")
+        raise VehicleFileError(f"{self.source}: {where}: {problem}")
 
     def raw(self, field: str) -> Any:
         node: Any = self.data
@@ -291,6 +341,38 @@ class _Reader:
         if arr[0] >= arr[1]:
             self.fail(field, f"lower bound {arr[0]} must be below upper bound {arr[1]}")
         return float(arr[0]), float(arr[1])
+
+    def body_geometry(self, field: str) -> BodyGeometry:
+        """`body`: a list `points` of {name, at, radius} (at: [x, y, z] in B [m], or the name of a
+        rigid body whose d_B it is) and `load_radius` [m]; a point named B at the origin is required."""
+        listed = self.raw(f"{field}.points")
+        if not isinstance(listed, list) or not listed:
+            self.fail(f"{field}.points", "expected a non-empty list of {name, at, radius}")
+        points, seen = [], set()
+        for k, item in enumerate(listed):
+            where = f"{field}.points[{k}]"
+            if not isinstance(item, dict):
+                self.fail(where, "expected a mapping {name, at, radius}")
+            sub = _Reader(self.source, item, prefix=f"{where}.")
+            unknown = sorted(set(item) - {"name", "at", "radius"})
+            if unknown:
+                sub.fail(unknown[0], "unknown field (known: name, at, radius)")
+            name = sub.text("name")
+            if name in seen or name == "load":
+                sub.fail("name", f"{name!r} is {'taken by the load' if name == 'load' else 'used twice'}")
+            seen.add(name)
+            at = sub.raw("at")
+            if isinstance(at, str):
+                if at not in _POSITIONED_BODIES:
+                    sub.fail("at", f"expected [x, y, z] [m] or one of {', '.join(_POSITIONED_BODIES)}, got {at!r}")
+                position = self.array(f"{at}.d_B", (3,))
+            else:
+                position = sub.array("at", (3,))
+            points.append(BodyPoint(name, position, sub.non_negative("radius")))
+        first = points[0]
+        if first.name != "B" or np.any(first.position_B != 0.0):
+            self.fail(f"{field}.points[0]", "the first point must be B at [0, 0, 0]")
+        return BodyGeometry(tuple(points), self.non_negative(f"{field}.load_radius"))
 
     def body(self, field: str, needs_position: bool = True) -> RigidBody:
         mass = self.positive(f"{field}.mass")

@@ -69,6 +69,11 @@ def run(args: argparse.Namespace) -> int:
     link = Link(url)
     logging.getLogger("bridge.sitl.companion").setLevel(logging.INFO)
     companion = Companion(link, controller_name=args.controller, mission=mission, seed=args.seed)
+    from bridge.flight import ignored_obstacles_warning
+
+    warning = ignored_obstacles_warning(companion.controller_name, mission.obstacles if mission is not None else ())
+    if warning is not None:
+        print(warning, file=sys.stderr, flush=True)
     from bridge.telemetry import sitl as sitl_telemetry
 
     publisher = sitl_telemetry.publisher_from_args(args, controller=companion.controller_name)

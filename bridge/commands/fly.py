@@ -94,14 +94,14 @@ def print_table(summary: dict, out=None) -> None:
         )
     if summary.get("min_obstacle_clearance_m") is not None:
         print(
-            f"  obstacle clearance (B and load) {summary['min_obstacle_clearance_m']:.3f} m, "
-            f"no-fly violations {summary['no_fly_violations']}",
+            f"  obstacle clearance (body and load) {summary['min_obstacle_clearance_m']:.3f} m, "
+            f"no-fly violations {summary['no_fly_violations']}, collisions {summary['collisions']}",
             file=out,
         )
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.flight import fly
+    from bridge.flight import fly, ignored_obstacles_warning
     from missions import MissionError, load_mission, resolve_mission
 
     try:
@@ -118,6 +118,9 @@ def run(args: argparse.Namespace) -> int:
             f"{mission.source}: controller: {mission.controller!r} is not available yet; "
             f"choose one with --controller ({', '.join(controller_names())})"
         )
+    warning = ignored_obstacles_warning(args.controller or mission.controller, mission.obstacles)
+    if warning is not None:
+        print(warning, file=sys.stderr)
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     observer = _telemetry(args, mission)
     try:

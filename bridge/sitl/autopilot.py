@@ -136,6 +136,7 @@ class Autopilot:
         else:
             self.vehicle = load_vehicle()
         self.simulator = self._build_simulator(self.vehicle)
+        self._solids_of = None  # the mission whose obstacles the simulator holds as solids (`_sync_solids`)
         if config.home is not None:
             self.home = LocalFrame(*config.home)
         elif self.mission is not None and self.mission.origin is not None:
@@ -359,6 +360,14 @@ class Autopilot:
         """The obstacles of the current mission (fence exclusions of an upload, or the file's)."""
         return tuple(self.logic.plan.mission.obstacles) if self.logic.plan is not None else ()
 
+    def _sync_solids(self) -> None:
+        """The plant's solid obstacles are those of the mission being flown (`obstacles`; the file's
+        while no plan is loaded): an accepted upload with exclusion fences makes them solid too."""
+        plan_mission = self.logic.plan.mission if self.logic.plan is not None else self.mission
+        if plan_mission is not self._solids_of:
+            self._solids_of = plan_mission
+            self.simulator.set_solids(tuple(plan_mission.obstacles) if plan_mission is not None else ())
+
     # ------------------------------------------------------------------ parameters with effect
     def _set_rope_length(self, value: float) -> str | None:
         if not self.state.uav_on_ground:
@@ -368,6 +377,7 @@ class Autopilot:
         simulator = self._build_simulator(vehicle)
         t = self.state.t
         self.vehicle, self.simulator = vehicle, simulator
+        self._solids_of = None
         self.state = simulator.reset_on_ground(x, y, psi, t0=t)
         self.stabiliser = self._build_stabiliser(vehicle)
         self.logic.say(f"Rope length set to {value:.3f} m: plant and stabiliser rebuilt")
@@ -650,6 +660,7 @@ class Autopilot:
         decision = self.logic.decide(self.state, fresh)
         u = self._command(decision)
         if self.state.outcome is None:
+            self._sync_solids()
             self.state = self.simulator.step(u)
         self.stats.steps += 1
         if self.state.outcome is not None and not self._outcome_announced:

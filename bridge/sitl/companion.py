@@ -573,6 +573,10 @@ class Companion:
     def _use_obstacles(self, obstacles: tuple) -> None:
         """Rebuild an obstacle-avoiding controller (EMPC, REMPC) for the downloaded fences, if they changed."""
         if obstacles == self._obstacles or not takes_obstacles(self.controller_name):
+            if obstacles and obstacles != self._obstacles:
+                from bridge.flight import ignored_obstacles_warning
+
+                LOG.warning("%s", ignored_obstacles_warning(self.controller_name, obstacles))
             self._obstacles = obstacles
             return
         start = time.perf_counter()

@@ -25,22 +25,32 @@ cost; without obstacles the EMPC is then exactly the LQR while no constraint bin
 
 Constraints: inputs u_{k+i} in U (4.17) (hard for i < N_c; soft for N_c <= i < N_p, where u = u^tr + K x
 has no free variable), state errors in E (4.16) with the bounds (4.110), the terminal set (4.18),
-and the no-fly zones (4.19)-(4.20), grown by `no_fly_margin`, for the predicted positions of B, of the
-load (whole body, our addition: `avoid_load`) and of the goal.
+and the no-fly zones (4.19)-(4.20) for the predicted positions of B, of the load (whole body, our
+addition: `avoid_load`) and of the goal. The vehicle is not a point (`Vehicle.body`): B's rows keep the
+aircraft's bounding ball (radius max_k |d_k| + r_k over its body points: B, the rotor centres with the
+propellers) out of every obstacle, the load's rows the load's ball; both are grown by `no_fly_margin`.
 
 Solver: a sequential QP in real-time-iteration form (one QP per control step by default,
 `sqp_iterations`). At each step the nonlinear terms are linearised along the previous solution shifted
 by one step (started from the current measured state): the repulsive terms by Gauss-Newton (their
 residuals r = 1/d - 1/d^* linearised, so the QP Hessian stays positive definite), the load position by
-its exact Jacobian (CasADi, compiled), and the no-fly zones by the tangent half-space of the signed
-distance at the linearisation point. For convex obstacles (spheres, cylinders, convex prisms) the
-signed distance is convex, so the tangent half-space lies outside the obstacle: every point the QP
-accepts is truly outside the (grown) obstacle. The QP is solved by DAQP (dense, active set).
+its exact Jacobian (CasADi, compiled), and each no-fly zone by one supporting halfspace
+n . p >= h_O(n) + rho per predicted point (`controllers.economic.halfspaces`; h_O the support function,
+rho the body's radius plus the margin): every point the QP accepts is outside the grown convex hull of
+the obstacle, for every kind (sphere, vertical cylinder and prism, bounded in z or not). The normal n
+is the tangent one (the gradient of the signed distance at the linearisation point) except on a
+collision course (the point's ray along the reference's horizontal direction of travel meets the grown
+obstacle): there the tangent plane faces the traveller and would only stop it in front of the
+obstacle (the 41 steps inside a pillar and the state-bound exit at a box of issue 12), so n turns
+towards a detour direction (left, right or up over the top), chosen once per obstacle while it is near
+as the one that clears every body point soonest at the goal's speed bounds (`choose_detour`), as the
+REMPC turns its normals sideways ahead of a disc. The QP is solved by DAQP (dense, active set).
 
 Which obstacles act (chi_l of (4.10)): the thesis tests the one reference point xi^tr_{k + c N_p}.
 We switch obstacle l on while any reference point from k to k + c N_p (sampled every N_p steps) or
-any predicted position of B or the load is within d_l^* of it, so an obstacle stays on while the
-vehicle passes it. The goal is a decision variable only while some obstacle is on; otherwise the goal
+any predicted position of B or the load is within d_l^* of it (distances of the body: the signed
+distance less the body's radius), so an obstacle stays on while the vehicle passes it. The repulsive
+potentials (4.7) likewise act on the body's clearance d_l - r (the thesis's robot is a point). The goal is a decision variable only while some obstacle is on; otherwise the goal
 offset decays to the path with time constant `goal_decay_s` (eta_i = rho^i eta_0 known), and with no
 obstacle at all the EMPC is the tracking MPC of chapter 3 in the UAV perspective.
 
@@ -48,8 +58,9 @@ Additions of ours (each an `EmpcTuning` field, the reasons in README, "Economic 
 - the goal's speed is bounded (|eta_{i+1} - eta_i| <= T_s (1, 1, 0.25) m/s), and the goal and B's
   prediction keep the plumb load `ground_clearance` above the ground (or as high as the reference);
 - the repulsive residual's slope is capped at 1/d_curvature^2 in the QP (damped Gauss-Newton);
-- the load's rows and repulsion are left out at vertically unbounded obstacles (geofences), where B's
-  zone is grown by `fence_swing_margin` instead;
+- the load's rows and repulsion are left out at obstacles without a top (z_max = +inf: pillars,
+  geofences), which the load, hanging below B, can only meet sideways where B meets them first: B's
+  radius there is at least the load's plus `fence_swing_margin` (its swing);
 - the measured coordinates pass a complementary filter with the measured rates (gain 0.1) while the
   rope is taut;
 - Omega's rows are added lazily: the QP without them is a relaxation; only if its solution violates
@@ -83,7 +94,8 @@ import casadi as ca
 import numpy as np
 
 from controllers.base import Command, Controller, Diagnostics
-from controllers.economic.potentials import distance_gradient, obstacle_switch, residual_from_distance, signed_distance
+from controllers.economic import halfspaces
+from controllers.economic.potentials import distance_gradient, residual_from_distance, signed_distance
 from controllers.economic.tuning import EmpcTuning
 from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
 from controllers.linear.riccati import cached_riccati_terminal
@@ -102,10 +114,10 @@ ROPE_POINTS = (0.25, 0.5, 0.75, 1.0)  # points of the rope below B, as fractions
 _DAQP_OK = {1: "optimal", 2: "optimal (soft constraints relaxed)"}
 
 
-def _vertically_unbounded(obstacle) -> bool:
-    """True for vertical cylinders and prisms without a floor or a ceiling (geofences): the load,
-    hanging below B, is as far from their walls as B is (up to its swing, covered by the margin)."""
-    return obstacle.kind != "sphere" and (np.isinf(obstacle.z_min) or np.isinf(obstacle.z_max))
+def _unbounded_above(obstacle) -> bool:
+    """True for vertical cylinders and prisms without a top (pillars, geofences): the load, hanging
+    below B, can only meet their walls where B does (up to its swing, covered by B's radius)."""
+    return obstacle.kind != "sphere" and np.isinf(obstacle.z_max)
 
 
 def _wrap(angle):
@@ -231,6 +243,10 @@ class Empc(Controller):
         self.tuning = tuning
         self.period_s = tuning.Ts
         self.obstacles = tuple(obstacles)
+        # the body's radii [m] for the no-fly rows and the potentials: the aircraft's bounding ball about B
+        # (its body points: B, the rotor centres with the propellers) and the load's ball
+        self.r_aircraft = vehicle.body.bounding_radius
+        self.r_load = vehicle.body.load_radius
         self.model = Model(vehicle, Perspective.UAV)
         self.trim = hover_trim(self.model)
         self.layout_hat = IncrementalLayout(UAV, REGULATED["uav"])
@@ -352,6 +368,7 @@ class Empc(Controller):
         self._modes = {}
         self._q_hat = None  # filtered coordinates (complementary filter)
         self._qdot_prev = np.zeros(UAV.n_q)
+        self._detours: dict[int, str] = {}  # obstacle index -> its detour ("left", "right", "up") while near
 
     def reset(self, measurement, reference) -> None:
         """Algorithm 4.1, step 3: start with x^goal = x^tr (4.13), integrals zero."""
@@ -427,7 +444,15 @@ class Empc(Controller):
         eta_bar[0] = self._eta0 @ R3
         eta_guess = np.vstack([self._eta_plan[1:], self._eta_plan[-1:]]) @ R3
         v_bar[L.z_block] = np.vstack([self._z_plan[1:], np.zeros((1, 4))]).ravel()
-        chi = obstacle_switch(xi_ahead, self.obstacles, tun.d_star) if self.obstacles else np.zeros(0, bool)
+        # chi_l: the aircraft's ball about a reference point ahead within d_l^* of obstacle l
+        chi = np.array(
+            [
+                np.min(c) <= self._d_star(ob)
+                for c, ob in zip(self._clearance(xi_ahead, "xi_B"), self.obstacles, strict=True)
+            ],
+            dtype=bool,
+        )
+        travel = halfspaces.horizontal_direction(Qdr[1, self.i_pos])  # the reference's direction of travel
         avoid = bool(np.any(chi))
         rho = np.exp(-self.period_s / tun.goal_decay_s)
         if avoid:
@@ -437,7 +462,7 @@ class Empc(Controller):
         v_bar[L.eta_block] = eta_bar.ravel()
         result = None
         for _ in range(max(1, tun.sqp_iterations)):
-            geometry = self._geometry(v_bar, Qr, R2, l)
+            geometry = self._geometry(v_bar, Qr, R2, l, travel)
             if self.obstacles:
                 # predicted positions along the guess also switch obstacles on (see module docstring)
                 dist = geometry["dist"]
@@ -451,7 +476,8 @@ class Empc(Controller):
                 if np.any(chi) and not avoid:
                     avoid = True
                     v_bar[L.eta_block][3:] = eta_guess.ravel()
-                    geometry = self._geometry(v_bar, Qr, R2, l)
+                    geometry = self._geometry(v_bar, Qr, R2, l, travel)
+                self._update_detours(geometry, xi_tr[1])
             result = self._solve_qp(v_bar, u_tr, xi_tr, geometry, R3, chi, avoid)
             if result["ok"]:
                 v_bar = result["v"]
@@ -510,6 +536,20 @@ class Empc(Controller):
     def _d_star(self, ob) -> float:
         return ob.d_star if self.tuning.d_star is None else self.tuning.d_star
 
+    def _radius(self, key: str, ob) -> float:
+        """The body's radius [m] about the point `key` at obstacle `ob`: the aircraft's bounding ball for
+        B and the goal (where B is to be), at obstacles without a top at least the load's ball plus its
+        swing (the load has no rows there), the load's ball for the load, the rope and the goal's load."""
+        if key in ("xi_B", "xi_G"):
+            if _unbounded_above(ob):
+                return max(self.r_aircraft, self.r_load + self.tuning.fence_swing_margin)
+            return self.r_aircraft
+        return self.r_load
+
+    def _clearance(self, points: np.ndarray, key: str) -> list[np.ndarray]:
+        """The body's clearance d_l(p) - r [m] at each obstacle l for points (N, 3) standing for `key`."""
+        return [np.atleast_1d(signed_distance(points, ob)) - self._radius(key, ob) for ob in self.obstacles]
+
     def _predicted_states(self, v: np.ndarray, Qr, Qdr, R2) -> np.ndarray:
         """Predicted UAV states x_{k+1..k+N_p} (world frame), N_p x 20."""
         pred = self.pred
@@ -518,8 +558,9 @@ class Empc(Controller):
             X[:, [i, j]] = X[:, [i, j]] @ R2.T
         return X + np.hstack([Qr[1:], Qdr[1:]])
 
-    def _geometry(self, v: np.ndarray, Qr, R2, l: float) -> dict:
-        """Predicted positions of B and the load (world), and d xi / d v of each, along v (steps 1..N_p)."""
+    def _geometry(self, v: np.ndarray, Qr, R2, l: float, travel: np.ndarray | None = None) -> dict:
+        """Predicted positions of B and the load (world), and d xi / d v of each, along v (steps 1..N_p);
+        "travel": the reference's horizontal direction of travel (None at rest), for the no-fly rows."""
         L, pred = self.L, self.pred
         n_q = UAV.n_q
         Tq_world = pred.T_x[1:, :n_q, :].copy()  # (N_p, 10, n_v), then rotated to the world frame
@@ -532,17 +573,14 @@ class Empc(Controller):
         xi_L = np.asarray(xi_L).reshape(3, L.N_p).T
         J_L = np.asarray(J_L).reshape(3, L.N_p, n_q).transpose(1, 0, 2)
         dxi_L = np.matmul(J_L, Tq_world)
-        out = {"xi_B": xi_B, "dxi_B": dxi_B, "xi_L": xi_L, "dxi_L": dxi_L}
+        out = {"xi_B": xi_B, "dxi_B": dxi_B, "xi_L": xi_L, "dxi_L": dxi_L, "travel": travel}
         # the rope and the load hanging plumb: points of the vertical segment from B down by l
         for k, s in enumerate(ROPE_POINTS if self.tuning.avoid_load == "rope" else ()):
             out[f"rope_{k}"] = xi_B - np.array([0.0, 0.0, s * l])
             out[f"drope_{k}"] = dxi_B
-        # signed distances of every point to every obstacle, computed once: dist[key][l] (N_p,)
-        out["dist"] = {
-            key: [np.atleast_1d(signed_distance(out[key], ob)) for ob in self.obstacles]
-            for key in out
-            if key.startswith(("xi_", "rope_"))
-        }
+        # the body's clearance (signed distance less its radius, `_radius`) of every point to every obstacle,
+        # computed once: dist[key][l] (N_p,)
+        out["dist"] = {key: self._clearance(out[key], key) for key in out if key.startswith(("xi_", "rope_"))}
         return out
 
     def _mode(self, avoid: bool) -> dict:
@@ -587,7 +625,7 @@ class Empc(Controller):
     def _bodies(self, obstacle) -> list[tuple[str, str]]:
         """The points kept out of this obstacle: B, and the load or rope points (not for geofences)."""
         bodies = [("xi_B", "dxi_B")]
-        if _vertically_unbounded(obstacle):
+        if _unbounded_above(obstacle):
             return bodies
         if self.tuning.avoid_load == "rope":
             bodies += [(f"rope_{k}", f"drope_{k}") for k in range(len(ROPE_POINTS))]
@@ -599,10 +637,10 @@ class Empc(Controller):
         """The points the repulsive potential acts on: B, and the load unless avoid_load is "off" or
         the obstacle is vertically unbounded (a geofence: see the module docstring)."""
         if self.tuning.repel == "goal":
-            if self.tuning.avoid_load == "off" or _vertically_unbounded(obstacle):
+            if self.tuning.avoid_load == "off" or _unbounded_above(obstacle):
                 return [("xi_G", "dxi_G")]
             return [("xi_G", "dxi_G"), ("xi_GL", "dxi_GL")]
-        if self.tuning.avoid_load == "off" or _vertically_unbounded(obstacle):
+        if self.tuning.avoid_load == "off" or _unbounded_above(obstacle):
             return [("xi_B", "dxi_B")]
         return [
             ("xi_B", "dxi_B"),
@@ -610,6 +648,56 @@ class Empc(Controller):
             if self.tuning.avoid_load == "load"
             else (f"rope_{len(ROPE_POINTS) - 1}", f"drope_{len(ROPE_POINTS) - 1}"),
         ]
+
+    def _reach(self, ob) -> float:
+        """No-fly rows for points whose body clearance is at most this [m] (d_l^* + 1 m)."""
+        return self._d_star(ob) + 1.0
+
+    def _no_fly_rows(self, ob, p, dp, clear, rho, travel, s, v_bar, whole_detour: bool = False):
+        """(rows (m, n_v), lower bounds (m,)) of the supporting halfspaces n . p_i >= h(n) + rho of the
+        points p (N_p, 3) near `ob` (clearance `clear` within `_reach`), linearised along v_bar with their
+        Jacobians dp (N_p, 3, n_v): n . (p_bar + dp (v - v_bar)) >= h(n) + rho; None if no point is near.
+        The normals are along the detour s when the first near point is on a collision course (n = s itself
+        with `whole_detour`: the goal's rows)."""
+        near = np.flatnonzero(clear <= self._reach(ob))
+        if len(near) == 0:
+            return None
+        detouring = s is not None and bool(halfspaces.on_course(ob, p[near[0]], travel, rho, self._reach(ob) + rho)[0])
+        if detouring and whole_detour:
+            n = np.tile(s, (len(near), 1))
+        else:
+            n = halfspaces.normals(ob, p[near], rho, travel if detouring else None, s if detouring else None)
+        row = np.einsum("kj,kjv->kv", n, dp[near])
+        b = halfspaces.support(ob, n) + rho
+        return row, b - np.einsum("kj,kj->k", n, p[near]) + row @ v_bar
+
+    def _update_detours(self, geometry: dict, xi_tr_next: np.ndarray) -> None:
+        """Keep, choose or drop each obstacle's detour direction (`halfspaces.choose_detour`): chosen when
+        a body point near the obstacle first is on a collision course with it, kept while any is near."""
+        travel = geometry["travel"]
+        tun = self.tuning
+        for l, ob in enumerate(self.obstacles):
+            bodies = [(key, geometry[key][0], self._radius(key, ob) + tun.no_fly_margin) for key, _ in self._bodies(ob)]
+            near = [min(geometry["dist"][key][l]) <= self._reach(ob) for key, _ in self._bodies(ob)]
+            if not any(near):
+                self._detours.pop(l, None)
+                continue
+            if l in self._detours or travel is None:
+                continue
+            reach = self._reach(ob)
+            if not any(halfspaces.on_course(ob, p, travel, rho, reach + rho)[0] for _, p, rho in bodies):
+                continue
+            name, _, cost = halfspaces.choose_detour(
+                ob,
+                [(p, rho) for _, p, rho in bodies],
+                travel,
+                reach + max(rho for _, _, rho in bodies),
+                {"left": tun.goal_speed_max, "right": tun.goal_speed_max, "up": tun.goal_climb_speed_max},
+                prefer=geometry["xi_B"][0] - xi_tr_next,
+            )
+            if np.isfinite(cost):
+                self._detours[l] = name
+                LOG.debug("obstacle %d (%s): detour %s (%.2f s)", l, ob.kind, name, cost)
 
     def _solve_qp(self, v_bar, u_tr, xi_tr, geometry, R3, chi, avoid) -> dict:
         """One QP of the sequential QP, linearised along v_bar; {"ok", "v", "status", "qp_time_s", ...}."""
@@ -630,8 +718,8 @@ class Empc(Controller):
             goal_load = goal - np.array([0.0, 0.0, self.vehicle.l])
             geometry = dict(geometry, xi_G=goal, dxi_G=dgoal, xi_GL=goal_load, dxi_GL=dgoal)
             geometry["dist"] = dict(geometry["dist"])
-            geometry["dist"]["xi_G"] = [np.atleast_1d(signed_distance(goal, ob)) for ob in self.obstacles]
-            geometry["dist"]["xi_GL"] = [np.atleast_1d(signed_distance(goal_load, ob)) for ob in self.obstacles]
+            geometry["dist"]["xi_G"] = self._clearance(goal, "xi_G")
+            geometry["dist"]["xi_GL"] = self._clearance(goal_load, "xi_GL")
         # Gauss-Newton repulsive terms (4.9) on the predicted positions of B and the load (or of the goal)
         if avoid:
             for l, (ob, on) in enumerate(zip(self.obstacles, chi, strict=False)):
@@ -654,31 +742,47 @@ class Empc(Controller):
                     b_D = b[:, D]
                     H += 2.0 * tun.lam * (b_D.T @ b_D)
                     f += 2.0 * tun.lam * (b_D.T @ (a + b[:, F] @ v_F))
-        # no-fly zones (4.19)-(4.20): tangent half-spaces of the grown obstacles at the linearisation point
+        # no-fly zones (4.19)-(4.20): one supporting halfspace n . p >= h(n) + rho per point near an obstacle
+        # (rho: the body's radius and the margin), tangent or along the obstacle's detour (module docstring).
+        # The goal's rows (B's goal and the load plumb below it, where the load has rows) ask for the whole
+        # detour at once on a collision course (n = s): the goal then moves aside at its speed bound and the
+        # vehicle follows it; they have their own slack, so a goal still on its way never relaxes the
+        # vehicle's rows.
+        travel = geometry["travel"]
+        body_rows, body_lo, goal_rows, goal_lo = [], [], [], []
+        if avoid:
+            dgoal = np.zeros((L.N_p, 3, L.n_v))
+            for i in range(L.N_p):
+                dgoal[i, :, L.eta(i + 1)] = R3
+            goal_load = goal - np.array([0.0, 0.0, self.vehicle.l])
+            clear_goal = self._clearance(goal, "xi_G")
+            clear_goal_load = self._clearance(goal_load, "xi_GL")
         for l, ob in enumerate(self.obstacles):
-            reach = self._d_star(ob) + 1.0
-            margin = tun.no_fly_margin + (tun.fence_swing_margin if _vertically_unbounded(ob) else 0.0)
-            for key, dkey in self._bodies(ob):
-                p = geometry[key]
-                d = geometry["dist"][key][l]
-                near = np.flatnonzero(d <= reach)
-                if len(near) == 0:
-                    continue
-                g = distance_gradient(p[near], ob)
-                row = np.matmul(g[:, None, :], geometry[dkey][near])[:, 0, :]
-                rows.append(row)
-                lo.append(margin - d[near] + row @ v_bar)
-            if avoid:
-                d = np.atleast_1d(signed_distance(goal, ob))
-                near = np.flatnonzero(d <= reach)
-                if len(near):
-                    g = distance_gradient(goal[near], ob) @ R3  # d d / d eta (model frame) = R^T grad
-                    row = np.zeros((len(near), L.n_v))
-                    for k, i in enumerate(near):
-                        row[k, L.eta(i + 1)] = g[k]
-                    rows.append(row)
-                    lo.append(margin - d[near] + row @ v_bar)
-        n_nofly = sum(len(r) for r in rows)
+            detour = self._detours.get(l)
+            s_dir = None if detour is None or travel is None else halfspaces.detour_candidates(travel)[detour]
+            bodies = self._bodies(ob)
+            for key, dkey in bodies:
+                rho = self._radius(key, ob) + tun.no_fly_margin
+                found = self._no_fly_rows(
+                    ob, geometry[key], geometry[dkey], geometry["dist"][key][l], rho, travel, s_dir, v_bar
+                )
+                if found is not None:
+                    body_rows.append(found[0])
+                    body_lo.append(found[1])
+            if not avoid:
+                continue
+            goals = [("xi_G", goal, clear_goal[l])]
+            if len(bodies) > 1:  # the load has rows at this obstacle: so has the goal's plumb load
+                goals.append(("xi_GL", goal_load, clear_goal_load[l]))
+            for key, p, clear in goals:
+                rho = self._radius(key, ob) + tun.no_fly_margin
+                found = self._no_fly_rows(ob, p, dgoal, clear, rho, travel, s_dir, v_bar, whole_detour=True)
+                if found is not None:
+                    goal_rows.append(found[0])
+                    goal_lo.append(found[1])
+        rows += body_rows + goal_rows
+        lo += body_lo + goal_lo
+        slack_groups = [n for n in (sum(len(r) for r in body_rows), sum(len(r) for r in goal_rows)) if n]
         if avoid:  # the goal keeps the plumb load above the ground: z^goal - l >= min(ground_clearance, z^tr - l)
             l = self.vehicle.l
             floor = np.minimum(0.0, tun.ground_clearance - (xi_tr[1:, 2] - l))  # lower bound of eta_z (world = model)
@@ -708,23 +812,30 @@ class Empc(Controller):
             lo_all = np.concatenate([mode["lo"] - shift, np.concatenate(lo) - dyn[:, F] @ v_F])
             hi_all = np.concatenate([mode["hi"] - shift, np.full(n_dyn, 1e20)])
             sense_all = np.concatenate([mode["sense"], np.full(n_dyn, SOFT, dtype=np.int32)])
-            if n_nofly:
-                # one slack sigma >= 0 for every no-fly row, penalised by rho_1 sigma + rho_2 sigma^2: with a
-                # 0.12 s horizon and noisy positions, hard rows would ask for bang-bang inputs (see README)
-                n_c = len(mode["lo"])
-                col = np.zeros((len(A_D), 1))
-                col[n_c : n_c + n_nofly] = 1.0
-                sense_all[n_c : n_c + n_nofly] = HARD
-                A_D = np.vstack([np.hstack([A_D, col]), np.eye(1, len(D) + 1, len(D))])
-                lo_all = np.concatenate([lo_all, [0.0]])
-                hi_all = np.concatenate([hi_all, [1e20]])
-                sense_all = np.concatenate([sense_all, np.array([HARD], dtype=np.int32)])
+            if slack_groups:
+                # one slack sigma_g >= 0 per group of no-fly rows (the vehicle's, the goal's), penalised by
+                # rho_1 sigma + rho_2 sigma^2: with a 0.12 s horizon and noisy positions, hard rows would ask
+                # for bang-bang inputs (see README)
+                n_c, n_s, n_d = len(mode["lo"]), len(slack_groups), len(D)
+                cols = np.zeros((len(A_D), n_s))
+                start_row = n_c
+                for g, n_rows in enumerate(slack_groups):
+                    cols[start_row : start_row + n_rows, g] = 1.0
+                    sense_all[start_row : start_row + n_rows] = HARD
+                    start_row += n_rows
+                A_D = np.vstack([np.hstack([A_D, cols]), np.hstack([np.zeros((n_s, n_d)), np.eye(n_s)])])
+                lo_all = np.concatenate([lo_all, np.zeros(n_s)])
+                hi_all = np.concatenate([hi_all, np.full(n_s, 1e20)])
+                sense_all = np.concatenate([sense_all, np.full(n_s, HARD, dtype=np.int32)])
                 H = np.block(
-                    [[H, np.zeros((len(D), 1))], [np.zeros((1, len(D))), 2.0 * tun.slack_weight * np.ones((1, 1))]]
+                    [
+                        [H, np.zeros((n_d, n_s))],
+                        [np.zeros((n_s, n_d)), 2.0 * tun.slack_weight * np.eye(n_s)],
+                    ]
                 )
-                f = np.concatenate([f, [tun.slack_linear_weight]])
-                start = np.concatenate([start, [0.0]])
-                O_D = np.hstack([O_D, np.zeros((len(O_D), 1))])
+                f = np.concatenate([f, np.full(n_s, tun.slack_linear_weight)])
+                start = np.concatenate([start, np.zeros(n_s)])
+                O_D = np.hstack([O_D, np.zeros((len(O_D), n_s))])
         else:
             A_D, lo_all, hi_all, sense_all = mode["C_D"], mode["lo"] - shift, mode["hi"] - shift, mode["sense"]
         self._last_qp = {"A_D": A_D, "lo": lo_all, "hi": hi_all, "sense": sense_all, "D": D, "n_const": len(mode["lo"])}
@@ -750,7 +861,8 @@ class Empc(Controller):
             v = v_bar.copy()
             v[D] = result["w"][: len(D)]
             result["v"] = v
-            result["no_fly_slack_m"] = float(result["w"][len(D)]) if len(result["w"]) > len(D) else 0.0
+            # the vehicle's slack (the first group; the goal's alone when the vehicle has no rows: then 0)
+            result["no_fly_slack_m"] = float(result["w"][len(D)]) if body_rows else 0.0
         return result
 
 

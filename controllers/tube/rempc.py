@@ -19,12 +19,15 @@ Decisions (README, "Tube-based MPC"):
   int(x - x^goal) only: the nominal moves as the model says and chases the goal.
 - **Planar obstacles.** Every obstacle is cut by the flight plane as a disc: spheres and cylinders by
   their radius (the largest cut, which also covers the hanging load), prisms by their circumscribed
-  circle. chi_l looks at the reference over [k, k + c N_p] (not only its last point), so an obstacle
+  circle; the nominal's rows keep the aircraft's bounding ball (`Vehicle.body`: B, the rotor centres
+  and propellers) out of them. The discs are full height: the REMPC, planar, goes round an obstacle that lies below
+  the path (which the load would hit) instead of over it. chi_l looks at the reference over [k, k + c N_p] (not only its last point), so an obstacle
   stays switched on while it is passed (as `controllers.economic.empc`).
 - **Solver.** The problem is nonconvex (potentials, no-fly zones). Default (`solver="sqp"`): a
   sequential QP on DAQP, at most `sqp_iterations` QPs per step, warm-started from the shifted plan:
   the quadratic cost exact, the repulsive potentials by Gauss-Newton, each no-fly zone by a
-  halfspace n . (p - c) >= r (+ the tube's planar extent for the nominal) with n radial beside or
+  halfspace n . (p - c) >= r (+ the aircraft's radius and the tube's planar extent for the nominal;
+  these rows share one slack with an exact penalty, as the EMPC's) with n radial beside or
   past the disc and lateral (side chosen once per obstacle) ahead of it; any unit n excludes the
   disc, so every iterate keeps the predicted points near a disc (within r + d* + `nofly_range` at
   the linearisation point) out of it, and the lateral choice avoids the stop-in-front deadlock
@@ -100,6 +103,8 @@ class RempcTuning(TubeTuning):
     sqp_iterations: int = 3  # QPs per step at most
     ipopt_max_iter: int = 60
     nofly_range: float = 1.0  # no-fly rows only for points within r + margin + this of an obstacle [m]
+    slack_weight: float = 1e4  # quadratic weight rho_2 of the no-fly rows' shared slack [1/m^2] (sqp)
+    slack_linear_weight: float = 1e4  # linear weight rho_1 of that slack [1/m] (sqp)
 
 
 class Rempc(TubeCore):
@@ -118,6 +123,9 @@ class Rempc(TubeCore):
     ):
         super().__init__(vehicle, tuning, model=model, design=design, cache_dir=cache_dir)
         self.obstacles = planar_obstacles(obstacles)
+        # the nominal B keeps the aircraft's bounding ball (its body points: B, the rotor centres with the
+        # propellers) out of every disc; the load, hanging below B, stays within it up to a swing of that radius
+        self.body_radius = vehicle.body.bounding_radius
         self._n_w = (tuning.N_c + tuning.N_p) * self.m
         self._n_terminal = self.design.Omega_H.shape[0]
         self._solver = None
@@ -384,7 +392,7 @@ class Rempc(TubeCore):
                         f_k += 2.0 * tu.lam * g_row * (r[i] - g_row @ w_bar)
                 # (4.80) nominal, tightened by the tube; (4.81) goal
                 for points, S_all, a_all, rho in (
-                    (xi_nom, plan.pos_S, xi_tr + plan.pos_a, ob.radius + extent),
+                    (xi_nom, plan.pos_S, xi_tr + plan.pos_a, ob.radius + self.body_radius + extent),
                     (xi_goal, goal_S, xi_tr, np.full(N, ob.radius)),
                 ):
                     normals, near = self._normals(points, ob, ref[1:, 1, :], l)
@@ -394,15 +402,28 @@ class Rempc(TubeCore):
             A_qp = np.vstack(rows + ([np.array(extra_rows)] if extra_rows else []))
             lo = np.concatenate(lower + [np.array(extra_lo)])
             hi = np.concatenate(upper + [np.full(len(extra_lo), np.inf)])
+            H_k = 0.5 * (H_k + H_k.T)
+            if extra_rows:
+                # the no-fly rows share one slack sigma >= 0 with the exact penalty rho_1 sigma + rho_2 sigma^2
+                # (no violation while a plan without one exists): with the aircraft's radius in the discs a
+                # plan that turns aside only within the horizon would otherwise make the QP infeasible
+                n_extra = len(extra_rows)
+                col = np.zeros((len(A_qp), 1))
+                col[-n_extra:] = 1.0
+                A_qp = np.vstack([np.hstack([A_qp, col]), np.eye(1, nw + 1, nw)])
+                lo, hi = np.concatenate([lo, [0.0]]), np.concatenate([hi, [np.inf]])
+                H_k = np.block([[H_k, np.zeros((nw, 1))], [np.zeros((1, nw)), 2.0 * tu.slack_weight * np.ones((1, 1))]])
+                f_k = np.concatenate([f_k, [tu.slack_linear_weight]])
             qp = make_backend("daqp")
-            qp.setup(0.5 * (H_k + H_k.T), A_qp, np.maximum(lo, -1e20), np.minimum(hi, 1e20))
+            qp.setup(H_k, A_qp, np.maximum(lo, -1e20), np.minimum(hi, 1e20))
             result = qp.solve(f_k, np.maximum(lo, -1e20), np.minimum(hi, 1e20))
             iterations += 1
             if not result.ok:
                 detail = result.status
                 break
-            step = result.z - w_bar
-            w_bar, w_best, ok_any = result.z, result.z, True
+            z = result.z[:nw]
+            step = z - w_bar
+            w_bar, w_best, ok_any = z, z, True
             if not (nonlinear or extra_rows) or np.max(np.abs(step)) < 1e-4:
                 break  # a convex QP (nothing linearised) is solved exactly by one iteration
         return w_best, ok_any, detail, iterations
@@ -439,7 +460,7 @@ class Rempc(TubeCore):
                 tight.input_lower.ravel(),
                 tight.state_lower.ravel(),
                 np.full(self._n_terminal, -np.inf),
-                np.array([(ob.radius + r) ** 2 for r in extent for ob in self.obstacles]),
+                np.array([(ob.radius + self.body_radius + r) ** 2 for r in extent for ob in self.obstacles]),
                 np.array([ob.radius**2 for _ in range(N) for ob in self.obstacles]),
             ]
         )

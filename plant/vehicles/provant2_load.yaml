@@ -61,3 +61,17 @@ ground:
                                     # (not in the thesis; chosen for the PROVANT-2's landing gear)
   max_touchdown_speed: 1.0          # faster vertical touchdown of the aircraft is a ground impact [m/s]
   max_touchdown_tilt: 0.35          # larger |phi| or |theta| at touchdown is a ground impact [rad]
+
+body:                               # the vehicle's extent for obstacles (collision check, clearance, the
+                                    # obstacle-avoiding MPCs); not in Table A.1, the radii are our choice
+  points:                           # balls fixed in the body frame B (they do not move when the thrusters tilt)
+    - name: B                       # the geometric centre; its ball holds the main body and the inner arms
+      at: [0.0, 0.0, 0.0]           # position in B [m] (the first point must be B at the origin)
+      radius: 0.15                  # [m] (0.15 + 0.127 >= 0.278: it meets the propeller balls along the arms)
+    - name: rotor_R                 # the right rotor centre
+      at: right_thruster            # d_C2^B of right_thruster above (a body's name stands for its d_B)
+      radius: 0.127                 # propeller radius (10 in propellers) [m]
+    - name: rotor_L                 # the left rotor centre
+      at: left_thruster             # d_C3^B
+      radius: 0.127                 # [m]
+  load_radius: 0.0086               # the load as a solid ball of m_4 and I_4 (Table A.1): sqrt(5 I_4 / (2 m_4)) [m]
