@@ -48,7 +48,7 @@ class Contact:
 
     def describe(self) -> str:
         return (
-            f"the {self.point} ball touched obstacles[{self.solid}] ({self.solid_text}) at t = {self.t:.3f} s "
+            f"body point {self.point} touched obstacles[{self.solid}] ({self.solid_text}) at t = {self.t:.3f} s "
             f"({1000 * self.depth_m:.1f} mm deep)"
         )
 

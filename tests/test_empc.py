@@ -120,46 +120,50 @@ def _trim_x(c):
 
 
 def test_no_fly_zones_hold_on_the_solution(vehicle):
-    """The reference sits inside a sphere: the predicted B, load and goal stay out of the grown sphere."""
-    sphere = Sphere(centre=np.array([0.6, 0.0, 2.5]), radius=0.3, d_star=0.5)
+    """The reference sits inside a sphere: the predicted B, load and goal stay out of the sphere grown by
+    the margin and the body's radius (the aircraft's bounding ball about B and the goal, the load's ball)."""
+    # B starts 0.29 m clear of the sphere grown by the aircraft's bounding ball (0.41 m)
+    sphere = Sphere(centre=np.array([1.0, 0.0, 2.5]), radius=0.3, d_star=0.5)
     c = make_controller("empc", vehicle, {}, obstacles=[sphere])
-    reference = FixedPoint([0.6, 0.02, 2.5])
+    reference = FixedPoint([1.0, 0.02, 2.5])
     sim, state, meas = _hover_measurement(vehicle, position=(0.0, 0.0, 2.5))
     c.reset(meas, reference)
     margin = c.tuning.no_fly_margin
+    r_B, r_L = vehicle.body.bounding_radius, vehicle.body.load_radius
     for k in range(150):
         command = c.update(state.t, meas, reference)
         d = command.diagnostics
         assert d.status.startswith("optimal"), d.status
         assert d.extra["avoiding"]
-        assert np.min(sphere.distance(d.predicted[:, :3])) >= margin - 1e-6
+        assert np.min(sphere.distance(d.predicted[:, :3])) >= margin + r_B - 1e-6
         # the goal starts on the reference, deep inside; it moves out at the goal's speed bound (soft rows
         # relaxed meanwhile), and then stays out with every row satisfied
-        if k >= 60:
+        # (0.74 m to the surface grown by the aircraft's ball, at <= 1 m/s: 62 steps at least; 110 measured)
+        if k >= 120:
             assert d.status == "optimal", (k, d.status)
-            assert np.min(sphere.distance(d.extra["xi_goal"][1:])) >= margin - 1e-6
+            assert np.min(sphere.distance(d.extra["xi_goal"][1:])) >= margin + r_B - 1e-6
         # the load's kinematics are linearised: its rows hold to second order
-        assert np.min(sphere.distance(d.extra["predicted_load"])) >= margin - 0.01
+        assert np.min(sphere.distance(d.extra["predicted_load"])) >= margin + r_L - 0.01
         state = sim.step(command.u)
         meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(k))
-        assert sphere.distance(state.x_uav[:3]) > 0.0 and sphere.distance(state.x_load[:3]) > 0.0
+        assert sphere.distance(state.x_uav[:3]) > r_B and sphere.distance(state.x_load[:3]) > r_L
     assert d.solver_failures == 0
     # pushed out of the safe zone by the repulsion, it stays near it (the weak attraction kappa)
-    assert 0.0 < sphere.distance(state.x_uav[:3]) < 0.8
+    assert r_B < sphere.distance(state.x_uav[:3]) < r_B + 0.8
 
 
-def test_summary_clearance_counts_steps_inside():
+def test_summary_clearance_counts_steps_inside(vehicle):
     sphere = Sphere(centre=np.array([0.0, 0.0, 1.0]), radius=0.5, d_star=0.5)
     x_uav = np.zeros((3, 20))
     x_load = np.zeros((3, 20))
     x_uav[:, 2] = [3.0, 1.2, 2.0]  # B: 1.5, -0.3 (inside), 0.5 m
     x_load[:, 2] = [2.0, 0.2, 1.0]  # load: 0.5, 0.3, -0.5 (inside)
-    out = obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, (sphere,))
-    assert out == {"min_obstacle_clearance_m": pytest.approx(-0.5), "no_fly_violations": 2}
-    assert obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, ()) == {
-        "min_obstacle_clearance_m": None,
-        "no_fly_violations": 0,
-    }
+    out = obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, (sphere,), vehicle.body)
+    # the load's centre 0.5 m inside, its ball by its radius more (the body balls: tests/test_collision.py)
+    assert out["min_obstacle_clearance_m"] == pytest.approx(-0.5 - vehicle.body.load_radius)
+    assert out["no_fly_violations"] == 2
+    empty = obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, (), vehicle.body)
+    assert empty["min_obstacle_clearance_m"] is None and empty["no_fly_violations"] == 0
 
 
 def test_short_flight_of_the_obstacle_mission():

@@ -58,6 +58,23 @@ BAD = {
     ),
     "bad limits": (lambda d: d["limits"].__setitem__("f_R", [15, 0]), "limits.f_R: lower bound"),
     "bad spin": (lambda d: d["rotors"].__setitem__("spin_L", 2), "rotors.spin_L: must be +1 or -1"),
+    "no body": (lambda d: d.pop("body"), "body.points: missing"),
+    "empty body": (lambda d: d["body"].__setitem__("points", []), "body.points: expected a non-empty list"),
+    "negative radius": (
+        lambda d: d["body"]["points"][1].__setitem__("radius", -0.1),
+        "body.points[1].radius: must not be negative",
+    ),
+    "unknown body": (
+        lambda d: d["body"]["points"][2].__setitem__("at", "tail"),
+        "body.points[2].at: expected [x, y, z] [m] or one of main_body, right_thruster, left_thruster",
+    ),
+    "twice": (
+        lambda d: d["body"]["points"][2].__setitem__("name", "rotor_R"),
+        "body.points[2].name: 'rotor_R' is used twice",
+    ),
+    "B first": (lambda d: d["body"]["points"].reverse(), "body.points[0]: the first point must be B at [0, 0, 0]"),
+    "typo": (lambda d: d["body"]["points"][0].__setitem__("radus", 0.1), "body.points[0].radus: unknown field"),
+    "no load radius": (lambda d: d["body"].pop("load_radius"), "body.load_radius: missing"),
 }
 
 
@@ -90,6 +107,27 @@ def test_cli_refuses_bad_vehicle_with_one_line_and_exit_2(tmp_path, capsys):
     assert main(["trim", "--vehicle", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "load.mass" in err[0] and str(path) in err[0]
+
+
+def test_body_points_are_table_a1_rotor_centres(vehicle):
+    """B, the rotor centres d_C2^B, d_C3^B with 0.127 m propellers; the bounding ball about B; the load's
+    ball is the solid ball of Table A.1's m_4 and I_4 (I = 2/5 m r^2)."""
+    body = vehicle.body
+    assert body.names == ("B", "rotor_R", "rotor_L", "load")
+    assert np.array_equal(body.points[1].position_B, vehicle.right_thruster.d_B)
+    assert np.array_equal(body.points[2].position_B, vehicle.left_thruster.d_B)
+    assert body.radii.tolist() == [0.15, 0.127, 0.127, 0.0086]
+    assert body.bounding_radius == pytest.approx(math.sqrt(0.00077**2 + 0.27761**2 + 0.05493**2) + 0.127)
+    assert body.load_radius == pytest.approx(
+        math.sqrt(5 * vehicle.load.inertia[0, 0] / (2 * vehicle.load.mass)), abs=1e-4
+    )
+
+
+def test_body_geometry_is_not_part_of_the_fingerprint(vehicle, tmp_path):
+    """The body's extent changes no model, compiled code or offline set: caches stay warm."""
+    path = _write(tmp_path, lambda d: d["body"]["points"][0].__setitem__("radius", 0.3))
+    wider = load_vehicle(path)
+    assert wider.body.points[0].radius == 0.3 and wider.fingerprint() == vehicle.fingerprint()
 
 
 def test_fingerprint_changes_with_parameters(vehicle):

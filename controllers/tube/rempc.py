@@ -153,7 +153,7 @@ class Rempc(TubeCore):
         chi = ca.SX.sym("chi", max(L, 1))
         Q, R, P = ca.DM(self.Q), ca.DM(self.R), ca.DM(self.P)
         J = 0
-        nofly, goal_rows, inputs, states = [], [], [], [], []
+        nofly, goal_rows, inputs, states = [], [], [], []
         x = x0
         d_prev = d0
         for i in range(N):
