@@ -114,6 +114,28 @@ def ignored_obstacles_warning(controller_name: str, obstacles) -> str | None:
     )
 
 
+def rest_points(reference, step_s: float = 0.05) -> np.ndarray:
+    """Where `reference` (a `missions.Reference`) rests: its start, every sample at rest (speed below
+    1 mm/s, sampled every step_s [s]) and its end, (n, 3) [m]."""
+    n = int(reference.duration / step_s) + 1
+    window = reference.window(0.0, step_s, n)
+    p = np.asarray(window.p_d, dtype=float)
+    resting = np.linalg.norm(p[:, 1, :], axis=1) < 1e-3
+    end = np.asarray(reference.at(reference.duration).p_d[0], dtype=float)
+    return np.vstack([p[:1, 0, :], p[resting, 0, :], end[None, :]])
+
+
+def refusal(controller: Controller, mission) -> str | None:
+    """Why `controller` cannot possibly fly `mission` (one line), or None. So far: the REMPC cascade
+    (planar avoidance) asked to rest over or under an obstacle (`Rempc.rest_problem`)."""
+    from controllers.cascade import CascadeController
+    from controllers.tube.rempc import Rempc
+
+    if mission.obstacles and isinstance(controller, CascadeController) and isinstance(controller.outer, Rempc):
+        return controller.outer.rest_problem(rest_points(mission.reference))
+    return None
+
+
 def avoiding_controllers() -> list[str]:
     """Names of the registered controllers that avoid obstacles."""
     from controllers.registry import REGISTRY
@@ -172,6 +194,9 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     vehicle = mission_vehicle(mission)
     overrides = mission.controller_overrides if name == mission.controller else {}
     controller: Controller = make_controller(name, vehicle, overrides, obstacles=mission.obstacles)
+    problem = refusal(controller, mission)
+    if problem is not None:
+        raise ValueError(problem)  # refused before flying (the command line: one line, exit code 2)
     simulator = mission_simulator(mission, vehicle, controller.period_s)
     state = reset_to_initial(simulator, mission)
     rng = np.random.default_rng(seed)

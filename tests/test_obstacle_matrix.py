@@ -21,6 +21,7 @@ from support.obstacle_matrix import (
     PLANAR_NOTE,
     cells,
     fly_cell,
+    mission_data,
     obstacles,
     straight_mission,
 )
@@ -64,6 +65,21 @@ def test_rempc_goes_round_what_lies_below_the_path():
     _assert_passes(r)
     assert r.max_climb_m < 0.1  # it did not climb
     assert r.max_lateral_m > 0.5 + 0.41  # it went round the box's half width with the aircraft's ball
+
+
+def test_rempc_refuses_to_rest_over_an_obstacle(tmp_path, capsys):
+    """A reference that ends over a low box (which the EMPC flies over or round): the planar REMPC cannot
+    hold that point, so `tiltrotor fly` refuses before flying, with one line and exit code 2."""
+    import yaml
+
+    box = obstacles("prism", "below", x=6.0)  # under the end of the 6 m path
+    path = tmp_path / "ends_over_a_box.yaml"
+    path.write_text(yaml.safe_dump(mission_data(box, "ends_over_a_box", **SHORT)))
+    assert main(["fly", str(path), "--controller", "rempc", "--quiet"]) == 2
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and str(path) in lines[0] and "over or under obstacles[0]" in lines[0]
+    assert "outcome" not in out  # nothing was flown
 
 
 def test_cells_that_make_no_sense_say_why():

@@ -69,11 +69,15 @@ def run(args: argparse.Namespace) -> int:
     link = Link(url)
     logging.getLogger("bridge.sitl.companion").setLevel(logging.INFO)
     companion = Companion(link, controller_name=args.controller, mission=mission, seed=args.seed)
-    from bridge.flight import ignored_obstacles_warning
+    from bridge.flight import ignored_obstacles_warning, refusal
 
     warning = ignored_obstacles_warning(companion.controller_name, mission.obstacles if mission is not None else ())
     if warning is not None:
         print(warning, file=sys.stderr, flush=True)
+    problem = refusal(companion.controller, mission) if mission is not None else None
+    if problem is not None:
+        link.close()
+        raise UserError(f"{args.mission}: {problem}")
     from bridge.telemetry import sitl as sitl_telemetry
 
     publisher = sitl_telemetry.publisher_from_args(args, controller=companion.controller_name)

@@ -198,6 +198,23 @@ class Rempc(TubeCore):
         }
         self._solver = ca.nlpsol("rempc", "ipopt", {"x": w, "p": p, "f": J, "g": g_all}, opts)
 
+    def rest_problem(self, rest_points: np.ndarray) -> str | None:
+        """Why the REMPC cannot fly a reference that rests at `rest_points` (n, 3) [m] (its start, its
+        holds, its end), or None: the REMPC avoids obstacles in the plane only (its cascade holds the
+        altitude), so it cannot hold a point over or under an obstacle (within the disc grown by the
+        aircraft's radius), which the EMPC can."""
+        for l, ob in enumerate(self.obstacles):
+            gap = np.linalg.norm(np.asarray(rest_points)[:, :2] - ob.centre_xy, axis=1) - ob.radius - self.body_radius
+            inside = np.flatnonzero(gap < 0.0)
+            if len(inside):
+                p = np.asarray(rest_points)[inside[0]]
+                return (
+                    f"rempc: the reference rests at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m over or under obstacles[{l}] "
+                    f"(within {-gap[inside[0]]:.2f} m of its planar disc grown by the aircraft's radius); the REMPC avoids "
+                    "obstacles in the plane only (it cannot climb over them) and cannot hold that point"
+                )
+        return None
+
     def reset(self, state: OuterState, reference) -> None:
         super().reset(state, reference)
         self._sides = {}

@@ -75,9 +75,9 @@ def obstacles(kind: str, placement: str, x: float = 5.0) -> list[dict]:
     return [_obstacle(kind, x, y, placement)]
 
 
-def straight_mission(obstacle_list: list[dict], name: str = "matrix", line_s: float = 30.0, end=END):
-    """A `Mission` along the straight path (module docstring) with these mission-file obstacles."""
-    data = {
+def mission_data(obstacle_list: list[dict], name: str = "matrix", line_s: float = 30.0, end=END) -> dict:
+    """The mission file (as data) of the straight path (module docstring) with these obstacles."""
+    return {
         "version": 1,
         "name": name,
         "description": f"obstacle matrix: {name}",
@@ -103,7 +103,11 @@ def straight_mission(obstacle_list: list[dict], name: str = "matrix", line_s: fl
         "controller": "empc",
         "seed": 3,
     }
-    return mission_from_data(data, Path(f"<{name}>"))
+
+
+def straight_mission(obstacle_list: list[dict], name: str = "matrix", line_s: float = 30.0, end=END):
+    """A `Mission` along the straight path (module docstring) with these mission-file obstacles."""
+    return mission_from_data(mission_data(obstacle_list, name, line_s, end), Path(f"<{name}>"))
 
 
 def cells(controllers=CONTROLLERS) -> list[tuple[str, str, str]]:
