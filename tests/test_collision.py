@@ -181,3 +181,30 @@ def test_summary_clearance_is_over_the_body_balls_and_the_load(vehicle):
     assert out["min_obstacle_clearance_m"] == pytest.approx(0.05 - 0.15)
     assert out["no_fly_violations"] == 2 and out["collisions"] == 0 and out["collision"] is None
     assert obstacle_clearance(arrays, (), vehicle.body)["min_obstacle_clearance_m"] is None
+
+
+def test_the_sitl_autopilots_plant_collides_with_the_missions_obstacles():
+    """`tiltrotor autopilot --mission FILE`: the plant holds the mission's obstacles as solids; flying
+    an offboard setpoint through a pillar ends the plant run in COLLISION, said on the link."""
+    from pymavlink.dialects.v20 import common as M
+    from support.autopilot_process import FIRST_INSTANCE
+    from support.obstacle_matrix import obstacles, straight_mission
+
+    from bridge.sitl.autopilot import Autopilot, AutopilotConfig
+    from bridge.sitl.protocol import FlightMode
+
+    mission = straight_mission(obstacles("pillar", "centre", x=2.0), name="pillar_sitl")
+    autopilot = Autopilot(AutopilotConfig(instance=FIRST_INSTANCE + 11, mission=mission))
+    logic = autopilot.logic
+    texts = []  # what the autopilot says (its events are sent and cleared every step)
+    say = logic.say
+    logic.say = lambda text, *args: (texts.append(text), say(text, *args))
+    assert logic.armed and logic.mode is FlightMode.HOLD
+    logic.position_setpoint((4.0, 0.0, 1.5, 0.0), autopilot.state.t)
+    assert logic.set_mode(FlightMode.OFFBOARD)[0] == M.MAV_RESULT_ACCEPTED
+    while autopilot.state.outcome is None and autopilot.state.t < 20.0:
+        logic.position_setpoint((4.0, 0.0, 1.5, 0.0), autopilot.state.t)  # streamed, as MAVSDK does
+        autopilot.step()
+    assert autopilot.simulator.solids == mission.obstacles
+    assert autopilot.state.outcome is RunOutcome.COLLISION and autopilot.state.contact.solid == 0
+    assert any(t.startswith("Plant: collision at t = ") and "obstacles[0]" in t for t in texts), texts
