@@ -266,7 +266,7 @@ class _Assembler:
         obstacles = self.obstacles()
         if plan is not None:
             obstacles += plan.obstacles(origin, spec.reference.fence_d_star)
-        self.check_start(initial, obstacles, plan_path)
+        self.check_start(initial, obstacles, plan_path, vehicle.body)
 
         ref_spec = spec.reference
         if plan is None:
@@ -365,13 +365,22 @@ class _Assembler:
                 out.append(Prism(v, _z(o.z_min, -math.inf), _z(o.z_max, math.inf), float(o.d_star)))
         return tuple(out)
 
-    def check_start(self, initial: Initial, obstacles: tuple, plan_path: Path | None) -> None:
+    def check_start(self, initial: Initial, obstacles: tuple, plan_path: Path | None, body) -> None:
+        """Refuse a start with a ball of the vehicle's body (`Vehicle.body`: B, the rotors, ... at level
+        attitude and the initial yaw) or of the load in an obstacle (obstacles are solid)."""
         n_own = len(self.spec.obstacles)
+        c, s = math.cos(initial.psi), math.sin(initial.psi)
+        yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        balls = [(f"UAV's {p.name}", initial.uav_position + yaw @ p.position_B, p.radius) for p in body.points]
+        balls.append(("load", initial.load_position, body.load_radius))
         for k, obstacle in enumerate(obstacles):
-            for who, point in (("UAV", initial.uav_position), ("load", initial.load_position)):
-                if obstacle.contains(point):
+            for who, point, radius in balls:
+                if obstacle.distance(point) <= radius:
                     where = f"obstacles[{k}]" if k < n_own else f"a fence of {plan_path}"
-                    self.fail("initial", f"the {who} starts at {_fmt(point)} m, inside {where} ({obstacle.describe()})")
+                    ball = f" (its ball of {radius:g} m)" if radius > 0 else ""
+                    self.fail(
+                        "initial", f"the {who} starts at {_fmt(point)} m{ball}, inside {where} ({obstacle.describe()})"
+                    )
 
     def disturbance(self) -> DisturbanceProfile:
         pieces = []

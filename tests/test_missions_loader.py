@@ -277,12 +277,17 @@ BAD_CASES = {
     "start inside an obstacle": (
         changed(obstacles__0__centre=[0.1, 0.0, 1.5]),
         "initial",
-        "the UAV starts at [0, 0, 1.5] m, inside obstacles[0]",
+        "the UAV's B starts at [0, 0, 1.5] m (its ball of 0.15 m), inside obstacles[0]",
+    ),
+    "a rotor starts inside an obstacle": (  # B 0.35 m clear, the left propeller's ball 0.055 m inside
+        changed(obstacles__0__centre=[0.0, 0.65, 1.55]),
+        "initial",
+        "the UAV's rotor_L starts at",
     ),
     "load starts inside an obstacle": (
         changed(obstacles__0__centre=[0.0, 0.0, 0.5]),
         "initial",
-        "the load starts at [0, 0, 0.5] m, inside obstacles[0]",
+        "the load starts at [0, 0, 0.5] m (its ball of 0.0086 m), inside obstacles[0]",
     ),
     "load below the ground in hover": (
         changed(

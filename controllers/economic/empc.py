@@ -50,9 +50,10 @@ Which obstacles act (chi_l of (4.10)): the thesis tests the one reference point 
 We switch obstacle l on while any reference point from k to k + c N_p (sampled every N_p steps) or
 any predicted position of B or the load is within d_l^* of it (distances of the body: the signed
 distance less the body's radius), so an obstacle stays on while the vehicle passes it. The repulsive
-potentials (4.7) likewise act on the body's clearance d_l - r (the thesis's robot is a point). The goal is a decision variable only while some obstacle is on; otherwise the goal
-offset decays to the path with time constant `goal_decay_s` (eta_i = rho^i eta_0 known), and with no
-obstacle at all the EMPC is the tracking MPC of chapter 3 in the UAV perspective.
+potentials (4.7) likewise act on the body's clearance d_l - r (the thesis's robot is a point). The
+goal is a decision variable only while some obstacle is on; otherwise the goal offset decays to the
+path with time constant `goal_decay_s` (eta_i = rho^i eta_0 known), and with no obstacle at all the
+EMPC is the tracking MPC of chapter 3 in the UAV perspective.
 
 Additions of ours (each an `EmpcTuning` field, the reasons in README, "Economic MPC (4.1)"):
 - the goal's speed is bounded (|eta_{i+1} - eta_i| <= T_s (1, 1, 0.25) m/s), and the goal and B's
@@ -623,7 +624,8 @@ class Empc(Controller):
         return mode
 
     def _bodies(self, obstacle) -> list[tuple[str, str]]:
-        """The points kept out of this obstacle: B, and the load or rope points (not for geofences)."""
+        """The points kept out of this obstacle: B, and the load or rope points (not at obstacles without
+        a top: pillars, geofences)."""
         bodies = [("xi_B", "dxi_B")]
         if _unbounded_above(obstacle):
             return bodies
@@ -635,7 +637,7 @@ class Empc(Controller):
 
     def _repelled(self, obstacle) -> list[tuple[str, str]]:
         """The points the repulsive potential acts on: B, and the load unless avoid_load is "off" or
-        the obstacle is vertically unbounded (a geofence: see the module docstring)."""
+        the obstacle has no top (a pillar or geofence: see the module docstring)."""
         if self.tuning.repel == "goal":
             if self.tuning.avoid_load == "off" or _unbounded_above(obstacle):
                 return [("xi_G", "dxi_G")]
