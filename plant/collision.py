@@ -18,7 +18,8 @@ point can have reached since the last evaluation (a far obstacle then costs noth
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import numpy as np
@@ -124,22 +125,22 @@ class ContactChecker:
         self._ref_d = np.full(len(self.solids), -np.inf)
 
     def first_contact(
-        self, xi_B: np.ndarray, R_B: np.ndarray, xi_L: np.ndarray, times: np.ndarray
+        self, xi_B: np.ndarray, attitude_and_load: Callable[[], tuple[np.ndarray, np.ndarray]], times: np.ndarray
     ) -> tuple[int, Contact] | None:
-        """(column j, Contact) of the earliest column in contact, or None. xi_B, xi_L (n, 3) [m],
-        R_B (n, 3, 3), times (n,) [s]."""
+        """(column j, Contact) of the earliest column in contact, or None. xi_B (n, 3) [m];
+        attitude_and_load() -> (R_B (n, 3, 3), xi_L (n, 3) [m]), called only if a solid is near; times (n,) [s]."""
         if not self.solids:
             return None
         best: tuple[int, Contact] | None = None
         points = None
+        start = xi_B[0]
+        spread = float(np.max(np.linalg.norm(xi_B - start, axis=1)))  # B stays within this of its first column
         for l, solid in enumerate(self.solids):
             ref = self._ref_B[l]
-            if ref is not None:
-                moved = np.linalg.norm(xi_B - ref, axis=1)
-                if np.min(self._ref_d[l] - moved) > self.reach:
-                    continue
+            if ref is not None and self._ref_d[l] - math.dist(start, ref) - spread > self.reach:
+                continue
             if points is None:
-                points = body_points(self.body, xi_B, R_B, xi_L)
+                points = body_points(self.body, xi_B, *attitude_and_load())
             n, k1, _ = points.shape
             d = np.atleast_1d(solid.distance(points.reshape(-1, 3))).reshape(n, k1)
             self._ref_B[l] = xi_B[-1].copy()

@@ -338,7 +338,7 @@ class Simulator:
             T,
             state_events={
                 "impact": X[UAV.q("z")] <= self.ground_height + self.vehicle.ground.clearance,
-                "collision": self._collisions(*self._bodies_uav(X), h),
+                "collision": self._collisions(X[UAV.qs("x", "y", "z")].T, lambda: self._bodies_uav(X)[1:], h),
             },
             signal_events={"touchdown": (z_L <= self.ground_height) & (zd_L < 0), "slack": T < -self.slack_tension},
         )
@@ -363,7 +363,7 @@ class Simulator:
             T,
             state_events={
                 "impact": self._z_B_load_coords(X) <= self.ground_height + self.vehicle.ground.clearance,
-                "collision": self._collisions(*self._bodies_load(X), h),
+                "collision": self._tethered_collisions(X, h),
             },
             signal_events={"lift": lam_z < 0, "slack": T < 0},
         )
@@ -396,8 +396,9 @@ class Simulator:
         r = np.linalg.norm(X[FREE_UAV.qs("x", "y", "z")] - P, axis=0)
         r_before = np.concatenate([[np.linalg.norm(self._x[FREE_UAV.qs("x", "y", "z")] - self._load_p)], r[:-1]])
         taut = np.flatnonzero((r >= self.vehicle.l) & (r > r_before))  # reaching l while separating
-        xi_B, R_B = self._bodies_free(X)
-        collision = _first(np.flatnonzero(self._collisions(xi_B, R_B, P.T, h)))
+        collision = _first(
+            np.flatnonzero(self._collisions(X[FREE_UAV.qs("x", "y", "z")].T, lambda: (self._bodies_free(X)[1], P.T), h))
+        )
         kind, j = _earliest({"bad": bad, "collision": collision, "touchdown": _first(touchdown), "taut": _first(taut)})
         last = chunk - 1 if kind is None else j
         self._load_p, self._load_v = P[:, last].copy(), V[:, last].copy()
@@ -435,14 +436,21 @@ class Simulator:
         c = FREE_UAV
         return X[c.qs("x", "y", "z")].T, rotations_zyx(X[c.q("phi")], X[c.q("theta")], X[c.q("psi")])
 
-    def _collisions(self, xi_B: np.ndarray, R_B: np.ndarray, xi_L: np.ndarray, h: float) -> np.ndarray:
-        """Flags (n,) of the sub-step states in contact with a solid: True from the first contact on
-        (whose `Contact` is kept for `_end_collision`)."""
+    def _tethered_collisions(self, X: np.ndarray, h: float) -> np.ndarray:
+        if not self.solids:
+            return np.zeros(X.shape[1], dtype=bool)
+        xi_B, R_B, xi_L = self._bodies_load(X)
+        return self._collisions(xi_B, lambda: (R_B, xi_L), h)
+
+    def _collisions(self, xi_B: np.ndarray, attitude_and_load: Callable, h: float) -> np.ndarray:
+        """Flags (n,) of the sub-step states (B at xi_B (n, 3); `attitude_and_load()` -> (R_B, xi_L), only
+        called when a solid is near) in contact with a solid: True from the first contact on (whose
+        `Contact` is kept for `_end_collision`)."""
         flags = np.zeros(len(xi_B), dtype=bool)
         if not self.solids:
             return flags
         times = self._t + h * np.arange(1, len(xi_B) + 1)
-        found = self._contacts.first_contact(xi_B, R_B, xi_L, times)
+        found = self._contacts.first_contact(xi_B, attitude_and_load, times)
         if found is not None:
             j, self._pending_contact = found
             flags[j:] = True

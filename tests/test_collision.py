@@ -162,7 +162,7 @@ def test_checker_reports_the_earliest_column_over_all_solids(vehicle):
     xi_B = np.column_stack([np.zeros(11), np.linspace(0, 1.6, 11), np.zeros(11)])
     R_B = np.tile(np.eye(3), (11, 1, 1))
     xi_L = xi_B - [0.0, 0.0, 1.0]
-    j, contact = checker.first_contact(xi_B, R_B, xi_L, np.arange(11) * 0.1)
+    j, contact = checker.first_contact(xi_B, lambda: (R_B, xi_L), np.arange(11) * 0.1)
     clear = clearances((a, b), vehicle.body, body_points(vehicle.body, xi_B, R_B, xi_L)).min(axis=2)
     assert j == int(np.flatnonzero(clear.min(axis=1) <= 0)[0]) and contact.solid == 1
     assert clear[j - 1].min() > 0.0 and contact.t == pytest.approx(0.1 * j)

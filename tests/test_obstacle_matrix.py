@@ -120,6 +120,16 @@ def test_matrix(controller, kind, placement):
 
 
 @pytest.mark.slow
+def test_empc_climbs_over_a_wide_low_box():
+    """A box 0.8 m high and 5 m wide under the path: going round costs 2.6 m sideways, going over 0.36 m
+    up for the load (at 0.25 m/s): the EMPC's detour is up, and the load clears the box's top."""
+    wide = [{"kind": "prism", "vertices": [[2.5, -2.5], [3.5, -2.5], [3.5, 2.5], [2.5, 2.5]], "z_max": 0.8}]
+    r = fly_cell("empc", "prism", "wide below", straight_mission(wide, name="wide_low_box", **SHORT))
+    _assert_passes(r)
+    assert r.max_lateral_m < 0.2 and r.max_climb_m > 0.8 + 0.06 - 0.5  # over it, not round it
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["lti-mpc", "lti-mpc-short", "ltv-mpc", "rmpc", "inner-loop"])
 def test_controllers_that_ignore_obstacles_collide_on_ch4_obstacles(controller):
     from bridge.flight import fly

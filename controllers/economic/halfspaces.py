@@ -102,7 +102,7 @@ def choose_detour(
     takes every point off its collision course is found on a grid (DETOUR_STEP up to DETOUR_MAX), and
     its cost is the time delta / speeds[s] (the goal's speed bounds: climbing is slower than moving
     sideways). Ties (within 1 %) go to the side `prefer` (a vector, e.g. the vehicle's offset from the
-    path) points to. Returns time = inf if no direction clears within DETOUR_MAX.
+    path) points to. The time is inf if no direction clears within DETOUR_MAX.
     """
     deltas = np.arange(0.0, DETOUR_MAX + 1e-9, DETOUR_STEP)
     candidates = detour_candidates(t)
