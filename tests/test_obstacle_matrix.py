@@ -130,8 +130,10 @@ def test_empc_climbs_over_a_wide_low_box():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller", ["lti-mpc", "lti-mpc-short", "ltv-mpc", "rmpc", "inner-loop"])
+@pytest.mark.parametrize("controller", ["lti-mpc", "lti-mpc-short", "ltv-mpc", "rmpc", "stabiliser"])
 def test_controllers_that_ignore_obstacles_collide_on_ch4_obstacles(controller):
+    """They fly the reference through the first sphere (inner-loop alone holds its position: it does not
+    track x, y, and meets nothing)."""
     from bridge.flight import fly
     from missions import load_mission, resolve_mission
 
