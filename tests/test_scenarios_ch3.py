@@ -55,9 +55,11 @@ def test_scenario_3_short_horizon_tracks_as_well_with_noise():
 
 
 def test_sample_qgc_plan_flies_as_a_reference():
-    """The shipped .plan (take-off, waypoints, yaw turns) flown by the LTV-MPC up to its descent."""
+    """The shipped .plan (take-off, waypoints, yaw turns) flown by the LTV-MPC up to its descent. The
+    LTV-MPC ignores obstacles and the first leg goes through the plan's exclusion circle, which is solid
+    (docs/obstacles.md): it is left out here (the EMPC flies round it: tests/test_empc.py)."""
     mission = load_mission(resolve_mission("sample_plan"))
-    result = fly(dataclasses.replace(mission, duration=100.0), "ltv-mpc")
+    result = fly(dataclasses.replace(mission, duration=100.0, obstacles=()), "ltv-mpc")
     assert result.outcome.ok, result.detail
     s = result.summary
     assert s["mse"]["x"] < 0.01 and s["mse"]["y"] < 0.01 and s["mse"]["z"] < 0.01 and s["mse"]["psi"] < 1e-3

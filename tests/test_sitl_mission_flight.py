@@ -8,6 +8,7 @@ goes (no pacing): the 128 s mission takes 15-45 s of wall time on 2 shared cores
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import numpy as np
@@ -29,6 +30,9 @@ INSTANCE = FIRST_INSTANCE + 3
 @pytest.mark.slow
 def test_uploaded_plan_is_flown_by_the_stabiliser_to_the_end():
     mission, fence, home = items_from_plan_file(ROOT / "missions" / "examples" / "sample.plan")
+    # the plan's exclusion circle lies across the first leg and obstacles are solid (docs/obstacles.md);
+    # the stabiliser ignores obstacles, so the circle is moved 2 m north, off the path (1.5 m clear)
+    fence = (dataclasses.replace(fence[0], x=fence[0].x + round(2.0 / 111_320 * 1e7)),)
     autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, home=home))
     autopilot.open_links()
     stop = threading.Event()
