@@ -67,6 +67,7 @@ nav:
       - Economic MPC (4.1): controllers/economic.md
       - Tube MPCs (4.2, 4.3): controllers/tube.md
       - Inner loop and cascade (App. B): controllers/inner-loop.md
+      - Obstacles, body points, collisions: obstacles.md
   - Missions:
       - missions/index.md
       - Schema reference: missions/schema.md
