@@ -14,7 +14,7 @@ from support.mavlink_client import Client, statustext
 
 from bridge.sitl.mission_reference import items_from_plan_file
 from bridge.sitl.params import decode_value, encode_value
-from bridge.sitl.protocol import FlightMode, custom_mode
+from bridge.sitl.protocol import FlightMode, custom_mode, system_id_for_instance
 
 INSTANCE = FIRST_INSTANCE
 
@@ -36,7 +36,8 @@ def api(autopilot):
 
 def test_heartbeat_identity_and_version(api):
     hb = api.recv("HEARTBEAT", 3)
-    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+    assert hb.get_srcSystem() == system_id_for_instance(INSTANCE) and hb.get_srcComponent() == 1  # MAV_SYS_ID = 1 + I
+    assert api.target_system == hb.get_srcSystem()
     assert hb.type == M.MAV_TYPE_VTOL_TILTROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
     assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.custom_mode == custom_mode(FlightMode.READY) == (4 << 16) | (1 << 24)
@@ -94,8 +95,10 @@ def test_command_acks(api):
     assert (
         api.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1, 0).result == M.MAV_RESULT_UNSUPPORTED
     )
-    # take-off while disarmed, mission without a mission, offboard without setpoints: denied
-    assert api.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7).result == M.MAV_RESULT_DENIED
+    # take-off while disarmed on the ground: accepted, it waits for arming (PX4; QGroundControl arms after it)
+    assert api.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7).result == M.MAV_RESULT_ACCEPTED
+    assert api.recv("HEARTBEAT", 3, lambda m: m.custom_mode == custom_mode(FlightMode.TAKEOFF)) is not None
+    # mission without a mission, offboard without setpoints: denied
     assert api.command(M.MAV_CMD_MISSION_START, 0, 0).result == M.MAV_RESULT_DENIED
     assert api.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0).result == M.MAV_RESULT_DENIED
     # HOLD is accepted and shows in the heartbeat
@@ -116,7 +119,7 @@ def test_command_acks(api):
 
 def _params(client) -> dict:
     client.drain()
-    client.send(client.mav.param_request_list_encode(1, 1))
+    client.send(client.mav.param_request_list_encode(client.target_system, 1))
     values = {}
     first = client.recv("PARAM_VALUE", 3)
     values[first.param_id] = first
@@ -128,7 +131,9 @@ def _params(client) -> dict:
 
 
 def _param_set(client, name, value, param_type):
-    client.send(client.mav.param_set_encode(1, 1, name.encode(), encode_value(value, param_type), param_type))
+    client.send(
+        client.mav.param_set_encode(client.target_system, 1, name.encode(), encode_value(value, param_type), param_type)
+    )
     return client.recv("PARAM_VALUE", 3, lambda m: m.param_id == name)
 
 
@@ -146,7 +151,7 @@ def test_parameters_bytewise(api):
     # set an integer the PX4 way, read it back by name
     reply = _param_set(api, "COM_OBL_RC_ACT", 3, M.MAV_PARAM_TYPE_INT32)
     assert decode_value(reply.param_value, M.MAV_PARAM_TYPE_INT32) == 3
-    api.send(api.mav.param_request_read_encode(1, 1, b"COM_OBL_RC_ACT", -1))
+    api.send(api.mav.param_request_read_encode(api.target_system, 1, b"COM_OBL_RC_ACT", -1))
     assert decode_value(api.recv("PARAM_VALUE", 3).param_value, M.MAV_PARAM_TYPE_INT32) == 3
     # an unsupported value is refused with a STATUSTEXT, the value stays
     api.drain()
@@ -161,7 +166,7 @@ def test_parameters_bytewise(api):
     assert _param_set(api, "TR_ROPE_LEN", 1.2, M.MAV_PARAM_TYPE_REAL32).param_value == pytest.approx(1.2)
     # read by index
     index = values["TR_CTRL"].param_index
-    api.send(api.mav.param_request_read_encode(1, 1, b"", index))
+    api.send(api.mav.param_request_read_encode(api.target_system, 1, b"", index))
     assert api.recv("PARAM_VALUE", 3).param_id == "TR_CTRL"
     _param_set(api, "COM_OBL_RC_ACT", 4, M.MAV_PARAM_TYPE_INT32)
     _param_set(api, "TR_ROPE_LEN", 1.0, M.MAV_PARAM_TYPE_REAL32)
@@ -170,7 +175,7 @@ def test_parameters_bytewise(api):
 
 def _upload(client, items, mission_type):
     client.drain()
-    client.send(client.mav.mission_count_encode(1, 1, len(items), mission_type))
+    client.send(client.mav.mission_count_encode(client.target_system, 1, len(items), mission_type))
     while True:
         msg = client.recv(("MISSION_REQUEST_INT", "MISSION_ACK"), 3)
         assert msg is not None, "no answer to the upload"
@@ -178,27 +183,32 @@ def _upload(client, items, mission_type):
             assert msg.mission_type == mission_type
             return msg.type
         assert msg.mission_type == mission_type
-        client.send(items[msg.seq].encode(client.mav) if hasattr(items[msg.seq], "encode") else items[msg.seq])
+        item = items[msg.seq]
+        if hasattr(item, "encode"):  # a MissionItem
+            item = item.encode(client.mav, client.target_system)
+        else:  # a message built for system 1: address it to this autopilot
+            item.target_system = client.target_system
+        client.send(item)
 
 
 def _download(client, mission_type):
     client.drain()
-    client.send(client.mav.mission_request_list_encode(1, 1, mission_type))
+    client.send(client.mav.mission_request_list_encode(client.target_system, 1, mission_type))
     count = client.recv("MISSION_COUNT", 3)
     assert count.mission_type == mission_type
     items = []
     for seq in range(count.count):
-        client.send(client.mav.mission_request_int_encode(1, 1, seq, mission_type))
+        client.send(client.mav.mission_request_int_encode(client.target_system, 1, seq, mission_type))
         item = client.recv("MISSION_ITEM_INT", 3, lambda m, seq=seq: m.seq == seq)
         assert item is not None and item.mission_type == mission_type
         items.append(item)
-    client.send(client.mav.mission_ack_encode(1, 1, M.MAV_MISSION_ACCEPTED, mission_type))
+    client.send(client.mav.mission_ack_encode(client.target_system, 1, M.MAV_MISSION_ACCEPTED, mission_type))
     return items
 
 
 def _clear(client, mission_type):
     client.drain()
-    client.send(client.mav.mission_clear_all_encode(1, 1, mission_type))
+    client.send(client.mav.mission_clear_all_encode(client.target_system, 1, mission_type))
     return client.recv("MISSION_ACK", 3).type
 
 
@@ -234,7 +244,7 @@ def test_missions_fences_rally_upload_download_clear(api):
             assert (got.x, got.y) == (sent.x, sent.y)
             assert got.z == pytest.approx(sent.z, abs=1e-6)
     # the uploaded mission becomes the reference: MISSION mode is possible now (starts as MISSION_CURRENT says)
-    api.send(api.mav.mission_set_current_encode(1, 1, 1))
+    api.send(api.mav.mission_set_current_encode(api.target_system, 1, 1))
     current = api.recv("MISSION_CURRENT", 3, lambda m: m.seq == 1)
     assert current is not None and current.total == len(mission)
     assert current.mission_state == M.MISSION_STATE_NOT_STARTED
@@ -292,15 +302,17 @@ def test_timesync_ping_ftp_and_bad_packets(api, autopilot):
     request = bytearray(251)
     request[0:2] = (5).to_bytes(2, "little")
     request[3] = 4  # OpenFileRO
-    api.send(api.mav.file_transfer_protocol_encode(0, 1, 1, list(request)))
+    api.send(api.mav.file_transfer_protocol_encode(0, api.target_system, 1, list(request)))
     nak = api.recv("FILE_TRANSFER_PROTOCOL", 3)
     assert nak.payload[3] == 129 and nak.payload[5] == 4 and int.from_bytes(bytes(nak.payload[0:2]), "little") == 6
     # garbage, a truncated frame, a frame with a bad checksum: the autopilot keeps going
-    good = api.mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(api.mav)
+    good = api.mav.command_long_encode(api.target_system, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(
+        api.mav
+    )
     api.send_raw(b"\xfd\x09garbage" * 5)
     api.send_raw(good[: len(good) // 2])
     api.send_raw(good[:-2] + bytes([good[-2] ^ 0xFF, good[-1]]))
-    api.send(api.mav.set_actuator_control_target_encode(0, 0, 1, 1, [math.nan] * 8))
+    api.send(api.mav.set_actuator_control_target_encode(0, 0, api.target_system, 1, [math.nan] * 8))
     assert api.recv("HEARTBEAT", 3) is not None
     assert api.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
     assert autopilot.alive()

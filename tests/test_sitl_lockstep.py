@@ -17,6 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 from support.autopilot_process import FIRST_INSTANCE
 from support.mavlink_client import Client
+from support.ports import remotes
 
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig
 from bridge.sitl.protocol import (
@@ -86,7 +87,9 @@ class PymavlinkCompanion(threading.Thread):
                 self.stabiliser.set_setpoint(self.setpoint)
             u = np.asarray(self.stabiliser.update(frame.t, meas).u, dtype=float)
             u[:2] += self.wobble * math.sin(7.0 * frame.t)
-            self.client.send(encode_setpoint(self.client.mav, frame.time_usec, u, self.vehicle))
+            self.client.send(
+                encode_setpoint(self.client.mav, frame.time_usec, u, self.vehicle, self.client.target_system)
+            )
             self.answered += 1
 
     def close(self) -> None:
@@ -105,7 +108,9 @@ def _start(config: AutopilotConfig):
 
 def _run_hover_lockstep(until_t: float, lockstep: bool = True) -> tuple[np.ndarray, Autopilot]:
     mission = load_mission(resolve_mission("hover"))
-    autopilot = Autopilot(AutopilotConfig(mission=mission, lockstep=lockstep, instance=INSTANCE, autostart=True))
+    autopilot = Autopilot(
+        AutopilotConfig(mission=mission, lockstep=lockstep, instance=INSTANCE, **remotes(INSTANCE), autostart=True)
+    )
     autopilot.open_links()
     companion = PymavlinkCompanion(autopilot.ports.companion.port, autopilot.vehicle, wobble=0.3)
     companion.start()
@@ -148,7 +153,7 @@ def test_realtime_applies_the_answer_of_each_frame():
 
 
 def test_offboard_loss_holds_then_lands():
-    autopilot, stop, thread = _start(AutopilotConfig(lockstep=True, instance=INSTANCE))
+    autopilot, stop, thread = _start(AutopilotConfig(lockstep=True, instance=INSTANCE, **remotes(INSTANCE)))
     companion = PymavlinkCompanion(autopilot.ports.companion.port, autopilot.vehicle)
     api = Client("udpin", autopilot.ports.api_remote.port)
     thread.start()

@@ -15,6 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 from support.autopilot_process import FIRST_INSTANCE, ROOT
 from support.mavlink_client import Client, statustext
+from support.ports import remotes
 from test_sitl_autopilot import _download, _upload
 
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig
@@ -29,7 +30,7 @@ INSTANCE = FIRST_INSTANCE + 3
 @pytest.mark.slow
 def test_uploaded_plan_is_flown_by_the_stabiliser_to_the_end():
     mission, fence, home = items_from_plan_file(ROOT / "missions" / "examples" / "sample.plan")
-    autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, home=home))
+    autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, **remotes(INSTANCE), home=home))
     autopilot.open_links()
     stop = threading.Event()
 
@@ -86,7 +87,7 @@ def test_uploaded_fence_exclusions_become_obstacles():
     frame = LocalFrame(*home)
     lat, lon, _ = frame.to_geodetic(np.array([3.0, 5.0, 5.0, 3.0]), np.array([3.0, 3.0, 4.0, 4.0]), np.zeros(4))
     polygon = [(round(float(a) * 1e7), round(float(b) * 1e7)) for a, b in zip(lat, lon, strict=False)]
-    autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, home=home))
+    autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, **remotes(INSTANCE), home=home))
     autopilot.open_links()
     gcs = Client("udpin", autopilot.ports.gcs_remote.port)
     stop = threading.Event()

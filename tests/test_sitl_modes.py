@@ -30,7 +30,11 @@ def test_takeoff_offboard_rtl_land_disarm():
     autopilot = Autopilot(AutopilotConfig(instance=FIRST_INSTANCE + 9))
     logic = autopilot.logic
     home_alt = autopilot.home.alt0
-    assert logic.takeoff(home_alt + 2.0, home_alt)[0] == M.MAV_RESULT_DENIED  # disarmed
+    # disarmed on the ground: accepted, waits for arming in TAKEOFF (PX4; QGroundControl arms after it)
+    assert logic.takeoff(home_alt + 2.0, home_alt)[0] == M.MAV_RESULT_ACCEPTED
+    for _ in range(20):
+        autopilot.step()
+    assert logic.mode is FlightMode.TAKEOFF and not logic.armed and autopilot.state.uav_on_ground
     assert logic.arm() == (M.MAV_RESULT_ACCEPTED, "")
     # NAV_TAKEOFF param7 is AMSL: 801.8 m is 1.8 m above home
     assert logic.takeoff(home_alt + 1.8, home_alt)[0] == M.MAV_RESULT_ACCEPTED

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -70,15 +71,39 @@ def test_custom_modes():
     assert p.flight_mode_of_px4(1, 0) is None  # MANUAL: not supported
 
 
-def test_ports():
-    ports = p.Ports.for_instance(2)
-    assert (
+def _numbers(ports):
+    return (
         ports.gcs_remote.port,
         ports.gcs_local.port,
         ports.api_remote.port,
         ports.api_local.port,
         ports.companion.port,
-    ) == (14552, 18572, 14542, 14582, 14602)
+    )
+
+
+def test_ports_follow_px4s_multi_vehicle_layout():
+    """px4-rc.mavlink: GCS link to 14550 from 18570+I for every instance, API 14540+I from 14580+I, API
+    of instances above 9 to 14549; rcS: MAV_SYS_ID = 1 + I."""
+    assert _numbers(p.Ports.for_instance(0)) == (14550, 18570, 14540, 14580, 14600)
+    assert _numbers(p.Ports.for_instance(2)) == (14550, 18572, 14542, 14582, 14602)
+    assert _numbers(p.Ports.for_instance(9)) == (14550, 18579, 14549, 14589, 14609)
+    assert _numbers(p.Ports.for_instance(10)) == (14550, 18580, 14549, 14590, 14610)  # not 14550: the GCS port
+    assert _numbers(p.Ports.for_instance(3, gcs_port=15000))[0] == 15000
+    # the old layout's flaw: instance I's GCS port was instance I+10's API port
+    for i in range(30):
+        assert p.Ports.for_instance(i + 10).api_remote != p.Ports.for_instance(i).gcs_remote
+    assert [p.system_id_for_instance(i) for i in (0, 1, 2, 249, 250, 251, 1890)] == [1, 2, 3, 250, 1, 2, 141]
+
+
+def test_check_ports_names_the_clash():
+    twenty = {f"instance {i}": p.Ports.for_instance(i) for i in range(20)}
+    assert p.check_ports(twenty) is None
+    clash = p.check_ports({**twenty, "instance 20": p.Ports.for_instance(20)})
+    assert clash == "instance 20 and instance 0 both listen on port 14600"  # API local 14580+20 = companion 14600
+    bad_remote = dataclasses.replace(p.Ports.for_instance(1), api_remote=p.Endpoint("127.0.0.1", 14580))
+    assert "sends to port 14580, where instance 0 listens" in p.check_ports(
+        {"instance 0": twenty["instance 0"], "x": bad_remote}
+    )
 
 
 def _pack_unpack(mav, msg):

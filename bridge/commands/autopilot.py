@@ -18,8 +18,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "autopilot",
         help="run the plant as a MAVLink autopilot (PX4-style UDP ports)",
-        description="Run the simulator as a MAVLink 2 autopilot: GCS link to 14550+I, API link to 14540+I, "
-        "companion link on 14600+I. Stops on Ctrl-C or SIGTERM.",
+        description="Run the simulator as a MAVLink 2 autopilot, PX4's ports: GCS link to 14550 (every instance), "
+        "API link to 14540+I (14549 above instance 9), companion link on 14600+I; system id 1+I. "
+        "Stops on Ctrl-C or SIGTERM.",
     )
     p.add_argument(
         "--mission", metavar="FILE", help="mission file or shipped mission name (plant, disturbance, reference)"
@@ -38,7 +39,12 @@ def register(subparsers) -> None:
         action="store_false",
         help="pace the plant by the wall clock, holding the last setpoint",
     )
-    p.add_argument("--instance", type=int, default=0, metavar="I", help="add I to every port (default 0)")
+    p.add_argument(
+        "--instance", type=int, default=0, metavar="I", help="instance: local ports + I, system id 1+I (default 0)"
+    )
+    p.add_argument(
+        "--sys-id", type=int, metavar="N", help="MAVLink system id (MAV_SYS_ID; default 1+I, wrapping after 250)"
+    )
     p.add_argument(
         "--home",
         nargs=3,
@@ -46,9 +52,13 @@ def register(subparsers) -> None:
         metavar=("LAT", "LON", "ALT"),
         help="home [deg deg m AMSL] (default: the mission's origin, else UFMG, Belo Horizonte)",
     )
-    p.add_argument("--gcs-url", metavar="HOST:PORT", help="where GCS traffic goes (default 127.0.0.1:14550+I)")
+    p.add_argument("--gcs-url", metavar="HOST:PORT", help="where GCS traffic goes (default 127.0.0.1:14550)")
     p.add_argument("--gcs-local", metavar="HOST:PORT", help="local address of the GCS link (default 0.0.0.0:18570+I)")
-    p.add_argument("--api-url", metavar="HOST:PORT", help="where API traffic goes (default 127.0.0.1:14540+I)")
+    p.add_argument(
+        "--api-url",
+        metavar="HOST:PORT",
+        help="where API traffic goes (default 127.0.0.1:14540+I, 14549 above instance 9)",
+    )
     p.add_argument("--api-local", metavar="HOST:PORT", help="local address of the API link (default 0.0.0.0:14580+I)")
     p.add_argument(
         "--companion-url", metavar="HOST:PORT", help="address the companion link listens on (default 127.0.0.1:14600+I)"
@@ -85,12 +95,14 @@ def config_from_args(args: argparse.Namespace):
     """The `AutopilotConfig` of parsed arguments (UserError for bad values)."""
     from bridge.sitl.autopilot import AutopilotConfig
     from bridge.sitl.links import parse_address
-    from bridge.sitl.protocol import Endpoint, Ports
+    from bridge.sitl.protocol import MAX_INSTANCE, MAX_SYSTEM_ID, Endpoint, Ports
     from missions import MissionError, load_mission, resolve_mission
     from missions.geodesy import check_geodetic
 
-    if not 0 <= args.instance <= 1000:
-        raise UserError(f"--instance: {args.instance} outside 0..1000")
+    if not 0 <= args.instance <= MAX_INSTANCE:
+        raise UserError(f"--instance: {args.instance} outside 0..{MAX_INSTANCE}")
+    if args.sys_id is not None and not 1 <= args.sys_id <= MAX_SYSTEM_ID:
+        raise UserError(f"--sys-id: {args.sys_id} outside 1..{MAX_SYSTEM_ID}")
     mission = None
     if args.mission:
         try:
@@ -128,6 +140,7 @@ def config_from_args(args: argparse.Namespace):
         mission=mission,
         lockstep=args.lockstep,
         instance=args.instance,
+        system_id=args.sys_id,
         home=home,
         gcs_remote=parse_address(args.gcs_url, "--gcs-url") if args.gcs_url else ports.gcs_remote,
         gcs_local=local("--gcs-local", args.gcs_local, ports.gcs_local.port),
@@ -165,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
     p = autopilot.ports
     mode = "lockstep" if config.lockstep else "realtime"
     print(
-        f"tiltrotor autopilot (instance {config.instance}, {mode}, system 1 component 1, home "
+        f"tiltrotor autopilot (instance {config.instance}, {mode}, system {autopilot.system_id} component 1, home "
         f"{autopilot.home.lat0:.6f} {autopilot.home.lon0:.6f} {autopilot.home.alt0:.1f} m)",
         flush=True,
     )

@@ -34,6 +34,9 @@ def register(subparsers) -> None:
     )
     p.add_argument("--connect", metavar="URL", help="autopilot companion link (default udpout:127.0.0.1:14600+I)")
     p.add_argument("--instance", type=int, default=0, metavar="I", help="instance number: ports + I (default 0)")
+    p.add_argument(
+        "--sys-id", type=int, metavar="N", help="system id to start with (default 1+I; the autopilot's is adopted)"
+    )
     p.add_argument("--seed", type=int, help="seed of the measurement noise (default: the mission's, else 0)")
     p.add_argument("--summary", metavar="OUT.json", help="write the counters and step times at exit")
     from bridge.telemetry import sitl as sitl_telemetry
@@ -65,8 +68,10 @@ def run(args: argparse.Namespace) -> int:
             f"{args.mission}: controller {name!r} is not available here (available: "
             f"{', '.join(controller_names())}); choose one with --controller"
         )
+    if args.sys_id is not None and not 1 <= args.sys_id <= protocol.MAX_SYSTEM_ID:
+        raise UserError(f"--sys-id: {args.sys_id} outside 1..{protocol.MAX_SYSTEM_ID}")
     url = args.connect or f"udpout:127.0.0.1:{protocol.COMPANION_PORT + args.instance}"
-    link = Link(url)
+    link = Link(url, args.sys_id if args.sys_id is not None else protocol.system_id_for_instance(args.instance))
     logging.getLogger("bridge.sitl.companion").setLevel(logging.INFO)
     companion = Companion(link, controller_name=args.controller, mission=mission, seed=args.seed)
     from bridge.telemetry import sitl as sitl_telemetry

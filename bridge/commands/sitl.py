@@ -1,22 +1,29 @@
-"""`tiltrotor sitl`: the autopilot and the companion as two separate processes, one command.
+"""`tiltrotor sitl`: autopilot and companion processes, one pair per vehicle, one command.
 
-    tiltrotor sitl [--mission FILE] [--controller NAME] [--lockstep|--realtime] [--instance I]
+    tiltrotor sitl [--mission FILE]... [--controller NAME]... [--lockstep|--realtime] [--instance I]
+                   [--count N] [--spacing M] [--sys-id S] [--gcs-port PORT] [--api-port PORT]
                    [--autostart] [--seed N]
 
-Starts `python -m bridge.cli companion ...` first and waits until it is ready (its controller
-built; it then says hello at 10 Hz), then `python -m bridge.cli autopilot ...` with the same
-mission, seed and instance, so a lockstep autopilot finds its companion at once; once the
-autopilot printed its banner (links open) it prints the
-connection strings (QGroundControl / MAVProxy on UDP 14550+I, MAVSDK `udpin://0.0.0.0:14540+I`),
-and runs until Ctrl-C or SIGTERM, then stops both (SIGTERM, SIGKILL after `STOP_GRACE_S`) and exits
-0. If either process ends on its own, the other is stopped too and the exit code is non-zero (the
-child's code, or 1). Both children run in their own sessions, so a Ctrl-C reaches only this
-process, which stops them in order.
+Vehicle k (0 .. N-1) is instance I+k with PX4's multi-vehicle layout (`bridge.sitl.protocol`):
+system id S+k (default 1+I+k), every GCS link sent to the same UDP port (`--gcs-port`, default
+14550: one QGroundControl or MAVProxy shows all vehicles), the API link to 14540+I+k (PX4: 14549
+above instance 9; `--api-port P` puts vehicle k on P+k), its companion on 14600+I+k. Homes are
+spread `--spacing` metres apart eastwards from the first mission's origin (else UFMG, Belo
+Horizonte). `--mission` and `--controller` are given once (every vehicle) or once per vehicle.
+
+Starts every `python -m bridge.cli companion ...` first and waits until each is ready (controller
+built; it says hello at 10 Hz), then the `python -m bridge.cli autopilot ...` processes with the same
+mission, seed and instance, so a lockstep autopilot finds its companion at once; once every autopilot
+printed its banner (links open) it prints the connection strings and runs until Ctrl-C or SIGTERM,
+then stops every child (SIGTERM, SIGKILL after `STOP_GRACE_S`) and exits 0. If any process ends on
+its own, all others are stopped too and the exit code is non-zero (the child's code, or 1). Children
+run in their own sessions, so a Ctrl-C reaches only this process, which stops them in order.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import subprocess
 import sys
@@ -29,17 +36,28 @@ from controllers.registry import controller_names
 STOP_GRACE_S = 5.0
 AUTOPILOT_READY_LINE = "tiltrotor autopilot ("  # the first line `tiltrotor autopilot` prints, its links open
 READY_TIMEOUT_S = 300.0  # first run: compiling a controller can take minutes
+MAX_COUNT = 20  # vehicle 20's API local port 14580+20 would be vehicle 0's companion port 14600
+DEFAULT_SPACING_M = 5.0
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "sitl",
-        help="run the autopilot and the companion (two processes) for MAVSDK / QGC / MAVProxy",
-        description="Start `tiltrotor autopilot` and `tiltrotor companion` as separate processes, print the "
-        "connection strings, stop both on Ctrl-C.",
+        help="run autopilot and companion processes (one pair per vehicle) for MAVSDK / QGC / MAVProxy",
+        description="Start `tiltrotor autopilot` and `tiltrotor companion` as separate processes (N pairs with "
+        "--count N, PX4's multi-vehicle ports), print the connection strings, stop all on Ctrl-C.",
     )
-    p.add_argument("--mission", metavar="FILE", help="mission file or shipped mission name for both processes")
-    p.add_argument("--controller", help=f"the companion's controller: {', '.join(controller_names())}")
+    p.add_argument(
+        "--mission",
+        metavar="FILE",
+        action="append",
+        help="mission file or shipped mission name: once for every vehicle, or once per vehicle",
+    )
+    p.add_argument(
+        "--controller",
+        action="append",
+        help=f"the companion's controller, once or once per vehicle: {', '.join(controller_names())}",
+    )
     pace = p.add_mutually_exclusive_group()
     pace.add_argument(
         "--lockstep",
@@ -55,47 +73,173 @@ def register(subparsers) -> None:
         const="realtime",
         help="pace the plant by the wall clock, holding the last setpoint",
     )
-    p.add_argument("--instance", type=int, default=0, metavar="I", help="instance number: every port + I")
+    p.add_argument("--instance", type=int, default=0, metavar="I", help="instance of the first vehicle (ports + I)")
+    p.add_argument("--count", type=int, default=1, metavar="N", help=f"number of vehicles, 1..{MAX_COUNT} (default 1)")
+    p.add_argument(
+        "--spacing",
+        type=float,
+        default=DEFAULT_SPACING_M,
+        metavar="M",
+        help=f"east distance between the homes of consecutive vehicles [m] (default {DEFAULT_SPACING_M:g})",
+    )
+    p.add_argument("--sys-id", type=int, metavar="S", help="system id of the first vehicle (default 1+I)")
+    p.add_argument(
+        "--gcs-port", type=int, default=14550, metavar="PORT", help="UDP port every GCS link sends to (default 14550)"
+    )
+    p.add_argument(
+        "--api-port",
+        type=int,
+        metavar="PORT",
+        help="API port of the first vehicle, vehicle k on PORT+k (default PX4's)",
+    )
     p.add_argument(
         "--autostart", action="store_true", help="start at the mission's initial state, armed, in MISSION mode at t = 0"
     )
     p.add_argument("--seed", type=int, help="seed of the measurement noise (default: the mission's)")
     from bridge.telemetry import sitl as sitl_telemetry
 
-    sitl_telemetry.add_arguments(p)  # --record OUT.mcap: a `tiltrotor record` process records both children
+    sitl_telemetry.add_arguments(p)  # --record OUT.mcap: a `tiltrotor record` process records the children
     p.set_defaults(handler=run, pace="lockstep")
 
 
-def child_commands(args: argparse.Namespace) -> tuple[list[str], list[str]]:
-    """(companion argv, autopilot argv) of the two processes."""
+@dataclasses.dataclass(frozen=True)
+class VehiclePlan:
+    """One autopilot + companion pair of a run."""
+
+    index: int  # k, 0 .. N-1
+    instance: int
+    system_id: int
+    mission: str | None  # absolute path
+    controller: str | None
+    home: tuple[float, float, float] | None  # None: the autopilot's default (the mission's origin)
+    ports: object  # bridge.sitl.protocol.Ports
+    name_suffix: str  # "" for a single vehicle, else the index (child names, telemetry vehicle names)
+
+
+def _per_vehicle(values: list | None, count: int, option: str) -> list:
+    if not values:
+        return [None] * count
+    if len(values) == 1:
+        return list(values) * count
+    if len(values) != count:
+        raise UserError(f"{option}: given {len(values)} times for --count {count} (give it once or {count} times)")
+    return list(values)
+
+
+def plan_vehicles(args: argparse.Namespace) -> list[VehiclePlan]:
+    """The pairs of a run (UserError for bad options: counts, ports, missions, controllers)."""
+    from bridge.sitl.autopilot import DEFAULT_HOME
+    from bridge.sitl.protocol import (
+        MAX_INSTANCE,
+        MAX_SYSTEM_ID,
+        Endpoint,
+        Ports,
+        check_ports,
+        system_id_for_instance,
+    )
+    from missions import KNOWN_CONTROLLERS, MissionError, load_mission, resolve_mission
+    from missions.geodesy import LocalFrame
+
+    if args.instance < 0:
+        raise UserError(f"--instance {args.instance}: must not be negative")
+    if not 1 <= args.count <= MAX_COUNT:
+        raise UserError(f"--count {args.count}: outside 1..{MAX_COUNT}")
+    if args.instance + args.count - 1 > MAX_INSTANCE:
+        raise UserError(f"--instance {args.instance} --count {args.count}: instances above {MAX_INSTANCE}")
+    for option, port in (("--gcs-port", args.gcs_port), ("--api-port", args.api_port)):
+        if port is not None and not 0 < port < 65536 - args.count:
+            raise UserError(f"{option} {port}: outside 1..{65535 - args.count}")
+    if not args.spacing >= 0:
+        raise UserError(f"--spacing {args.spacing}: must not be negative")
+    first_sys = args.sys_id if args.sys_id is not None else system_id_for_instance(args.instance)
+    if args.sys_id is not None and not 1 <= args.sys_id <= MAX_SYSTEM_ID - args.count + 1:
+        raise UserError(
+            f"--sys-id {args.sys_id}: the system ids of {args.count} vehicles must stay in 1..{MAX_SYSTEM_ID}"
+        )
+    controllers = _per_vehicle(args.controller, args.count, "--controller")
+    for name in controllers:
+        if name is not None and name not in controller_names():
+            raise UserError(f"--controller {name!r}: unknown; available: {', '.join(controller_names())}")
+    missions = []
+    origin = None
+    for k, name in enumerate(_per_vehicle(args.mission, args.count, "--mission")):
+        if name is None:
+            missions.append(None)
+            continue
+        path = resolve_mission(name)
+        try:  # one clear line now rather than two from the children
+            mission = load_mission(path, known_controllers=set(KNOWN_CONTROLLERS) | set(controller_names()))
+        except MissionError as exc:
+            raise UserError(str(exc)) from None
+        if controllers[k] is None and mission.controller not in controller_names():
+            raise UserError(
+                f"{path}: controller {mission.controller!r} is not available here (available: "
+                f"{', '.join(controller_names())}); choose one with --controller"
+            )
+        if origin is None and mission.origin is not None:
+            origin = mission.origin
+        missions.append(str(path.resolve()))
+    if args.autostart and any(m is None for m in missions):
+        raise UserError("--autostart needs --mission FILE (the mission whose initial state it starts from)")
+    base = origin if origin is not None else LocalFrame(*DEFAULT_HOME)
+    plans = []
+    for k in range(args.count):
+        instance = args.instance + k
+        ports = Ports.for_instance(instance, gcs_port=args.gcs_port)
+        if args.api_port is not None:
+            ports = dataclasses.replace(ports, api_remote=Endpoint(ports.api_remote.host, args.api_port + k))
+        home = None
+        if args.count > 1:
+            lat, lon, alt = base.to_geodetic(k * args.spacing, 0.0, 0.0)
+            home = (float(lat), float(lon), float(alt))
+        suffix = "" if args.count == 1 else str(k)
+        plans.append(VehiclePlan(k, instance, first_sys + k, missions[k], controllers[k], home, ports, suffix))
+    clash = check_ports({f"vehicle {p.index} (instance {p.instance})": p.ports for p in plans})
+    if clash:
+        raise UserError(f"--instance {args.instance} --count {args.count}: {clash}")
+    return plans
+
+
+def child_commands(args: argparse.Namespace, plan: VehiclePlan) -> tuple[list[str], list[str]]:
+    """(companion argv, autopilot argv) of one vehicle."""
     base = [sys.executable, "-m", "bridge.cli"]
     if getattr(args, "verbose", False):
         base.append("-v")
-    common = ["--instance", str(args.instance)]
-    if args.mission is not None:
-        common += ["--mission", str(args.mission)]
+    common = ["--instance", str(plan.instance), "--sys-id", str(plan.system_id)]
+    if plan.mission is not None:
+        common += ["--mission", plan.mission]
     if args.seed is not None:
         common += ["--seed", str(args.seed)]
     companion = base + ["companion", *common]
-    if args.controller is not None:
-        companion += ["--controller", args.controller]
-    autopilot = base + ["autopilot", *common, f"--{args.pace}"]
+    if plan.controller is not None:
+        companion += ["--controller", plan.controller]
+    p = plan.ports
+    autopilot = base + [
+        "autopilot",
+        *common,
+        f"--{args.pace}",
+        "--gcs-url",
+        f"{p.gcs_remote.host}:{p.gcs_remote.port}",
+        "--api-url",
+        f"{p.api_remote.host}:{p.api_remote.port}",
+    ]
+    if plan.home is not None:
+        autopilot += ["--home", *(f"{v:.9f}" for v in plan.home)]
     if args.autostart:
         autopilot.append("--autostart")
     return companion, autopilot
 
 
 def _telemetry(args: argparse.Namespace, stop: threading.Event) -> tuple[_Child | None, list[str]]:
-    """(the recorder child or None, the telemetry options of both children) for --record / --zenoh.
+    """(the recorder child or None, the telemetry options of every child) for --record / --zenoh.
 
     With --record, a `tiltrotor record` process listens on a free loopback port (or joins the
-    --zenoh-connect endpoints) and both children publish to it; it is ready before they start."""
+    --zenoh-connect endpoints) and every child publishes to it; it is ready before they start."""
     from bridge.telemetry import sitl as sitl_telemetry
 
     if not (args.record or args.zenoh):
         return None, []
-    vehicle = sitl_telemetry.vehicle_name(args)
-    argv = ["--zenoh", "--vehicle-name", vehicle]
+    argv = ["--zenoh"]
     if args.zenoh_config:
         endpoints = ["--zenoh-config", args.zenoh_config]
         argv += endpoints
@@ -114,18 +258,10 @@ def _telemetry(args: argparse.Namespace, stop: threading.Event) -> tuple[_Child 
         endpoints = []
     if not args.record:
         return None, argv
+    keys = f"tiltrotor/{sitl_telemetry.vehicle_name(args)}/**" if args.count == 1 else "tiltrotor/**"
     recorder = _Child(
         "recorder",
-        [
-            sys.executable,
-            "-m",
-            "bridge.cli",
-            "record",
-            str(args.record),
-            "--keys",
-            f"tiltrotor/{vehicle}/**",
-            *endpoints,
-        ],
+        [sys.executable, "-m", "bridge.cli", "record", str(args.record), "--keys", keys, *endpoints],
         "recording",
     )
     deadline = time.monotonic() + 60
@@ -136,10 +272,17 @@ def _telemetry(args: argparse.Namespace, stop: threading.Event) -> tuple[_Child 
     return recorder, argv
 
 
-def connection_strings(instance: int) -> dict[str, str]:
+def _vehicle_name(args: argparse.Namespace, plan: VehiclePlan) -> list[str]:
+    """The --vehicle-name of one vehicle's children (default sitl<instance>; a given name gets the index)."""
+    if getattr(args, "vehicle_name", None):
+        return ["--vehicle-name", f"{args.vehicle_name}{plan.name_suffix}"]
+    return []
+
+
+def connection_strings(instance: int, gcs_port: int = 14550) -> dict[str, str]:
     from bridge.sitl.protocol import Ports
 
-    return Ports.for_instance(instance).connection_strings()
+    return Ports.for_instance(instance, gcs_port=gcs_port).connection_strings()
 
 
 class _Child:
@@ -190,30 +333,35 @@ class _Child:
         return self.proc.returncode
 
 
+def _wait_ready(children: list[_Child], watched: list[_Child], stop: threading.Event, deadline: float) -> bool:
+    """Wait until every child of `children` is ready; False if stopped, a watched child ended, or time ran out."""
+    while not all(c.ready.is_set() for c in children):
+        if stop.is_set() or any(c.poll() is not None for c in watched) or time.monotonic() > deadline:
+            return False
+        stop.wait(0.2)
+    return not stop.is_set()
+
+
+def _banner(args: argparse.Namespace, plans: list[VehiclePlan], pairs: list[tuple[_Child, _Child]]) -> None:
+    for plan, (companion, autopilot) in zip(plans, pairs, strict=True):
+        who = f"vehicle {plan.index}, " if len(plans) > 1 else ""
+        print(
+            f"tiltrotor sitl: {who}instance {plan.instance}, system {plan.system_id}, {args.pace}, pids companion "
+            f"{companion.proc.pid} autopilot {autopilot.proc.pid}",
+            flush=True,
+        )
+        p = plan.ports
+        print(f"  api (MAVSDK): udpin://0.0.0.0:{p.api_remote.port}", flush=True)
+        print(f"  companion: udpout:{p.companion.host}:{p.companion.port}", flush=True)
+    gcs = plans[0].ports.gcs_remote
+    print(f"  gcs (QGroundControl, MAVProxy): udpin:{gcs.host}:{gcs.port}", flush=True)
+    print("  Ctrl-C stops both" if len(plans) == 1 else f"  Ctrl-C stops all {len(plans)} vehicles", flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     from bridge.commands.companion import READY_LINE
 
-    if args.instance < 0:
-        raise UserError(f"--instance {args.instance}: must not be negative")
-    if args.controller is not None and args.controller not in controller_names():
-        raise UserError(f"--controller {args.controller!r}: unknown; available: {', '.join(controller_names())}")
-    if args.mission is not None:
-        from missions import KNOWN_CONTROLLERS, MissionError, load_mission, resolve_mission
-
-        path = resolve_mission(args.mission)
-        try:  # one clear line now rather than two from the children
-            mission = load_mission(path, known_controllers=set(KNOWN_CONTROLLERS) | set(controller_names()))
-        except MissionError as exc:
-            raise UserError(str(exc)) from None
-        if args.controller is None and mission.controller not in controller_names():
-            raise UserError(
-                f"{path}: controller {mission.controller!r} is not available here (available: "
-                f"{', '.join(controller_names())}); choose one with --controller"
-            )
-        args.mission = str(path.resolve())
-    if args.autostart and args.mission is None:
-        raise UserError("--autostart needs --mission FILE (the mission whose initial state it starts from)")
-
+    plans = plan_vehicles(args)
     stop = threading.Event()
     received: list[int] = []
 
@@ -222,42 +370,33 @@ def run(args: argparse.Namespace) -> int:
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    companion_argv, autopilot_argv = child_commands(args)
     children: list[_Child] = []
     recorder = None
     try:
         recorder, telemetry_argv = _telemetry(args, stop)
-        companion_argv += telemetry_argv
-        autopilot_argv += telemetry_argv
-        companion = _Child("companion", companion_argv, READY_LINE)
-        children.append(companion)
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while not companion.ready.wait(0.2):
-            if stop.is_set() or companion.poll() is not None or time.monotonic() > deadline:
-                break
-        if companion.ready.is_set() and not stop.is_set():
-            autopilot = _Child("autopilot", autopilot_argv, AUTOPILOT_READY_LINE)
-            children.append(autopilot)
-            while not autopilot.ready.wait(0.2):
-                if (
-                    stop.is_set()
-                    or autopilot.poll() is not None
-                    or companion.poll() is not None
-                    or time.monotonic() > deadline
-                ):
-                    break
-        if len(children) == 2 and children[1].ready.is_set() and not stop.is_set():
-            print(
-                f"tiltrotor sitl: instance {args.instance}, {args.pace}, pids companion {companion.proc.pid} "
-                f"autopilot {children[1].proc.pid}",
-                flush=True,
+        argvs = [child_commands(args, plan) for plan in plans]
+        companions = []
+        for plan, (companion_argv, _) in zip(plans, argvs, strict=True):
+            child = _Child(
+                f"companion{plan.name_suffix}", companion_argv + telemetry_argv + _vehicle_name(args, plan), READY_LINE
             )
-            for who, url in connection_strings(args.instance).items():
-                print(f"  {who}: {url}", flush=True)
-            print("  Ctrl-C stops both", flush=True)
+            companions.append(child)
+            children.append(child)
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        autopilots = []
+        if _wait_ready(companions, children, stop, deadline):
+            for plan, (_, autopilot_argv) in zip(plans, argvs, strict=True):
+                child = _Child(
+                    f"autopilot{plan.name_suffix}",
+                    autopilot_argv + telemetry_argv + _vehicle_name(args, plan),
+                    AUTOPILOT_READY_LINE,
+                )
+                autopilots.append(child)
+                children.append(child)
+            if _wait_ready(autopilots, children, stop, deadline):
+                _banner(args, plans, list(zip(companions, autopilots, strict=True)))
         while not stop.is_set():
-            ended = [c for c in children if c.poll() is not None]
-            if ended or len(children) < 2:
+            if len(children) < 2 * len(plans) or any(c.poll() is not None for c in children):
                 break
             stop.wait(0.2)
     finally:

@@ -44,7 +44,9 @@ from bridge.flight import mission_simulator, mission_vehicle, reset_to_initial
 from bridge.frames import ned_to_enu, psi_from_yaw_ned
 from bridge.sitl import streams
 from bridge.sitl.commands import CommandHandler, autopilot_version
+from bridge.sitl.failsafes import LinkFailsafes
 from bridge.sitl.links import Link
+from bridge.sitl.manual_control import ManualControl
 from bridge.sitl.mission_protocol import MissionItem, MissionServer
 from bridge.sitl.modes import Decision, FlightLogic, MissionPlan, Source, item_end_times
 from bridge.sitl.params import ParamStore, autopilot_params, decode_value, param_name
@@ -53,6 +55,7 @@ from bridge.sitl.protocol import (
     COMPANION_TIMEOUT_S,
     CONTROL_PERIOD_S,
     LOCKSTEP_TIMEOUT_S,
+    MAX_SYSTEM_ID,
     BadPacket,
     Endpoint,
     FlightMode,
@@ -60,8 +63,10 @@ from bridge.sitl.protocol import (
     decode_setpoint,
     encode_state_frame,
     state_frame,
+    system_id_for_instance,
     time_usec_of,
 )
+from bridge.sitl.px4_params import px4_parameters
 from missions.geodesy import LocalFrame, psi_to_heading
 from plant.coordinates import UAV
 from plant.sensors import SensorNoise, measure
@@ -86,6 +91,7 @@ class AutopilotConfig:
     mission: object | None = None  # missions.Mission from --mission FILE
     lockstep: bool = True
     instance: int = 0
+    system_id: int | None = None  # MAV_SYS_ID; default 1 + instance (`system_id_for_instance`)
     home: tuple[float, float, float] | None = None  # default: the mission's origin, else DEFAULT_HOME
     gcs_remote: Endpoint | None = None
     gcs_local: Endpoint | None = None
@@ -145,15 +151,31 @@ class Autopilot:
         self._geodesy = streams.GeodeticConverter(self.home)
         from controllers.registry import controller_names
 
+        self.system_id = (
+            int(config.system_id) if config.system_id is not None else system_id_for_instance(config.instance)
+        )
+        if not 1 <= self.system_id <= MAX_SYSTEM_ID:
+            raise ValueError(f"system id {self.system_id} outside 1..{MAX_SYSTEM_ID}")
         self.params = ParamStore(
             autopilot_params(
                 self.vehicle, controller_names(), self.mission.controller if self.mission is not None else None
-            ),
-            on_change={"TR_ROPE_LEN": self._set_rope_length, "MPC_LAND_SPEED": self._set_land_speed},
+            )
+            + px4_parameters(self.system_id),
+            on_change={
+                "TR_ROPE_LEN": self._set_rope_length,
+                "MPC_LAND_SPEED": self._set_land_speed,
+                "MAV_SYS_ID": lambda value: "MAV_SYS_ID is fixed at start (tiltrotor autopilot --sys-id N)",
+            },
         )
         self.stabiliser = self._build_stabiliser(self.vehicle)
         self.logic = FlightLogic(self.params)
+        self.manual = ManualControl(self.params, self.system_id)
+        self.logic.manual = self.manual
+        self.logic.stick_floor_m = float(self.stabiliser.landing_setpoint(0.0, 0.0, 0.0).position[2])
+        self.failsafes = LinkFailsafes(self.params, self.logic, self.manual)
+        self._manual_refusal_announced = False
         self.missions = MissionServer(
+            system_id=self.system_id,
             validate=self._validate_upload,
             on_set_current=self.logic.set_current,
             on_rejected=lambda text: self.logic.say(text, M.MAV_SEVERITY_WARNING),
@@ -216,9 +238,9 @@ class Autopilot:
         """Bind the three UDP links (UserError naming the address if one cannot be bound)."""
         p = self.ports
         try:
-            self.links.append(Link("gcs", p.gcs_local, p.gcs_remote, "--gcs-local"))
-            self.links.append(Link("api", p.api_local, p.api_remote, "--api-local"))
-            self.links.append(Link("companion", p.companion, None, "--companion-url"))
+            self.links.append(Link("gcs", p.gcs_local, p.gcs_remote, "--gcs-local", self.system_id))
+            self.links.append(Link("api", p.api_local, p.api_remote, "--api-local", self.system_id))
+            self.links.append(Link("companion", p.companion, None, "--companion-url", self.system_id))
         except Exception:
             self.close()
             raise
@@ -384,6 +406,10 @@ class Autopilot:
             if kind == "HEARTBEAT":
                 if msg.get_srcComponent() == COMPANION_COMPONENT_ID:
                     self._companion_wall = time.monotonic()
+                elif msg.type == M.MAV_TYPE_GCS:
+                    self.failsafes.gcs_heartbeat(self.state.t)
+            elif kind == "MANUAL_CONTROL":
+                self._manual_control(msg)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                 self.commands.handle(link, msg)
             elif kind == "SET_ACTUATOR_CONTROL_TARGET":
@@ -394,6 +420,8 @@ class Autopilot:
                 self._set_mode_message(msg)
             elif kind.startswith("MISSION_"):
                 self.missions.handle(link, msg)
+            elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET") and not self._addressed(msg):
+                pass  # another vehicle's (a ground station on the shared port writes to every vehicle)
             elif kind == "PARAM_REQUEST_LIST":
                 for spec in self.params.specs:
                     link.send(self.params.param_value(link.mav, spec.name))
@@ -408,13 +436,25 @@ class Autopilot:
                 if msg.target_system == 0:
                     link.send(link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
             elif kind == "FILE_TRANSFER_PROTOCOL":
-                self._ftp_nak(link, msg)
+                if msg.target_system in (0, self.system_id) and msg.target_component in (0, 1):
+                    self._ftp_nak(link, msg)
         except Exception:  # noqa: BLE001 - one bad message must not end the flight
             self.stats.handler_errors += 1
             LOG.exception("%s link: handling %s failed", link.kind, kind)
 
+    def _addressed(self, msg) -> bool:
+        """The message names this autopilot (its system or all systems, component 1 or all)."""
+        return msg.target_system in (0, self.system_id) and msg.target_component in (0, 1)
+
+    def _manual_control(self, msg) -> None:
+        """MANUAL_CONTROL: sticks for POSCTL/ALTCTL (bridge.sitl.manual_control); a refusal is announced once."""
+        reason = self.manual.receive(msg, self.state.t)
+        if reason is not None and msg.target in (0, self.system_id) and not self._manual_refusal_announced:
+            self._manual_refusal_announced = True
+            self.logic.say(f"Manual control ignored: {reason}", M.MAV_SEVERITY_WARNING)
+
     def _setpoint(self, link: Link, msg) -> None:
-        if msg.target_system not in (0, 1):
+        if msg.target_system not in (0, self.system_id):
             return
         try:
             u = decode_setpoint(msg, self.vehicle)
@@ -434,7 +474,7 @@ class Autopilot:
         """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED: a position (and yaw) setpoint of B; a
         velocity-only setpoint becomes a point 1 s ahead at that velocity (decision: the stabiliser
         tracks positions). Anything else (accelerations only, other frames) is ignored and counted."""
-        if msg.target_system not in (0, 1) or msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
+        if msg.target_system not in (0, self.system_id) or msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
             self.stats.bad_setpoints += 1
             return
         mask = msg.type_mask
@@ -466,7 +506,7 @@ class Autopilot:
 
     def _set_mode_message(self, msg) -> None:
         """The legacy SET_MODE message (no ACK): PX4 custom modes only."""
-        if msg.target_system not in (0, 1) or not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        if msg.target_system not in (0, self.system_id) or not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return
         from bridge.sitl.protocol import decode_custom_mode, flight_mode_of_px4
 
@@ -647,6 +687,7 @@ class Autopilot:
         """One control period (module docstring)."""
         self.poll()
         fresh = self._exchange()
+        self.failsafes.update(self.state.t)
         decision = self.logic.decide(self.state, fresh)
         u = self._command(decision)
         if self.state.outcome is None:
@@ -684,7 +725,9 @@ class Autopilot:
         if self._source is not Source.STABILISER:
             self.stabiliser.reset(meas)
         self._source = source
-        if decision.follow_reference:
+        if decision.reference is not None:  # the stick reference of POSCTL/ALTCTL, at the plant time
+            command = self.stabiliser.update(self.state.t, meas, decision.reference)
+        elif decision.follow_reference:
             command = self.stabiliser.update(decision.mission_time_s, meas, self.logic.plan.mission.reference)
         else:
             from controllers.stabiliser import Setpoint

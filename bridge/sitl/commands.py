@@ -13,10 +13,18 @@ Supported (PX4 semantics):
 - MAV_CMD_GET_MESSAGE_INTERVAL (510): answered with MESSAGE_INTERVAL.
 - MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520): AUTOPILOT_VERSION; MAV_CMD_GET_HOME_POSITION (410):
   HOME_POSITION (older clients).
-Everything else: MAV_RESULT_UNSUPPORTED. A command for another system/component is ignored.
 
-`CommandHandler(autopilot)` needs from the autopilot: `logic` (`modes.FlightLogic`), `home`
-(`LocalFrame`), `mission_start(seq)`, `message_for(link, msg_id)` (one message or None).
+- MAV_CMD_DO_REPOSITION (192): hold at param5/6 (lat, lon; NaN: here), param7 (AMSL altitude; NaN:
+  the current one), param4 (yaw [rad], NED; NaN: the current heading): QGroundControl's Pause,
+  Go to location and Change altitude on PX4 (`PX4FirmwarePlugin::pauseVehicle`, ...). Armed only.
+Everything else, including the requests QGroundControl expects to be refused (REQUEST_MESSAGE of
+PROTOCOL_VERSION, COMPONENT_INFORMATION, COMPONENT_METADATA, AVAILABLE_MODES; see
+docs/qgroundcontrol.md): MAV_RESULT_UNSUPPORTED, at once. A command for another system/component
+is ignored (a ground station on the shared GCS port writes every vehicle's commands to every vehicle).
+COMMAND_INT carries latitude and longitude in degE7 (x, y): they reach the handlers in degrees.
+
+`CommandHandler(autopilot)` needs from the autopilot: `system_id`, `logic` (`modes.FlightLogic`),
+`home` (`LocalFrame`), `state`, `mission_start(seq)`, `message_for(link, msg_id)` (one message or None).
 """
 
 from __future__ import annotations
@@ -26,8 +34,9 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, FlightMode, flight_mode_of_px4
+from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, FlightMode, flight_mode_of_px4
 from bridge.sitl.streams import STREAM_IDS
+from plant.coordinates import UAV
 
 LOG = logging.getLogger(__name__)
 M = mavlink2
@@ -68,6 +77,7 @@ class CommandHandler:
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_interval,
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._capabilities,
+            M.MAV_CMD_DO_REPOSITION: self._reposition,
             M.MAV_CMD_GET_HOME_POSITION: lambda link, p: self._request_message(
                 link, [M.MAVLINK_MSG_ID_HOME_POSITION] + p[1:]
             ),
@@ -75,10 +85,10 @@ class CommandHandler:
 
     def handle(self, link, msg) -> None:
         """Answer a COMMAND_LONG or COMMAND_INT on `link` (ACK first, then any requested message)."""
-        if msg.target_system not in (0, SYSTEM_ID) or msg.target_component not in (0, AUTOPILOT_COMPONENT_ID):
+        if msg.target_system not in (0, self.ap.system_id) or msg.target_component not in (0, AUTOPILOT_COMPONENT_ID):
             return
         if msg.get_type() == "COMMAND_INT":
-            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z]
         else:
             params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         handler = self._handlers.get(msg.command)
@@ -139,6 +149,21 @@ class CommandHandler:
         if reply is None:
             return M.MAV_RESULT_UNSUPPORTED, f"message {msg_id} not available"
         return M.MAV_RESULT_ACCEPTED, "", [reply]
+
+    def _reposition(self, link, p):
+        from bridge.frames import psi_from_yaw_ned
+
+        state = self.ap.state
+        x, y, z = (float(v) for v in state.xi_B)
+        psi = float(state.x_uav[UAV.q("psi")])
+        if math.isfinite(p[4]) and math.isfinite(p[5]) and not (p[4] == 0 and p[5] == 0):
+            east, north, _ = self.ap.home.to_local(p[4], p[5], self.ap.home.alt0)
+            x, y = float(east), float(north)
+        if math.isfinite(p[6]):
+            z = float(p[6]) - self.ap.home.alt0
+        if math.isfinite(p[3]):
+            psi = psi_from_yaw_ned(float(p[3]))
+        return self.ap.logic.hold_at(x, y, z, psi)
 
     def _capabilities(self, link, p):
         return M.MAV_RESULT_ACCEPTED, "", [autopilot_version(link.mav)]

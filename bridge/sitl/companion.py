@@ -3,7 +3,8 @@
     tiltrotor companion [--mission FILE] [--controller NAME] [--connect udpout:127.0.0.1:14600]
 
 It speaks first on the companion link (`bridge.sitl.protocol`): HEARTBEAT as
-MAV_TYPE_ONBOARD_CONTROLLER, component 191, at 1 Hz (wall clock; at 10 Hz until the first state
+MAV_TYPE_ONBOARD_CONTROLLER, component 191 of its system (`--sys-id`, default 1 + instance; it
+adopts the system id of the autopilot's first HEARTBEAT and addresses everything to it), at 1 Hz (wall clock; at 10 Hz until the first state
 frame arrives, so a lockstep autopilot starting after it finds it within 0.1 s). It answers EVERY state frame
 (ODOMETRY + DEBUG_FLOAT_ARRAY "TR_STATE" of one time_usec) with one SET_ACTUATOR_CONTROL_TARGET of
 the same time_usec, so a lockstep autopilot never waits for it:
@@ -99,11 +100,11 @@ def parse_udp_url(url: str) -> tuple[str, int]:
 
 
 class Link:
-    """A connected UDP socket speaking MAVLink 2 as system 1, component 191."""
+    """A connected UDP socket speaking MAVLink 2 as `system_id`, component 191."""
 
-    def __init__(self, url: str):
+    def __init__(self, url: str, system_id: int = protocol.SYSTEM_ID):
         self.address = parse_udp_url(url)
-        self.mav = protocol.new_mavlink(protocol.COMPANION_COMPONENT_ID)
+        self.mav = protocol.new_mavlink(protocol.COMPANION_COMPONENT_ID, system_id)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.connect(self.address)
@@ -279,6 +280,7 @@ class Companion:
         self.stats = CompanionStats()
         self.home: tuple[float, float, float] | None = None
         self.autopilot_seen = False
+        self.target_system = int(link.mav.srcSystem)  # the autopilot's system id (adopted from its HEARTBEAT)
         self._odometry: dict[int, Any] = {}
         self._active: protocol.FlightMode | None = None
         self._reference = None
@@ -324,12 +326,16 @@ class Companion:
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == protocol.AUTOPILOT_COMPONENT_ID:
             self.autopilot_seen = True
+            if msg.get_srcSystem() != self.target_system:
+                LOG.info("the autopilot is system %d: the companion joins it", msg.get_srcSystem())
+                self.target_system = msg.get_srcSystem()
+                self.link.mav.srcSystem = self.target_system
             if not self._params_requested:
                 self._params_requested = True
                 for name in CONTROLLER_PARAMS:
                     self.link.send(
                         self.link.mav.param_request_read_encode(
-                            protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID, name.encode(), -1
+                            self.target_system, protocol.AUTOPILOT_COMPONENT_ID, name.encode(), -1
                         )
                     )
         elif kind == "PARAM_VALUE" and msg.get_srcComponent() == protocol.AUTOPILOT_COMPONENT_ID:
@@ -380,7 +386,7 @@ class Companion:
         mine = names.index(self.controller_name)
         self.link.send(
             self.link.mav.param_set_encode(
-                protocol.SYSTEM_ID,
+                self.target_system,
                 protocol.AUTOPILOT_COMPONENT_ID,
                 b"TR_CTRL",
                 encode_value(mine, param_type),
@@ -451,7 +457,7 @@ class Companion:
                 LOG.info("%s ended at t = %.3f s (now %s)", self._active.name, frame.t, mode.name)
             self._active = None
             u = self.trim_u
-        self.link.send(protocol.encode_setpoint(self.link.mav, frame.time_usec, u, self.vehicle))
+        self.link.send(protocol.encode_setpoint(self.link.mav, frame.time_usec, u, self.vehicle, self.target_system))
         self.stats.setpoints += 1
         if self.telemetry is not None and mode.flown_by_companion:  # never raises
             updated, self._command_obj = self._command_obj, None
@@ -608,7 +614,9 @@ class Companion:
         elif msg.time_usec in self._odometry and protocol.is_state_array(msg):
             self._odometry.pop(msg.time_usec)
             self.stats.frames += 1
-            self.link.send(protocol.encode_setpoint(self.link.mav, msg.time_usec, self._u, self.vehicle))
+            self.link.send(
+                protocol.encode_setpoint(self.link.mav, msg.time_usec, self._u, self.vehicle, self.target_system)
+            )
             self.stats.setpoints += 1
 
     def _request(self, send: Callable[[], None], match: Callable[[Any], bool], what: str):
@@ -622,7 +630,7 @@ class Companion:
     def download(self, mission_type: int) -> list[MissionItem]:
         """The items of `mission_type` (0 mission, 1 fence) by the mission protocol (download)."""
         mav = self.link.mav
-        target = (protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID)
+        target = (self.target_system, protocol.AUTOPILOT_COMPONENT_ID)
         count = self._request(
             lambda: self.link.send(mav.mission_request_list_encode(*target, mission_type)),
             lambda m: m.get_type() == "MISSION_COUNT" and m.mission_type == mission_type,
@@ -649,7 +657,7 @@ class Companion:
         msg = self._request(
             lambda: self.link.send(
                 mav.command_long_encode(
-                    protocol.SYSTEM_ID,
+                    self.target_system,
                     protocol.AUTOPILOT_COMPONENT_ID,
                     mavlink2.MAV_CMD_REQUEST_MESSAGE,
                     0,

@@ -1,9 +1,9 @@
 """UDP MAVLink links of the autopilot, PX4 style.
 
 A `Link` is one UDP socket bound to a local address with one peer address:
-- GCS and API links send to a configured remote (127.0.0.1:14550+I, 127.0.0.1:14540+I) from a
-  fixed local port (18570+I, 14580+I) and switch the remote to whatever address talks back (as PX4
-  does: a ground station that answers from another port is followed).
+- GCS and API links send to a configured remote (127.0.0.1:14550 for every instance,
+  127.0.0.1:14540+I) from a fixed local port (18570+I, 14580+I) and switch the remote to whatever
+  address talks back (as PX4 does: a ground station that answers from another port is followed).
 - The companion link listens (local 127.0.0.1:14600+I) and has no remote until the companion
   speaks first.
 
@@ -69,14 +69,17 @@ def signing_key(passphrase: str) -> bytes:
 
 
 class Link:
-    """One UDP MAVLink link (see module docstring). `kind` is "gcs", "api" or "companion"."""
+    """One UDP MAVLink link (see module docstring). `kind` is "gcs", "api" or "companion"; it speaks
+    as `system_id`, component 1."""
 
-    def __init__(self, kind: str, local: Endpoint, remote: Endpoint | None, option: str = ""):
+    def __init__(
+        self, kind: str, local: Endpoint, remote: Endpoint | None, option: str = "", system_id: int = SYSTEM_ID
+    ):
         self.kind = kind
         self.local = local
         self.remote: tuple[str, int] | None = None if remote is None else (remote.host, remote.port)
-        self.mav = new_mavlink(AUTOPILOT_COMPONENT_ID, SYSTEM_ID)
-        self.parser = new_mavlink(AUTOPILOT_COMPONENT_ID, SYSTEM_ID)
+        self.mav = new_mavlink(AUTOPILOT_COMPONENT_ID, system_id)
+        self.parser = new_mavlink(AUTOPILOT_COMPONENT_ID, system_id)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
         try:

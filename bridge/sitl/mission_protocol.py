@@ -65,7 +65,9 @@ class MissionServer:
         on_rejected: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
         mission_state: Callable[[], int] | None = None,
+        system_id: int = SYSTEM_ID,
     ):
+        self.system_id = int(system_id)  # messages for other systems are ignored (a shared GCS port)
         self.lists: dict[int, tuple[MissionItem, ...]] = {t: () for t in MISSION_TYPES}
         self.validate = validate
         self.on_set_current = on_set_current
@@ -97,7 +99,7 @@ class MissionServer:
         kind = msg.get_type()
         if kind not in self.HANDLED:
             return
-        if getattr(msg, "target_system", SYSTEM_ID) not in (0, SYSTEM_ID):
+        if getattr(msg, "target_system", self.system_id) not in (0, self.system_id):
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         mission_type = int(getattr(msg, "mission_type", 0))

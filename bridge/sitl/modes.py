@@ -24,9 +24,18 @@ Mode behaviour (PX4's, simplified; B's position, thesis ENU, home at the origin 
 - OFFBOARD: only entered with fresh setpoints (as PX4 refuses it otherwise): the companion's
   actuator setpoints, or position setpoints (SET_POSITION_TARGET_LOCAL_NED, e.g. MAVSDK's
   Offboard `set_position_ned`) that the stabiliser flies.
+- POSCTL, ALTCTL (PX4 Position, Altitude): the stabiliser follows the stick reference of
+  `bridge.sitl.manual_control` (sticks as velocity setpoints); entered only while MANUAL_CONTROL
+  is fresh (PX4 refuses a mode that needs manual control without it). Stale sticks read as centred
+  (hold); the RC-loss failsafe (`bridge.sitl.failsafes`) decides what happens next. On the ground,
+  with the stick reference not asking to climb, the motors are off.
 - Offboard loss: in MISSION/OFFBOARD, once the companion flew this mode, no fresh setpoint for
   COM_OF_LOSS_T simulated seconds -> HOLD (STATUSTEXT), then after COM_OBL_HOLD_T the action of
   COM_OBL_RC_ACT (PX4 values: 0 position/5 hold: stay; 3 return; 4 land).
+- Link-loss failsafes (RC loss, ground-station loss): `bridge.sitl.failsafes` switches modes through
+  `failsafe_mode`; `mode_serial` counts every mode entry so it can tell a user's mode change.
+- TAKEOFF while disarmed on the ground is accepted and waits for arming (PX4: QGroundControl's
+  take-off sends NAV_TAKEOFF, then arms once it is accepted).
 - Landed detection: the plant's `uav_on_ground`; after touching down from flight the vehicle
   disarms after COM_DISARM_LAND.
 Disarming in the air is refused unless forced (param2 = 21196, as PX4).
@@ -46,7 +55,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.sitl.params import OBL_HOLD, OBL_LAND, OBL_POSITION, OBL_RETURN, ParamStore
-from bridge.sitl.protocol import FlightMode
+from bridge.sitl.protocol import CONTROL_PERIOD_S, FlightMode
 from plant.coordinates import UAV
 
 LOG = logging.getLogger(__name__)
@@ -80,6 +89,7 @@ class Decision:
     landing: bool = False  # target is a landing setpoint (descend through the ground)
     follow_reference: bool = False  # stabiliser follows the mission reference at mission_time_s
     mission_time_s: float = math.nan
+    reference: object | None = None  # stabiliser follows this reference at the plant time (sticks)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,6 +166,10 @@ class FlightLogic:
         self._t = 0.0
         self._state = None
         self.armed_time_s = 0.0
+        self.manual = None  # bridge.sitl.manual_control.ManualControl (set by the autopilot)
+        self.stick_floor_m = ground_height - 0.2  # lowest stick reference of B [m] (the landing setpoint)
+        self._stick_reference = None
+        self.mode_serial = 0  # counts mode entries (failsafes tell a user's mode change by it)
 
     # ------------------------------------------------------------------ helpers
     def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
@@ -252,8 +266,9 @@ class FlightLogic:
         self.say(text)
 
     def takeoff(self, altitude_amsl: float | None, home_alt: float) -> tuple[int, str]:
-        """NAV_TAKEOFF: param7 AMSL altitude, NaN -> MIS_TAKEOFF_ALT above home."""
-        if not self.armed:
+        """NAV_TAKEOFF: param7 AMSL altitude, NaN -> MIS_TAKEOFF_ALT above home. Disarmed it is
+        accepted on the ground only and waits for arming (PX4)."""
+        if not self.armed and not (self._state is not None and self._state.uav_on_ground):
             self.say("Takeoff denied: disarmed", M.MAV_SEVERITY_WARNING)
             return M.MAV_RESULT_DENIED, "disarmed"
         z = (
@@ -267,7 +282,7 @@ class FlightLogic:
         self._enter(FlightMode.TAKEOFF)
         self._target = (x, y, self.ground_height + z, psi)
         self._landing = False
-        self.say(f"Takeoff to {z:.2f} m")
+        self.say(f"Takeoff to {z:.2f} m" + ("" if self.armed else " once armed"))
         return M.MAV_RESULT_ACCEPTED, ""
 
     def set_mode(self, mode: FlightMode) -> tuple[int, str]:
@@ -286,6 +301,9 @@ class FlightLogic:
         if mode is FlightMode.OFFBOARD and not self._setpoint_fresh():
             self.say("Offboard denied: no offboard setpoints", M.MAV_SEVERITY_WARNING)
             return M.MAV_RESULT_DENIED, "no setpoints"
+        if mode.manual and not (self.manual is not None and self.manual.fresh(self._t)):
+            self.say(f"{mode.name} denied: no manual control input", M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_DENIED, "no manual control input"
         if mode in (FlightMode.LAND, FlightMode.RTL) and not self.armed:
             return M.MAV_RESULT_DENIED, "disarmed"
         if mode is FlightMode.READY:
@@ -325,10 +343,34 @@ class FlightLogic:
         ):
             self.mission_state = M.MISSION_STATE_PAUSED
         self.mode = mode
+        self.mode_serial += 1
         self._mode_entered_t = self._t
         self._companion_flew = False
+        self._stick_reference = None  # a manual mode starts its stick reference where the aircraft is
         if mode is not FlightMode.HOLD:
             self._failsafe_hold_t = None
+
+    def failsafe_mode(self, mode: FlightMode) -> None:
+        """Enter HOLD (here), RTL or LAND (here) for a link-loss failsafe (`bridge.sitl.failsafes`)."""
+        if not self.armed:
+            return
+        self._enter(mode)
+        if mode is FlightMode.HOLD:
+            self._hold_here()
+        elif mode is FlightMode.LAND:
+            self._land_here()
+        elif mode is FlightMode.RTL:
+            self._rtl_phase = RtlPhase.CLIMB
+            self._rtl_targets()
+
+    def hold_at(self, x: float, y: float, z: float, psi: float) -> tuple[int, str]:
+        """HOLD at (x, y, z) [m] (B, thesis ENU) facing psi [rad] (MAV_CMD_DO_REPOSITION)."""
+        if not self.armed:
+            return M.MAV_RESULT_DENIED, "disarmed"
+        self._enter(FlightMode.HOLD)
+        self._target = (float(x), float(y), max(float(z), self.ground_height + 0.3), float(psi))
+        self._landing = False
+        return M.MAV_RESULT_ACCEPTED, ""
 
     def _hold_here(self) -> None:
         x, y, z, psi = self._pose(self._state)
@@ -475,6 +517,8 @@ class FlightLogic:
             return Decision(Source.COMPANION, mission_time_s=self.mission_time_s)
         if self.mode is FlightMode.OFFBOARD and position_fresh:
             return Decision(Source.STABILISER, target=self._position_target)
+        if self.mode.manual:
+            return self._manual_decision(state)
         if (
             state.uav_on_ground
             and self.mode in (FlightMode.HOLD, FlightMode.READY, FlightMode.LAND)
@@ -486,6 +530,21 @@ class FlightLogic:
         if self._target is None:
             self._hold_here()
         return Decision(Source.STABILISER, target=self._target, landing=self._landing)
+
+    def _manual_decision(self, state) -> Decision:
+        """POSCTL/ALTCTL: advance the stick reference by the sticks (centred when stale)."""
+        from bridge.sitl.manual_control import StickReference, Sticks
+
+        if self._stick_reference is None:
+            self._stick_reference = StickReference(
+                state.x_uav, self.mode is FlightMode.POSCTL, self.stick_floor_m, CONTROL_PERIOD_S
+            )
+        fresh = self.manual is not None and self.manual.fresh(state.t)
+        sticks = self.manual.shaped() if fresh else Sticks()
+        self._stick_reference.advance(state.t, state.x_uav, sticks, self.params)
+        if state.uav_on_ground and not self._stick_reference.airborne_target(self.ground_height):
+            return Decision(Source.IDLE)
+        return Decision(Source.STABILISER, reference=self._stick_reference)
 
     def _airborne_target(self) -> bool:
         return (

@@ -86,6 +86,9 @@ class ParamStore:
     def __init__(self, specs: tuple[ParamSpec, ...], on_change: dict[str, Callable[[float], str | None]] | None = None):
         self.specs = tuple(specs)
         self._index = {s.name: k for k, s in enumerate(self.specs)}
+        if len(self._index) != len(self.specs):
+            names = [s.name for s in self.specs]
+            raise ValueError(f"parameters listed twice: {sorted({n for n in names if names.count(n) > 1})}")
         self._values = {s.name: (int(s.default) if s.param_type == INT32 else float(s.default)) for s in self.specs}
         self.on_change = dict(on_change or {})
 

@@ -3,18 +3,27 @@
 Shared by the autopilot (`bridge.sitl.autopilot`, owns the Simulator) and the companion
 (`bridge.sitl.companion`, owns a controller). MAVLink 2, `pymavlink.dialects.v20.common`.
 
-Identity
-    autopilot: system 1, component 1 (MAV_COMP_ID_AUTOPILOT1), HEARTBEAT with MAV_AUTOPILOT_PX4,
-    MAV_TYPE_VTOL_TILTROTOR, PX4 custom mode (`custom_mode`). Companion: system 1, component 191
-    (MAV_COMP_ID_ONBOARD_COMPUTER), MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 1 Hz.
+Identity (PX4's multi-vehicle convention, `ROMFS/px4fmu_common/init.d-posix/rcS`:
+`param set MAV_SYS_ID $((px4_instance+1))`)
+    autopilot: system MAV_SYS_ID = 1 + I for instance I (`system_id_for_instance`; `--sys-id`
+    overrides it), component 1 (MAV_COMP_ID_AUTOPILOT1), HEARTBEAT with MAV_AUTOPILOT_PX4,
+    MAV_TYPE_VTOL_TILTROTOR, PX4 custom mode (`custom_mode`). Companion: the same system,
+    component 191 (MAV_COMP_ID_ONBOARD_COMPUTER), MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID,
+    1 Hz; it adopts the system id of the autopilot's first HEARTBEAT.
 
-Ports of instance I (`Ports.for_instance`), all configurable:
-    GCS link:       autopilot sends to 127.0.0.1:(14550+I) from local port 18570+I
-    API link:       autopilot sends to 127.0.0.1:(14540+I) from local port 14580+I
-                    (MAVSDK: `udpin://0.0.0.0:14540`)
+Ports of instance I (`Ports.for_instance`), PX4's layout (`ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink`),
+all configurable:
+    GCS link:       autopilot sends to 127.0.0.1:14550 (the SAME port for every instance, `gcs_port`)
+                    from local port 18570+I, so one ground station sees every vehicle
+    API link:       autopilot sends to 127.0.0.1:(14540+I) from local port 14580+I; instances above 9
+                    all send to 14549 (as PX4 does, "to avoid port overlaps": 14540+10 would be the
+                    GCS port). MAVSDK: `udpin://0.0.0.0:14540+I`
     companion link: autopilot listens on 127.0.0.1:(14600+I); the companion connects with
-                    `udpout:127.0.0.1:14600+I` and speaks first (its HEARTBEAT).
+                    `udpout:127.0.0.1:14600+I` and speaks first (its HEARTBEAT). PX4 has no such
+                    lockstep link; it keeps this project's port (decision in docs/decisions.md).
     The autopilot answers HEARTBEAT, missions, parameters and commands on every link.
+    `check_ports` refuses a set of instances whose bound ports meet (instances I and I+20 would:
+    API local 14580+I+20 = companion 14600+I).
 
 State frame (autopilot -> companion, every control period T_s = 0.012 s of simulated time)
     Two messages with the same `time_usec` = simulated time [us] (`time_usec_of`):
@@ -46,7 +55,8 @@ later is held for the following periods while younger than COM_OF_LOSS_T.
 Decisions (engineer's):
     - time_usec is round(t * 1e6): the control period 12 ms is a whole number of microseconds so
       the k-th frame carries exactly 12000 k.
-    - Ports bind to 127.0.0.1 by default; `--gcs-url`/`--api-url`/`--companion-url` change them.
+    - Ports bind to 127.0.0.1 by default; `--gcs-url`/`--api-url`/`--companion-url` change them
+      (`tiltrotor sitl --gcs-port/--api-port`).
 """
 
 from __future__ import annotations
@@ -70,7 +80,9 @@ from bridge.frames import (
 )
 from plant.coordinates import LOAD, UAV
 
-SYSTEM_ID = 1
+SYSTEM_ID = 1  # the system id of instance 0 (and the default of encoders that are not told another)
+MAX_SYSTEM_ID = 250  # PX4's MAV_SYS_ID maximum; ground stations use 255 and up
+MAX_INSTANCE = 9999
 AUTOPILOT_COMPONENT_ID = mavlink2.MAV_COMP_ID_AUTOPILOT1  # 1
 COMPANION_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 VEHICLE_TYPE = mavlink2.MAV_TYPE_VTOL_TILTROTOR
@@ -86,6 +98,14 @@ GCS_LOCAL_PORT = 18570
 API_REMOTE_PORT = 14540
 API_LOCAL_PORT = 14580
 COMPANION_PORT = 14600
+API_SHARED_PORT = 14549  # PX4: every instance above 9 sends its API link here
+LAST_OWN_API_INSTANCE = 9
+
+
+def system_id_for_instance(instance: int) -> int:
+    """MAV_SYS_ID of instance I: 1 + I (PX4's rcS). System ids stop at MAX_SYSTEM_ID, so instances from
+    250 on wrap (1 + I mod 250; decision in docs/decisions.md): instance 0 is system 1, 249 is 250, 250 is 1."""
+    return 1 + int(instance) % MAX_SYSTEM_ID
 
 
 def new_mavlink(component_id: int = AUTOPILOT_COMPONENT_ID, system_id: int = SYSTEM_ID) -> mavlink2.MAVLink:
@@ -118,16 +138,21 @@ class Ports:
     companion: Endpoint
 
     @classmethod
-    def for_instance(cls, instance: int = 0, host: str = "127.0.0.1") -> Ports:
-        """PX4-style ports + `instance`."""
+    def for_instance(cls, instance: int = 0, host: str = "127.0.0.1", gcs_port: int = GCS_REMOTE_PORT) -> Ports:
+        """PX4's ports of instance I (module docstring): the GCS remote is `gcs_port` for every instance."""
         i = int(instance)
+        api = API_REMOTE_PORT + i if i <= LAST_OWN_API_INSTANCE else API_SHARED_PORT
         return cls(
-            Endpoint(host, GCS_REMOTE_PORT + i),
+            Endpoint(host, int(gcs_port)),
             Endpoint(host, GCS_LOCAL_PORT + i),
-            Endpoint(host, API_REMOTE_PORT + i),
+            Endpoint(host, api),
             Endpoint(host, API_LOCAL_PORT + i),
             Endpoint(host, COMPANION_PORT + i),
         )
+
+    def bound(self) -> tuple[Endpoint, ...]:
+        """The addresses this instance binds (its local ports)."""
+        return (self.gcs_local, self.api_local, self.companion)
 
     def connection_strings(self) -> dict[str, str]:
         """What a user types to connect (MAVSDK, QGC/MAVProxy, companion)."""
@@ -136,6 +161,22 @@ class Ports:
             "gcs (QGroundControl, MAVProxy)": f"udpin:{self.gcs_remote.host}:{self.gcs_remote.port}",
             "companion": f"udpout:{self.companion.host}:{self.companion.port}",
         }
+
+
+def check_ports(group: dict[str, Ports]) -> str | None:
+    """Why the instances of `group` (label -> Ports) cannot run side by side, None if they can: a port
+    bound twice, or a remote that is another instance's bound port (its traffic would land there)."""
+    owner: dict[int, str] = {}
+    for label, ports in group.items():
+        for endpoint in ports.bound():
+            if endpoint.port in owner:
+                return f"{label} and {owner[endpoint.port]} both listen on port {endpoint.port}"
+            owner[endpoint.port] = label
+    for label, ports in group.items():
+        for remote in (ports.gcs_remote, ports.api_remote):
+            if remote.port in owner:
+                return f"{label} sends to port {remote.port}, where {owner[remote.port]} listens"
+    return None
 
 
 # ---------------------------------------------------------------------------------------- modes
@@ -172,6 +213,8 @@ class FlightMode(enum.IntEnum):
     LAND = 4
     RTL = 5
     OFFBOARD = 6
+    POSCTL = 7  # PX4 Position: sticks are velocity setpoints, centred sticks hold the position
+    ALTCTL = 8  # PX4 Altitude: sticks are velocity setpoints, the altitude is held, the position is not
 
     @property
     def px4(self) -> tuple[int, int]:
@@ -183,6 +226,11 @@ class FlightMode(enum.IntEnum):
         """MISSION and OFFBOARD are flown by the companion's setpoints when fresh."""
         return self in (FlightMode.MISSION, FlightMode.OFFBOARD)
 
+    @property
+    def manual(self) -> bool:
+        """POSCTL and ALTCTL are flown from MANUAL_CONTROL sticks (`bridge.sitl.manual_control`)."""
+        return self in (FlightMode.POSCTL, FlightMode.ALTCTL)
+
 
 _PX4_OF_MODE = {
     FlightMode.READY: (Px4MainMode.AUTO, Px4AutoSubMode.READY),
@@ -192,6 +240,8 @@ _PX4_OF_MODE = {
     FlightMode.LAND: (Px4MainMode.AUTO, Px4AutoSubMode.LAND),
     FlightMode.RTL: (Px4MainMode.AUTO, Px4AutoSubMode.RTL),
     FlightMode.OFFBOARD: (Px4MainMode.OFFBOARD, 0),
+    FlightMode.POSCTL: (Px4MainMode.POSCTL, 0),  # PX4 sub mode POSCTL_POSCTL = 0
+    FlightMode.ALTCTL: (Px4MainMode.ALTCTL, 0),
 }
 
 
@@ -216,6 +266,10 @@ def flight_mode_of_px4(main: int, sub: int) -> FlightMode | None:
     main, sub = int(main), int(sub)
     if main == Px4MainMode.OFFBOARD:
         return FlightMode.OFFBOARD
+    if main == Px4MainMode.POSCTL and sub == 0:
+        return FlightMode.POSCTL
+    if main == Px4MainMode.ALTCTL:
+        return FlightMode.ALTCTL
     if main == Px4MainMode.AUTO:
         if sub == 0:
             return FlightMode.MISSION
@@ -398,12 +452,13 @@ def actuator_scale(vehicle) -> np.ndarray:
     return scale
 
 
-def encode_setpoint(mav: mavlink2.MAVLink, time_usec: int, u, vehicle):
-    """SET_ACTUATOR_CONTROL_TARGET of u = [f_R, f_L, tau_alpha_R, tau_alpha_L] (N, N, N m, N m)."""
+def encode_setpoint(mav: mavlink2.MAVLink, time_usec: int, u, vehicle, target_system: int = SYSTEM_ID):
+    """SET_ACTUATOR_CONTROL_TARGET of u = [f_R, f_L, tau_alpha_R, tau_alpha_L] (N, N, N m, N m) for the
+    autopilot of `target_system`."""
     controls = np.zeros(8)
     controls[:4] = np.asarray(u, dtype=float) / actuator_scale(vehicle)
     return mav.set_actuator_control_target_encode(
-        int(time_usec), SETPOINT_GROUP, SYSTEM_ID, AUTOPILOT_COMPONENT_ID, [float(c) for c in controls]
+        int(time_usec), SETPOINT_GROUP, int(target_system), AUTOPILOT_COMPONENT_ID, [float(c) for c in controls]
     )
 
 

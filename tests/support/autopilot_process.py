@@ -1,7 +1,8 @@
 """`tiltrotor autopilot` as a test fixture: the real process on its own instance, stopped after.
 
-Instances 140..149 are the autopilot's test modules': their ports (14540/14550/14580/14600/18570 + I)
-meet neither those of instances 0..9 (users, examples) nor 70..79 (the companion's tests).
+Instances 140..149 are the autopilot's test modules': their ports (14540/14550/14580/14600/18570 + I,
+the remotes given explicitly: `support.ports`) meet neither those of instances 0..9 (users,
+examples) nor 70..79 (the companion's tests).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import threading
 import time
 from pathlib import Path
 
-from support.ports import instance_offset
+from support.ports import api_port, autopilot_arguments, gcs_port, instance_offset
 
 ROOT = Path(__file__).resolve().parents[2]
 FIRST_INSTANCE = 140 + instance_offset()
@@ -32,7 +33,16 @@ class AutopilotProcess:
 
     def __init__(self, instance: int, *args: str, ready_timeout: float = 120.0):
         self.instance = instance
-        self.argv = [sys.executable, "-m", "bridge.cli", "autopilot", "--instance", str(instance), *args]
+        self.argv = [
+            sys.executable,
+            "-m",
+            "bridge.cli",
+            "autopilot",
+            "--instance",
+            str(instance),
+            *autopilot_arguments(instance),
+            *args,
+        ]
         self.proc = subprocess.Popen(
             self.argv, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
@@ -56,11 +66,11 @@ class AutopilotProcess:
 
     @property
     def api_port(self) -> int:
-        return 14540 + self.instance
+        return api_port(self.instance)
 
     @property
     def gcs_port(self) -> int:
-        return 14550 + self.instance
+        return gcs_port(self.instance)
 
     @property
     def companion_port(self) -> int:

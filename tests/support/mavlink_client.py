@@ -1,7 +1,9 @@
 """A small pymavlink client for the SITL tests: MAVLink 2, common dialect, no environment variables.
 
 `Client("udpin", port)` listens like QGC/MAVSDK on 127.0.0.1:port and answers to whoever talked;
-`Client("udpout", port)` sends to 127.0.0.1:port (as a companion does).
+`Client("udpout", port)` sends to 127.0.0.1:port (as a companion does). Like a ground station it
+addresses the autopilot by the system id of the first autopilot HEARTBEAT (component 1) it received
+(`target_system`, 1 until then), so it follows MAV_SYS_ID = 1 + instance.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ class Client:
         self.mav = new_mavlink(component_id, system_id)
         self.parser = new_mavlink(component_id, system_id)
         self._queue: list = []
+        self.target_system = 1
+        self._target_known = False
 
     def close(self) -> None:
         self.sock.close()
@@ -42,7 +46,11 @@ class Client:
         except TimeoutError:
             return
         self.peer = addr
-        self._queue.extend(m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA")
+        msgs = [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        for m in msgs:
+            if not self._target_known and m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                self.target_system, self._target_known = m.get_srcSystem(), True
+        self._queue.extend(msgs)
 
     def recv(self, types=None, timeout: float = 5.0, condition=None):
         """The next message of `types` (a name or a tuple) satisfying `condition`, else None."""
@@ -69,15 +77,17 @@ class Client:
             pass
 
     def command(self, command: int, *params: float, timeout: float = 3.0, use_int: bool = False):
-        """Send COMMAND_LONG (or COMMAND_INT) to 1/1 and return its COMMAND_ACK."""
+        """Send COMMAND_LONG (or COMMAND_INT) to the autopilot (target_system/1) and return its COMMAND_ACK."""
         p = list(params) + [0.0] * (7 - len(params))
         self.drain()  # a socket left unread overflows and would drop the ACK
         if use_int:
             self.send(
-                self.mav.command_int_encode(1, 1, 0, command, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6])
+                self.mav.command_int_encode(
+                    self.target_system, 1, 0, command, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6]
+                )
             )
         else:
-            self.send(self.mav.command_long_encode(1, 1, command, 0, *p))
+            self.send(self.mav.command_long_encode(self.target_system, 1, command, 0, *p))
         return self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
 
 

@@ -10,11 +10,11 @@ import threading
 import time
 from pathlib import Path
 
-from support.ports import instance_offset
+from support.ports import api_port, gcs_port, instance_offset, sitl_arguments
 
 ROOT = Path(__file__).resolve().parents[2]
-# Instances 45..49: their ports (14540/14550/14580/14600/18570 + I) meet neither each other's nor
-# those of instances 0..4 that other test modules and users run (the autopilot allows 0..50).
+# Instances 45..49: their ports (14540/14550/14580/14600/18570 + I, the remotes given explicitly:
+# `support.ports`) meet neither each other's nor those of instances 0..4 that users run.
 FIRST_INSTANCE = 45 + instance_offset()
 
 
@@ -30,7 +30,16 @@ class Sitl:
 
     def __init__(self, instance: int, *args: str, ready_timeout: float = 240.0):
         self.instance = instance
-        self.argv = [sys.executable, "-m", "bridge.cli", "sitl", "--instance", str(instance), *args]
+        self.argv = [
+            sys.executable,
+            "-m",
+            "bridge.cli",
+            "sitl",
+            "--instance",
+            str(instance),
+            *sitl_arguments(instance),
+            *args,
+        ]
         self.proc = subprocess.Popen(
             self.argv, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1
         )
@@ -52,16 +61,20 @@ class Sitl:
     def _read(self, stream, lines, is_stdout):
         for line in stream:
             lines.append(line)
-            if is_stdout and "Ctrl-C stops both" in line:
+            if is_stdout and "Ctrl-C stops" in line:
                 self._ready.set()
 
     @property
     def api_url(self) -> str:
-        return f"udpin://0.0.0.0:{14540 + self.instance}"
+        return f"udpin://0.0.0.0:{api_port(self.instance)}"
+
+    def api_url_of(self, k: int) -> str:
+        """The MAVSDK URL of vehicle k of a --count run."""
+        return f"udpin://0.0.0.0:{api_port(self.instance) + k}"
 
     @property
     def gcs_port(self) -> int:
-        return 14550 + self.instance
+        return gcs_port(self.instance)
 
     def log(self) -> str:
         return "".join(self.stdout[-40:]) + "".join(self.stderr[-80:])
