@@ -19,6 +19,7 @@ import time
 import pytest
 import yaml
 from pymavlink import mavutil
+from support.ports import api_port, autopilot_arguments
 from support.sitl_process import FIRST_INSTANCE, ROOT, Sitl, child_env, run_example
 
 from bridge.flight import fly
@@ -139,7 +140,7 @@ def test_killing_the_companion_holds_then_lands_softly():
     instance = FIRST_INSTANCE + 2
     mission = str(resolve_mission("ch3_square"))
     base = [sys.executable, "-m", "bridge.cli"]
-    listener = Listener(14540 + instance)
+    listener = Listener(api_port(instance))
     companion = subprocess.Popen(
         base + ["companion", "--instance", str(instance), "--mission", mission, "--controller", "lti-mpc"],
         cwd=ROOT,
@@ -149,7 +150,9 @@ def test_killing_the_companion_holds_then_lands_softly():
     )
     assert "companion ready" in companion.stderr.readline() + companion.stderr.readline()
     autopilot = subprocess.Popen(
-        base + ["autopilot", "--instance", str(instance), "--mission", mission, "--lockstep", "--autostart"],
+        base
+        + ["autopilot", "--instance", str(instance), *autopilot_arguments(instance)]
+        + ["--mission", mission, "--lockstep", "--autostart"],
         cwd=ROOT,
         env=child_env(),
         stdout=subprocess.DEVNULL,

@@ -16,11 +16,13 @@ import pytest
 
 pytest.importorskip("bridge.sitl.autopilot")
 
+from support.ports import instance_offset, sitl_arguments  # noqa: E402
+
 from bridge.telemetry.mcap_io import read_messages, recover_messages, summary  # noqa: E402
 from bridge.telemetry.topics import CONTROL_PERIOD_S, TOPICS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-INSTANCE = 38  # ports + 38: away from the other SITL tests' instances
+INSTANCE = 38 + instance_offset()  # ports + 38: away from the other SITL tests' instances
 
 
 @pytest.mark.slow
@@ -40,6 +42,7 @@ def test_sitl_record_has_every_topic_at_its_rate(tmp_path):
             "--lockstep",
             "--instance",
             str(INSTANCE),
+            *sitl_arguments(INSTANCE),
             "--record",
             str(out),
         ],

@@ -28,6 +28,7 @@ class Client:
         self._queue: list = []
         self.target_system = 1
         self._target_known = False
+        self.peers: set = set()  # every address heard from (one per vehicle on a shared GCS port)
 
     def close(self) -> None:
         self.sock.close()
@@ -35,6 +36,12 @@ class Client:
     def send(self, msg) -> None:
         assert self.peer is not None, "no peer yet: receive something first"
         self.sock.sendto(msg.pack(self.mav), self.peer)
+
+    def send_to_all(self, msg) -> None:
+        """Send to every address heard from, as QGroundControl's UDP link writes to all its targets."""
+        data = msg.pack(self.mav)
+        for peer in self.peers:
+            self.sock.sendto(data, peer)
 
     def send_raw(self, data: bytes) -> None:
         self.sock.sendto(data, self.peer)
@@ -46,6 +53,7 @@ class Client:
         except TimeoutError:
             return
         self.peer = addr
+        self.peers.add(addr)
         msgs = [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
         for m in msgs:
             if not self._target_known and m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
