@@ -1,5 +1,5 @@
 """MAVProxy (a real ground station) against `tiltrotor sitl --lockstep`: it connects on
-udpin:127.0.0.1:14550+I without a human, and sees the vehicle, its mode, its parameters and the
+udpin:127.0.0.1:14550+I (the test instance's GCS port) without a human, and sees the vehicle, its mode, its parameters and the
 mission (commands written to its stdin, answers read from its stdout)."""
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 from support.sitl_process import FIRST_INSTANCE, Sitl, child_env
+
+from bridge.sitl.protocol import system_id_for_instance
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 
@@ -92,8 +94,9 @@ def test_mavproxy_sees_vehicle_mode_parameters_and_mission(tmp_path):
     ) as sitl:
         console = Console(sitl.gcs_port, tmp_path)
         try:
-            console.expect(r"Detected vehicle 1:1")
-            console.expect(r"online system 1")
+            system = system_id_for_instance(FIRST_INSTANCE)  # MAV_SYS_ID = 1 + I
+            console.expect(rf"Detected vehicle {system}:1")
+            console.expect(rf"online system {system}")
             console.expect(r"Received (\d+) parameters")
             console.send("param show MIS_TAKEOFF_ALT")
             assert float(console.expect(r"MIS_TAKEOFF_ALT\s+([-0-9.]+)").group(1)) == pytest.approx(2.5)

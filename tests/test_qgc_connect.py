@@ -17,6 +17,7 @@ from support.mavlink_client import Client
 
 from bridge.sitl.params import decode_value
 from bridge.sitl.protocol import system_id_for_instance
+from missions.geodesy import LocalFrame
 
 INSTANCE = FIRST_INSTANCE + 8
 QGC_SYSTEM, QGC_COMPONENT = 255, 190  # QGroundControl's own ids (MAV_COMP_ID_MISSIONPLANNER)
@@ -315,6 +316,28 @@ def test_8_takeoff_the_px4_plugin_way_then_pause(qgc):
     assert ack.result == M.MAV_RESULT_ACCEPTED
     hold = (4 << 16) | (3 << 24)
     assert qgc.recv("HEARTBEAT", 3, lambda m: m.get_srcComponent() == 1 and m.custom_mode == hold) is not None
+    # guidedModeGotoLocation: COMMAND_INT, MAV_FRAME_GLOBAL, lat/lon degE7, the current AMSL altitude
+    frame = LocalFrame(home.latitude * 1e-7, home.longitude * 1e-7, home.altitude * 1e-3)
+    lat, lon, _ = frame.to_geodetic(2.0, 1.0, 0.0)
+    here = qgc.recv("GLOBAL_POSITION_INT", 3)
+    ack = qgc.command(
+        M.MAV_CMD_DO_REPOSITION,
+        -1,
+        M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
+        0,
+        math.nan,
+        round(float(lat) * 1e7),
+        round(float(lon) * 1e7),
+        here.alt / 1000.0,
+        use_int=True,
+    )
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+
+    def there(m):
+        east, north, _ = frame.to_local(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
+        return math.hypot(float(east) - 2.0, float(north) - 1.0) < 0.1
+
+    assert qgc.recv("GLOBAL_POSITION_INT", 30, there) is not None, "did not fly to the location"
     assert qgc.command(M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
     landed = qgc.recv("EXTENDED_SYS_STATE", 60, lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
     assert landed is not None

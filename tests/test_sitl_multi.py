@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import threading
 import time
 
@@ -70,7 +71,9 @@ def test_one_ground_station_port_sees_three_vehicles():
             values = {}
             for system in (1, 2, 3):
                 listener.send_to_all(listener.mav.param_request_read_encode(system, 1, b"MIS_TAKEOFF_ALT", -1))
-                msg = listener.recv("PARAM_VALUE", 5, lambda m, s=system: m.get_srcSystem() == s)
+                msg = listener.recv(
+                    "PARAM_VALUE", 5, lambda m, s=system: m.get_srcSystem() == s and m.param_id == "MIS_TAKEOFF_ALT"
+                )
                 values[system] = msg.param_value
                 assert (
                     listener.recv("PARAM_VALUE", 0.5, lambda m: m.param_id == "MIS_TAKEOFF_ALT") is None
@@ -139,3 +142,62 @@ def test_companion_adopts_the_autopilot_system_id():
     finally:
         stop.set()
         thread.join(5)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("--count", "0"), "--count 0: outside 1..20"),
+        (("--count", "21"), "--count 21: outside 1..20"),
+        (("--count", "3", "--mission", "hover", "--mission", "hover"), "--mission: given 2 times for --count 3"),
+        (("--count", "2", "--controller", "stabiliser", "--controller", "nope"), "--controller 'nope': unknown"),
+        (("--count", "3", "--sys-id", "249"), "--sys-id 249: the system ids of 3 vehicles must stay in 1..250"),
+        (("--count", "2", "--api-port", "14580"), "sends to port 14580, where vehicle 0 (instance 0) listens"),
+        (("--spacing", "-1"), "--spacing -1.0: must not be negative"),
+    ],
+)
+def test_bad_multi_vehicle_options(args, message):
+    from bridge.cli import build_parser
+    from bridge.commands.sitl import plan_vehicles
+    from bridge.errors import UserError
+
+    with pytest.raises(UserError, match=re.escape(message)):
+        plan_vehicles(build_parser().parse_args(["sitl", *args]))
+
+
+def test_vehicle_plans_spread_homes_and_ports():
+    from bridge.cli import build_parser
+    from bridge.commands.sitl import child_commands, plan_vehicles
+
+    args = build_parser().parse_args(["sitl", "--count", "3", "--instance", "4", "--api-port", "15000"])
+    plans = plan_vehicles(args)
+    assert [(p.instance, p.system_id, p.ports.api_remote.port, p.ports.gcs_remote.port) for p in plans] == [
+        (4, 5, 15000, 14550),
+        (5, 6, 15001, 14550),
+        (6, 7, 15002, 14550),
+    ]
+    frame = LocalFrame(*plans[0].home)
+    east = [float(frame.to_local(*p.home)[0]) for p in plans]
+    assert east == pytest.approx([0.0, SPACING_M, 2 * SPACING_M], abs=1e-6)
+    companion, autopilot = child_commands(args, plans[2])
+    assert companion[companion.index("--sys-id") + 1] == "7" and autopilot[autopilot.index("--api-url") + 1].endswith(
+        ":15002"
+    )
+
+
+def test_bad_count_is_one_line_and_exit_2():
+    import subprocess
+    import sys
+
+    from support.sitl_process import ROOT, child_env
+
+    result = subprocess.run(
+        [sys.executable, "-m", "bridge.cli", "sitl", "--count", "21"],
+        cwd=ROOT,
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and lines == ["tiltrotor: error: --count 21: outside 1..20"], result.stderr

@@ -3,7 +3,9 @@
 One loop, one control period T_s = 12 ms of simulated time per iteration:
 
     poll links -> (companion connected?) send state frame(t) -> [lockstep: wait for its setpoint]
-    -> FlightLogic.decide -> u (companion | built-in stabiliser | motors off) -> Simulator.step
+    -> link-loss failsafes (`bridge.sitl.failsafes`) -> FlightLogic.decide -> u (companion |
+    built-in stabiliser, on a target, the mission reference or the sticks' reference | motors off)
+    -> Simulator.step
     -> STATUSTEXT / MISSION_ITEM_REACHED events -> telemetry due per link -> heartbeat -> pacing
 
 Stepping (`bridge.sitl.protocol` docstring has the contract):
@@ -22,6 +24,11 @@ Deterministic for a seed in lockstep when nothing times out: the plant has no ra
 
 Every time-based behaviour counts simulated time; HEARTBEAT also goes out at least once per wall
 second on every link (MAVSDK drops a system after 3 s of silence).
+
+Identity: system MAV_SYS_ID (1 + instance, `--sys-id`); every handler obeys only messages for its
+own system (or all systems): on PX4's shared GCS port a ground station writes every vehicle's
+messages to every vehicle. MANUAL_CONTROL feeds `bridge.sitl.manual_control`, a HEARTBEAT of
+MAV_TYPE_GCS the data-link-loss failsafe.
 
 A bad packet never stops the loop: undecodable datagrams are counted per link, non-finite
 setpoints are counted and announced once (STATUSTEXT), a handler that raises is logged.
@@ -474,7 +481,9 @@ class Autopilot:
         """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED: a position (and yaw) setpoint of B; a
         velocity-only setpoint becomes a point 1 s ahead at that velocity (decision: the stabiliser
         tracks positions). Anything else (accelerations only, other frames) is ignored and counted."""
-        if msg.target_system not in (0, self.system_id) or msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
+        if msg.target_system not in (0, self.system_id):
+            return  # another vehicle's (a shared GCS port)
+        if msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
             self.stats.bad_setpoints += 1
             return
         mask = msg.type_mask

@@ -34,6 +34,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.frames import psi_from_yaw_ned
 from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, FlightMode, flight_mode_of_px4
 from bridge.sitl.streams import STREAM_IDS
 from plant.coordinates import UAV
@@ -151,8 +152,8 @@ class CommandHandler:
         return M.MAV_RESULT_ACCEPTED, "", [reply]
 
     def _reposition(self, link, p):
-        from bridge.frames import psi_from_yaw_ned
-
+        """DO_REPOSITION: HOLD at param5/6 (lat, lon [deg]), param7 (AMSL [m]), param4 (yaw [rad] NED);
+        NaN (or lat = lon = 0) keeps the current value."""
         state = self.ap.state
         x, y, z = (float(v) for v in state.xi_B)
         psi = float(state.x_uav[UAV.q("psi")])

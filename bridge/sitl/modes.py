@@ -54,6 +54,7 @@ import re
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.sitl.manual_control import StickReference, Sticks
 from bridge.sitl.params import OBL_HOLD, OBL_LAND, OBL_POSITION, OBL_RETURN, ParamStore
 from bridge.sitl.protocol import CONTROL_PERIOD_S, FlightMode
 from plant.coordinates import UAV
@@ -533,8 +534,6 @@ class FlightLogic:
 
     def _manual_decision(self, state) -> Decision:
         """POSCTL/ALTCTL: advance the stick reference by the sticks (centred when stale)."""
-        from bridge.sitl.manual_control import StickReference, Sticks
-
         if self._stick_reference is None:
             self._stick_reference = StickReference(
                 state.x_uav, self.mode is FlightMode.POSCTL, self.stick_floor_m, CONTROL_PERIOD_S
