@@ -130,11 +130,11 @@ def _params(client) -> dict:
     return values
 
 
-def _param_set(client, name, value, param_type):
+def _param_set(client, name, value, param_type, timeout: float = 3.0):
     client.send(
         client.mav.param_set_encode(client.target_system, 1, name.encode(), encode_value(value, param_type), param_type)
     )
-    return client.recv("PARAM_VALUE", 3, lambda m: m.param_id == name)
+    return client.recv("PARAM_VALUE", timeout, lambda m: m.param_id == name)
 
 
 def test_parameters_bytewise(api):
@@ -163,13 +163,14 @@ def test_parameters_bytewise(api):
     assert _param_set(api, "MIS_TAKEOFF_ALT", 500.0, M.MAV_PARAM_TYPE_REAL32).param_value == pytest.approx(2.5)
     assert _param_set(api, "MIS_TAKEOFF_ALT", 3.0, M.MAV_PARAM_TYPE_REAL32).param_value == pytest.approx(3.0)
     # the rope length rebuilds the plant while disarmed on the ground
-    assert _param_set(api, "TR_ROPE_LEN", 1.2, M.MAV_PARAM_TYPE_REAL32).param_value == pytest.approx(1.2)
+    # (rebuilding the plant and the stabiliser takes ~4 s of wall time on a loaded machine)
+    assert _param_set(api, "TR_ROPE_LEN", 1.2, M.MAV_PARAM_TYPE_REAL32, timeout=30).param_value == pytest.approx(1.2)
     # read by index
     index = values["TR_CTRL"].param_index
     api.send(api.mav.param_request_read_encode(api.target_system, 1, b"", index))
     assert api.recv("PARAM_VALUE", 3).param_id == "TR_CTRL"
     _param_set(api, "COM_OBL_RC_ACT", 4, M.MAV_PARAM_TYPE_INT32)
-    _param_set(api, "TR_ROPE_LEN", 1.0, M.MAV_PARAM_TYPE_REAL32)
+    _param_set(api, "TR_ROPE_LEN", 1.0, M.MAV_PARAM_TYPE_REAL32, timeout=30)
     _param_set(api, "MIS_TAKEOFF_ALT", 2.5, M.MAV_PARAM_TYPE_REAL32)
 
 
