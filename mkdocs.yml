@@ -79,6 +79,8 @@ nav:
       - MAVSDK examples: sitl/examples.md
       - Ground stations: sitl/ground-stations.md
       - Parameters: sitl/parameters.md
+      - Several vehicles, sticks, link loss: sitl-multi.md
+      - QGroundControl's connect sequence: qgroundcontrol.md
   - Telemetry:
       - telemetry/index.md
       - Recording, replay, reports: telemetry/recording.md

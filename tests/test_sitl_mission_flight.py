@@ -16,6 +16,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 from support.autopilot_process import FIRST_INSTANCE, ROOT
 from support.mavlink_client import Client, statustext
+from support.ports import remotes
 from test_sitl_autopilot import _download, _upload
 
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig
@@ -33,7 +34,7 @@ def test_uploaded_plan_is_flown_by_the_stabiliser_to_the_end():
     # the plan's exclusion circle lies across the first leg and obstacles are solid (docs/obstacles.md);
     # the stabiliser ignores obstacles, so the circle is moved 2 m north, off the path (1.5 m clear)
     fence = (dataclasses.replace(fence[0], x=fence[0].x + round(2.0 / 111_320 * 1e7)),)
-    autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, home=home))
+    autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, **remotes(INSTANCE), home=home))
     autopilot.open_links()
     stop = threading.Event()
 
@@ -90,7 +91,7 @@ def test_uploaded_fence_exclusions_become_obstacles():
     frame = LocalFrame(*home)
     lat, lon, _ = frame.to_geodetic(np.array([3.0, 5.0, 5.0, 3.0]), np.array([3.0, 3.0, 4.0, 4.0]), np.zeros(4))
     polygon = [(round(float(a) * 1e7), round(float(b) * 1e7)) for a, b in zip(lat, lon, strict=False)]
-    autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, home=home))
+    autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, **remotes(INSTANCE), home=home))
     autopilot.open_links()
     gcs = Client("udpin", autopilot.ports.gcs_remote.port)
     stop = threading.Event()

@@ -1,9 +1,9 @@
 """UDP MAVLink links: the autopilot's (PX4 style), the companion's, the MAVLink telemetry output's.
 
 A `Link` is one UDP socket bound to a local address with one peer address:
-- GCS and API links send to a configured remote (127.0.0.1:14550+I, 127.0.0.1:14540+I) from a
-  fixed local port (18570+I, 14580+I) and switch the remote to whatever address talks back (as PX4
-  does: a ground station that answers from another port is followed).
+- GCS and API links send to a configured remote (127.0.0.1:14550 for every instance,
+  127.0.0.1:14540+I) from a fixed local port (18570+I, 14580+I) and switch the remote to whatever
+  address talks back (as PX4 does: a ground station that answers from another port is followed).
 - The companion link listens (local 127.0.0.1:14600+I) and has no remote until the companion
   speaks first.
 - The companion's own link (`connected=True`) binds any free port and is connected to the
@@ -80,7 +80,8 @@ class Link:
 
     local: the address to bind (port 0: any free port); remote: the peer (None: whoever speaks
     first); option: the command-line option the addresses came from, for error messages;
-    component_id: this end's MAVLink component (system `SYSTEM_ID`); connected: connect the socket
+    system_id: this end's MAVLink system (MAV_SYS_ID; 1 + instance by PX4's convention);
+    component_id: this end's MAVLink component; connected: connect the socket
     to `remote` (only the peer's datagrams arrive, the remote never changes; the companion's link),
     otherwise the remote follows whoever talks (PX4's links).
     """
@@ -91,6 +92,7 @@ class Link:
         local: Endpoint,
         remote: Endpoint | None,
         option: str = "",
+        system_id: int = SYSTEM_ID,
         *,
         component_id: int = AUTOPILOT_COMPONENT_ID,
         connected: bool = False,
@@ -101,8 +103,8 @@ class Link:
         self.local = local
         self.remote: tuple[str, int] | None = None if remote is None else (remote.host, remote.port)
         self.connected = connected
-        self.mav = new_mavlink(component_id, SYSTEM_ID)
-        self.parser = new_mavlink(component_id, SYSTEM_ID)
+        self.mav = new_mavlink(component_id, system_id)
+        self.parser = new_mavlink(component_id, system_id)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
         try:
