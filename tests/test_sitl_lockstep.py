@@ -17,6 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 from support.autopilot_process import FIRST_INSTANCE
 from support.mavlink_client import Client
+from support.ports import remotes
 
 from bridge.sitl.autopilot import Autopilot, AutopilotConfig
 from bridge.sitl.protocol import (
@@ -89,7 +90,9 @@ class PymavlinkCompanion(threading.Thread):
             u[:2] += self.wobble * math.sin(7.0 * frame.t)
             if self.delay_s:
                 time.sleep(self.delay_s)
-            self.client.send(encode_setpoint(self.client.mav, frame.time_usec, u, self.vehicle))
+            self.client.send(
+                encode_setpoint(self.client.mav, frame.time_usec, u, self.vehicle, self.client.target_system)
+            )
             self.answered += 1
 
     def close(self) -> None:
@@ -108,7 +111,9 @@ def _start(config: AutopilotConfig):
 
 def _run_hover_lockstep(until_t: float, lockstep: bool = True, delay_s: float = 0.0) -> tuple[np.ndarray, Autopilot]:
     mission = load_mission(resolve_mission("hover"))
-    autopilot = Autopilot(AutopilotConfig(mission=mission, lockstep=lockstep, instance=INSTANCE, autostart=True))
+    autopilot = Autopilot(
+        AutopilotConfig(mission=mission, lockstep=lockstep, instance=INSTANCE, **remotes(INSTANCE), autostart=True)
+    )
     autopilot.open_links()
     companion = PymavlinkCompanion(autopilot.ports.companion.port, autopilot.vehicle, wobble=0.3, delay_s=delay_s)
     companion.start()
@@ -161,7 +166,7 @@ def test_realtime_counts_the_late_answers_of_a_slow_companion():
 
 
 def test_offboard_loss_holds_then_lands():
-    autopilot, stop, thread = _start(AutopilotConfig(lockstep=True, instance=INSTANCE))
+    autopilot, stop, thread = _start(AutopilotConfig(lockstep=True, instance=INSTANCE, **remotes(INSTANCE)))
     companion = PymavlinkCompanion(autopilot.ports.companion.port, autopilot.vehicle)
     api = Client("udpin", autopilot.ports.api_remote.port)
     thread.start()
