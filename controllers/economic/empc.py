@@ -67,6 +67,12 @@ Additions of ours (each an `EmpcTuning` field, the reasons in README, "Economic 
 - Omega's rows are added lazily: the QP without them is a relaxation; only if its solution violates
   them is the QP solved again with them (same solution, most steps much cheaper).
 
+Bounded work per step (the tail): at most `sqp_iterations` QPs per step, each solved at most twice
+(without and, lazily, with Omega's rows), each by at most `qp_iteration_limit` DAQP iterations
+(default 100; on ch4_obstacles the most any QP took was 27, p99 23); a QP that reaches the cap is a
+failure like any other: the shifted previous plan (documented below), status FALLBACK, detail
+"daqp exitflag -4" (iteration limit).
+
 Failure handling (never raises in flight): the state-error rows, the ground rows, the terminal set and
 the inputs after N_c are soft constraints of DAQP; the no-fly rows share one slack sigma >= 0 with an
 exact penalty (10^4 sigma + 10^4 sigma^2), so noise or a goal still inside an obstacle cannot make the
@@ -846,7 +852,8 @@ class Empc(Controller):
         else:
             A_D, lo_all, hi_all, sense_all = mode["C_D"], mode["lo"] - shift, mode["hi"] - shift, mode["sense"]
         self._last_qp = {"A_D": A_D, "lo": lo_all, "hi": hi_all, "sense": sense_all, "D": D, "n_const": len(mode["lo"])}
-        result = _daqp_solve(H, f, A_D, lo_all, hi_all, sense_all, start)
+        limit = tun.qp_iteration_limit
+        result = _daqp_solve(H, f, A_D, lo_all, hi_all, sense_all, start, limit)
         if result["ok"] and len(self._omega_b):
             # lazy terminal set: the QP without Omega's rows is a relaxation; if its solution satisfies
             # them it is the solution, otherwise solve once more with all of them
@@ -861,6 +868,7 @@ class Empc(Controller):
                     np.concatenate([hi_all, omega_hi]),
                     np.concatenate([sense_all, np.full(len(omega_hi), SOFT, dtype=np.int32)]),
                     result["w"],
+                    limit,
                 )
                 result["qp_time_s"] += first
                 result["terminal_rows"] = True
@@ -873,7 +881,7 @@ class Empc(Controller):
         return result
 
 
-def _daqp_solve(H, f, A, lo, hi, sense, start) -> dict:
+def _daqp_solve(H, f, A, lo, hi, sense, start, iter_limit: int = 2000) -> dict:
     """One DAQP solve from the primal start; {"ok", "w", "detail", "qp_time_s", "iterations"} or, failed,
     {"ok": False, "status", "qp_time_s"[, "iterations"]}."""
     import daqp
@@ -887,7 +895,7 @@ def _daqp_solve(H, f, A, lo, hi, sense, start) -> dict:
             np.minimum(hi, INFINITE_BOUND),
             np.maximum(lo, -INFINITE_BOUND),
             sense,
-            iter_limit=2000,
+            iter_limit=iter_limit,
             primal_start=start,
         )
     except Exception as exc:  # noqa: BLE001 - a solver error never stops a flight
