@@ -1,13 +1,15 @@
 """The in-process lockstep flight: mission -> simulator -> controller, one period at a time.
 
     state = simulator.reset(...);  controller.reset(measure(state), reference)
-    repeat: command = controller.update(t, measure(state), reference); state = simulator.step(command.u)
+    repeat: command = controller.update(t, measure(state), reference); controller.prepare()
+            state = simulator.step(command.u)
 
 Deterministic for a given seed (the one `numpy.random.Generator` of the run draws the measurement
 noise). A controller that raises does not end the flight: the previous command is held, the error
 is logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
 plant reports an outcome (ground impact, NaN, state bound) or when the wall-clock limit passes
-(TIMEOUT).
+(TIMEOUT). Obstacles are solid: the simulator ends the run with COLLISION when a ball of the
+vehicle's body or the load touches one (`plant.collision`; the decision in docs/obstacles.md).
 
 An `observer` (`FlightObserver`, e.g. `bridge.telemetry.fly_telemetry.FlightTelemetry`) sees the flight
 start, every control step (the state at t, the command for [t, t + T_s) and the step's
@@ -30,11 +32,12 @@ from controllers.base import Controller, Diagnostics, Status
 from controllers.load_metrics import load_summary
 from controllers.metrics import DiagnosticsRecord, iadu, mse, timing
 from controllers.registry import make_controller
+from plant.collision import body_points, clearances, rotations_zyx
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
 from plant.sensors import measure
 from plant.simulator import Simulator, State
-from plant.vehicle import Vehicle, load_vehicle
+from plant.vehicle import BodyGeometry, Vehicle, load_vehicle
 
 LOG = logging.getLogger(__name__)
 
@@ -53,7 +56,8 @@ class FlightLog:
     rope_length: list = dataclasses.field(default_factory=list)
     rope_tension: list = dataclasses.field(default_factory=list)
     mode: list = dataclasses.field(default_factory=list)
-    step_time_s: list = dataclasses.field(default_factory=list)
+    step_time_s: list = dataclasses.field(default_factory=list)  # update + prepare [s]
+    feedback_time_s: list = dataclasses.field(default_factory=list)  # update alone: measurement -> command [s]
     plant_time_s: list = dataclasses.field(default_factory=list)
     status: list = dataclasses.field(default_factory=list)  # controllers.base.Status of each step
     detail: list = dataclasses.field(default_factory=list)  # its detail text ("" when none)
@@ -102,8 +106,52 @@ def mission_vehicle(mission) -> Vehicle:
 
 
 def mission_simulator(mission, vehicle: Vehicle, period_s: float) -> Simulator:
-    """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)."""
-    return Simulator(vehicle, period_s=period_s, disturbance=mission.disturbance)
+    """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)
+    and its obstacles as solids (touching one ends the run with COLLISION)."""
+    return Simulator(vehicle, period_s=period_s, disturbance=mission.disturbance, solids=mission.obstacles)
+
+
+def ignored_obstacles_warning(controller_name: str, obstacles) -> str | None:
+    """One line warning that controller `controller_name` does not avoid the mission's obstacles
+    (`ControllerInfo.avoids_obstacles` False), or None (no obstacles, or a controller that avoids them)."""
+    from controllers.registry import REGISTRY
+
+    info = REGISTRY.get(controller_name)
+    if not obstacles or info is None or info.avoids_obstacles:
+        return None
+    return (
+        f"warning: controller {controller_name} does not avoid obstacles; the mission has {len(obstacles)}, "
+        f"so the flight may end in a collision (obstacle-avoiding controllers: {', '.join(avoiding_controllers())})"
+    )
+
+
+def rest_points(reference, step_s: float = 0.05) -> np.ndarray:
+    """Where `reference` (a `missions.Reference`) rests: its start, every sample at rest (speed below
+    1 mm/s, sampled every step_s [s]) and its end, (n, 3) [m]."""
+    n = int(reference.duration / step_s) + 1
+    window = reference.window(0.0, step_s, n)
+    p = np.asarray(window.p_d, dtype=float)
+    resting = np.linalg.norm(p[:, 1, :], axis=1) < 1e-3
+    end = np.asarray(reference.at(reference.duration).p_d[0], dtype=float)
+    return np.vstack([p[:1, 0, :], p[resting, 0, :], end[None, :]])
+
+
+def refusal(controller: Controller, mission) -> str | None:
+    """Why `controller` cannot possibly fly `mission` (one line), or None. So far: the REMPC cascade
+    (planar avoidance) asked to rest over or under an obstacle (`Rempc.rest_problem`)."""
+    from controllers.cascade import CascadeController
+    from controllers.tube.rempc import Rempc
+
+    if mission.obstacles and isinstance(controller, CascadeController) and isinstance(controller.outer, Rempc):
+        return controller.outer.rest_problem(rest_points(mission.reference))
+    return None
+
+
+def avoiding_controllers() -> list[str]:
+    """Names of the registered controllers that avoid obstacles."""
+    from controllers.registry import REGISTRY
+
+    return [name for name, info in REGISTRY.items() if info.avoids_obstacles]
 
 
 def reset_to_initial(simulator: Simulator, mission) -> State:
@@ -145,6 +193,9 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     vehicle = mission_vehicle(mission)
     overrides = mission.controller_overrides if name == mission.controller else {}
     controller: Controller = make_controller(name, vehicle, overrides, obstacles=mission.obstacles)
+    problem = refusal(controller, mission)
+    if problem is not None:
+        raise ValueError(problem)  # refused before flying (the command line: one line, exit code 2)
     simulator = mission_simulator(mission, vehicle, controller.period_s)
     state = reset_to_initial(simulator, mission)
     rng = np.random.default_rng(seed)
@@ -178,6 +229,13 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         log.saturated.append(record.saturated[-1])
         log.raw_limit_violation.append(record.raw[-1])
         log.tube_check.append(diagnostics.tube_check)
+        t_prepared = time.perf_counter()
+        try:  # the next step's preparation (real-time iteration), after the command
+            controller.prepare()
+        except Exception as exc:  # noqa: BLE001 - update() prepares again if this failed
+            errors += 1
+            LOG.warning("t=%.3f controller %s preparation failed (%s)", state.t, name, exc)
+        preparation_time = time.perf_counter() - t_prepared
         sample = reference.at(state.t)
         log.t.append(state.t)
         log.x_uav.append(state.x_uav)
@@ -188,7 +246,8 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         log.rope_tension.append(state.rope_tension)
         log.mode.append(state.mode.value)
         log.u_cmd.append(u_cmd)
-        log.step_time_s.append(step_time)
+        log.step_time_s.append(step_time + preparation_time)
+        log.feedback_time_s.append(step_time)
         log.status.append(diagnostics.status)
         log.detail.append(diagnostics.detail)
         if observer is not None:
@@ -226,13 +285,14 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         "iadu": iadu(arrays["u"]) if len(log.t) else {},
         "step_time_ms": {
             name: timing(arrays["step_time_s"]),
+            "feedback": timing(arrays["feedback_time_s"]),
             "plant": timing(arrays["plant_time_s"]),
             **record.step_times(),
         },
         **record.summary(),
         "solver_failures": int(failures),
         "controller_errors": errors,
-        **obstacle_clearance(arrays, mission.obstacles),
+        **obstacle_clearance(arrays, mission.obstacles, vehicle.body, final=state),
         **load_summary(
             arrays["x_uav"].reshape(len(log.t), -1),
             arrays["x_load"].reshape(len(log.t), -1),
@@ -249,16 +309,45 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     return FlightResult(mission, name, seed, outcome, detail, log, summary, vehicle)
 
 
-def obstacle_clearance(arrays: dict, obstacles) -> dict:
-    """`min_obstacle_clearance_m`: the least signed distance [m] of the aircraft's point B and of the
-    load's centre to every obstacle surface over the control steps (negative inside; None without
-    obstacles); `no_fly_violations`: the number of control steps at which B or the load was inside
-    an obstacle."""
-    if not obstacles or len(arrays["t"]) == 0:
-        return {"min_obstacle_clearance_m": None, "no_fly_violations": 0}
-    points = (arrays["x_uav"][:, UAV.qs("x", "y", "z")], arrays["x_load"][:, LOAD.qs("x_L", "y_L", "z_L")])
-    per_step = np.min([np.atleast_1d(ob.distance(p)) for ob in obstacles for p in points], axis=0)
-    return {"min_obstacle_clearance_m": float(np.min(per_step)), "no_fly_violations": int(np.sum(per_step < 0.0))}
+def obstacle_clearance(arrays: dict, obstacles, body: BodyGeometry, final: State | None = None) -> dict:
+    """The obstacle metrics of a flight from its logged states (and the `final` state, where the run
+    may have ended in a collision):
+
+    `min_obstacle_clearance_m`: the least clearance d_l(p_k) - r_k [m] of every body ball (B, the rotor
+    centres, ... of `Vehicle.body`) and of the load's ball to every obstacle over the control steps
+    (negative inside; None without obstacles); `no_fly_violations`: the number of those states with
+    any ball inside an obstacle; `collisions`: 1 if the run ended in a collision, else 0;
+    `collision`: {"obstacle": index in the mission's list, "obstacle_text", "point", "t_s", "depth_m"}
+    of that collision, or None.
+    """
+    contact = final.contact if final is not None else None
+    out = {
+        "min_obstacle_clearance_m": None,
+        "no_fly_violations": 0,
+        "collisions": int(contact is not None),
+        "collision": None
+        if contact is None
+        else {
+            "obstacle": contact.solid,
+            "obstacle_text": contact.solid_text,
+            "point": contact.point,
+            "t_s": contact.t,
+            "depth_m": contact.depth_m,
+        },
+    }
+    x_uav, x_load = np.asarray(arrays["x_uav"]), np.asarray(arrays["x_load"])
+    if final is not None:
+        x_uav = np.vstack([x_uav.reshape(-1, UAV.n_x), final.x_uav])
+        x_load = np.vstack([x_load.reshape(-1, LOAD.n_x), final.x_load])
+    if not obstacles or len(x_uav) == 0:
+        return out
+    c = UAV
+    R_B = rotations_zyx(x_uav[:, c.q("phi")], x_uav[:, c.q("theta")], x_uav[:, c.q("psi")])
+    points = body_points(body, x_uav[:, c.qs("x", "y", "z")], R_B, x_load[:, LOAD.qs("x_L", "y_L", "z_L")])
+    per_step = clearances(obstacles, body, points).min(axis=(1, 2))
+    out["min_obstacle_clearance_m"] = float(np.min(per_step))
+    out["no_fly_violations"] = int(np.sum(per_step < 0.0))
+    return out
 
 
 def _tracked_from_rows(x_uav, x_load, tracks: str) -> np.ndarray:

@@ -4,6 +4,7 @@ A controller is stepped every `period_s` seconds:
 
     controller.reset(measurement, reference)        before the first step
     command = controller.update(t, measurement, reference)
+    controller.prepare()                            # optional: after the command is sent
 
 `measurement` is a `plant.sensors.Measurement` (noisy states in both perspectives, rope length in
 use); `reference` follows `controllers.reference.ReferenceLike` (position and yaw with derivatives
@@ -163,6 +164,10 @@ class Diagnostics:
         the exception of an error; "" when there is nothing to say).
     iterations: solver iterations of this step; step_time_s: wall-clock time of `update` [s];
     solve_time_s: time inside the QP/NLP solver this step [s] (None: the controller has no solver);
+    active_constraints: rows of the controller's QP (or of the NLP's last QP) active at its solution
+        this step, counted as the solver reports them (None: not known, or no solver this step);
+        a soft constraint whose slack is positive counts as active. `bench` reports the share of
+        steps with at least one.
     solver_failures: failed solves (fallbacks) since `reset`.
     prediction: the predicted path (`Prediction`) or None; tube: the robust MPCs' tube or None;
     goal: xi^goal of the economic MPCs as world positions [m], (3,) or (N, 3) with goal[0] the goal
@@ -182,6 +187,7 @@ class Diagnostics:
     iterations: int = 0
     step_time_s: float = 0.0
     solve_time_s: float | None = None
+    active_constraints: int | None = None
     solver_failures: int = 0
     prediction: Prediction | None = None
     tube: Tube | None = None
@@ -197,6 +203,15 @@ class Diagnostics:
     def status_text(self) -> str:
         """The status with its detail, e.g. "fallback (iteration_limit)" or "optimal"."""
         return f"{self.status.value} ({self.detail})" if self.detail else self.status.value
+
+
+@dataclasses.dataclass(frozen=True)
+class Preparation:
+    """What `Controller.prepare` did: its wall time and, of that, the time inside the solver [s]
+    (e.g. the QP solver's factorisation of the next step's matrices)."""
+
+    time_s: float
+    solve_time_s: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,3 +248,13 @@ class Controller(abc.ABC):
     @abc.abstractmethod
     def update(self, t: float, measurement: Measurement, reference: ReferenceLike) -> Command:
         """The command to hold over [t, t + period_s)."""
+
+    def prepare(self) -> Preparation | None:
+        """The preparation phase of the next step (real-time iteration): everything that does not
+        depend on the next measurement, computed after this step's command was sent.
+
+        Call it after `update` and after sending the command; it is optional: `update` does any
+        preparation that was not done (and then its step time includes it). Controllers without a
+        preparation/feedback split return None.
+        """
+        return None

@@ -3,7 +3,8 @@
     tiltrotor companion [--mission FILE] [--controller NAME] [--connect udpout:127.0.0.1:14600]
 
 It speaks first on the companion link (`bridge.sitl.protocol`): HEARTBEAT as
-MAV_TYPE_ONBOARD_CONTROLLER, component 191, at 1 Hz (wall clock; at 10 Hz until the first state
+MAV_TYPE_ONBOARD_CONTROLLER, component 191 of its system (`--sys-id`, default 1 + instance; it
+adopts the system id of the autopilot's first HEARTBEAT and addresses everything to it), at 1 Hz (wall clock; at 10 Hz until the first state
 frame arrives, so a lockstep autopilot starting after it finds it within 0.1 s). It answers EVERY state frame
 (ODOMETRY + DEBUG_FLOAT_ARRAY "TR_STATE" of one time_usec) with one SET_ACTUATOR_CONTROL_TARGET of
 the same time_usec, so a lockstep autopilot never waits for it:
@@ -86,15 +87,17 @@ CONTROLLER_PARAMS = ("TR_CTRL", *CONTROLLER_OVERRIDES, ROPE_PARAM)
 CHAPTER3_MPCS = ("lti-mpc", "lti-mpc-short", "ltv-mpc")
 
 
-def companion_link(url: str) -> Link:
+def companion_link(url: str, system_id: int = protocol.SYSTEM_ID) -> Link:
     """The companion's link to the autopilot's companion port `url` (udpout:HOST:PORT, or any form
-    `bridge.sitl.links.parse_address` takes), from any free local port, as component 191;
+    `bridge.sitl.links.parse_address` takes), from any free local port, as component 191 of
+    `system_id` (the autopilot's MAV_SYS_ID);
     `UserError` naming --connect when the address is not one."""
     return Link(
         "autopilot",
         Endpoint("0.0.0.0", 0),
         parse_address(url, "--connect"),
         "--connect",
+        system_id,
         component_id=protocol.COMPANION_COMPONENT_ID,
         connected=True,
     )
@@ -111,6 +114,7 @@ class CompanionStats:
     downloads: int = 0
     download_failures: int = 0
     step_times_s: list = dataclasses.field(default_factory=list)  # controller.update [s]
+    preparation_times_s: list = dataclasses.field(default_factory=list)  # controller.prepare, after the setpoint [s]
     frame_times_s: list = dataclasses.field(default_factory=list)  # decode -> setpoint sent [s]
     tracked: list = dataclasses.field(default_factory=list)  # MISSION frames: [x, y, z, psi] of the tracked point
     reference: list = dataclasses.field(default_factory=list)  # the reference at their mission times
@@ -135,6 +139,11 @@ class CompanionStats:
             "controller_steps": int(times.size),
             "step_time_ms_p50": float(np.median(times)) if times.size else None,
             "step_time_ms_p99": float(np.percentile(times, 99)) if times.size else None,
+            "preparation_time_ms_p99": (
+                float(np.percentile(np.asarray(self.preparation_times_s) * 1e3, 99))
+                if self.preparation_times_s
+                else None
+            ),
             "frame_time_ms_p50": float(np.median(frames)) if frames.size else None,
             "frame_time_ms_p99": float(np.percentile(frames, 99)) if frames.size else None,
             **(self.control.summary() if self.control is not None and self.control.u_cmd else {}),
@@ -181,6 +190,7 @@ class Companion:
         self.stats = CompanionStats()
         self.home: tuple[float, float, float] | None = None
         self.autopilot_seen = False
+        self.target_system = int(link.mav.srcSystem)  # the autopilot's system id (adopted from its HEARTBEAT)
         self._odometry: dict[int, Any] = {}
         self._active: protocol.FlightMode | None = None
         self._reference = None
@@ -193,6 +203,7 @@ class Companion:
         self.telemetry = None  # bridge.telemetry.sitl.CompanionTelemetry (tiltrotor companion --zenoh / --record)
         self._flown_mission = None  # the Mission of the reference flown (file or download), for telemetry
         self._command_obj = None  # the controller's Command of this frame (None: no update, True: it raised)
+        self._command_prepared = True  # no controller step is waiting for its preparation
 
     # ------------------------------------------------------------------ messages
     def heartbeat(self) -> None:
@@ -222,16 +233,21 @@ class Companion:
                 return
             self.on_frame(frame)
             self.stats.frame_times_s.append(time.perf_counter() - start)
+            self._prepare_next()
         elif kind == "HOME_POSITION":
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == protocol.AUTOPILOT_COMPONENT_ID:
             self.autopilot_seen = True
+            if msg.get_srcSystem() != self.target_system:
+                LOG.info("the autopilot is system %d: the companion joins it", msg.get_srcSystem())
+                self.target_system = msg.get_srcSystem()
+                self.link.mav.srcSystem = self.target_system
             if not self._params_requested:
                 self._params_requested = True
                 for name in CONTROLLER_PARAMS:
                     self.link.send(
                         self.link.mav.param_request_read_encode(
-                            protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID, name.encode(), -1
+                            self.target_system, protocol.AUTOPILOT_COMPONENT_ID, name.encode(), -1
                         )
                     )
         elif kind == "PARAM_VALUE" and msg.get_srcComponent() == protocol.AUTOPILOT_COMPONENT_ID:
@@ -282,7 +298,7 @@ class Companion:
         mine = names.index(self.controller_name)
         self.link.send(
             self.link.mav.param_set_encode(
-                protocol.SYSTEM_ID,
+                self.target_system,
                 protocol.AUTOPILOT_COMPONENT_ID,
                 b"TR_CTRL",
                 encode_value(mine, param_type),
@@ -353,7 +369,7 @@ class Companion:
                 LOG.info("%s ended at t = %.3f s (now %s)", self._active.name, frame.t, mode.name)
             self._active = None
             u = self.trim_u
-        self.link.send(protocol.encode_setpoint(self.link.mav, frame.time_usec, u, self.vehicle))
+        self.link.send(protocol.encode_setpoint(self.link.mav, frame.time_usec, u, self.vehicle, self.target_system))
         self.stats.setpoints += 1
         if self.telemetry is not None and mode.flown_by_companion:  # never raises
             updated, self._command_obj = self._command_obj, None
@@ -426,6 +442,7 @@ class Companion:
             self._frames_since_update += 1
             return self._u
         self._frames_since_update = 1
+        self._command_prepared = False
         t = self._time(frame)
         measurement = self._measure(frame, t)
         start = time.perf_counter()
@@ -450,6 +467,21 @@ class Companion:
         if self.stats.control is None:
             self.stats.control = DiagnosticsRecord(self.vehicle.limits.u_min, self.vehicle.limits.u_max)
         return self.stats.control
+
+    def _prepare_next(self) -> None:
+        """The controller's preparation of its next step (`Controller.prepare`), after the setpoint
+        of a frame that ran the controller was sent; a failure is counted, never raised."""
+        if self._command_prepared or self._active is None:
+            return
+        self._command_prepared = True
+        try:
+            preparation = self.controller.prepare()
+        except Exception as exc:  # noqa: BLE001 - update() prepares again if this failed
+            self.stats.controller_errors += 1
+            LOG.warning("controller %s preparation failed: %s", self.controller_name, exc)
+            return
+        if preparation is not None:
+            self.stats.preparation_times_s.append(preparation.time_s)
 
     # ------------------------------------------------------------------ mission download
     def _mission_reference(self, frame: protocol.StateFrame):
@@ -483,6 +515,10 @@ class Companion:
     def _use_obstacles(self, obstacles: tuple) -> None:
         """Rebuild an obstacle-avoiding controller (EMPC, REMPC) for the downloaded fences, if they changed."""
         if obstacles == self._obstacles or not avoids_obstacles(self.controller_name):
+            if obstacles and obstacles != self._obstacles:
+                from bridge.flight import ignored_obstacles_warning
+
+                LOG.warning("%s", ignored_obstacles_warning(self.controller_name, obstacles))
             self._obstacles = obstacles
             return
         start = time.perf_counter()
@@ -518,7 +554,9 @@ class Companion:
         elif msg.time_usec in self._odometry and protocol.is_state_array(msg):
             self._odometry.pop(msg.time_usec)
             self.stats.frames += 1
-            self.link.send(protocol.encode_setpoint(self.link.mav, msg.time_usec, self._u, self.vehicle))
+            self.link.send(
+                protocol.encode_setpoint(self.link.mav, msg.time_usec, self._u, self.vehicle, self.target_system)
+            )
             self.stats.setpoints += 1
 
     def _request(self, send: Callable[[], None], match: Callable[[Any], bool], what: str):
@@ -532,7 +570,7 @@ class Companion:
     def download(self, mission_type: int) -> list[MissionItem]:
         """The items of `mission_type` (0 mission, 1 fence) by the mission protocol (download)."""
         mav = self.link.mav
-        target = (protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID)
+        target = (self.target_system, protocol.AUTOPILOT_COMPONENT_ID)
         count = self._request(
             lambda: self.link.send(mav.mission_request_list_encode(*target, mission_type)),
             lambda m: m.get_type() == "MISSION_COUNT" and m.mission_type == mission_type,
@@ -559,7 +597,7 @@ class Companion:
         msg = self._request(
             lambda: self.link.send(
                 mav.command_long_encode(
-                    protocol.SYSTEM_ID,
+                    self.target_system,
                     protocol.AUTOPILOT_COMPONENT_ID,
                     mavlink2.MAV_CMD_REQUEST_MESSAGE,
                     0,

@@ -23,23 +23,31 @@ then sees, as the thesis's model of take-off does, a virtual load hanging plumb 
 in use: the UAV state with the rope angles at their hover values, mapped to load coordinates with
 l = l_k. The error integrals are held while the rope is slack (anti-windup).
 
+The state-error rows of (3.30)/(3.45) (and the LTI-MPC's terminal set (3.29)) are soft with an
+exact penalty by default (`controllers.linear.soft`, `Chapter3Tuning.soft_state_constraints`): the
+hard QP is solved first and is the answer whenever it is feasible with small enough multipliers
+(always while no row binds); otherwise the relaxed QP keeps the flight going (docs/decisions.md).
+
 If the QP fails, the shifted previous plan is applied (its first increment after dropping the one
 already used) and the failure is counted in the diagnostics; the flight goes on.
 """
 
 from __future__ import annotations
 
-import collections
+import dataclasses
 import time
 from pathlib import Path
 
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Status, saturation
+from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Preparation, Status, saturation
 from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
+from controllers.linear.kernels import Kernels
 from controllers.linear.qp import finite_bounds, make_backend
 from controllers.linear.riccati import cached_riccati_terminal
+from controllers.linear.sliding import SlidingCondensed
+from controllers.linear.soft import ExactPenaltyBackend
 from controllers.reference import load_reference_states
 from controllers.tracking.tuning import Chapter3Tuning
 from plant.codegen import compile_function
@@ -52,8 +60,75 @@ from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
 
 
+@dataclasses.dataclass
+class _Prepared:
+    """What one step needs that does not depend on its measurement (the preparation phase)."""
+
+    t: float  # the step's time [s]
+    l: float  # rope length the reference and feed-forward were formed with [m]
+    reference: object
+    q_tr: np.ndarray  # reference state at t (3.57)
+    qd_tr: np.ndarray
+    psi_ref: float  # [rad]
+    u_tr: np.ndarray  # feed-forward inputs over the control horizon (N_c x 4) (3.58)
+    solve_time_s: float = 0.0  # time in the QP solver's matrix update while preparing [s]
+    bounds: tuple[np.ndarray, np.ndarray] | None = None  # LTI-MPC: constraint bounds less U u_tr
+
+
+@dataclasses.dataclass(frozen=True)
+class StepProblem:
+    """The MPC problem of the last step, for peers and benchmarks (`tiltrotor bench versus`).
+
+    x_bar (n,): incremental state (3.8); A, B (N_p, n, n), (N_p, n, m): the open-loop step models;
+    K (N_p, m, n): the prestabilising gains (delta_u_i = K_i x_i + z_i, z_i = 0 for i >= N_c);
+    Q, R, Q_terminal: weights of (3.12); terminal: (H_Omega, b) or None; u_tr (N_c, m): feed-forward;
+    u_min, u_max, x_min, x_max: bounds (3.18), (3.48); du_slice: du_{k-1} in x_bar;
+    the condensed QP as solved: 1/2 z^T H z + f^T z, lower <= A_rows z <= upper; z (or None) its
+    solution and delta_u (m,) the first increment applied. soft: None (hard rows), else the exact
+    penalty of `controllers.linear.soft`: (n_hard, scale, groups, rho_linear, rho_quadratic) of the
+    condensed rows (the state rows' slack g is that of the g-th bounded coordinate, the terminal
+    set's the last), and slack: sigma_g of the step.
+    """
+
+    x_bar: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    K: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    Q_terminal: np.ndarray
+    terminal: tuple[np.ndarray, np.ndarray] | None
+    u_tr: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    x_min: np.ndarray
+    x_max: np.ndarray
+    du_slice: slice
+    N_c: int
+    H: np.ndarray
+    f: np.ndarray
+    A_rows: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    z: np.ndarray | None
+    delta_u: np.ndarray
+    soft: tuple | None = None
+    slack: np.ndarray | None = None
+
+
 class Chapter3Mpc(Controller):
-    """What the LTI-MPC and the LTV-MPC share: error state, integrals, feed-forward, QP, fallback."""
+    """What the LTI-MPC and the LTV-MPC share: error state, integrals, feed-forward, QP, fallback.
+
+    Real-time iteration split: `prepare()` (called after the command is sent, or by `update` itself
+    when nobody called it) forms everything of the next step that does not depend on its measurement:
+    the reference and feed-forward over the control horizon, and for the LTV-MPC the new step model,
+    the slid prediction, Hessian and constraint rows and the QP solver's update of its matrices. The
+    feedback phase (`update`) then only forms the error state, applies it to the prepared products
+    (free response, linear term, bounds) and solves the QP. The prediction of step k + 1 uses the
+    rope length measured at step k; if the measured one differs, the reference and feed-forward are
+    formed again in the feedback phase (the step models keep the rope length they entered with, as
+    they always did: the newest one enters N_p - 1 steps ahead). See docs/decisions.md.
+    """
 
     perspective = Perspective.LOAD
 
@@ -77,6 +152,13 @@ class Chapter3Mpc(Controller):
         self._failures = 0
         self._psi_ref = 0.0
         self._backend = None
+        self._prepared: _Prepared | None = None
+        self._ff: dict[int, tuple] = {}  # step index -> (q_tr, qd_tr, u_tr) (see _prepare_reference)
+        self._ff_reference = None
+        self._ff_l = None
+        self._last: tuple[float, float, object] | None = None  # (t, l, reference) of the last step
+        self._i_psi = LOAD.q("psi_L")
+        self._last_qp = None  # (x_bar, f, lower, upper, u_tr, z, delta_u) of the last step
 
     # -------------------------------------------------------------- reference
     def _reference(self, reference, t: float, n: int, l: float):
@@ -84,14 +166,10 @@ class Chapter3Mpc(Controller):
         Q, Qd, Qdd = load_reference_states(window, self.trim.q, reference.tracks, l)
         return Q, Qd, Qdd
 
-    def _u_tr(self, Q, Qd, Qdd, l: float) -> np.ndarray:
-        return np.array([self._feedforward(q, qd, qdd, l)[0] for q, qd, qdd in zip(Q, Qd, Qdd, strict=False)])
-
     def _x_bar(self, x_meas: np.ndarray, q_tr: np.ndarray, qd_tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_bar_k, dx_k): the incremental state (3.8), (3.53) and the state error."""
         dx = x_meas - np.concatenate([q_tr, qd_tr])
-        i_psi = LOAD.q("psi_L")
-        dx[i_psi] = wrap_angle(dx[i_psi])
+        dx[self._i_psi] = wrap_angle(dx[self._i_psi])
         return np.concatenate([dx, self._integral, self._du_prev]), dx
 
     def _virtual_load_state(self, measurement, l: float) -> np.ndarray:
@@ -102,30 +180,86 @@ class Chapter3Mpc(Controller):
             x_uav[UAV.qdot(name)] = 0.0
         return self._to_load(x_uav, max(l, 1e-3))[0]
 
-    # -------------------------------------------------------------- the loop
+    # -------------------------------------------------------------- preparation
     def reset(self, measurement, reference) -> None:
         self._integral = np.zeros(self.layout.n_i)
         self._du_prev = np.zeros(self._m)
         self._plan = np.zeros(self.tuning.N_c * self._m)
         self._failures = 0
+        self._last = None
+        self._prepared = None
+        self._ff.clear()
+        self._ff_reference = None
         self._prepare(measurement, reference)
+        self._prepared = self._prepare_step(float(measurement.t), float(measurement.rope_length), reference)
 
     def _prepare(self, measurement, reference) -> None:
         """Set up what the controller needs before its first step."""
 
-    def _solve(self, t: float, x_bar: np.ndarray, u_tr: np.ndarray, measurement, reference):
-        """(QPResult, predicted x_bar deviations (N_p x n_bar) or None)."""
+    def _make_backend(self, n_hard: int, soft_scale: np.ndarray, groups: np.ndarray):
+        """The QP back-end: rows from `n_hard` on (state errors, terminal set) soft with the exact
+        penalty of `controllers.linear.soft` (the tuning's `soft_state_constraints`), else all hard;
+        `groups`: the slack of each soft row (one per bounded coordinate, one for the terminal set)."""
+        backend = make_backend(self.tuning.backend)
+        if not self.tuning.soft_state_constraints:
+            return backend
+        relaxed = make_backend(self.tuning.backend)
+        return ExactPenaltyBackend(backend, relaxed, n_hard, soft_scale, groups, self.tuning.soft_penalty)
+
+    def _prepare_model(self, t: float, l: float, reference) -> float:
+        """Move the prediction model to the step at t [s]; returns the time spent in the QP solver [s]."""
+        return 0.0
+
+    def _prepare_step(self, t: float, l: float, reference) -> _Prepared:
+        solve_time = self._prepare_model(t, l, reference)
+        return self._prepare_reference(t, l, reference, solve_time)
+
+    def _prepare_reference(self, t: float, l: float, reference, solve_time: float = 0.0) -> _Prepared:
+        """The reference state at t and the feed-forward (3.58) over the control horizon. The samples
+        of the steps k..k + N_c - 1 slide too: each step forms only those it has not formed before
+        (one, when the reference and the rope length l are the same as at the step before)."""
+        N_c, T = self.tuning.N_c, self.period_s
+        k0 = round(t / T)
+        if self._ff_reference is not reference or self._ff_l != l:
+            self._ff.clear()
+            self._ff_reference, self._ff_l = reference, l
+        ff = self._ff
+        first_missing = next((j for j in range(N_c) if k0 + j not in ff), N_c)
+        if first_missing < N_c:
+            Q, Qd, Qdd = self._reference(reference, t + first_missing * T, N_c - first_missing, l)
+            for j, (q, qd, qdd) in enumerate(zip(Q, Qd, Qdd, strict=True)):
+                ff[k0 + first_missing + j] = (q, qd, self._feedforward(q, qd, qdd, l)[0])
+        for key in [key for key in ff if key < k0]:
+            del ff[key]
+        q0, qd0, _ = ff[k0]
+        u_tr = np.array([ff[k0 + j][2] for j in range(N_c)])
+        return _Prepared(t, l, reference, q0, qd0, float(q0[self._i_psi]), u_tr, solve_time)
+
+    def prepare(self) -> Preparation | None:
+        """The next step's preparation (see the class docstring); None before the first step."""
+        if self._last is None or (self._prepared is not None and self._prepared.t > self._last[0] + 1e-9):
+            return None
+        t0 = time.perf_counter()
+        t_last, l, reference = self._last
+        self._prepared = self._prepare_step(t_last + self.period_s, l, reference)
+        return Preparation(time.perf_counter() - t0, self._prepared.solve_time_s)
+
+    # -------------------------------------------------------------- feedback
+    def _solve(self, x_bar: np.ndarray, prepared: _Prepared):
+        """(QPResult, free response x_bar part P x_bar (N_p n,) or None, P_u x_bar (N_p m,) or None)."""
         raise NotImplementedError
 
-    def _first_increment(self, x_bar: np.ndarray) -> np.ndarray:
-        """delta_u_k = P_u[0] x_bar + H_u[0] z (K x_bar + z_0 in the closed-loop parametrisation)."""
-        return self.prediction.P_u[0] @ x_bar + self.prediction.H_u[0] @ self._plan
-
-    def _predicted(self, x_bar: np.ndarray, result) -> np.ndarray | None:
+    def _predicted(self, x_bar: np.ndarray, result, Px: np.ndarray) -> np.ndarray | None:
         """Predicted x_bar_{k+1..k+N_p} (deviations from the reference), N_p x n_bar."""
         if not result.ok:
             return None
-        return self.prediction.P @ x_bar + self.prediction.H @ result.z
+        H = self._responses()[0]
+        N_p, n, k = H.shape
+        return (Px + H.reshape(-1, k) @ result.z).reshape(N_p, n)
+
+    def _responses(self) -> tuple[np.ndarray, np.ndarray]:
+        """(H, H_u) of the prediction (3.38): the responses of the states and increments to z."""
+        return self.prediction.H, self.prediction.H_u
 
     def _load_prediction(self, t: float, reference, predicted: np.ndarray, l: float) -> Prediction:
         """The predicted load positions in the world frame: the load reference xi_tr_{k+i} (3.57) (a
@@ -146,14 +280,20 @@ class Chapter3Mpc(Controller):
     def update(self, t: float, measurement, reference) -> Command:
         t0 = time.perf_counter()
         l = float(measurement.rope_length)
-        N_c = self.tuning.N_c
-        Q, Qd, Qdd = self._reference(reference, t, N_c, l)
-        u_tr = self._u_tr(Q, Qd, Qdd, l)
+        prepared = self._prepared
+        inline_solve = 0.0
+        if prepared is None or abs(prepared.t - t) > 1e-9 or prepared.reference is not reference:
+            prepared = self._prepare_step(t, l, reference)  # nobody prepared this step: do it now
+            inline_solve = prepared.solve_time_s
+        elif abs(prepared.l - l) > 1e-12:
+            prepared = self._prepare_reference(t, l, reference)  # the rope length moved since
+        self._prepared = None
+        self._last = (t, l, reference)
         slack = l < self.vehicle.l - 1e-6
         x_meas = self._virtual_load_state(measurement, l) if slack else np.asarray(measurement.x_load, dtype=float)
-        self._psi_ref = float(Q[0, LOAD.q("psi_L")])
-        x_bar, dx = self._x_bar(x_meas, Q[0], Qd[0])
-        result, predicted = self._solve(t, x_bar, u_tr, measurement, reference)
+        self._psi_ref = prepared.psi_ref
+        x_bar, dx = self._x_bar(x_meas, prepared.q_tr, prepared.qd_tr)
+        result, Px, Pux = self._solve(x_bar, prepared)
         if result.ok:
             self._plan = result.z
             status, detail = Status.OPTIMAL, ""
@@ -161,11 +301,15 @@ class Chapter3Mpc(Controller):
             self._failures += 1
             self._plan = np.concatenate([self._plan[self._m :], np.zeros(self._m)])
             status, detail = Status.FALLBACK, str(result.status)
-        delta_u = self._first_increment(x_bar)
+        m = self._m
+        delta_u = Pux[:m] + self._responses()[1][0] @ self._plan  # K x_bar + z_0, (3.19)
+        f, lower, upper = self._qp_vectors
+        self._last_qp = (x_bar, f, lower, upper, prepared.u_tr, result.z, delta_u)
         self._du_prev = self._du_prev + delta_u
-        u = u_tr[0] + self._du_prev
+        u = prepared.u_tr[0] + self._du_prev
         if not slack:
             self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
+        predicted = self._predicted(x_bar, result, Px)
         limits = self.vehicle.limits
         prediction = None if predicted is None else self._load_prediction(t, reference, predicted, l)
         diagnostics = Diagnostics(
@@ -173,13 +317,62 @@ class Chapter3Mpc(Controller):
             detail=detail,
             iterations=result.iterations,
             step_time_s=time.perf_counter() - t0,
-            solve_time_s=result.solve_time_s,
+            solve_time_s=result.solve_time_s + inline_solve,
+            active_constraints=result.active if result.ok else None,
             solver_failures=self._failures,
             prediction=prediction,
             saturated=saturation(u, limits.u_min, limits.u_max),
-            extra={"x_bar_predicted": predicted},
+            extra={
+                "x_bar_predicted": predicted,
+                "slack": result.slack,
+                "qp_time_s": result.solve_time_s,
+                "prepared_inline": inline_solve > 0 or prepared.t != t,
+            },
         )
         return Command(u=u, diagnostics=diagnostics)
+
+    def step_problem(self) -> StepProblem:
+        """The problem of the last `update` (call it before `prepare`, which moves the LTV window)."""
+        if self._last_qp is None:
+            raise RuntimeError("step_problem() needs a step: call update() first")
+        x_bar, f, lower, upper, u_tr, z, delta_u = self._last_qp
+        A, B, K, Q_T, terminal, H, A_rows = self._horizon()
+        return StepProblem(
+            x_bar=x_bar.copy(),
+            A=A,
+            B=B,
+            K=K,
+            Q=self.Q,
+            R=self.R,
+            Q_terminal=Q_T,
+            terminal=terminal,
+            u_tr=np.array(u_tr),
+            u_min=np.asarray(self.vehicle.limits.u_min, dtype=float),
+            u_max=np.asarray(self.vehicle.limits.u_max, dtype=float),
+            x_min=self.x_min,
+            x_max=self.x_max,
+            du_slice=self.layout.du_slice,
+            N_c=self.tuning.N_c,
+            H=np.array(H),
+            f=np.array(f),
+            A_rows=np.array(A_rows),
+            lower=np.array(lower),
+            upper=np.array(upper),
+            z=None if z is None else np.array(z),
+            delta_u=np.array(delta_u),
+            soft=self._soft_layout(),
+            slack=None if getattr(self._backend, "last_slacks", None) is None else self._backend.last_slacks.copy(),
+        )
+
+    def _soft_layout(self) -> tuple | None:
+        b = self._backend
+        if not isinstance(b, ExactPenaltyBackend):
+            return None
+        return (b.n_hard, b.scale.copy(), b.groups.copy(), b.rho_linear, b.rho_quadratic)
+
+    def _horizon(self):
+        """(A, B, K, Q_terminal, terminal, H, A_rows) of the current horizon (copies)."""
+        raise NotImplementedError
 
 
 class LtiMpc(Chapter3Mpc):
@@ -215,6 +408,12 @@ class LtiMpc(Chapter3Mpc):
             terminal=terminal_set,
         )
         self.constraints = condensed_constraints(self.prediction, spec)
+        n = self.layout.n_bar
+        self._P_flat = np.ascontiguousarray(self.prediction.P.reshape(-1, n))
+        self._P_u0 = np.ascontiguousarray(self.prediction.P_u[0])
+        self._G = np.ascontiguousarray(self.constraints.G)
+        self._n_input_rows = tuning.N_c * self._m
+        self._bounded = np.flatnonzero(np.isfinite(self.x_min) | np.isfinite(self.x_max))
 
     def terminal_constraint_box(self) -> tuple[np.ndarray, np.ndarray]:
         """(x_min, x_max) of X for the terminal set: (3.48) and the actuator limits on du (3.18)."""
@@ -238,19 +437,59 @@ class LtiMpc(Chapter3Mpc):
             cache_dir=cache_dir,
         )
 
+    def _horizon(self):
+        N_p, (n, m) = self.tuning.N_p, self.B_bar.shape
+        K = self.K if self.tuning.prestabilize else np.zeros((m, n))
+        return (
+            np.repeat(self.A_bar[None], N_p, axis=0),
+            np.repeat(self.B_bar[None], N_p, axis=0),
+            np.repeat(K[None], N_p, axis=0),
+            self.P_terminal,
+            self.terminal_set,
+            self.Lambda,
+            self.constraints.A,
+        )
+
     def _prepare(self, measurement, reference) -> None:
-        self._backend = make_backend(self.tuning.backend)
         c = self.constraints
+        n_b, N_p = len(self._bounded), self.tuning.N_p
+        scale = [np.tile(self.x_max[self._bounded], N_p)]
+        groups = [np.tile(np.arange(n_b), N_p)]
+        if self.terminal_set is not None:
+            b = self.terminal_set[1]
+            scale.append(np.maximum(np.abs(b), 1e-6))  # H_Omega x <= b (1 + sigma)
+            groups.append(np.full(len(b), n_b))
+        self._backend = self._make_backend(self._n_input_rows, np.concatenate(scale), np.concatenate(groups))
         self._backend.setup(self.Lambda, c.A, *finite_bounds(c.lower0, c.upper0))
 
-    def _solve(self, t, x_bar, u_tr, measurement, reference):
-        lower, upper = self.constraints.bounds(x_bar, u_tr)
-        result = self._backend.solve(self.F @ x_bar, *finite_bounds(lower, upper))
-        return result, self._predicted(x_bar, result)
+    def _prepare_reference(self, t, l, reference, solve_time=0.0):
+        prepared = super()._prepare_reference(t, l, reference, solve_time)
+        # the feed-forward part of the bounds, U u_tr (input rows only), formed before the measurement
+        c = self.constraints
+        lower, upper = c.lower0.copy(), c.upper0.copy()
+        u_flat = np.ravel(prepared.u_tr)
+        lower[: self._n_input_rows] -= u_flat
+        upper[: self._n_input_rows] -= u_flat
+        prepared.bounds = (lower, upper)
+        return prepared
+
+    def _solve(self, x_bar, prepared):
+        shift = self._G @ x_bar
+        lower, upper = prepared.bounds
+        self._qp_vectors = (self.F @ x_bar, *finite_bounds(lower - shift, upper - shift))
+        result = self._backend.solve(*self._qp_vectors)
+        Px = self._P_flat @ x_bar if result.ok else None
+        return result, Px, self._P_u0 @ x_bar
 
 
 class LtvMpc(Chapter3Mpc):
-    """LTV-MPC: linearised along the reference each step with a FIFO of step models."""
+    """LTV-MPC: linearised along the reference each step with a FIFO of step models.
+
+    The prediction of the window is updated, not rebuilt, when the FIFO slides
+    (`controllers.linear.sliding`). The prestabilising gain of each step model is fixed when the
+    model enters: the gain for the rope length in use and the model's own reference yaw
+    (`_gain`), so that the closed-loop step models A_i + B_i K_i never change inside the window.
+    """
 
     def __init__(
         self,
@@ -283,35 +522,75 @@ class LtvMpc(Chapter3Mpc):
             A_bar, B_bar = self.step_model(self.trim.q, np.zeros(LOAD.n_q), np.zeros(LOAD.n_q), float(l))
             self._K_grid.append(cached_riccati_terminal(A_bar, B_bar, self.Q, self.R, cache_dir)[1])
         self.K = self._K_grid[-1] if tuning.prestabilize else None
-        self._fifo: collections.deque = collections.deque(maxlen=tuning.N_p)
-        self._fifo_t = 0.0  # time of the newest model in the FIFO [s]
+        self._gain_key, self._gain_value = None, None
+        self._window = SlidingCondensed(
+            tuning.N_p, tuning.N_c, self.Q, self.R, self.Q, self.spec, kernels=Kernels(cache_dir)
+        )
+        self._fifo_t = 0.0  # time of the newest model in the window [s]
+
+    @property
+    def prediction(self):
+        """The window's prediction (forms P and P_u: for tests and peers, not the controller's path)."""
+        return self._window.prediction
+
+    def _responses(self):
+        return self._window.H, self._window.H_u
 
     def step_model(self, q_tr, qd_tr, qdd_tr, l: float):
         """(A_bar, B_bar) at the reference point zeta = (x_tr, u_tr, l)."""
         u_tr = self._feedforward(q_tr, qd_tr, qdd_tr, l)[0]
         AB = self._jacobian(np.concatenate([q_tr, qd_tr]), u_tr, np.zeros(N_DIST), l)[0]
         n = LOAD.n_x
-        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.period_s, self.layout)
+        return incremental_model(AB[:, :n], AB[:, n:], self.tuning.period_s, self.layout, fast=True)
+
+    def _closed_step_model(self, q_tr, qd_tr, qdd_tr, l: float):
+        """(A_bar + B_bar K, B_bar, K) of one step model, K for its rope length and reference yaw."""
+        A_bar, B_bar = self.step_model(q_tr, qd_tr, qdd_tr, l)
+        K = self._gain(l, float(q_tr[self._i_psi]))
+        if K is None:
+            K = np.zeros((self._m, self.layout.n_bar))
+        return A_bar + B_bar @ K, B_bar, K
+
+    def _horizon(self):
+        w = self._window
+        A = w.A_K - np.matmul(w.B, w.K)
+        return A, w.B.copy(), w.K.copy(), self.Q, None, w.Lambda, w.A_rows
 
     def _prepare(self, measurement, reference) -> None:
         l = float(measurement.rope_length)
-        t0 = measurement.t
+        t0 = float(measurement.t)
         N_p = self.tuning.N_p
         Q, Qd, Qdd = self._reference(reference, t0, N_p, l)
-        self._fifo.clear()
-        for q, qd, qdd in zip(Q, Qd, Qdd, strict=False):
-            self._fifo.append(self.step_model(q, qd, qdd, l))
+        models = [self._closed_step_model(q, qd, qdd, l) for q, qd, qdd in zip(Q, Qd, Qdd, strict=False)]
+        self._window.rebuild(*(np.array(x) for x in zip(*models, strict=True)))
         self._fifo_t = t0 + (N_p - 1) * self.period_s
-        self._backend = make_backend(self.tuning.backend)
-        self._build(first=True, l=l, psi=float(Q[0, LOAD.q("psi_L")]))
+        w = self._window
+        n_b = len(w.bounded)
+        self._backend = self._make_backend(
+            w.n_input_rows, np.tile(self.x_max[w.bounded], N_p), np.tile(np.arange(n_b), N_p)
+        )
+        self._backend.setup(w.Lambda, w.A_rows, *finite_bounds(w.lower0, w.upper0))
 
-    def _advance_fifo(self, t: float, reference, l: float) -> None:
-        """Slide the horizon to start at t: one new step model per elapsed period."""
+    def _prepare_model(self, t: float, l: float, reference) -> float:
+        """Slide the window to start at t: one new step model per elapsed period; then the QP's matrices."""
         target = t + (self.tuning.N_p - 1) * self.period_s
-        while self._fifo_t < target - 1e-9:
-            self._fifo_t += self.period_s
-            Q, Qd, Qdd = self._reference(reference, self._fifo_t, 1, l)
-            self._fifo.append(self.step_model(Q[0], Qd[0], Qdd[0], l))
+        steps = int(round((target - self._fifo_t) / self.period_s))
+        if steps <= 0:
+            return 0.0
+        N_p = self.tuning.N_p
+        if steps >= N_p:  # a jump longer than the horizon: build the window anew
+            Q, Qd, Qdd = self._reference(reference, t, N_p, l)
+            models = [self._closed_step_model(q, qd, qdd, l) for q, qd, qdd in zip(Q, Qd, Qdd, strict=False)]
+            self._window.rebuild(*(np.array(x) for x in zip(*models, strict=True)))
+        else:
+            Q, Qd, Qdd = self._reference(reference, self._fifo_t + self.period_s, steps, l)
+            for q, qd, qdd in zip(Q, Qd, Qdd, strict=False):
+                self._window.slide(*self._closed_step_model(q, qd, qdd, l))
+        self._fifo_t = target
+        t0 = time.perf_counter()
+        self._backend.update_matrices(H=self._window.Lambda, A=self._window.A_rows)
+        # the time inside the solver proper (the soft rows' augmentation is ours, not the solver's)
+        return getattr(self._backend, "update_solver_time_s", time.perf_counter() - t0)
 
     def _gain(self, l: float, psi: float):
         """The prestabilising gain for the rope length in use l [m] and yaw psi [rad] (None: open loop).
@@ -322,8 +601,11 @@ class LtvMpc(Chapter3Mpc):
         """
         if not self.tuning.prestabilize:
             return None
-        K0 = self._K_grid[int(np.argmin(np.abs(self._l_grid - l)))]
-        return K0 @ self._heading_rotation(psi)
+        index = int(np.argmin(np.abs(self._l_grid - l)))
+        if self._gain_key != (index, psi):  # a constant yaw and rope length: the same gain every step
+            self._gain_key = (index, psi)
+            self._gain_value = self._K_grid[index] @ self._heading_rotation(psi)
+        return self._gain_value
 
     def _heading_rotation(self, psi: float) -> np.ndarray:
         c, s = np.cos(psi), np.sin(psi)
@@ -334,22 +616,11 @@ class LtvMpc(Chapter3Mpc):
             S[np.ix_([i, j], [i, j])] = R_T
         return S
 
-    def _build(self, first: bool = False, l: float | None = None, psi: float = 0.0) -> None:
-        self.K = self._gain(self.vehicle.l if l is None else l, psi)
-        A_seq = np.array([a for a, _ in self._fifo])
-        B_seq = np.array([b for _, b in self._fifo])
-        self.prediction = prediction_matrices(A_seq, B_seq, self.tuning.N_c, self.K)
-        Lambda, self.F = condensed_cost(self.prediction, self.Q, self.R, self.Q)
-        self.constraints = condensed_constraints(self.prediction, self.spec)
-        c = self.constraints
-        if first:
-            self._backend.setup(Lambda, c.A, *finite_bounds(c.lower0, c.upper0))
-        else:
-            self._backend.update_matrices(H=Lambda, A=c.A)
-
-    def _solve(self, t, x_bar, u_tr, measurement, reference):
-        self._advance_fifo(t, reference, float(measurement.rope_length))
-        self._build(l=float(measurement.rope_length), psi=self._psi_ref)
-        lower, upper = self.constraints.bounds(x_bar, u_tr)
-        result = self._backend.solve(self.F @ x_bar, *finite_bounds(lower, upper))
-        return result, self._predicted(x_bar, result)
+    def _solve(self, x_bar, prepared):
+        w = self._window
+        Px, Pux = w.free_response(x_bar)
+        shift = w.state_shift(Px)
+        shift[: w.n_input_rows] += np.ravel(prepared.u_tr)
+        self._qp_vectors = (w.linear_term(Px, Pux), *finite_bounds(w.lower0 - shift, w.upper0 - shift))
+        result = self._backend.solve(*self._qp_vectors)
+        return result, Px, Pux
