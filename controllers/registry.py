@@ -33,12 +33,15 @@ class ControllerInfo:
     factory(vehicle, overrides, obstacles) -> Controller (overrides: a mapping of plain values,
     obstacles: a tuple of `missions.obstacles`). avoids_obstacles: True when the controller uses
     the obstacles (keeps its aircraft and load out of them); False when it ignores them.
+    tracks_position: True when it tracks the reference's horizontal position; False when x, y are
+    not controlled (the inner loop alone: they drift), so it cannot fly a path that moves sideways.
     """
 
     name: str
     description: str
     factory: Callable[[Vehicle, Mapping[str, Any], tuple], Controller]
     avoids_obstacles: bool = False
+    tracks_position: bool = True
 
 
 def _tuning(base, overrides: Mapping[str, Any]):
@@ -117,6 +120,7 @@ REGISTRY: dict[str, ControllerInfo] = {
             "inner-loop",
             "Appendix B inner loop alone (IOFL + mixed H2/H-inf): z, psi tracked, phi, theta held at trim, x, y drift",
             lambda v, o, _obs: InnerLoopAlone(v, inner_tuning_from(o)),
+            tracks_position=False,
         ),
         ControllerInfo(
             "rmpc",
@@ -164,5 +168,13 @@ def avoids_obstacles(name: str) -> bool:
     """Whether registered controller `name` keeps out of the mission's obstacles (ValueError if unknown)."""
     try:
         return REGISTRY[name].avoids_obstacles
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; available: {', '.join(REGISTRY)}") from None
+
+
+def tracks_position(name: str) -> bool:
+    """Whether registered controller `name` tracks the horizontal position (ValueError if unknown)."""
+    try:
+        return REGISTRY[name].tracks_position
     except KeyError:
         raise ValueError(f"unknown controller {name!r}; available: {', '.join(REGISTRY)}") from None

@@ -74,12 +74,20 @@ def start_companion(peer, **kwargs):
     return companion, stop, thread, heartbeat
 
 
+def file_plan(mission) -> protocol.PlanStamp:
+    """The plan stamp of an autopilot flying the mission file (bridge.sitl.mission_owner)."""
+    source = protocol.PlanSource.FILE
+    return protocol.PlanStamp(0, source, source, protocol.plan_file_id(mission.source))
+
+
 def lockstep(peer, mission, vehicle, mode=protocol.FlightMode.MISSION, on_step=None):
     simulator = mission_simulator(mission, vehicle, protocol.CONTROL_PERIOD_S)
     state = reset_to_initial(simulator, mission)
     rows, refs = [], []
+    plan = file_plan(mission)
     while state.t < mission.duration - 1e-9:
-        frame = protocol.state_frame(state, mode, state.t if mode is protocol.FlightMode.MISSION else math.nan)
+        mission_time = state.t if mode is protocol.FlightMode.MISSION else math.nan
+        frame = protocol.state_frame(state, mode, mission_time, plan)
         for msg in protocol.encode_state_frame(peer.mav, frame):
             peer.send(msg)
         if on_step is not None:

@@ -30,6 +30,9 @@ INSTANCE = FIRST_INSTANCE + 3
 def test_uploaded_plan_is_flown_by_the_stabiliser_to_the_end():
     mission, fence, home = items_from_plan_file(ROOT / "missions" / "examples" / "sample.plan")
     autopilot = Autopilot(AutopilotConfig(instance=INSTANCE, home=home))
+    # the plan's path crosses its exclusion circle (made for the avoiding controllers): with the
+    # geofence not enforced (GF_ACTION 0) the stabiliser may fly it (bridge.sitl.feasibility)
+    autopilot.params.set("GF_ACTION", 0, armed=False)
     autopilot.open_links()
     stop = threading.Event()
 
@@ -142,7 +145,14 @@ def test_uploaded_fence_exclusions_become_obstacles():
         items.append(fence[0].encode(gcs.mav))  # the plan's exclusion circle
         items[-1].seq = 5
         assert _upload(gcs, items, M.MAV_MISSION_TYPE_FENCE) == M.MAV_MISSION_ACCEPTED
-        assert autopilot.obstacles == ()  # no mission yet: nothing to fly around
+        # the plan's path crosses its own exclusion circle (it is made for the avoiding controllers):
+        # refused for the stabiliser while the geofence is enforced, accepted with GF_ACTION 0
+        assert _upload(gcs, mission, M.MAV_MISSION_TYPE_MISSION) == M.MAV_MISSION_INVALID
+        texts = [statustext(gcs, 5) for _ in range(3)]
+        assert any(t and "does not avoid obstacles" in t for t in texts), texts
+        autopilot.params.set("GF_ACTION", 0, armed=False)
+        assert len(autopilot.obstacles) == 2  # applied at once, before any mission: obstacles and geofence
+        assert autopilot.geofence.fences == autopilot.obstacles
         assert _upload(gcs, mission, M.MAV_MISSION_TYPE_MISSION) == M.MAV_MISSION_ACCEPTED
         kinds = sorted(type(o).__name__ for o in autopilot.obstacles)
         assert kinds == ["Cylinder", "Prism"]

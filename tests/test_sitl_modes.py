@@ -143,14 +143,19 @@ def test_rtl_goes_to_the_closest_rally_point():
     assert np.allclose(autopilot.state.xi_B[:2], [1.5, 1.5], atol=0.1) and autopilot.state.uav_on_ground
 
 
-def test_fence_upload_keeps_the_file_missions_obstacles():
+def test_fence_upload_replaces_the_file_missions_obstacles():
+    """One plan for both processes (bridge.sitl.mission_owner): a fence uploaded while the file's
+    mission is the plan replaces the file's obstacles (the reference stays the file's), is enforced as
+    a geofence, bumps the plan revision and says so; a mission upload then replaces the reference."""
     from bridge.sitl.mission_reference import MissionItem
+    from bridge.sitl.protocol import PlanSource
     from missions import load_mission, resolve_mission
+    from missions.obstacles import Cylinder
 
     mission = load_mission(resolve_mission("hover"))
     autopilot = Autopilot(AutopilotConfig(instance=FIRST_INSTANCE + 9, mission=mission))
-    plan = autopilot.logic.plan
-    assert plan.mission is mission and autopilot.logic.armed and autopilot.logic.mode is FlightMode.HOLD
+    assert autopilot.logic.plan.mission is mission and autopilot.logic.armed and autopilot.logic.mode is FlightMode.HOLD
+    assert autopilot.owner.stamp().revision == 0 and autopilot.owner.stamp().mission_source is PlanSource.FILE
     lat, lon, _ = autopilot.home.to_geodetic(3.0, 0.0, 0.0)
     circle = MissionItem(
         0,
@@ -164,5 +169,29 @@ def test_fence_upload_keeps_the_file_missions_obstacles():
         mission_type=M.MAV_MISSION_TYPE_FENCE,
     )
     assert autopilot._validate_upload(M.MAV_MISSION_TYPE_FENCE, (circle,)) is None
-    assert autopilot.logic.plan is plan and autopilot.obstacles == ()
-    assert any("keeps its own obstacles" in e[2] for e in autopilot.logic.events if e[0] == "statustext")
+    stamp = autopilot.owner.stamp()
+    assert (stamp.revision, stamp.mission_source, stamp.fence_source) == (1, PlanSource.FILE, PlanSource.UPLOAD)
+    (fence,) = autopilot.obstacles
+    assert isinstance(fence, Cylinder) and np.allclose(fence.centre_xy, [3.0, 0.0], atol=0.01)
+    assert autopilot.geofence.fences == autopilot.obstacles  # enforced, not stored
+    assert autopilot.logic.plan.mission.reference is mission.reference
+    texts = [e[2] for e in autopilot.logic.events if e[0] == "statustext"]
+    assert any("replaces the file's obstacles" in t for t in texts), texts
+    # a mission upload replaces the file's reference (from where the vehicle is)
+    lat, lon, _ = autopilot.home.to_geodetic(1.0, 0.0, 0.0)
+    item = MissionItem(
+        0,
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        M.MAV_CMD_NAV_WAYPOINT,
+        x=round(float(lat) * 1e7),
+        y=round(float(lon) * 1e7),
+        z=2.0,
+    )
+    assert autopilot._validate_upload(M.MAV_MISSION_TYPE_MISSION, (item,)) is None
+    stamp = autopilot.owner.stamp()
+    assert (stamp.revision, stamp.mission_source, stamp.fence_source) == (2, PlanSource.UPLOAD, PlanSource.UPLOAD)
+    assert autopilot.logic.plan.mission.tracks == "uav"
+    end = autopilot.logic.plan.mission.reference.at(1e9).p
+    assert np.allclose(end, [1.0, 0.0, 2.0], atol=0.01)
+    texts = [e[2] for e in autopilot.logic.events if e[0] == "statustext"]
+    assert any("replaces the file's mission hover" in t for t in texts), texts

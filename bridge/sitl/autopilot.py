@@ -44,9 +44,11 @@ from bridge.flight import mission_simulator, mission_vehicle, reset_to_initial
 from bridge.frames import ned_to_enu, psi_from_yaw_ned
 from bridge.sitl import streams
 from bridge.sitl.commands import CommandHandler, autopilot_version
+from bridge.sitl.geofence import GEOFENCE_PARAMS, Geofence
 from bridge.sitl.links import Link
+from bridge.sitl.mission_owner import PLAN_VALUE_NAME, MissionOwner
 from bridge.sitl.mission_protocol import MissionItem, MissionServer
-from bridge.sitl.modes import Decision, FlightLogic, MissionPlan, Source, item_end_times
+from bridge.sitl.modes import Decision, FlightLogic, Source
 from bridge.sitl.params import ParamStore, autopilot_params, decode_value, param_name
 from bridge.sitl.protocol import (
     COMPANION_COMPONENT_ID,
@@ -59,6 +61,7 @@ from bridge.sitl.protocol import (
     Ports,
     decode_setpoint,
     encode_state_frame,
+    plan_file_id,
     state_frame,
     time_usec_of,
 )
@@ -77,6 +80,38 @@ FTP_ERROR_FILE_NOT_FOUND = 10
 AUTOSTART_WAIT_S = 120.0  # --autostart --lockstep: wait this long [wall s] at t = 0 for the companion
 REALTIME_SLACK_S = 0.25  # real time: behind the wall clock by more than this [s], re-anchor instead of rushing
 REALTIME_ANSWER_FRACTION = 0.75  # real time: the share of a period the companion has to answer its frame
+# what changes the autopilot's state is handled at a period boundary (`Autopilot.poll`, defer)
+DEFERRED = frozenset(
+    {
+        "COMMAND_LONG",
+        "COMMAND_INT",
+        "SET_MODE",
+        "SET_POSITION_TARGET_LOCAL_NED",
+        "MANUAL_CONTROL",
+        "PARAM_SET",
+        "MISSION_COUNT",
+        "MISSION_ITEM_INT",
+        "MISSION_ITEM",
+        "MISSION_CLEAR_ALL",
+        "MISSION_SET_CURRENT",
+    }
+)
+READ_ONLY_COMMANDS = frozenset(
+    {
+        M.MAV_CMD_REQUEST_MESSAGE,
+        M.MAV_CMD_GET_HOME_POSITION,
+        M.MAV_CMD_GET_MESSAGE_INTERVAL,
+        M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    }
+)
+
+
+def deferred(msg) -> bool:
+    """Whether `msg` changes the autopilot's state (then it waits for the next period boundary)."""
+    kind = msg.get_type()
+    if kind in ("COMMAND_LONG", "COMMAND_INT"):
+        return msg.command not in READ_ONLY_COMMANDS
+    return kind in DEFERRED
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,11 +183,16 @@ class Autopilot:
         self.params = ParamStore(
             autopilot_params(
                 self.vehicle, controller_names(), self.mission.controller if self.mission is not None else None
-            ),
+            )
+            + GEOFENCE_PARAMS,
             on_change={"TR_ROPE_LEN": self._set_rope_length, "MPC_LAND_SPEED": self._set_land_speed},
         )
         self.stabiliser = self._build_stabiliser(self.vehicle)
         self.logic = FlightLogic(self.params)
+        self.geofence = Geofence(self.params)
+        self._companion_wall = -math.inf  # wall time of the companion's last HEARTBEAT
+        self._deferred: list[tuple[Link, object]] = []  # messages that arrived while a frame waited for its setpoint
+        self._companion_texts = StatusTextAssembler()
         self.missions = MissionServer(
             validate=self._validate_upload,
             on_set_current=self.logic.set_current,
@@ -164,15 +204,14 @@ class Autopilot:
         self.ports = config.ports()
         self.links: list[Link] = []
         self.state = self._initial_state()
-        self._uploaded_plan = False
-        if self.mission is not None:
-            self.missions.set_list(M.MAV_MISSION_TYPE_MISSION, yaml_mission_items(self.mission, self.home))
-            self.logic.set_plan(self._yaml_plan())
         self.logic.observe(self.state)
+        file_items = yaml_mission_items(self.mission, self.home) if self.mission is not None else ()
+        file_id = plan_file_id(self.mission.source) if self.mission is not None else 0
+        self.owner = MissionOwner(self, self.mission, file_items, file_id)  # the one plan (bridge.sitl.mission_owner)
+        self.owner.install()
         self._u_companion: np.ndarray | None = None  # the latest companion/offboard setpoint
         self._u_companion_usec = -1
         self._bad_setpoint_announced = False
-        self._companion_wall = -math.inf  # wall time of the companion's last HEARTBEAT
         self._degraded = False  # lockstep fell back to real-time pacing after a time-out
         self._source = Source.IDLE
         self._last_heartbeat_wall = -math.inf
@@ -237,87 +276,18 @@ class Autopilot:
         return next((link for link in self.links if link.kind == "companion"), None)
 
     # ------------------------------------------------------------------ missions
-    def _yaml_plan(self) -> MissionPlan:
-        items = self.missions.lists[M.MAV_MISSION_TYPE_MISSION]
-        return MissionPlan(
-            self.mission,
-            _fill_times(item_end_times(self.mission, len(items))),
-            bool(items) and items[-1].command == M.MAV_CMD_NAV_LAND,
-        )
-
-    def _uploaded_plan_at(self, state, mission_items, fence_items) -> MissionPlan:
-        """The MissionPlan of uploaded items, the reference starting at `state` (as the companion builds it)."""
-        from bridge.sitl import mission_reference as mr
-        from controllers.registry import controller_names
-
-        start, psi0, on_ground = mr.mission_start(state.x_uav, self.vehicle)
-        names = controller_names()
-        controller = names[int(self.params["TR_CTRL"])] if names else "stabiliser"
-        home = (self.home.lat0, self.home.lon0, self.home.alt0)
-        mission = mr.mission_from_items(
-            mission_items,
-            fence_items,
-            home=home,
-            start=start,
-            psi0=psi0,
-            on_ground=on_ground,
-            vehicle=self.vehicle,
-            controller=controller,
-            seed=self._seed(),
-        )
-        plan = mr.plan_from_items(mission_items, fence_items, home=home)
-        _, origins = plan.segments(
-            plan.home_frame(),
-            start=np.array(start, dtype=float),
-            z_ground=float(self.vehicle.ground.clearance),
-            cruise_speed=mr.DEFAULT_CRUISE_SPEED,
-            climb_speed=mr.DEFAULT_CLIMB_SPEED,
-            descent_speed=mr.DEFAULT_DESCENT_SPEED,
-        )
-        n = len(mission_items)
-        ends = [math.nan] * n
-        for piece in mission.reference.pieces:
-            if piece.segment is not None and piece.segment < len(origins) and 0 <= origins[piece.segment] < n:
-                k = origins[piece.segment]
-                ends[k] = piece.t0 + piece.T if math.isnan(ends[k]) else max(ends[k], piece.t0 + piece.T)
-        last = mission_items[-1].command if n else None
-        return MissionPlan(mission, _fill_times(tuple(ends)), last == M.MAV_CMD_NAV_LAND)
-
-    def _seed(self) -> int:
+    def seed(self) -> int:
+        """The seed of the run (--seed, else the mission's, else 0)."""
         if self.config.seed is not None:
             return int(self.config.seed)
         return int(self.mission.seed) if self.mission is not None else 0
 
     def _validate_upload(self, mission_type: int, items: tuple[MissionItem, ...]) -> str | None:
-        """Accept an upload only if it converts (mission -> reference, fence -> obstacles)."""
-        from missions.errors import MissionError
-
+        """Rally points become RTL destinations; a mission or fence replaces the plan
+        (`bridge.sitl.mission_owner.MissionOwner.validate_upload`), or is refused with the reason."""
         if mission_type == M.MAV_MISSION_TYPE_RALLY:
             return self._set_rally(items)
-        if self.logic.mode is FlightMode.MISSION and self.logic.armed and mission_type != M.MAV_MISSION_TYPE_RALLY:
-            return "cannot change the mission or fence while flying it (switch to HOLD first)"
-        if mission_type == M.MAV_MISSION_TYPE_FENCE and self.mission is not None and not self._uploaded_plan:
-            # the mission of --mission FILE keeps its own obstacles (the companion reads the same file)
-            self.logic.say("Fence stored; the mission from the file keeps its own obstacles", M.MAV_SEVERITY_NOTICE)
-            return None
-        lists = dict(self.missions.lists)
-        lists[mission_type] = items
-        mission_items, fence_items = lists[M.MAV_MISSION_TYPE_MISSION], lists[M.MAV_MISSION_TYPE_FENCE]
-        if not mission_items:
-            self._uploaded_plan = False
-            if mission_type == M.MAV_MISSION_TYPE_MISSION:
-                self.logic.set_plan(None)
-            return None
-        try:
-            plan = self._uploaded_plan_at(self.state, mission_items, fence_items)
-        except (MissionError, ValueError) as exc:
-            return str(exc)
-        self._uploaded_plan = True
-        self.logic.set_plan(plan)
-        self.logic.plan_factory = lambda state: self._uploaded_plan_at(
-            state, self.missions.lists[M.MAV_MISSION_TYPE_MISSION], self.missions.lists[M.MAV_MISSION_TYPE_FENCE]
-        )
-        return None
+        return self.owner.validate_upload(mission_type, items)
 
     def _set_rally(self, items: tuple[MissionItem, ...]) -> str | None:
         """Rally points (NAV_RALLY_POINT in a global frame) become RTL destinations."""
@@ -356,8 +326,8 @@ class Autopilot:
 
     @property
     def obstacles(self) -> tuple:
-        """The obstacles of the current mission (fence exclusions of an upload, or the file's)."""
-        return tuple(self.logic.plan.mission.obstacles) if self.logic.plan is not None else ()
+        """The obstacles of the plan (the uploaded fence's exclusions, or the file's)."""
+        return self.owner.content.obstacles
 
     # ------------------------------------------------------------------ parameters with effect
     def _set_rope_length(self, value: float) -> str | None:
@@ -384,6 +354,13 @@ class Autopilot:
             if kind == "HEARTBEAT":
                 if msg.get_srcComponent() == COMPANION_COMPONENT_ID:
                     self._companion_wall = time.monotonic()
+            elif kind == "NAMED_VALUE_INT" and msg.get_srcComponent() == COMPANION_COMPONENT_ID:
+                if param_name(msg.name) == PLAN_VALUE_NAME:
+                    self.owner.companion_announced(int(msg.value))
+            elif kind == "STATUSTEXT" and msg.get_srcComponent() == COMPANION_COMPONENT_ID:
+                text = self._companion_texts.add(msg)
+                if text is not None:  # routed to the ground stations, as PX4's MAVLink router does
+                    self.logic.say(f"Companion: {text}", int(msg.severity))
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                 self.commands.handle(link, msg)
             elif kind == "SET_ACTUATOR_CONTROL_TARGET":
@@ -576,8 +553,14 @@ class Autopilot:
     def companion_connected(self) -> bool:
         return time.monotonic() - self._companion_wall <= COMPANION_TIMEOUT_S
 
-    def poll(self, timeout: float = 0.0) -> None:
-        """Handle every waiting message; wait up to `timeout` [wall s] for the first."""
+    def poll(self, timeout: float = 0.0, defer: bool = False) -> None:
+        """Handle every waiting message; wait up to `timeout` [wall s] for the first.
+
+        defer: the state frame of this period is out and waits for its setpoint; what changes the
+        autopilot's state (commands, mode and parameter changes, uploads: `deferred`) is handled at
+        the start of the next period, so a mode change always takes effect at a period boundary,
+        before the frame that shows it (the companion then starts a mission from the same state as
+        the autopilot); setpoints, heartbeats and requests that only read are handled now."""
         if timeout > 0:
             try:
                 select.select(self.links, [], [], timeout)
@@ -585,7 +568,15 @@ class Autopilot:
                 pass
         for link in self.links:
             for msg in link.receive():
-                self.handle(link, msg)
+                if defer and deferred(msg):
+                    self._deferred.append((link, msg))
+                else:
+                    self.handle(link, msg)
+
+    def _handle_deferred(self) -> None:
+        deferred, self._deferred = self._deferred, []
+        for link, msg in deferred:
+            self.handle(link, msg)
 
     def _exchange(self) -> bool:
         """Send the state frame at t to the companion and (lockstep) wait for its answer.
@@ -594,7 +585,7 @@ class Autopilot:
         t_usec = time_usec_of(self.state.t)
         connected = link is not None and link.remote is not None and self.companion_connected()
         if connected:
-            frame = state_frame(self.state, self.logic.mode, self.logic.mission_time_s)
+            frame = state_frame(self.state, self.logic.mode, self.logic.mission_time_s, self.owner.stamp())
             for msg in encode_state_frame(link.mav, frame):
                 link.send(msg)
         if not connected:
@@ -622,19 +613,19 @@ class Autopilot:
                     self.config.lockstep_timeout_s,
                 )
                 return self._held_setpoint_fresh()
-            self.poll(remaining)
+            self.poll(remaining, defer=True)
         self.stats.lockstep_steps += 1
         return True
 
     def _wait_setpoint(self, t_usec: int, timeout_s: float) -> bool:
         """Handle messages until the setpoint answering the frame of t_usec arrived (or `timeout_s`)."""
         deadline = time.monotonic() + timeout_s
-        self.poll()
+        self.poll(defer=True)
         while self._u_companion_usec != t_usec:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return False
-            self.poll(remaining)
+            self.poll(remaining, defer=True)
         return True
 
     def _held_setpoint_fresh(self) -> bool:
@@ -645,6 +636,7 @@ class Autopilot:
 
     def step(self) -> None:
         """One control period (module docstring)."""
+        self._handle_deferred()
         self.poll()
         fresh = self._exchange()
         decision = self.logic.decide(self.state, fresh)
@@ -663,6 +655,7 @@ class Autopilot:
             )
             if self.logic.armed:
                 self.logic.force_disarm("Disarmed: the plant run ended")
+        self.geofence.check(self.state, self.logic)
         self.logic.observe(self.state)
         if self.mode_changes[-1][1:] != (self.logic.mode, self.logic.armed):
             self.mode_changes.append((self.state.t, self.logic.mode, self.logic.armed))
@@ -758,6 +751,28 @@ class Autopilot:
         return self.stats
 
 
+class StatusTextAssembler:
+    """Joins the chunks of a MAVLink 2 STATUSTEXT (same id, chunk_seq 0, 1, ...; the last chunk
+    shorter than 50 bytes); `add(msg)` returns the whole text once complete, else None."""
+
+    def __init__(self):
+        self._parts: dict[int, list[str]] = {}
+
+    def add(self, msg) -> str | None:
+        raw = msg.text if isinstance(msg.text, str) else msg.text.decode("utf-8", errors="replace")
+        chunk = raw.split("\x00", 1)[0]
+        text_id = int(getattr(msg, "id", 0) or 0)
+        if text_id == 0:
+            return chunk
+        parts = self._parts.setdefault(text_id, [])
+        if int(getattr(msg, "chunk_seq", 0)) == 0:
+            parts.clear()
+        parts.append(chunk)
+        if len(chunk.encode("utf-8")) < 50:
+            return "".join(self._parts.pop(text_id))
+        return None
+
+
 def statustext_chunks(mav, severity: int, text: str, text_id: int) -> list:
     """STATUSTEXT messages of `text`: one if it fits in 50 bytes, else MAVLink 2 chunks (same id,
     chunk_seq 0, 1, ...; the last one shorter than 50 bytes, empty if the text fills the chunks)."""
@@ -768,15 +783,6 @@ def statustext_chunks(mav, severity: int, text: str, text_id: int) -> list:
     if len(chunks[-1]) == 50:
         chunks.append(b"")
     return [mav.statustext_encode(severity, chunk, text_id, seq) for seq, chunk in enumerate(chunks)]
-
-
-def _fill_times(ends: tuple[float, ...]) -> tuple[float, ...]:
-    """Items without a reference piece (speed changes ...) are reached with the item before them."""
-    out, last = [], 0.0
-    for end in ends:
-        last = end if math.isfinite(end) else last
-        out.append(last)
-    return tuple(out)
 
 
 def yaml_mission_items(mission, home: LocalFrame) -> tuple[MissionItem, ...]:

@@ -9,13 +9,15 @@ frame arrives, so a lockstep autopilot starting after it finds it within 0.1 s).
 the same time_usec, so a lockstep autopilot never waits for it:
 
 - MISSION mode: the controller's command along the mission's reference at the frame's mission time
-  (`mission_time_s`), the controller run every `period_s` (held in between). The reference is the
-  `--mission` file's, or, without one, built from the mission and fence downloaded with the mission
-  protocol when MISSION mode starts (`bridge.sitl.mission_reference`, starting at the state of the
-  first MISSION frame, `mission_start`), the home from HOME_POSITION (asked with REQUEST_MESSAGE).
-  Exclusion fences are obstacles: a controller that avoids obstacles (EMPC, REMPC:
-  `ControllerInfo.obstacles`) is built with the mission file's, or rebuilt with the downloaded
-  ones when they change (at MISSION start, before its reset).
+  (`mission_time_s`), the controller run every `period_s` (held in between). The companion flies
+  the autopilot's plan, never its own idea of it (`bridge.sitl.mission_owner` has the rule): it
+  keeps a copy (`bridge.sitl.mission_sync`), loaded whenever the plan stamp of the state frames
+  changes (the `--mission` file's reference and obstacles, or the uploaded mission and fence,
+  downloaded with the mission protocol, home from HOME_POSITION), and at the first MISSION frame
+  builds the mission flown from it and that frame's state (`bridge.sitl.flown_mission`: from the
+  vehicle's position and velocity), as the autopilot does. Exclusion fences are obstacles: a
+  controller that avoids obstacles (EMPC, REMPC) is rebuilt for new ones in the background,
+  before the autopilot lets the mission start.
 - OFFBOARD mode: the controller holds the position and yaw where OFFBOARD started (a constant
   reference of B), its time counted from then.
 - any other mode: the hover trim input (the autopilot's built-in stabiliser flies; the answer only
@@ -56,17 +58,13 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.sitl import protocol
+from bridge.sitl.flown_mission import flown_mission
 from bridge.sitl.links import Link, parse_address
-from bridge.sitl.mission_reference import (
-    MISSION_TYPE_FENCE,
-    MISSION_TYPE_MISSION,
-    MissionItem,
-    mission_from_items,
-    mission_start,
-)
+from bridge.sitl.mission_reference import MissionItem
+from bridge.sitl.mission_sync import MissionSync
 from bridge.sitl.params import CONTROLLER_OVERRIDES, controller_overrides
 from bridge.sitl.protocol import Endpoint
-from controllers.registry import avoids_obstacles, make_controller
+from controllers.registry import make_controller
 from missions.reference import ConstantReference
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.sensors import Measurement, SensorNoise
@@ -189,6 +187,9 @@ class Companion:
         self.telemetry = None  # bridge.telemetry.sitl.CompanionTelemetry (tiltrotor companion --zenoh / --record)
         self._flown_mission = None  # the Mission of the reference flown (file or download), for telemetry
         self._command_obj = None  # the controller's Command of this frame (None: no update, True: it raised)
+        self._last_time_usec = -1  # of the last state frame (a smaller one: the autopilot restarted)
+        self.restarts = 0
+        self.sync = MissionSync(self)
 
     # ------------------------------------------------------------------ messages
     def heartbeat(self) -> None:
@@ -197,6 +198,17 @@ class Companion:
                 mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE
             )
         )
+        self.sync.announce()  # the plan revision it holds, with every heartbeat
+
+    @property
+    def flying(self) -> bool:
+        """Whether it flies the vehicle now (MISSION or OFFBOARD started)."""
+        return self._active is not None
+
+    def use_controller(self, controller, obstacles: tuple) -> None:
+        """Fly with `controller` (built for `obstacles`) from the next MISSION or OFFBOARD start."""
+        self.controller, self._obstacles = controller, tuple(obstacles)
+        self._steps_per_update = max(1, round(controller.period_s / protocol.CONTROL_PERIOD_S))
 
     def handle(self, msg) -> None:
         """Act on one message from the autopilot."""
@@ -335,6 +347,10 @@ class Companion:
     def on_frame(self, frame: protocol.StateFrame) -> None:
         """Answer one state frame with one setpoint."""
         self.stats.frames += 1
+        if frame.time_usec < self._last_time_usec:
+            self._autopilot_restarted(frame)
+        self._last_time_usec = frame.time_usec
+        self.sync.poll()  # a controller built for a new plan in the background
         mode = frame.flight_mode
         if (self._rebuild is not None or self._rope_l is not None) and not mode.flown_by_companion:
             self._apply_rebuild()
@@ -364,6 +380,7 @@ class Companion:
             )
         for hook in self._on_frame_hooks:
             hook(frame, u)
+        self.sync.on_frame(frame)  # after the answer: a lockstep autopilot goes on meanwhile
 
     def _record(self, frame: protocol.StateFrame) -> None:
         """The tracked point and its reference at this MISSION frame, for the MSE (3.67) of `fly`."""
@@ -439,50 +456,52 @@ class Companion:
         self.stats.step_times_s.append(time.perf_counter() - start)
         return self._u
 
-    # ------------------------------------------------------------------ mission download
+    # ------------------------------------------------------------------ the plan
     def _mission_reference(self, frame: protocol.StateFrame):
-        if self.mission is not None:
-            self._flown_mission = self.mission
-            return self.mission.reference
+        """The reference of the mission flown from this first MISSION frame: the autopilot's plan
+        (loaded now if the stamp is newer than the copy held) from this frame's state."""
+        if frame.plan.revision != self.sync.revision and not self.sync.load(frame.plan, wait=True):
+            self.stats.download_failures += 1
+            LOG.warning("no mission reference (plan revision %d not loaded); holding position", frame.plan.revision)
+            return None
         try:
-            items = self.download(MISSION_TYPE_MISSION)
-            fence = self.download(MISSION_TYPE_FENCE)
-            home = self.request_home()
-            start, psi0, on_ground = mission_start(frame.x_uav, self.vehicle)
-            mission = mission_from_items(
-                items, fence, home=home, start=start, psi0=psi0, on_ground=on_ground, vehicle=self.vehicle
+            mission = flown_mission(
+                self.sync.content,
+                frame.x_uav,
+                frame.x_load,
+                self.vehicle,
+                from_time_s=frame.plan.from_time_s,
+                controller=self.controller_name,
+                seed=self.seed,
             )
-            self.stats.downloads += 1
-            LOG.info(
-                "mission downloaded: %d items, %d fence items, %.1f s of reference, %d obstacles",
-                len(items),
-                len(fence),
-                mission.reference.duration,
-                len(mission.obstacles),
-            )
-            self._use_obstacles(tuple(mission.obstacles))
-            self._flown_mission = mission
-            return mission.reference
-        except (TimeoutError, ValueError) as exc:
+        except Exception as exc:  # noqa: BLE001 - a mission that does not build is a hold, not a crash
             self.stats.download_failures += 1
             LOG.warning("no mission reference (%s); holding position", exc)
             return None
-
-    def _use_obstacles(self, obstacles: tuple) -> None:
-        """Rebuild an obstacle-avoiding controller (EMPC, REMPC) for the downloaded fences, if they changed."""
-        if obstacles == self._obstacles or not avoids_obstacles(self.controller_name):
-            self._obstacles = obstacles
-            return
-        start = time.perf_counter()
-        try:
-            controller = make_controller(self.controller_name, self.vehicle, self._overrides, obstacles)
-        except Exception as exc:  # noqa: BLE001 - keep flying with the previous obstacles
-            LOG.warning("cannot rebuild %s with %d obstacles (%s)", self.controller_name, len(obstacles), exc)
-            return
-        self.controller, self._obstacles = controller, obstacles
+        if mission is None:
+            LOG.warning("the autopilot holds no mission; holding position")
+            return None
         LOG.info(
-            "%s rebuilt with %d obstacles in %.2f s", self.controller_name, len(obstacles), time.perf_counter() - start
+            "flying plan revision %d: %s, %.1f s of reference from (%s)",
+            self.sync.revision,
+            self.sync.content.describe(),
+            mission.reference.duration,
+            ", ".join(f"{v:.2f}" for v in mission.reference.at(0.0).p),
         )
+        self._flown_mission = mission
+        return mission.reference
+
+    def _autopilot_restarted(self, frame: protocol.StateFrame) -> None:
+        """The autopilot's time went back (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN restarted its plant): start
+        over as this process did (noise generator reseeded, no mode active, the trim held)."""
+        self.restarts += 1
+        LOG.warning(
+            "the autopilot restarted (time %.3f s -> %.3f s): starting over", self._last_time_usec * 1e-6, frame.t
+        )
+        self._active = None
+        self.rng = np.random.default_rng(self.seed)
+        self._u = self.trim_u.copy()
+        self._odometry = {}
 
     def _await(self, match: Callable[[Any], bool], timeout: float):
         """The first message `match` accepts within `timeout` [wall s]; others are handled as usual

@@ -17,11 +17,16 @@ Item conventions (MAVLink mission protocol, PX4 semantics):
   Prism) with safe distance `fence_d_star`; inclusions are ignored (as for a .plan).
 - Positions are of B (`tracks = "uav"`): a MAVLink mission flies the aircraft.
 
-The mission's start (decision): MISSION mode may start on the ground or in the air, so the
-reference starts where the vehicle is at mission time 0, `mission_start(x_uav)`: B's position
-rounded to `START_QUANTUM_M` and the yaw to `START_QUANTUM_RAD`, on the ground if B is within
-`ON_GROUND_MARGIN_M` of its gear height. The rounding makes the autopilot (true float64 state) and
-the companion (the float32 state frame of the same instant) build the same reference.
+The mission's start (decision): MISSION mode may start on the ground or in the air, and in the air
+while the vehicle still moves, so the reference starts where the vehicle is at mission time 0 and
+as it moves, `moving_start(x_uav)`: B's position rounded to `START_QUANTUM_M`, its velocity to
+`START_QUANTUM_M_S`, the yaw to `START_QUANTUM_RAD` and the yaw rate to `START_QUANTUM_RAD_S`, on
+the ground (at rest) if B is within `ON_GROUND_MARGIN_M` of its gear height. A moving start begins
+with the brake of `missions.transition` (from the velocity to rest, peak deceleration
+`BRAKE_ACCELERATION`), and the items are flown from where it stops. Both processes build the
+reference from the same numbers: the companion from the state frame of the first MISSION period,
+the autopilot from that frame as the companion decodes it (`bridge.sitl.protocol.as_received`);
+the rounding keeps the numbers short.
 """
 
 from __future__ import annotations
@@ -48,7 +53,8 @@ from missions.qgc import (
     load_plan,
     mission_dict,
 )
-from plant.coordinates import UAV
+from missions.transition import MovingStart, brake_piece, prepend, stop_point
+from plant.coordinates import LOAD, UAV
 from plant.rotations import wrap_angle
 from plant.vehicle import Vehicle, load_vehicle
 
@@ -68,7 +74,9 @@ DEFAULT_DESCENT_SPEED = 0.3  # [m/s]
 DEFAULT_TURN_RATE = 0.8  # [rad/s]
 DEFAULT_FENCE_D_STAR = 0.5  # [m]
 START_QUANTUM_M = 0.01
+START_QUANTUM_M_S = 0.01
 START_QUANTUM_RAD = 0.01
+START_QUANTUM_RAD_S = 0.01
 ON_GROUND_MARGIN_M = 0.05
 
 
@@ -281,6 +289,34 @@ def mission_start(
     return tuple(float(v) for v in start), float(psi_q), on_ground
 
 
+def _quantised(value: float, quantum: float) -> float:
+    return float(round(float(value) / quantum) * quantum) + 0.0  # + 0.0: no -0.0
+
+
+def moving_start(
+    x_uav, vehicle: Vehicle, ground_height: float = 0.0, x_load=None, tracks: str = "uav"
+) -> tuple[MovingStart, bool]:
+    """(the start of a reference of the tracked point at state x_uav (and x_load (A.31) for a load
+    reference), quantised; on the ground) - see the module docstring. On the ground the start is at
+    rest at B's gear height (a load reference: the load's position, at rest)."""
+    x_uav = np.asarray(x_uav, dtype=float)
+    start, psi, on_ground = mission_start(x_uav, vehicle, ground_height)
+    if tracks == "load":
+        if x_load is None:
+            raise ValueError("a load reference needs the load-perspective state x_load")
+        x_load = np.asarray(x_load, dtype=float)
+        p = tuple(_quantised(v, START_QUANTUM_M) for v in x_load[LOAD.qs("x_L", "y_L", "z_L")])
+        v = tuple(_quantised(v, START_QUANTUM_M_S) for v in x_load[LOAD.qdots("x_L", "y_L", "z_L")])
+        psi = _quantised(wrap_angle(float(x_load[LOAD.q("psi_L")])), START_QUANTUM_RAD)
+        r = _quantised(float(x_load[LOAD.qdot("psi_L")]), START_QUANTUM_RAD_S)
+        return MovingStart(p, (0.0, 0.0, 0.0) if on_ground else v, psi, 0.0 if on_ground else r), on_ground
+    if on_ground:
+        return MovingStart(start, (0.0, 0.0, 0.0), psi, 0.0), True
+    v = tuple(_quantised(v, START_QUANTUM_M_S) for v in x_uav[UAV.qdots("x", "y", "z")])
+    r = _quantised(float(x_uav[UAV.qdot("psi")]), START_QUANTUM_RAD_S)
+    return MovingStart(start, v, psi, r), False
+
+
 def mission_from_items(
     mission_items: Sequence[Any],
     fence_items: Sequence[Any] = (),
@@ -289,6 +325,8 @@ def mission_from_items(
     start: tuple[float, float, float] | None = None,
     psi0: float = 0.0,
     on_ground: bool = True,
+    velocity: Sequence[float] = (0.0, 0.0, 0.0),
+    yaw_rate: float = 0.0,
     vehicle: Vehicle | None = None,
     name: str = "uploaded",
     controller: str = "ltv-mpc",
@@ -302,10 +340,20 @@ def mission_from_items(
     source: str = "uploaded mission",
 ) -> Mission:
     """The Mission of MISSION_ITEM_INT lists: the reference of B from `start` (default home on the
-    ground; see `mission_start`), exclusion fences as obstacles. MissionError names the bad item."""
+    ground; see `moving_start`), exclusion fences as obstacles. In the air with a `velocity` [m/s] or
+    `yaw_rate` [rad/s] it begins with the brake of `missions.transition` and the items are flown from
+    where the brake stops (rounded to 1e-6 m, rad). MissionError names the bad item."""
     vehicle = vehicle or load_vehicle()
     plan = plan_from_items(mission_items, fence_items, home=home, source=source)
     z_ground = float(vehicle.ground.clearance)
+    brake = None
+    if not on_ground and start is not None:
+        moving = MovingStart(tuple(float(v) for v in start), tuple(float(v) for v in velocity), psi0, yaw_rate)
+        if moving.moving:
+            p_stop, psi_stop = stop_point(moving)
+            start = tuple(round(float(v), 6) + 0.0 for v in p_stop)
+            psi0 = round(psi_stop, 6) + 0.0
+            brake = brake_piece(moving, (np.array(start), psi0))
     data = mission_dict(
         plan,
         name=name,
@@ -326,7 +374,30 @@ def mission_from_items(
         data["noise"] = dict(noise)
     from controllers.registry import controller_names
 
-    return mission_from_data(data, Path(source), known_controllers=controller_names())
+    mission = mission_from_data(data, Path(source), known_controllers=controller_names())
+    _, origins = plan.segments(  # the item each segment came from (the same conversion mission_dict made)
+        plan.home_frame(),
+        start=np.array(data_start(data, z_ground), dtype=float),
+        z_ground=z_ground,
+        cruise_speed=cruise_speed,
+        climb_speed=climb_speed,
+        descent_speed=descent_speed,
+    )
+    reference = mission.reference if brake is None else prepend([brake], mission.reference)
+    return dataclasses.replace(
+        mission,
+        reference=reference,
+        duration=reference.duration,
+        segment_origins=tuple(f"{source}: mission.items[{k}]" for k in origins),
+    )
+
+
+def data_start(data: dict, z_ground: float) -> tuple[float, float, float]:
+    """The start of the tracked point written in a mission dict's `initial` (ground: at z_ground)."""
+    initial = data["initial"]
+    if "ground" in initial:
+        return (float(initial["ground"]["x"]), float(initial["ground"]["y"]), float(z_ground))
+    return tuple(float(v) for v in initial["hover"]["position"])
 
 
 def items_from_plan(plan: PlanMission) -> tuple[list[MissionItem], list[MissionItem]]:
@@ -395,5 +466,6 @@ __all__ = [
     "items_from_plan_file",
     "mission_from_items",
     "mission_start",
+    "moving_start",
     "plan_from_items",
 ]

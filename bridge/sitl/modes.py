@@ -17,9 +17,11 @@ Mode behaviour (PX4's, simplified; B's position, thesis ENU, home at the origin 
 - RTL: climbs to RTL_RETURN_ALT if lower, flies above the closest of home and the rally points
   (PX4's RTL_TYPE 0), then lands there.
 - MISSION: mission time 0 is when MISSION starts armed (selected while disarmed, it starts at
-  arming; the mission time is NaN while disarmed) (resumed missions start at the current item's
-  start time; an uploaded mission is rebuilt from where the vehicle is and always starts at item 0,
-  as the companion builds it the same way); items are reached at their end times; when the reference ends the mission is
+  arming; the mission time is NaN while disarmed). Every start rebuilds the mission flown from
+  where the vehicle is and how it moves (`plan_factory`: `bridge.sitl.mission_owner`; a file's
+  mission resumes at the current item, an uploaded one starts at item 0, as the companion builds
+  it the same way), and may be refused first by `mission_gate` (the companion has not loaded the
+  plan yet); items are reached at their end times; when the reference ends the mission is
   COMPLETE and the mode becomes HOLD unless the last item is a landing (then it lands).
 - OFFBOARD: only entered with fresh setpoints (as PX4 refuses it otherwise): the companion's
   actuator setpoints, or position setpoints (SET_POSITION_TARGET_LOCAL_NED, e.g. MAVSDK's
@@ -90,6 +92,7 @@ class MissionPlan:
     mission: object
     item_end_times: tuple[float, ...]
     ends_landing: bool
+    first_item: int = 0  # the item the mission flown from this plan starts at (earlier ones were reached)
 
     @property
     def duration(self) -> float:
@@ -133,7 +136,8 @@ class FlightLogic:
         self.armed = False
         self.mode = FlightMode.READY
         self.plan: MissionPlan | None = None
-        self.plan_factory = None  # state -> MissionPlan: rebuilds an uploaded mission from where MISSION starts
+        self.plan_factory = None  # state -> MissionPlan: the mission flown from where MISSION starts
+        self.mission_gate = None  # () -> (MAV_RESULT, reason) | None: may MISSION start now (the companion's plan)
         self.events: list[tuple] = []
         self.mission_state = M.MISSION_STATE_NO_MISSION
         self.current_item = 0
@@ -215,7 +219,7 @@ class FlightLogic:
             self._hold_here()
         self.say("Armed")
         if self.mode is FlightMode.MISSION:  # armed in MISSION (PX4: the mission starts now): time 0 now
-            if self._rebuild_plan() is None:
+            if self._gate() is None and self._rebuild_plan() is None:
                 self._start_mission()
             else:
                 self._enter(FlightMode.HOLD)
@@ -280,6 +284,9 @@ class FlightLogic:
             self.say("Mission mode denied: no mission", M.MAV_SEVERITY_WARNING)
             return M.MAV_RESULT_DENIED, "no mission"
         if mode is FlightMode.MISSION:
+            refusal = self._gate()
+            if refusal:
+                return refusal
             problem = self._rebuild_plan()
             if problem:
                 return M.MAV_RESULT_DENIED, problem
@@ -302,8 +309,15 @@ class FlightLogic:
             self._start_mission()
         return M.MAV_RESULT_ACCEPTED, ""
 
+    def _gate(self) -> tuple[int, str] | None:
+        """The mission gate's refusal of a MISSION start now (announced), None if it may start."""
+        refusal = self.mission_gate() if self.mission_gate is not None else None
+        if refusal:
+            self.say(f"Mission start refused: {refusal[1]}", M.MAV_SEVERITY_WARNING)
+        return refusal
+
     def _rebuild_plan(self) -> str | None:
-        """An uploaded mission's reference starts where the vehicle is (mission_reference): rebuild it."""
+        """The mission flown starts where the vehicle is, as it moves (`bridge.sitl.flown_mission`): rebuild it."""
         if self.plan_factory is None:
             return None
         try:
@@ -312,8 +326,8 @@ class FlightLogic:
             self.say(f"Mission denied: {exc}", M.MAV_SEVERITY_WARNING)
             return str(exc)
         self.plan = plan
-        self.current_item = 0
-        self._reached = set()
+        self.current_item = plan.first_item
+        self._reached = set(range(plan.first_item))
         self.mission_state = M.MISSION_STATE_NOT_STARTED
         return None
 

@@ -27,7 +27,11 @@ State frame (autopilot -> companion, every control period T_s = 0.012 s of simul
        mission time [s] (NaN when no mission runs, i.e. not in MISSION or disarmed; 0 at the
        period MISSION starts), then (an addition to the first contract) the
        load-perspective state x_load (A.31) in full, 20 floats from `TrState.X_LOAD`, so that the
-       companion needs no perspective map while the rope is slack; the rest zero.
+       companion needs no perspective map while the rope is slack; then (a second addition) the
+       plan stamp (`PlanStamp`): the revision of the autopilot's plan (mission and fence), the
+       source of its mission and of its obstacles (`PlanSource`: none, the --mission file, an
+       upload), the file's id (`plan_file_id`, 0 without a file) and the plan time the flown
+       mission joins the plan at (`from_time_s`, 0 from the first item); the rest zero.
     `decode_state_frame` gives back a `StateFrame` with `x_uav()` in the thesis's order (A.11)
     (frames converted with `bridge.frames`, Euler rates from body rates via W_eta (A.17)).
     Float32 rounding of the wire is accepted (positions ~1e-7 relative).
@@ -243,6 +247,11 @@ class TrState(enum.IntEnum):
     FLIGHT_MODE = 11
     MISSION_TIME = 12
     X_LOAD = 13  # first of the 20 entries of x_load (A.31), in LOAD order
+    PLAN_REVISION = 33  # the plan stamp (`PlanStamp`), after the 20 of x_load
+    MISSION_SOURCE = 34
+    FENCE_SOURCE = 35
+    PLAN_FILE_ID = 36
+    MISSION_FROM_TIME = 37
 
 
 STATE_ARRAY_SIZE = 58
@@ -252,6 +261,42 @@ CONTACT_MODE_NAMES = {code: name for name, code in CONTACT_MODE_CODES.items()}
 _ANGLES = ("alpha_R", "alpha_L", "gamma_1", "gamma_2")
 _ANGLE_INDICES = (TrState.ALPHA_R, TrState.ALPHA_L, TrState.GAMMA_1, TrState.GAMMA_2)
 _RATE_INDICES = (TrState.DALPHA_R, TrState.DALPHA_L, TrState.DGAMMA_1, TrState.DGAMMA_2)
+
+
+class PlanSource(enum.IntEnum):
+    """Where the autopilot's mission (the reference) or its obstacles come from."""
+
+    NONE = 0  # no mission (no obstacles)
+    FILE = 1  # the --mission file's reference (its obstacles)
+    UPLOAD = 2  # the uploaded mission items (the uploaded fence's exclusions)
+
+
+PLAN_FILE_ID_BITS = 24  # a float32 carries integers up to 2^24 exactly
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanStamp:
+    """Which plan the autopilot holds (see `bridge.sitl.mission_owner`): revision (0 at start, +1 per
+    accepted change of the mission or fence list), the sources of the reference and of the obstacles,
+    the --mission file's id (`plan_file_id`, 0 none) and from_time_s [s], the plan time at which the
+    mission flown since the last MISSION start joins the plan (0: from its first item)."""
+
+    revision: int = 0
+    mission_source: PlanSource = PlanSource.NONE
+    fence_source: PlanSource = PlanSource.NONE
+    file_id: int = 0
+    from_time_s: float = 0.0
+
+
+def plan_file_id(path) -> int:
+    """The id of a mission file both processes compute alike: CRC-32 of its bytes, folded to
+    PLAN_FILE_ID_BITS bits, never 0 (0 means no file)."""
+    import zlib
+    from pathlib import Path
+
+    crc = zlib.crc32(Path(path).read_bytes())
+    folded = (crc ^ (crc >> PLAN_FILE_ID_BITS)) & ((1 << PLAN_FILE_ID_BITS) - 1)
+    return folded or 1
 
 
 class BadPacket(ValueError):
@@ -275,6 +320,7 @@ class StateFrame:
     contact_mode: str  # ContactMode value: "carried", "tethered", "slack"
     flight_mode: FlightMode
     mission_time_s: float  # NaN when no mission runs
+    plan: PlanStamp = PlanStamp()
 
     @property
     def t(self) -> float:
@@ -282,7 +328,9 @@ class StateFrame:
         return self.time_usec * 1e-6
 
 
-def state_frame(state, flight_mode: FlightMode, mission_time_s: float = math.nan) -> StateFrame:
+def state_frame(
+    state, flight_mode: FlightMode, mission_time_s: float = math.nan, plan: PlanStamp = PlanStamp()
+) -> StateFrame:
     """The frame of a `plant.simulator.State`."""
     return StateFrame(
         time_usec_of(state.t),
@@ -293,6 +341,7 @@ def state_frame(state, flight_mode: FlightMode, mission_time_s: float = math.nan
         state.mode.value,
         FlightMode(flight_mode),
         float(mission_time_s),
+        plan,
     )
 
 
@@ -337,6 +386,11 @@ def encode_state_frame(mav: mavlink2.MAVLink, frame: StateFrame):
     data[TrState.FLIGHT_MODE] = int(frame.flight_mode)
     data[TrState.MISSION_TIME] = frame.mission_time_s
     data[TrState.X_LOAD : TrState.X_LOAD + LOAD.n_x] = frame.x_load
+    data[TrState.PLAN_REVISION] = frame.plan.revision
+    data[TrState.MISSION_SOURCE] = int(frame.plan.mission_source)
+    data[TrState.FENCE_SOURCE] = int(frame.plan.fence_source)
+    data[TrState.PLAN_FILE_ID] = frame.plan.file_id
+    data[TrState.MISSION_FROM_TIME] = frame.plan.from_time_s
     debug = mav.debug_float_array_encode(
         frame.time_usec, STATE_ARRAY_NAME.encode(), STATE_ARRAY_ID, [float(v) for v in data]
     )
@@ -376,6 +430,18 @@ def decode_state_frame(odometry, debug) -> StateFrame:
         flight_mode = FlightMode(int(data[TrState.FLIGHT_MODE]))
     except ValueError:
         raise BadPacket(f"TR_STATE flight mode code {data[TrState.FLIGHT_MODE]!r} is unknown") from None
+    try:
+        plan = PlanStamp(
+            int(data[TrState.PLAN_REVISION]),
+            PlanSource(int(data[TrState.MISSION_SOURCE])),
+            PlanSource(int(data[TrState.FENCE_SOURCE])),
+            int(data[TrState.PLAN_FILE_ID]),
+            float(data[TrState.MISSION_FROM_TIME]),
+        )
+    except ValueError:
+        raise BadPacket(
+            f"TR_STATE plan stamp {data[TrState.PLAN_REVISION : TrState.MISSION_FROM_TIME + 1]} is not one"
+        ) from None
     return StateFrame(
         int(odometry.time_usec),
         x_uav,
@@ -385,7 +451,17 @@ def decode_state_frame(odometry, debug) -> StateFrame:
         CONTACT_MODE_NAMES[code],
         flight_mode,
         float(data[TrState.MISSION_TIME]),
+        plan,
     )
+
+
+def as_received(frame: StateFrame) -> StateFrame:
+    """`frame` as the companion decodes it from the wire (float32 rounding and the frame conversions
+    included): the autopilot builds a mission from this, so both processes start it from the same
+    numbers."""
+    mav = new_mavlink()
+    odometry, debug = encode_state_frame(mav, frame)
+    return decode_state_frame(mav.decode(bytearray(odometry.pack(mav))), mav.decode(bytearray(debug.pack(mav))))
 
 
 # ---------------------------------------------------------------------------------------- setpoint
