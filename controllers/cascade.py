@@ -76,8 +76,9 @@ class ReferenceFilter:
         self.x = np.array([y0, 0.0, 0.0, 0.0])
         self.r = y0
 
-    def reset(self, y0: float) -> None:
-        self.x = np.array([y0, 0.0, 0.0, 0.0])
+    def reset(self, y0: float, rate: float = 0.0) -> None:
+        """Start at output y0 with rate `rate` (higher derivatives zero), input r = y0."""
+        self.x = np.array([y0, rate, 0.0, 0.0])
         self.r = y0
 
     def derivatives(self) -> np.ndarray:
@@ -154,8 +155,11 @@ class CascadeController(Controller):
         self.inner.reset(measurement)
         q2, q2_dot = self.model.measure(measurement.x_uav)
         self._q2_hat = q2.copy()
-        self._phi_filter.reset(self.phi_eq)
-        self._theta_filter.reset(self.theta_eq)
+        # the attitude references start at the measured attitude and rates: a vehicle that is still
+        # tilted (braking, turning) when the cascade takes over is not levelled at once (bumpless start)
+        x = np.asarray(measurement.x_uav, dtype=float)
+        for name, filt in (("phi", self._phi_filter), ("theta", self._theta_filter)):
+            filt.reset(float(x[UAV.q(name)]), float(x[UAV.qdot(name)]))
         self._k = 0
         self._last_outer = None
         self._outer_errors = 0

@@ -12,6 +12,7 @@ the EMPC those of `controllers.economic.tuning.EmpcTuning`); `obstacles` are the
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -35,6 +36,10 @@ class ControllerInfo:
     the obstacles (keeps its aircraft and load out of them); False when it ignores them.
     tracks_position: True when it tracks the reference's horizontal position; False when x, y are
     not controlled (the inner loop alone: they drift), so it cannot fly a path that moves sideways.
+    yaw_range_rad: the largest |psi| of a reference it can fly [rad] (the LTI-MPCs are linearised
+    at one hover with psi = 0, section 3.1: their x, y model does not turn with the yaw; a 90 degree
+    head-on square leaves the state bounds while turns up to 1.2 rad still complete, so pi/4 is
+    the documented limit); inf for the others.
     """
 
     name: str
@@ -42,6 +47,7 @@ class ControllerInfo:
     factory: Callable[[Vehicle, Mapping[str, Any], tuple], Controller]
     avoids_obstacles: bool = False
     tracks_position: bool = True
+    yaw_range_rad: float = math.inf
 
 
 def _tuning(base, overrides: Mapping[str, Any]):
@@ -56,6 +62,7 @@ def _tuning(base, overrides: Mapping[str, Any]):
 
 
 CASCADE_FIELDS = ("filter_bandwidth", "estimator_gain")
+LTI_YAW_RANGE_RAD = math.pi / 4  # the yaw range of the LTI-MPCs (ControllerInfo.yaw_range_rad) [rad]
 
 
 def _cascade(kind: str, vehicle: Vehicle, overrides: Mapping[str, Any], obstacles: Sequence = ()) -> Controller:
@@ -98,11 +105,13 @@ REGISTRY: dict[str, ControllerInfo] = {
             "lti-mpc",
             "LTI-MPC of section 3.1 (N_p = 100, N_c = 10), load perspective",
             lambda v, o, _obs: LtiMpc(v, _tuning(Chapter3Tuning(), o), name="lti-mpc"),
+            yaw_range_rad=LTI_YAW_RANGE_RAD,
         ),
         ControllerInfo(
             "lti-mpc-short",
             "LTI-MPC with N_p = 2, N_c = 1 and terminal ingredients (scenario 3)",
             lambda v, o, _obs: LtiMpc(v, _tuning(Chapter3Tuning(N_p=2, N_c=1), o), name="lti-mpc-short"),
+            yaw_range_rad=LTI_YAW_RANGE_RAD,
         ),
         ControllerInfo(
             "ltv-mpc",
@@ -176,5 +185,13 @@ def tracks_position(name: str) -> bool:
     """Whether registered controller `name` tracks the horizontal position (ValueError if unknown)."""
     try:
         return REGISTRY[name].tracks_position
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; available: {', '.join(REGISTRY)}") from None
+
+
+def yaw_range(name: str) -> float:
+    """The largest |psi| [rad] of a reference registered controller `name` can fly (ValueError if unknown)."""
+    try:
+        return REGISTRY[name].yaw_range_rad
     except KeyError:
         raise ValueError(f"unknown controller {name!r}; available: {', '.join(REGISTRY)}") from None

@@ -220,12 +220,14 @@ class Stabiliser(Controller):
 
     # ------------------------------------------------------------------ the loop
     def reset(self, measurement, reference=None) -> None:
-        """Start the reference profile at the measured position and yaw, at rest; integrals zero."""
+        """Start the reference profile at the measured position, velocity, yaw and yaw rate (a vehicle
+        taken over while it moves is braked along the profile's acceleration limits, not asked to
+        stop at once); integrals zero."""
         x = np.asarray(measurement.x_uav, dtype=float)
         self._p_r = x[self._i_pos].copy()
-        self._v_r = np.zeros(3)
+        self._v_r = x[self._i_vel].copy()
         self._psi_r = float(x[self._i_psi])
-        self._r_r = 0.0
+        self._r_r = float(x[self._i_psi_dot])
         self._integral = np.zeros(N_INTEGRAL)
         self._started = True
 

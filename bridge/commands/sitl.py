@@ -9,9 +9,12 @@ mission, seed and instance, so a lockstep autopilot finds its companion at once;
 autopilot printed its banner (links open) it prints the
 connection strings (QGroundControl / MAVProxy on UDP 14550+I, MAVSDK `udpin://0.0.0.0:14540+I`),
 and runs until Ctrl-C or SIGTERM, then stops both (SIGTERM, SIGKILL after `STOP_GRACE_S`) and exits
-0. If either process ends on its own, the other is stopped too and the exit code is non-zero (the
-child's code, or 1). Both children run in their own sessions, so a Ctrl-C reaches only this
-process, which stops them in order.
+0. If the autopilot ends on its own, the companion is stopped too and the exit code is non-zero (the
+autopilot's code, or 1); if the companion ends, the autopilot stays up and flies its offboard-loss
+failsafe, the wrapper says what died, and `--restart-companion` starts the companion again
+(`bridge.commands.sitl_supervisor`). A `--mission` the `--controller` cannot fly is refused before
+anything starts (`bridge.sitl.feasibility`). Both children run in their own sessions, so a Ctrl-C
+reaches only this process, which stops them in order.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import sys
 import threading
 import time
 
+from bridge.commands.sitl_supervisor import supervise
 from bridge.errors import UserError
 from controllers.registry import controller_names
 
@@ -60,6 +64,11 @@ def register(subparsers) -> None:
         "--autostart", action="store_true", help="start at the mission's initial state, armed, in MISSION mode at t = 0"
     )
     p.add_argument("--seed", type=int, help="seed of the measurement noise (default: the mission's)")
+    p.add_argument(
+        "--restart-companion",
+        action="store_true",
+        help="start the companion again when it dies (the autopilot stays up either way and flies its failsafe)",
+    )
     from bridge.telemetry import sitl as sitl_telemetry
 
     sitl_telemetry.add_arguments(p)  # --record OUT.mcap: a `tiltrotor record` process records both children
@@ -223,6 +232,12 @@ def run(args: argparse.Namespace) -> int:
 
         mission = load_mission_file(args.mission)  # one clear line now rather than two from the children
         args.mission = str(mission.source.resolve())
+        from bridge.sitl.feasibility import mission_problem
+
+        controller = args.controller or mission.controller
+        problem = mission_problem(mission, controller) if controller in controller_names() else None
+        if problem:
+            raise UserError(f"--mission {args.mission} with --controller {controller}: {problem}")
     if args.autostart and args.mission is None:
         raise UserError("--autostart needs --mission FILE (the mission whose initial state it starts from)")
 
@@ -237,6 +252,7 @@ def run(args: argparse.Namespace) -> int:
     companion_argv, autopilot_argv = child_commands(args)
     children: list[_Child] = []
     listeners: list[_Child] = []
+    autopilot_code: int | None = None
     try:
         listeners, telemetry_argv = _telemetry(args, stop)
         companion_argv += telemetry_argv
@@ -269,11 +285,12 @@ def run(args: argparse.Namespace) -> int:
             if any(listener.name == "foxglove" for listener in listeners):
                 print(f"  Foxglove (WebSocket): ws://{args.foxglove_host}:{args.foxglove}", flush=True)
             print("  Ctrl-C stops both", flush=True)
-        while not stop.is_set():
-            ended = [c for c in children if c.poll() is not None]
-            if ended or len(children) < 2:
-                break
-            stop.wait(0.2)
+            watched = {"companion": companion, "autopilot": children[1]}
+            restart = None
+            if getattr(args, "restart_companion", False):
+                restart = lambda: _Child("companion", companion_argv, READY_LINE)  # noqa: E731
+            autopilot_code = supervise(watched, stop, restart)
+            children = [c for c in (watched.get("companion"), watched["autopilot"]) if c is not None]
     finally:
         codes = {c.name: c.stop() for c in reversed(children)}
         for listener in listeners:  # last: the recorder closes the file (summary section) on SIGTERM
@@ -282,6 +299,8 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
     if received:
         return 0
+    if autopilot_code is not None:  # the autopilot ended on its own (sitl_supervisor said so)
+        return autopilot_code
     failed = {name: code for name, code in codes.items() if code not in (0, None)}
     for name, code in codes.items():
         print(f"tiltrotor sitl: {name} exited with code {code}", file=sys.stderr)

@@ -42,7 +42,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.flight import mission_simulator, mission_vehicle, reset_to_initial
 from bridge.frames import ned_to_enu, psi_from_yaw_ned
-from bridge.sitl import streams
+from bridge.sitl import crash, streams
 from bridge.sitl.commands import CommandHandler, autopilot_version
 from bridge.sitl.geofence import GEOFENCE_PARAMS, Geofence
 from bridge.sitl.links import Link
@@ -155,6 +155,7 @@ class AutopilotStats:
     companion_steps: int = 0
     bad_setpoints: int = 0
     handler_errors: int = 0
+    reboots: int = 0
 
     def bad_packets(self, links) -> int:
         return self.bad_setpoints + sum(link.bad_packets for link in links)
@@ -187,15 +188,13 @@ class Autopilot:
             + GEOFENCE_PARAMS,
             on_change={"TR_ROPE_LEN": self._set_rope_length, "MPC_LAND_SPEED": self._set_land_speed},
         )
-        self.stabiliser = self._build_stabiliser(self.vehicle)
-        self.logic = FlightLogic(self.params)
         self.geofence = Geofence(self.params)
         self._companion_wall = -math.inf  # wall time of the companion's last HEARTBEAT
         self._deferred: list[tuple[Link, object]] = []  # messages that arrived while a frame waited for its setpoint
         self._companion_texts = StatusTextAssembler()
         self.missions = MissionServer(
             validate=self._validate_upload,
-            on_set_current=self.logic.set_current,
+            on_set_current=lambda seq: self.logic.set_current(seq),
             on_rejected=lambda text: self.logic.say(text, M.MAV_SEVERITY_WARNING),
             mission_state=lambda: self.logic.mission_state,
         )
@@ -203,25 +202,69 @@ class Autopilot:
         self.stats = AutopilotStats()
         self.ports = config.ports()
         self.links: list[Link] = []
-        self.state = self._initial_state()
-        self.logic.observe(self.state)
         file_items = yaml_mission_items(self.mission, self.home) if self.mission is not None else ()
         file_id = plan_file_id(self.mission.source) if self.mission is not None else 0
         self.owner = MissionOwner(self, self.mission, file_items, file_id)  # the one plan (bridge.sitl.mission_owner)
+        self._last_heartbeat_wall = -math.inf
+        self._bad_setpoint_announced = False
+        self.telemetry = None  # bridge.telemetry.sitl.AutopilotTelemetry (tiltrotor autopilot --zenoh / --record)
+        self._statustext_id = 0
+        self._reboot_requested = False
+        self._rally_points: tuple[tuple[float, float], ...] = ()  # kept across reboots
+        self.mode_changes: list[tuple[float, FlightMode, bool]] = []
+        self._boot()
+
+    def _boot(self) -> None:
+        """What starts anew at every boot (launch and MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, `bridge.sitl.crash`):
+        the plant at its initial state at t = 0, the stabiliser, the flight logic, the exchange with
+        the companion. Parameters, links and the plan (mission, fence, rally lists) are kept."""
+        self.simulator = self._build_simulator(self.vehicle)
+        self.stabiliser = self._build_stabiliser(self.vehicle)
+        self.logic = FlightLogic(self.params)
+        self.state = self._initial_state()
+        self.logic.observe(self.state)
+        self.logic.rally_points = self._rally_points
         self.owner.install()
         self._u_companion: np.ndarray | None = None  # the latest companion/offboard setpoint
         self._u_companion_usec = -1
-        self._bad_setpoint_announced = False
         self._degraded = False  # lockstep fell back to real-time pacing after a time-out
         self._source = Source.IDLE
-        self._last_heartbeat_wall = -math.inf
         self._last_heartbeat_sim = -math.inf
         self._anchor: tuple[float, float] | None = None  # (wall, simulated) of the real-time pacing
         self._outcome_announced = False
-        self.telemetry = None  # bridge.telemetry.sitl.AutopilotTelemetry (tiltrotor autopilot --zenoh / --record)
-        self._statustext_id = 0
+        self._deferred = []
+        for link in self.links:
+            link.schedule.restart()
         self._start_autostart()
-        self.mode_changes: list[tuple[float, FlightMode, bool]] = [(self.state.t, self.logic.mode, self.logic.armed)]
+        self.mode_changes.append((self.state.t, self.logic.mode, self.logic.armed))
+
+    @property
+    def crashed(self) -> bool:
+        """The plant run ended (`bridge.sitl.crash`): nothing flies until a reboot."""
+        return self.state.outcome is not None
+
+    def request_reboot(self, params) -> tuple[int, str]:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (`bridge.sitl.crash.reboot_problem`): the reboot happens at
+        the next period boundary, after the ACK."""
+        problem = crash.reboot_problem(params, self.logic.armed, self.crashed)
+        if problem is not None:
+            return problem
+        self._reboot_requested = True
+        return M.MAV_RESULT_ACCEPTED, ""
+
+    def reboot(self) -> None:
+        """Restart the simulation (`bridge.sitl.crash`, module docstring)."""
+        self._reboot_requested = False
+        self.stats.reboots += 1
+        t_end = self.state.t
+        self._boot()
+        LOG.warning(
+            "rebooted at t = %.3f s: the plant restarts at its initial state (reboot %d)", t_end, self.stats.reboots
+        )
+        self.logic.say(
+            f"Rebooted: the simulation restarts at t = 0 (reboot {self.stats.reboots})", M.MAV_SEVERITY_NOTICE
+        )
+        self._last_heartbeat_wall = -math.inf  # a heartbeat at once, with the new state
 
     # ------------------------------------------------------------------ construction
     def _build_simulator(self, vehicle) -> Simulator:
@@ -308,7 +351,8 @@ class Autopilot:
             if math.hypot(float(east), float(north)) > 20_000:
                 return f"rally item {item.seq}: {math.hypot(float(east), float(north)) / 1000:.1f} km from home"
             points.append((float(east), float(north)))
-        self.logic.rally_points = tuple(points)
+        self._rally_points = tuple(points)
+        self.logic.rally_points = self._rally_points
         return None
 
     def mission_start(self, first: int):
@@ -502,7 +546,7 @@ class Autopilot:
             self.state,
             self.logic.mode,
             self.logic.armed,
-            self.logic.landed_state(self.state),
+            crash.landed_state(self.state) if self.crashed else self.logic.landed_state(self.state),
             self.home,
             self._geodesy,
             self.logic.prearm_problem(self.state) is None,
@@ -511,7 +555,9 @@ class Autopilot:
         )
 
     def _heartbeat(self, link: Link):
-        return streams.heartbeat(link.mav, self.logic.mode, self.logic.armed, self.state.uav_on_ground)
+        return streams.heartbeat(
+            link.mav, self.logic.mode, self.logic.armed, self.state.uav_on_ground, emergency=self.crashed
+        )
 
     def _publish(self) -> None:
         snap = None
@@ -539,6 +585,10 @@ class Autopilot:
         for link in self.links:
             if beat:
                 link.send(self._heartbeat(link))
+                if self.crashed and link.remote is not None:  # sim time stopped: the status at 1 Hz wall
+                    snap = snap or self._snapshot()
+                    link.send(streams.sys_status(link.mav, snap))
+                    link.send(streams.extended_sys_state(link.mav, snap))
             if link.remote is None:
                 continue
             self.missions.poll(link)
@@ -649,12 +699,7 @@ class Autopilot:
             LOG.warning(
                 "plant run ended at t = %.3f s: %s (%s)", self.state.t, self.state.outcome.value, self.state.detail
             )
-            self.logic.say(
-                f"Plant: {self.state.outcome.value} at t = {self.state.t:.2f} s ({self.state.detail})",
-                M.MAV_SEVERITY_EMERGENCY,
-            )
-            if self.logic.armed:
-                self.logic.force_disarm("Disarmed: the plant run ended")
+            crash.announce(self.logic, self.state)
         self.geofence.check(self.state, self.logic)
         self.logic.observe(self.state)
         if self.mode_changes[-1][1:] != (self.logic.mode, self.logic.armed):
@@ -691,10 +736,6 @@ class Autopilot:
 
     def _pace(self) -> None:
         """Real-time pacing (realtime mode, lockstep without companion or after a time-out)."""
-        if self.state.outcome is not None:  # the plant run ended: its clock stopped, stay responsive and idle
-            self._anchor = None
-            self.poll(CONTROL_PERIOD_S)
-            return
         lockstepping = (
             self.config.lockstep
             and not self._degraded
@@ -746,9 +787,23 @@ class Autopilot:
             while not stop.is_set() and (
                 until_t is None or (self.state.t < until_t - 1e-9 and self.state.outcome is None)
             ):
+                if self._reboot_requested:
+                    self.reboot()
+                if self.crashed:
+                    self.idle()
+                    continue
                 self.step()
                 self._pace()
         return self.stats
+
+    def idle(self) -> None:
+        """After a crash (`bridge.sitl.crash`): no plant step, no state frame; sleep in select() until
+        a message or the next 1 Hz heartbeat, answer, publish."""
+        self._handle_deferred()
+        self._anchor = None
+        next_beat = self._last_heartbeat_wall + 1.0 - time.monotonic()
+        self.poll(min(crash.IDLE_POLL_S, max(next_beat, 0.0)))
+        self._publish()
 
 
 class StatusTextAssembler:

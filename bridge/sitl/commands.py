@@ -13,6 +13,10 @@ Supported (PX4 semantics):
 - MAV_CMD_GET_MESSAGE_INTERVAL (510): answered with MESSAGE_INTERVAL.
 - MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520): AUTOPILOT_VERSION; MAV_CMD_GET_HOME_POSITION (410):
   HOME_POSITION (older clients).
+- MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (246): param1 1 reboots the autopilot (restarts the simulation,
+  `bridge.sitl.crash`), when disarmed or crashed; 0 does nothing; others unsupported.
+After a crash (the plant run ended) the commands that would fly (arm, take-off, land, RTL, mode
+changes, mission start) are DENIED with the reason (`bridge.sitl.crash.flight_refusal`).
 Everything else: MAV_RESULT_UNSUPPORTED. A command for another system/component is ignored.
 
 `CommandHandler(autopilot)` needs from the autopilot: `logic` (`modes.FlightLogic`), `home`
@@ -26,6 +30,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.sitl import crash
 from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, FlightMode, flight_mode_of_px4
 from bridge.sitl.streams import STREAM_IDS
 
@@ -71,6 +76,7 @@ class CommandHandler:
             M.MAV_CMD_GET_HOME_POSITION: lambda link, p: self._request_message(
                 link, [M.MAVLINK_MSG_ID_HOME_POSITION] + p[1:]
             ),
+            M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: lambda link, p: self.ap.request_reboot(p),
         }
 
     def handle(self, link, msg) -> None:
@@ -83,7 +89,10 @@ class CommandHandler:
             params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         handler = self._handlers.get(msg.command)
         follow_up = []
-        if handler is None:
+        if getattr(self.ap, "crashed", False) and _would_fly(msg.command, params):
+            result, reason = crash.flight_refusal(self.ap.state)
+            self.ap.logic.say(f"Command {msg.command} denied: {reason}", M.MAV_SEVERITY_CRITICAL)
+        elif handler is None:
             result, reason = M.MAV_RESULT_UNSUPPORTED, "unsupported"
         else:
             try:
@@ -154,3 +163,21 @@ class CommandHandler:
         if link.schedule is None or msg_id not in STREAM_IDS.values():
             return M.MAV_RESULT_UNSUPPORTED, f"message {msg_id} is not streamed"
         return M.MAV_RESULT_ACCEPTED, "", [link.mav.message_interval_encode(msg_id, link.schedule.interval_us(msg_id))]
+
+
+FLIGHT_COMMANDS = frozenset(
+    {
+        M.MAV_CMD_NAV_TAKEOFF,
+        M.MAV_CMD_NAV_LAND,
+        M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        M.MAV_CMD_DO_SET_MODE,
+        M.MAV_CMD_MISSION_START,
+    }
+)
+
+
+def _would_fly(command: int, params) -> bool:
+    """Whether a command asks the vehicle to fly (arming, take-off, mode changes, ...)."""
+    if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        return params[0] == 1
+    return command in FLIGHT_COMMANDS

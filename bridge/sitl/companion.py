@@ -46,6 +46,7 @@ download or a controller that raises never stops it: it is counted and logged, t
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 import math
@@ -67,6 +68,7 @@ from bridge.sitl.protocol import Endpoint
 from controllers.registry import make_controller
 from missions.reference import ConstantReference
 from plant.coordinates import LOAD, UAV, Perspective
+from plant.rotations import wrap_angle
 from plant.sensors import Measurement, SensorNoise
 
 LOG = logging.getLogger(__name__)
@@ -188,6 +190,9 @@ class Companion:
         self._flown_mission = None  # the Mission of the reference flown (file or download), for telemetry
         self._command_obj = None  # the controller's Command of this frame (None: no update, True: it raised)
         self._last_time_usec = -1  # of the last state frame (a smaller one: the autopilot restarted)
+        self._inbox: collections.deque = collections.deque()  # messages `_await` left for `receive`
+        self._psi_measured: float | None = None  # the last measured yaw, continuous [rad]
+        self.plan_revision_seen: int | None = None  # the plan revision of the latest state frame
         self.restarts = 0
         self.sync = MissionSync(self)
 
@@ -350,6 +355,7 @@ class Companion:
         if frame.time_usec < self._last_time_usec:
             self._autopilot_restarted(frame)
         self._last_time_usec = frame.time_usec
+        self.plan_revision_seen = frame.plan.revision
         self.sync.poll()  # a controller built for a new plan in the background
         mode = frame.flight_mode
         if (self._rebuild is not None or self._rope_l is not None) and not mode.flown_by_companion:
@@ -402,9 +408,18 @@ class Companion:
         return frame.t - self._t_start
 
     def _measure(self, frame: protocol.StateFrame, t: float) -> Measurement:
+        """The controller's measurement of a frame: the yaw made continuous (the wire's quaternion
+        gives it wrapped to (-pi, pi]; the plant's, and so `tiltrotor fly`'s, is continuous, and a
+        controller filtering the coordinates would see a 2 pi step at every crossing of pi), then the
+        mission's noise."""
+        x_uav = frame.x_uav.copy()
+        i_psi = UAV.q("psi")
+        if self._psi_measured is not None:
+            x_uav[i_psi] = self._psi_measured + wrap_angle(float(x_uav[i_psi]) - self._psi_measured)
+        self._psi_measured = float(x_uav[i_psi])
         return Measurement(
             t=t,
-            x_uav=self.noise.corrupt(frame.x_uav, UAV, self.rng),
+            x_uav=self.noise.corrupt(x_uav, UAV, self.rng),
             x_load=self.noise.corrupt(frame.x_load, LOAD, self.rng),
             rope_length=frame.rope_length,
         )
@@ -502,27 +517,39 @@ class Companion:
         self.rng = np.random.default_rng(self.seed)
         self._u = self.trim_u.copy()
         self._odometry = {}
+        self._psi_measured = None
+
+    def receive(self, timeout: float = 0.0) -> list:
+        """The messages to handle: those left over by `_await`, else what arrives within `timeout` [s]."""
+        if self._inbox:
+            out, self._inbox = list(self._inbox), collections.deque()
+            return out
+        return self.link.receive(timeout)
 
     def _await(self, match: Callable[[Any], bool], timeout: float):
         """The first message `match` accepts within `timeout` [wall s]; others are handled as usual
-        (state frames arriving meanwhile are answered with the previous command)."""
+        (state frames arriving meanwhile are answered with the previous command); the messages that
+        came with it stay queued for `receive`."""
         deadline = time.monotonic() + timeout
         while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return None
-            for msg in self.link.receive(min(remaining, 0.05)):
+            while self._inbox:
+                msg = self._inbox.popleft()
                 if match(msg):
                     return msg
                 if msg.get_type() in ("ODOMETRY", "DEBUG_FLOAT_ARRAY"):
                     self._answer_holding(msg)
                 else:
                     self.handle(msg)
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            self._inbox.extend(self.link.receive(min(remaining, 0.05)))
 
     def _answer_holding(self, msg) -> None:
         if msg.get_type() == "ODOMETRY":
             self._odometry = {msg.time_usec: msg}
         elif msg.time_usec in self._odometry and protocol.is_state_array(msg):
+            self.plan_revision_seen = int(msg.data[protocol.TrState.PLAN_REVISION])
             self._odometry.pop(msg.time_usec)
             self.stats.frames += 1
             self.link.send(protocol.encode_setpoint(self.link.mav, msg.time_usec, self._u, self.vehicle))
@@ -595,7 +622,7 @@ def run(companion: Companion, stop: threading.Event, max_frames: int | None = No
         if now - last_heartbeat >= period:
             companion.heartbeat()
             last_heartbeat = now
-        for msg in companion.link.receive(0.05):
+        for msg in companion.receive(0.05):
             try:
                 companion.handle(msg)
             except Exception as exc:  # noqa: BLE001 - nothing a peer sends stops the companion

@@ -8,6 +8,9 @@ its command line, exit code 2):
   (`controllers.registry.tracks_position` False: the Appendix B inner loop alone holds z and psi,
   x and y drift) cannot fly a reference that moves the tracked point sideways by more than
   `HORIZONTAL_TOLERANCE_M`. It flies vertical missions (take-off, hover, landing, yaw turns).
+- **Yaw beyond its model.** A controller with a limited yaw range (`controllers.registry.yaw_range`:
+  the LTI-MPCs, linearised at psi = 0) cannot fly a reference whose yaw leaves it (e.g. the
+  head-on turns of a waypoint square); giving the waypoints a heading (param4) keeps the yaw.
 - **Fences it does not avoid.** A controller that ignores obstacles
   (`controllers.registry.avoids_obstacles` False) cannot fly a reference of B that enters an
   uploaded exclusion fence: the autopilot enforces the fence (`bridge.sitl.geofence`), so the
@@ -23,7 +26,8 @@ import math
 
 import numpy as np
 
-from controllers.registry import avoids_obstacles, tracks_position
+from controllers.registry import avoids_obstacles, tracks_position, yaw_range
+from plant.rotations import wrap_angle
 
 HORIZONTAL_TOLERANCE_M = 0.05  # a reference moving less than this sideways is "vertical" [m]
 PATH_STEP_S = 0.05  # sampling of the reference for the fence check [s]
@@ -38,6 +42,11 @@ def horizontal_extent(reference, step_s: float = PATH_STEP_S) -> float:
 def _path(reference, step_s: float) -> np.ndarray:
     n = max(2, int(math.ceil(reference.duration / step_s)) + 1)
     return np.asarray(reference.sample(np.linspace(0.0, reference.duration, n)).p, dtype=float)
+
+
+def _yaw(reference, step_s: float = PATH_STEP_S) -> np.ndarray:
+    n = max(2, int(math.ceil(reference.duration / step_s)) + 1)
+    return np.asarray(reference.sample(np.linspace(0.0, reference.duration, n)).psi, dtype=float)
 
 
 def fence_entry(reference, fences, step_s: float = PATH_STEP_S) -> tuple[int, float, np.ndarray] | None:
@@ -65,6 +74,14 @@ def mission_problem(mission, controller: str, fences=()) -> str | None:
             return (
                 f"{controller} does not control x, y (they drift): it cannot fly a mission that moves "
                 f"{extent:.2f} m sideways; use a tracking controller"
+            )
+    limit = yaw_range(controller)
+    if math.isfinite(limit):
+        psi = np.abs(wrap_angle(np.asarray(_yaw(mission.reference), dtype=float)))
+        if psi.max() > limit + 1e-9:
+            return (
+                f"{controller} is linearised at yaw 0 (section 3.1): it cannot fly the yaw {psi.max():.2f} rad "
+                f"of this mission (limit {limit:.2f} rad); give the waypoints a heading, or use ltv-mpc"
             )
     if not avoids_obstacles(controller):
         entry = fence_entry(mission.reference, tuple(fences))

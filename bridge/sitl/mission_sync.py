@@ -36,6 +36,10 @@ LOG = logging.getLogger(__name__)
 M = mavlink2
 
 
+class Stale(Exception):
+    """The autopilot's plan changed while its lists were downloaded."""
+
+
 class MissionSync:
     """The companion's plan (module docstring). `companion`: the `bridge.sitl.companion.Companion`
     (its link, download, request_home, controller, vehicle, mission file are used)."""
@@ -91,6 +95,9 @@ class MissionSync:
         self.loads += 1
         try:
             content = self._content(stamp)
+        except Stale as exc:
+            LOG.info("%s", exc)
+            return False
         except Exception as exc:  # noqa: BLE001 - a failed download or a foreign file never stops the companion
             self.failed = stamp.revision
             LOG.warning("cannot load plan revision %d: %s", stamp.revision, exc)
@@ -124,6 +131,8 @@ class MissionSync:
         )
         content.obstacles  # noqa: B018 - parse the fence now: a bad one fails the load, not the flight
         self.c.stats.downloads += int(bool(mission_items or fence_items))
+        if self.c.plan_revision_seen != stamp.revision:  # the plan changed during the download: load again
+            raise Stale(f"plan revision {self.c.plan_revision_seen} came during the download of {stamp.revision}")
         return content
 
     def _start_build(self, revision: int, content: PlanContent, key: tuple) -> None:

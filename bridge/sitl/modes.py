@@ -191,7 +191,7 @@ class FlightLogic:
         if state is None:
             return "no plant state yet"
         if state.outcome is not None:
-            return f"the plant run ended ({state.outcome.value}: {state.detail}); restart the autopilot"
+            return f"the plant run ended ({state.outcome.value}: {state.detail}); reboot to fly again"
         if not np.all(np.isfinite(state.x_uav)):
             return "state estimate not finite"
         if self.mode is FlightMode.MISSION and self.plan is None:

@@ -156,8 +156,9 @@ class Snapshot:
         return self.geodesy.to_geodetic(x, y, z)
 
 
-def heartbeat(mav, mode: FlightMode, armed: bool, landed: bool):
-    """HEARTBEAT of the autopilot: PX4 autopilot, tilt-rotor, custom mode, SAFETY_ARMED when armed."""
+def heartbeat(mav, mode: FlightMode, armed: bool, landed: bool, emergency: bool = False):
+    """HEARTBEAT of the autopilot: PX4 autopilot, tilt-rotor, custom mode, SAFETY_ARMED when armed;
+    system_status ACTIVE armed, STANDBY disarmed, EMERGENCY after a crash (`bridge.sitl.crash`)."""
     base = (
         M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         | M.MAV_MODE_FLAG_STABILIZE_ENABLED
@@ -166,7 +167,7 @@ def heartbeat(mav, mode: FlightMode, armed: bool, landed: bool):
     )
     if armed:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-    status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
+    status = M.MAV_STATE_EMERGENCY if emergency else M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
     return mav.heartbeat_encode(VEHICLE_TYPE, M.MAV_AUTOPILOT_PX4, base, custom_mode(mode), status)
 
 
@@ -371,6 +372,10 @@ class StreamSchedule:
             self.intervals[msg_id] = interval_us * 1e-6
         self._due.pop(msg_id, None)
         return True
+
+    def restart(self) -> None:
+        """After a reboot (simulated time starts again at 0): every stream due at once, intervals kept."""
+        self._due.clear()
 
     def interval_us(self, msg_id: int) -> int:
         """Current interval [us], -1 when not streamed."""

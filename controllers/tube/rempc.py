@@ -191,9 +191,9 @@ class Rempc(TubeCore):
         self._solver = ca.nlpsol("rempc", "ipopt", {"x": w, "p": p, "f": J, "g": g_all}, opts)
 
     def reset(self, state: OuterState, reference) -> None:
+        self._delta0 = np.zeros(2)  # xi^goal_0 = xi^tr_0, before the nominal starts from the error (TubeCore.reset)
         super().reset(state, reference)
         self._sides = {}
-        self._delta0 = np.zeros(2)
         self._w = np.zeros(self._n_w)
 
     def error_state(self, state: OuterState, ref_xy: np.ndarray) -> np.ndarray:

@@ -82,8 +82,14 @@ class TubeCore:
 
     # ------------------------------------------------------------------ state
     def reset(self, state: OuterState, reference) -> None:
+        """Algorithm 4.2, step 3, generalised to a start off the reference or in motion: the nominal
+        error starts at the measured error Delta x_hat_0 (4.103) clipped into E, so the mismatch
+        e_0 = 0 lies in R_0 = {0} of the tube (4.43). The thesis's x^nom_0 = 0 when the vehicle starts
+        on its reference at rest (docs/decisions.md, "Tube MPCs started in motion")."""
         self._integral = np.zeros(2)
-        self._nominal = np.zeros(self.n)  # Algorithm 4.2, step 3
+        self._nominal = np.zeros(self.n)
+        ref = outer_reference(reference, state.t, self.period_s, 1)
+        self._nominal = np.clip(self.error_state(state, ref[0]), self.E.lower, self.E.upper)
         self._failures = 0
         self._saturations = 0
         self.tube = FlightTube(self.W)
