@@ -46,7 +46,7 @@ from bridge.sitl import crash, streams
 from bridge.sitl.commands import CommandHandler, autopilot_version
 from bridge.sitl.geofence import GEOFENCE_PARAMS, Geofence
 from bridge.sitl.links import Link
-from bridge.sitl.mission_owner import PLAN_VALUE_NAME, MissionOwner
+from bridge.sitl.mission_owner import CONTROLLER_VALUE_NAME, PLAN_VALUE_NAME, MissionOwner
 from bridge.sitl.mission_protocol import MissionItem, MissionServer
 from bridge.sitl.modes import Decision, FlightLogic, Source
 from bridge.sitl.params import ParamStore, autopilot_params, decode_value, param_name
@@ -401,6 +401,8 @@ class Autopilot:
             elif kind == "NAMED_VALUE_INT" and msg.get_srcComponent() == COMPANION_COMPONENT_ID:
                 if param_name(msg.name) == PLAN_VALUE_NAME:
                     self.owner.companion_announced(int(msg.value))
+                elif param_name(msg.name) == CONTROLLER_VALUE_NAME:
+                    self.owner.companion_controller = int(msg.value)
             elif kind == "STATUSTEXT" and msg.get_srcComponent() == COMPANION_COMPONENT_ID:
                 text = self._companion_texts.add(msg)
                 if text is not None:  # routed to the ground stations, as PX4's MAVLink router does

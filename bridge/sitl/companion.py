@@ -344,6 +344,7 @@ class Companion:
             LOG.warning("cannot build controller %s %s (%s); keeping %s", name, overrides, exc, self.controller_name)
             return
         self.controller, self.controller_name, self._overrides = controller, name, dict(overrides)
+        self.sync.announce()  # the autopilot checks missions against the controller that flies them
         self.vehicle, self.trim_u = vehicle, trim_u
         self._steps_per_update = max(1, round(controller.period_s / protocol.CONTROL_PERIOD_S))
         LOG.info("controller now %s %s, rope %.3f m", name, overrides, vehicle.l)

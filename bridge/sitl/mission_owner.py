@@ -47,6 +47,7 @@ from bridge.sitl.protocol import FlightMode, PlanSource, PlanStamp, as_received,
 LOG = logging.getLogger(__name__)
 M = mavlink2
 PLAN_VALUE_NAME = "TR_PLAN"  # NAMED_VALUE_INT the companion announces the revision it holds with
+CONTROLLER_VALUE_NAME = "TR_RUNNING"  # NAMED_VALUE_INT: the index (controller_names()) of the controller it runs
 
 
 def fill_times(ends) -> tuple[float, ...]:
@@ -75,6 +76,7 @@ class MissionOwner:
         self.file_id = int(file_id) if file_mission is not None else 0
         self.from_time_s = 0.0
         self.companion_revision: int | None = None  # what the companion announced (None: nothing yet)
+        self.companion_controller: int | None = None  # the index of the controller it announced it runs
 
     # ------------------------------------------------------------------ state
     def stamp(self) -> PlanStamp:
@@ -93,13 +95,14 @@ class MissionOwner:
         return content.obstacles
 
     def controller(self) -> str:
-        """The companion's controller (TR_CTRL); the built-in stabiliser flies without a companion."""
+        """The controller that flies the mission: the one the companion announced it runs
+        (NAMED_VALUE_INT TR_RUNNING; TR_CTRL before it said), the built-in stabiliser without a companion."""
         from controllers.registry import controller_names
 
         if not self.ap.companion_connected():
             return "stabiliser"
         names = controller_names()
-        index = int(self.ap.params["TR_CTRL"])
+        index = self.companion_controller if self.companion_controller is not None else int(self.ap.params["TR_CTRL"])
         return names[index] if 0 <= index < len(names) else "stabiliser"
 
     def install(self) -> None:

@@ -27,7 +27,7 @@ import time
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.sitl.flown_mission import PlanContent
-from bridge.sitl.mission_owner import PLAN_VALUE_NAME
+from bridge.sitl.mission_owner import CONTROLLER_VALUE_NAME, PLAN_VALUE_NAME
 from bridge.sitl.mission_reference import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION
 from bridge.sitl.protocol import PlanSource, PlanStamp, plan_file_id
 from controllers.registry import avoids_obstacles, make_controller
@@ -60,11 +60,18 @@ class MissionSync:
 
     # ------------------------------------------------------------------ announcements
     def announce(self) -> None:
-        """NAMED_VALUE_INT TR_PLAN: the revision held, -1 - revision when it failed (nothing before the first)."""
+        """NAMED_VALUE_INT TR_RUNNING: the index of the controller it runs (`controller_names()`), and
+        TR_PLAN: the revision held, -1 - revision when it failed (nothing before the first)."""
+        from controllers.registry import controller_names
+
+        link = self.c.link
+        names = controller_names()
+        if self.c.controller_name in names:
+            index = names.index(self.c.controller_name)
+            link.send(link.mav.named_value_int_encode(_ms(), CONTROLLER_VALUE_NAME.encode(), index))
         if self.revision is None and self.failed is None:
             return
         value = self.revision if self.failed is None else -1 - self.failed
-        link = self.c.link
         link.send(link.mav.named_value_int_encode(_ms(), PLAN_VALUE_NAME.encode(), int(value)))
 
     def _say(self, text: str, severity: int) -> None:

@@ -303,12 +303,13 @@ def controllers() -> str:
 
 
 def sitl_parameters() -> str:
+    from bridge.sitl.geofence import GEOFENCE_PARAMS
     from bridge.sitl.params import INT32, autopilot_params
     from controllers.registry import controller_names
     from plant.vehicle import load_vehicle
 
     rows = ["| parameter | type | default | allowed | set | description |", "|---|---|---|---|---|---|"]
-    for spec in autopilot_params(load_vehicle(), controller_names(), None):
+    for spec in autopilot_params(load_vehicle(), controller_names(), None) + GEOFENCE_PARAMS:
         kind = "INT32" if spec.param_type == INT32 else "REAL32"
         default = f"{int(spec.default)}" if spec.param_type == INT32 else f"{spec.default:g}"
         if spec.allowed is not None:
