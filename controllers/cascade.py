@@ -44,6 +44,7 @@ and None at the other steps (the inner loop has no solver). extra (private): `ph
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
 
@@ -151,6 +152,18 @@ class CascadeController(Controller):
         return command
 
     # ------------------------------------------------------------------ Controller
+    def with_obstacles(self, obstacles) -> CascadeController | None:
+        """This cascade with an outer policy for other obstacles (the policy's `with_obstacles`, e.g.
+        the REMPC's), the inner loop shared; None when the outer policy has no such method. The
+        copy is reset before it flies (`reset`), the original is not used afterwards."""
+        rebuild = getattr(self.outer, "with_obstacles", None)
+        if rebuild is None:
+            return None
+        clone = copy.copy(self)
+        clone.outer = rebuild(obstacles)
+        clone._phi_filter, clone._theta_filter = copy.deepcopy(self._phi_filter), copy.deepcopy(self._theta_filter)
+        return clone
+
     def reset(self, measurement, reference) -> None:
         self.inner.reset(measurement)
         q2, q2_dot = self.model.measure(measurement.x_uav)

@@ -195,3 +195,14 @@ def yaw_range(name: str) -> float:
         return REGISTRY[name].yaw_range_rad
     except KeyError:
         raise ValueError(f"unknown controller {name!r}; available: {', '.join(REGISTRY)}") from None
+
+
+def with_obstacles(
+    name: str, controller: Controller, vehicle: Vehicle, overrides: Mapping[str, Any] | None, obstacles: Sequence
+) -> Controller:
+    """Registered controller `name` for other obstacles: `controller.with_obstacles(obstacles)` when it
+    can (the REMPC cascade reuses its inner loop and tube design: about a millisecond instead of
+    seconds), else a fresh `make_controller(name, vehicle, overrides, obstacles)`."""
+    rebuild = getattr(controller, "with_obstacles", None)
+    new = rebuild(tuple(obstacles)) if rebuild is not None else None
+    return new if new is not None else make_controller(name, vehicle, overrides, obstacles)

@@ -125,16 +125,22 @@ async def fly(args) -> int:
             return CRASHED
         climb = await wait_until(telemetry.subscribe_velocity_ned(), lambda v: True)
         print(f"starting the mission at {position.relative_altitude_m:.2f} m, climbing at {-climb.down_m_s:.2f} m/s")
-        for _ in range(50):  # the companion may still be loading the mission: retry a temporary refusal
+        give_up = asyncio.get_running_loop().time() + 120.0
+        while True:  # the companion may still be loading the plan (a new fence): retry a temporary refusal
             try:
                 await mission.start_mission()
                 break
-            except Exception as exc:  # noqa: BLE001
-                if "temporarily" not in str(exc).lower():
+            except Exception as exc:  # noqa: BLE001 - MAVSDK's MissionRawError
+                if "temporarily" not in str(exc).lower() or asyncio.get_running_loop().time() > give_up:
                     await asyncio.sleep(0.5)
                     print(f"refused: {vehicle.refusal() or exc}", flush=True)
                     return REFUSED
                 await asyncio.sleep(0.1)
+        started = await wait_until(telemetry.subscribe_position_velocity_ned(), lambda pv: True)
+        print(
+            f"mission started at {-started.position.down_m:.2f} m, climbing at {-started.velocity.down_m_s:.2f} m/s",
+            flush=True,
+        )
         deadline = asyncio.get_running_loop().time() + args.timeout
         while not await mission.is_mission_finished():  # poll: the last progress event may come first
             if vehicle.crash():

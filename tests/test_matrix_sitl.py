@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 
 import pytest
@@ -42,6 +43,7 @@ SCRIPT = ["--side", "1", "--altitude", "3", "--start-above", "2.5", "--timeout",
 FENCE = ["--fence", "--fence-centre", "0.5", "-0.45", "--fence-radius", "0.2"]
 COLUMNS = ("file", "upload", "upload+file", "upload+file+fence")
 CELL_TIMEOUT_S = 1200.0
+MIN_CLIMB_M_S = 0.2  # an upload column's mission starts while climbing at least this fast [m/s]
 
 # The combinations that make no sense, decided per controller, with the reason the vehicle gives:
 # - inner-loop (Appendix B inner loop alone) holds z and psi only; x, y drift: any mission that moves
@@ -54,7 +56,9 @@ REFUSED = {
     **{("inner-loop", column): _NO_XY for column in COLUMNS},
     **{(c, column): _YAW for c in ("lti-mpc", "lti-mpc-short") for column in COLUMNS[1:]},
 }
-DEFAULT_CELLS = {("rmpc", "upload+file"), ("inner-loop", "upload")}
+# `tiltrotor sitl` refuses a --mission its --controller cannot fly before it starts anything
+REFUSED_AT_START = {("inner-loop", column) for column in COLUMNS if column != "upload"}
+DEFAULT_CELLS = {("rmpc", "upload+file")}
 CELLS = [(c, column) for c in controller_names() for column in COLUMNS]
 RESULTS: list[dict] = []
 
@@ -137,7 +141,11 @@ def _fly_upload(sitl: Sitl, column: str) -> tuple[str, str]:
     if result.returncode == 0:
         finished = [line for line in result.stdout.splitlines() if line.startswith("mission finished")]
         assert finished and ("HOLD" in finished[-1] or "LAND" in finished[-1]), result.stdout  # holding at the end
-        return "completes", finished[-1]
+        started = re.search(r"mission started at ([-\d.]+) m, climbing at ([-\d.]+) m/s", result.stdout)
+        assert started is not None, result.stdout
+        climb = float(started.group(2))
+        assert climb > MIN_CLIMB_M_S, f"the mission started at {climb} m/s: not while climbing\n{result.stdout}"
+        return "completes", f"{finished[-1]}; started at {started.group(1)} m climbing at {climb:.2f} m/s"
     if result.returncode == 3:
         return "refused", last["refused"]
     if result.returncode == 4:
@@ -151,7 +159,7 @@ def test_matrix_cell(controller, column, lane):
     start = time.monotonic()
     expected = REFUSED.get((controller, column))
     args = _sitl_args(controller, column)
-    if column == "file" and expected is not None:  # refused by `tiltrotor sitl` itself, before anything starts
+    if (controller, column) in REFUSED_AT_START:  # refused by `tiltrotor sitl` itself, before anything starts
         line = _refused_at_start(instance, args)
         outcome, detail = "refused", line
     else:

@@ -30,7 +30,7 @@ from bridge.sitl.flown_mission import PlanContent
 from bridge.sitl.mission_owner import CONTROLLER_VALUE_NAME, PLAN_VALUE_NAME
 from bridge.sitl.mission_reference import MISSION_TYPE_FENCE, MISSION_TYPE_MISSION
 from bridge.sitl.protocol import PlanSource, PlanStamp, plan_file_id
-from controllers.registry import avoids_obstacles, make_controller
+from controllers.registry import avoids_obstacles, with_obstacles
 
 LOG = logging.getLogger(__name__)
 M = mavlink2
@@ -150,7 +150,7 @@ class MissionSync:
         LOG.info("building %s with %d obstacles for plan revision %d", c.controller_name, len(obstacles), revision)
         self._build_for = (revision, content, key)
         self._build = self._executor.submit(
-            _timed, make_controller, c.controller_name, c.vehicle, dict(c._overrides), obstacles
+            _timed, with_obstacles, c.controller_name, c.controller, c.vehicle, dict(c._overrides), obstacles
         )
 
     def poll(self) -> bool:

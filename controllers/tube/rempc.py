@@ -128,6 +128,19 @@ class Rempc(TubeCore):
         self._sides = {}
         self._delta0 = np.zeros(2)
         self._w = np.zeros(self._n_w)
+        self._cache_dir = cache_dir
+
+    def with_obstacles(self, obstacles: Sequence) -> Rempc:
+        """A REMPC for other obstacles that shares this one's outer model and tube design (they do not
+        depend on the obstacles): building it takes a millisecond, not the design's seconds."""
+        return Rempc(
+            self.vehicle,
+            self.tuning,
+            obstacles=obstacles,
+            model=self.model,
+            design=self.design,
+            cache_dir=self._cache_dir,
+        )
 
     # ------------------------------------------------------------------ the NLP (4.84)
     def _build(self) -> None:
