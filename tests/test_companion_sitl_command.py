@@ -122,6 +122,7 @@ def test_when_the_companion_dies_the_autopilot_stays_up():
         os.kill(autopilot, 0)
 
 
+@pytest.mark.slow
 def test_restart_companion_starts_a_new_one():
     sitl = Sitl(FIRST_INSTANCE + 3, "--lockstep", "--controller", "stabiliser", "--restart-companion")
     try:

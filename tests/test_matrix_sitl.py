@@ -9,8 +9,9 @@ two-process SITL (`tiltrotor sitl --lockstep`, real processes, a real MAVSDK 4 s
                      2.5 m, still climbing;
 - upload+file:       the same with `--mission short_line` given (the upload replaces the file's
                      mission in both processes; the file's gust and noise stay: the world);
-- upload+file+fence: the same plus an exclusion circle (r 0.2 m) 0.25 m beside the first leg:
-                     enforced as a geofence, and an obstacle the avoiding controllers keep away from.
+- upload+file+fence: the same plus an exclusion circle (r 0.2 m) 0.65 m beside the first leg (the
+                     rotors reach 0.4 m from B): a solid, a geofence the autopilot enforces, and an
+                     obstacle the avoiding controllers keep away from.
 
 Each cell either completes (mission finished, then holding, no crash) or is refused before flying
 with a one-line reason where the combination makes no sense (`REFUSED`, decided per controller
@@ -40,7 +41,7 @@ MATRIX_INSTANCE = 100 + instance_offset()
 LANES = 10
 FILE = "short_line"
 SCRIPT = ["--side", "1", "--altitude", "3", "--start-above", "2.5", "--timeout", "900"]
-FENCE = ["--fence", "--fence-centre", "0.5", "-0.45", "--fence-radius", "0.2"]
+FENCE = ["--fence", "--fence-centre", "0.5", "-0.85", "--fence-radius", "0.2"]
 COLUMNS = ("file", "upload", "upload+file", "upload+file+fence")
 CELL_TIMEOUT_S = 1200.0
 MIN_CLIMB_M_S = 0.2  # an upload column's mission starts while climbing at least this fast [m/s]

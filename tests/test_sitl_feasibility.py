@@ -70,6 +70,8 @@ def test_a_fence_on_the_path_refuses_the_controllers_that_do_not_avoid_it():
     k, t, point = fence_entry(square.reference, (beside, on_path))
     assert k == 1 and 0.0 < t < square.reference.duration and on_path.distance(point) < 0.0
     assert fence_entry(square.reference, (beside,)) is None
+    k, _, point = fence_entry(square.reference, (beside,), reach_m=0.405)  # the rotors reach 0.4 m: they would touch
+    assert k == 0 and 0.0 < beside.distance(point) < 0.405
     for name in controller_names():
         if not tracks_position(name):
             continue

@@ -136,14 +136,14 @@ def print_table(summary: dict, out=None) -> None:
         )
     if summary.get("min_obstacle_clearance_m") is not None:
         print(
-            f"  obstacle clearance (B and load) {summary['min_obstacle_clearance_m']:.3f} m, "
-            f"no-fly violations {summary['no_fly_violations']}",
+            f"  obstacle clearance (body and load) {summary['min_obstacle_clearance_m']:.3f} m, "
+            f"no-fly violations {summary['no_fly_violations']}, collisions {summary['collisions']}",
             file=out,
         )
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.flight import fly
+    from bridge.flight import fly, ignored_obstacles_warning
     from bridge.mission_files import load_mission_file
 
     if args.controller and args.controller not in controller_names():
@@ -152,6 +152,9 @@ def run(args: argparse.Namespace) -> int:
         )
     mission = load_mission_file(args.mission or DEFAULT_MISSION)
     report_dir = _report_dir(args, mission)
+    warning = ignored_obstacles_warning(args.controller or mission.controller, mission.obstacles)
+    if warning is not None:
+        print(warning, file=sys.stderr)
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     observer = _telemetry(args, mission)
     try:

@@ -172,6 +172,7 @@ class Autopilot:
         else:
             self.vehicle = load_vehicle()
         self.simulator = self._build_simulator(self.vehicle)
+        self._solids_of = None  # the plan whose obstacles the simulator holds as solids (`_sync_solids`)
         if config.home is not None:
             self.home = LocalFrame(*config.home)
         elif self.mission is not None and self.mission.origin is not None:
@@ -188,7 +189,7 @@ class Autopilot:
             + GEOFENCE_PARAMS,
             on_change={"TR_ROPE_LEN": self._set_rope_length, "MPC_LAND_SPEED": self._set_land_speed},
         )
-        self.geofence = Geofence(self.params)
+        self.geofence = Geofence(self.params, reach_m=self.vehicle.body.bounding_radius)
         self._companion_wall = -math.inf  # wall time of the companion's last HEARTBEAT
         self._deferred: list[tuple[Link, object]] = []  # messages that arrived while a frame waited for its setpoint
         self._companion_texts = StatusTextAssembler()
@@ -219,6 +220,7 @@ class Autopilot:
         the plant at its initial state at t = 0, the stabiliser, the flight logic, the exchange with
         the companion. Parameters, links and the plan (mission, fence, rally lists) are kept."""
         self.simulator = self._build_simulator(self.vehicle)
+        self._solids_of = None
         self.stabiliser = self._build_stabiliser(self.vehicle)
         self.logic = FlightLogic(self.params)
         self.state = self._initial_state()
@@ -373,6 +375,14 @@ class Autopilot:
         """The obstacles of the plan (the uploaded fence's exclusions, or the file's)."""
         return self.owner.content.obstacles
 
+    def _sync_solids(self) -> None:
+        """The plant's solid obstacles are the plan's (`obstacles`: the file's, or an accepted upload's
+        exclusion fences, which are solid too, docs/obstacles.md)."""
+        content = self.owner.content
+        if content is not self._solids_of:
+            self._solids_of = content
+            self.simulator.set_solids(content.obstacles)
+
     # ------------------------------------------------------------------ parameters with effect
     def _set_rope_length(self, value: float) -> str | None:
         if not self.state.uav_on_ground:
@@ -382,6 +392,7 @@ class Autopilot:
         simulator = self._build_simulator(vehicle)
         t = self.state.t
         self.vehicle, self.simulator = vehicle, simulator
+        self._solids_of = None
         self.state = simulator.reset_on_ground(x, y, psi, t0=t)
         self.stabiliser = self._build_stabiliser(vehicle)
         self.logic.say(f"Rope length set to {value:.3f} m: plant and stabiliser rebuilt")
@@ -694,6 +705,7 @@ class Autopilot:
         decision = self.logic.decide(self.state, fresh)
         u = self._command(decision)
         if self.state.outcome is None:
+            self._sync_solids()
             self.state = self.simulator.step(u)
         self.stats.steps += 1
         if self.state.outcome is not None and not self._outcome_announced:

@@ -12,9 +12,10 @@ its command line, exit code 2):
   the LTI-MPCs, linearised at psi = 0) cannot fly a reference whose yaw leaves it (e.g. the
   head-on turns of a waypoint square); giving the waypoints a heading (param4) keeps the yaw.
 - **Fences it does not avoid.** A controller that ignores obstacles
-  (`controllers.registry.avoids_obstacles` False) cannot fly a reference of B that enters an
-  uploaded exclusion fence: the autopilot enforces the fence (`bridge.sitl.geofence`), so the
-  flight would end in the breach action. (The obstacles of a mission file are the file author's:
+  (`controllers.registry.avoids_obstacles` False) cannot fly a reference of B that comes nearer an
+  uploaded exclusion fence than the body reaches (`reach_m`, the vehicle's bounding radius): the
+  fence is solid and the autopilot enforces it (`bridge.sitl.geofence`), so the flight would end
+  in a collision or the breach action. (The obstacles of a mission file are the file author's:
   they are not fences, and `tiltrotor fly` flies such missions with any controller.) PX4 checks
   the same before a mission (MissionFeasibilityChecker: "waypoint violates geofence"); we check the
   whole path, sampled every `PATH_STEP_S`, not only the waypoints.
@@ -49,25 +50,28 @@ def _yaw(reference, step_s: float = PATH_STEP_S) -> np.ndarray:
     return np.asarray(reference.sample(np.linspace(0.0, reference.duration, n)).psi, dtype=float)
 
 
-def fence_entry(reference, fences, step_s: float = PATH_STEP_S) -> tuple[int, float, np.ndarray] | None:
-    """(index of the fence, time [s], point (3,) [m]) where the reference first enters one of the
-    `fences` (obstacles with `distance`), None if it never does. A load reference is checked as it
-    is (its point is the load's)."""
+def fence_entry(
+    reference, fences, step_s: float = PATH_STEP_S, reach_m: float = 0.0
+) -> tuple[int, float, np.ndarray] | None:
+    """(index of the fence, time [s], point (3,) [m]) where the reference first comes nearer than
+    reach_m [m] to one of the `fences` (obstacles with `distance`), None if it never does. A load
+    reference is checked as it is (its point is the load's)."""
     if not fences:
         return None
     p = _path(reference, step_s)
     t = np.linspace(0.0, reference.duration, len(p))
     for k, fence in enumerate(fences):
-        inside = np.flatnonzero(np.asarray(fence.distance(p)) < 0.0)
+        inside = np.flatnonzero(np.asarray(fence.distance(p)) < reach_m)
         if inside.size:
             i = int(inside[0])
             return k, float(t[i]), p[i]
     return None
 
 
-def mission_problem(mission, controller: str, fences=()) -> str | None:
+def mission_problem(mission, controller: str, fences=(), reach_m: float = 0.0) -> str | None:
     """Why `controller` cannot fly `mission` (a `missions.Mission`) with the autopilot enforcing the
-    exclusion `fences` (obstacles), None if it can (module docstring)."""
+    exclusion `fences` (obstacles) on a vehicle whose body reaches reach_m [m] from B, None if it
+    can (module docstring)."""
     if not tracks_position(controller):
         extent = horizontal_extent(mission.reference)
         if extent > HORIZONTAL_TOLERANCE_M:
@@ -84,11 +88,12 @@ def mission_problem(mission, controller: str, fences=()) -> str | None:
                 f"of this mission (limit {limit:.2f} rad); give the waypoints a heading, or use ltv-mpc"
             )
     if not avoids_obstacles(controller):
-        entry = fence_entry(mission.reference, tuple(fences))
+        entry = fence_entry(mission.reference, tuple(fences), reach_m=reach_m)
         if entry is not None:
             k, t, point = entry
             return (
                 f"the path enters exclusion fence {k} ({fences[k].describe()}) at t = {t:.1f} s, "
-                f"({point[0]:.2f}, {point[1]:.2f}) m, and {controller} does not avoid obstacles"
+                f"({point[0]:.2f}, {point[1]:.2f}) m (with the body's {reach_m:.2f} m), "
+                f"and {controller} does not avoid obstacles"
             )
     return None

@@ -84,6 +84,11 @@ class MissionOwner:
         return PlanStamp(self.revision, c.mission_source, c.fence_source, self.file_id, self.from_time_s)
 
     @property
+    def reach_m(self) -> float:
+        """How far from B the vehicle's body reaches [m] (its bounding radius)."""
+        return float(self.ap.vehicle.body.bounding_radius)
+
+    @property
     def enforced_fences(self) -> tuple:
         """The exclusions the autopilot enforces: an uploaded fence's (a file's obstacles are not
         fences), none with GF_ACTION 0 (then the fence is only the avoiding controllers' obstacles)."""
@@ -155,7 +160,7 @@ class MissionOwner:
             first = min(max(int(logic.current_item), 0), max(len(self.content.mission_items) - 1, 0))
             from_time = self._file_plan().start_time(first)
         mission = self._flown(state, from_time_s=from_time)
-        problem = mission_problem(mission, self.controller(), self.enforced_fences)
+        problem = mission_problem(mission, self.controller(), self.enforced_fences, self.reach_m)
         if problem:
             raise ValueError(problem)
         self.from_time_s = from_time
@@ -203,7 +208,7 @@ class MissionOwner:
             return str(exc)
         fences = self._enforced(new) if obstacles else ()
         if mission is not None:
-            problem = mission_problem(mission, self.controller(), fences)
+            problem = mission_problem(mission, self.controller(), fences, self.reach_m)
             if problem:
                 return problem
         before = c

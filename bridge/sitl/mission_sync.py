@@ -118,7 +118,7 @@ class MissionSync:
                 return False
             self._build.result()
             return self.poll()
-        self._hold(stamp.revision, content, key)
+        self.hold(stamp.revision, content, key)
         return True
 
     def _content(self, stamp: PlanStamp) -> PlanContent:
@@ -170,13 +170,21 @@ class MissionSync:
         self.builds += 1
         self.c.use_controller(controller, content.obstacles)
         LOG.info("%s rebuilt with %d obstacles in %.2f s", self.c.controller_name, len(content.obstacles), seconds)
-        self._hold(revision, content, key)
+        self.hold(revision, content, key)
         return True
 
-    def _hold(self, revision: int, content: PlanContent, key: tuple) -> None:
+    def hold(self, revision: int, content: PlanContent, key: tuple | None = None) -> None:
+        """Hold plan `revision` (its obstacles already in the controller, or ignored by it: then one
+        warning line when they change) and announce it."""
+        key = _obstacles_key(content) if key is None else key
+        changed = key != self.obstacles_key
         self.revision, self.failed, self.content, self.obstacles_key = revision, None, content, key
         if not avoids_obstacles(self.c.controller_name):
             self.c._obstacles = content.obstacles
+            if content.obstacles and changed:
+                from bridge.flight import ignored_obstacles_warning
+
+                LOG.warning("%s", ignored_obstacles_warning(self.c.controller_name, content.obstacles))
         LOG.info("plan revision %d held: %s", revision, content.describe())
         self.announce()
 

@@ -289,12 +289,17 @@ class PlanStamp:
 
 
 def plan_file_id(path) -> int:
-    """The id of a mission file both processes compute alike: CRC-32 of its bytes, folded to
-    PLAN_FILE_ID_BITS bits, never 0 (0 means no file)."""
+    """The id of a mission file both processes compute alike: CRC-32 of its bytes (of its name for
+    a mission built in memory, whose `source` names no file), folded to PLAN_FILE_ID_BITS bits,
+    never 0 (0 means no file)."""
     import zlib
     from pathlib import Path
 
-    crc = zlib.crc32(Path(path).read_bytes())
+    try:
+        data = Path(path).read_bytes()
+    except OSError:
+        data = str(path).encode()
+    crc = zlib.crc32(data)
     folded = (crc ^ (crc >> PLAN_FILE_ID_BITS)) & ((1 << PLAN_FILE_ID_BITS) - 1)
     return folded or 1
 
