@@ -3,6 +3,7 @@ message intervals, TIMESYNC/PING/FTP, bad packets (the real process, instance 14
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -205,6 +206,9 @@ def _clear(client, mission_type):
 def test_missions_fences_rally_upload_download_clear(api):
     mission, fence, _ = items_from_plan_file(ROOT / "missions" / "examples" / "sample.plan")
     assert mission and fence
+    # the plan's exclusion circle lies across its first leg: the stabiliser (no companion here) does not
+    # avoid it, so that fence would be refused (bridge.sitl.feasibility); moved 2 m north, off the path
+    fence = [dataclasses.replace(fence[0], x=fence[0].x + round(2.0 / 111_320 * 1e7))]
     rally = [
         api.mav.mission_item_int_encode(
             1,
