@@ -29,7 +29,7 @@ async def wait_until(stream, predicate, timeout: float = 60.0):
     return await asyncio.wait_for(scan(), timeout)
 
 
-async def main(url: str, altitude: float) -> int:
+async def main(url: str, altitude: float, wait: float = 0.0) -> int:
     async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as mavsdk:
         await mavsdk.add_any_connection(url)
         system = await mavsdk.first_autopilot(timeout_s=30.0)
@@ -66,6 +66,9 @@ async def main(url: str, altitude: float) -> int:
             return 1
         except Exception as exc:  # noqa: BLE001 - MAVSDK's ActionError: the refusal we expect
             print(f"arming refused after the crash: {exc}", flush=True)
+        if wait > 0:
+            print(f"crashed: waiting {wait:g} s before the reboot", flush=True)
+            await asyncio.sleep(wait)
         await action.reboot()
         print("reboot sent", flush=True)
         for _ in range(100):  # the autopilot says when the simulation restarted
@@ -85,5 +88,6 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--url", default="udpin://0.0.0.0:14540", help="MAVSDK connection URL")
     parser.add_argument("--altitude", type=float, default=2.0, help="take-off altitude above home [m]")
+    parser.add_argument("--wait", type=float, default=0.0, help="stay crashed this long before the reboot [s]")
     args = parser.parse_args()
-    sys.exit(asyncio.run(main(args.url, args.altitude)))
+    sys.exit(asyncio.run(main(args.url, args.altitude, args.wait)))
