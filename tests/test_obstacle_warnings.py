@@ -29,13 +29,21 @@ def test_the_warning_names_the_controller_and_only_for_those_that_ignore_obstacl
 
 def test_companion_warns_once_when_fences_arrive_for_a_controller_that_ignores_them(caplog):
     from bridge.sitl import companion as companion_module
+    from bridge.sitl.flown_mission import PlanContent
+    from bridge.sitl.mission_reference import MissionItem
+    from bridge.sitl.protocol import PlanSource
+    from missions.geodesy import LocalFrame
 
+    home = (-19.8697, -43.9640, 800.0)
+    lat, lon, _ = LocalFrame(*home).to_geodetic(1.0, 2.0, 0.0)
+    circle = MissionItem(0, 5, 5004, 0.5, x=round(float(lat) * 1e7), y=round(float(lon) * 1e7), mission_type=1)
+    plan = PlanContent(PlanSource.NONE, PlanSource.UPLOAD, None, (), (circle,), home)  # a fence, downloaded
     link = companion_module.companion_link("udpout:127.0.0.1:9")  # a discard port: nothing is sent here
     try:
         flying = companion_module.Companion(link, controller_name="ltv-mpc")
-        with caplog.at_level("WARNING", logger="bridge.sitl.companion"):
-            flying._use_obstacles((FENCE,))
-            flying._use_obstacles((FENCE,))  # the same fences again: no second warning
+        with caplog.at_level("WARNING"):
+            flying.sync.hold(1, plan)
+            flying.sync.hold(2, plan)  # the same fence again: no second warning
         warned = [r.getMessage() for r in caplog.records if "does not avoid obstacles" in r.getMessage()]
         assert len(warned) == 1 and "ltv-mpc" in warned[0]
     finally:
