@@ -44,6 +44,7 @@ and None at the other steps (the inner loop has no solver). extra (private): `ph
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
 
@@ -76,8 +77,9 @@ class ReferenceFilter:
         self.x = np.array([y0, 0.0, 0.0, 0.0])
         self.r = y0
 
-    def reset(self, y0: float) -> None:
-        self.x = np.array([y0, 0.0, 0.0, 0.0])
+    def reset(self, y0: float, rate: float = 0.0) -> None:
+        """Start at output y0 with rate `rate` (higher derivatives zero), input r = y0."""
+        self.x = np.array([y0, rate, 0.0, 0.0])
         self.r = y0
 
     def derivatives(self) -> np.ndarray:
@@ -150,12 +152,27 @@ class CascadeController(Controller):
         return command
 
     # ------------------------------------------------------------------ Controller
+    def with_obstacles(self, obstacles) -> CascadeController | None:
+        """This cascade with an outer policy for other obstacles (the policy's `with_obstacles`, e.g.
+        the REMPC's), the inner loop shared; None when the outer policy has no such method. The
+        copy is reset before it flies (`reset`), the original is not used afterwards."""
+        rebuild = getattr(self.outer, "with_obstacles", None)
+        if rebuild is None:
+            return None
+        clone = copy.copy(self)
+        clone.outer = rebuild(obstacles)
+        clone._phi_filter, clone._theta_filter = copy.deepcopy(self._phi_filter), copy.deepcopy(self._theta_filter)
+        return clone
+
     def reset(self, measurement, reference) -> None:
         self.inner.reset(measurement)
         q2, q2_dot = self.model.measure(measurement.x_uav)
         self._q2_hat = q2.copy()
-        self._phi_filter.reset(self.phi_eq)
-        self._theta_filter.reset(self.theta_eq)
+        # the attitude references start at the measured attitude and rates: a vehicle that is still
+        # tilted (braking, turning) when the cascade takes over is not levelled at once (bumpless start)
+        x = np.asarray(measurement.x_uav, dtype=float)
+        for name, filt in (("phi", self._phi_filter), ("theta", self._theta_filter)):
+            filt.reset(float(x[UAV.q(name)]), float(x[UAV.qdot(name)]))
         self._k = 0
         self._last_outer = None
         self._outer_errors = 0
