@@ -135,35 +135,43 @@ def test_min_trace_lmi_solution_is_the_riccati_solution(rng):
 
 
 def test_constraints_hold_on_the_solution_and_infeasibility_is_a_fallback(vehicle, simulator):
-    """A load 0.95 m from its reference and moving away at 0.2 m/s: the position bound (3.48), 1 m, is
-    active on the prediction and holds; at 1.3 m no prediction can meet it (the error cannot drop by
-    0.3 m in one step): the QP is infeasible and the MPC falls back, counted, with a command inside
-    the limits. (DAQP's warm-started workspace reports "optimal" on this one, with the bound violated
-    by 0.30 m; `controllers.linear.qp` checks the rows.)"""
+    """Hard rows (3.48), as printed (`soft_state_constraints=False`): a load 0.95 m from its reference
+    and moving away at 0.2 m/s: the position bound, 1 m, is active on the prediction and holds; at
+    1.3 m no prediction can meet it (the error cannot drop by 0.3 m in one step): the QP is infeasible
+    and the MPC falls back, counted, with a command inside the limits. (DAQP's warm-started workspace
+    once reported "optimal" on this one, with the bound violated by 0.30 m: it had solved the previous
+    problem; `controllers.linear.qp` reports DAQP's update code and checks the rows.) With the default soft rows (`controllers.linear.soft`) the 1.3 m case is no failure:
+    the relaxed QP answers, the bound relaxed (slack > 0), the input rows still hard."""
     import dataclasses
 
-    lo, hi = None, None
-    for offset, speed, feasible in ((0.95, 0.2, True), (1.3, 0.0, False)):
+    def first_command(offset: float, speed: float, tuning: Chapter3Tuning):
         state = simulator.reset_hover((0, 0, 2), 0.0, Perspective.LOAD)
         ref = ConstantReference(state.xi_L + np.array([offset, 0.0, 0.0]), tracks="load")
-        mpc = LtiMpc(vehicle)
+        mpc = LtiMpc(vehicle, tuning)
         meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(0))
         x = meas.x_load.copy()
         x[LOAD.qdot("x_L")] = -speed  # away from the reference
         meas = dataclasses.replace(meas, x_load=x)
         mpc.reset(meas, ref)
         command = mpc.update(meas.t, meas, ref)
-        predicted = command.diagnostics.extra["x_bar_predicted"]
-        lo, hi = mpc.x_min, mpc.x_max
-        assert hi[LOAD.q("x_L")] == 1.0
-        if feasible:
-            assert command.diagnostics.status is Status.OPTIMAL
-            assert np.all(predicted <= hi + 1e-6) and np.all(predicted >= lo - 1e-6)
-            assert np.abs(predicted[:, LOAD.q("x_L")]).max() == pytest.approx(1.0, abs=1e-6)  # active
-        else:
-            assert command.diagnostics.status is Status.FALLBACK and "infeasible" in command.diagnostics.detail
-            assert predicted is None and command.diagnostics.solver_failures == 1
         assert np.all(command.u >= vehicle.limits.u_min - 1e-9) and np.all(command.u <= vehicle.limits.u_max + 1e-9)
+        assert mpc.x_max[LOAD.q("x_L")] == 1.0
+        return mpc, command
+
+    hard = Chapter3Tuning(soft_state_constraints=False)
+    mpc, command = first_command(0.95, 0.2, hard)
+    predicted, lo, hi = command.diagnostics.extra["x_bar_predicted"], mpc.x_min, mpc.x_max
+    assert command.diagnostics.status is Status.OPTIMAL
+    assert np.all(predicted <= hi + 1e-6) and np.all(predicted >= lo - 1e-6)
+    assert np.abs(predicted[:, LOAD.q("x_L")]).max() == pytest.approx(1.0, abs=1e-6)  # active
+    mpc, command = first_command(1.3, 0.0, hard)
+    assert command.diagnostics.status is Status.FALLBACK and "infeasible" in command.diagnostics.detail
+    assert command.diagnostics.extra["x_bar_predicted"] is None and command.diagnostics.solver_failures == 1
+    mpc, command = first_command(1.3, 0.0, Chapter3Tuning())
+    predicted = command.diagnostics.extra["x_bar_predicted"]
+    assert command.diagnostics.status is Status.OPTIMAL and command.diagnostics.solver_failures == 0
+    assert command.diagnostics.extra["slack"] > 0.0
+    assert np.abs(predicted[:, LOAD.q("x_L")]).max() > 1.0 + 1e-3  # the bound relaxed, not met
 
 
 @pytest.mark.parametrize("kind", ["lti-mpc", "lti-mpc-short", "ltv-mpc"])

@@ -297,9 +297,12 @@ def test_a_controller_that_raises_does_not_stop_it(short_square, monkeypatch):
 
 def test_the_companion_counts_the_limits_it_hits_as_fly_does(tmp_path):
     """Pushed down by 15 N (more than the thrust can carry), the hover saturates: the companion's
-    summary counts the same requests beyond the limits and saturated steps as `fly` (lti-mpc: 7, 26)."""
+    summary counts the same requests beyond the limits and saturated steps as `fly` (lti-mpc with the
+    thesis's hard state rows, whose infeasible QPs fall back beyond the thrust limit: 7, 26; with the
+    default soft rows no request leaves the limits, tests/test_limit_metrics.py)."""
     data = yaml.safe_load(resolve_mission("hover").read_text())
     data["duration"] = 0.6
+    data["controller_overrides"] = {"soft_state_constraints": False}
     data["disturbance"] = [{"kind": "constant", "body": "uav", "force": [0.0, 0.0, -15.0]}]
     path = tmp_path / "pushed.yaml"
     path.write_text(yaml.safe_dump(data))

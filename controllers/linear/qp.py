@@ -17,7 +17,9 @@ DAQP's persistent workspace, after `update` of the bounds, reports exit flag 1 (
 infeasible problems with rows violated by up to 0.3 (52 of 63 infeasible chapter 3 problems in a
 sample; the one-shot `daqp.solve` says -1 on all of them): the DAQP back-end therefore checks the
 rows of every solution and reports "infeasible" when they leave the bounds by more than
-`PRIMAL_TOLERANCE` (docs/decisions.md, "QP results are checked against their rows").
+`PRIMAL_TOLERANCE` (docs/decisions.md, "QP results are checked against their rows"). Those cases
+were the workspace solving its previous problem after an `update` that found the new bounds
+infeasible; that return code is now reported first, and the row check is the guard behind it.
 """
 
 from __future__ import annotations
