@@ -157,9 +157,10 @@ def test_an_obstacle_avoiding_controller_gets_the_fences(vehicle, monkeypatch):
     try:
         flying = companion_module.Companion(link, controller_name="avoiding")
         assert seen[-1] == ()  # no mission file: no obstacles yet
-        flying._use_obstacles((fence,))  # what a download with one exclusion fence does
-        assert seen[-1] == (fence,) and flying._obstacles == (fence,)
-        flying._use_obstacles((fence,))  # the same fences again: no rebuild
-        assert len(seen) == 3
+        # what the plan sync (bridge.sitl.mission_sync) builds and installs for one exclusion fence
+        rebuilt = registry.with_obstacles("avoiding", flying.controller, vehicle, {}, (fence,))
+        flying.use_controller(rebuilt, (fence,))
+        assert seen[-1] == (fence,) and flying._obstacles == (fence,) and flying.controller is rebuilt
+        assert len(seen) == 3  # a fresh build (a Stabiliser has no with_obstacles)
     finally:
         link.close()

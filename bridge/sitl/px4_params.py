@@ -171,8 +171,8 @@ def px4_parameters(system_id: int) -> tuple[ParamSpec, ...]:
         _real("RTL_DESCEND_ALT", 3.0, "return: loiter altitude [m] " + NO_EFFECT, 0.5, 100.0),
         _real("RTL_LAND_DELAY", 0.0, "return: land at once [s] " + NO_EFFECT, -1.0, 300.0),
         _int("RTL_TYPE", 0, "return to the closest of home and the rally points", allowed=(0,)),
-        # geofence (GeoFenceController: GF_MAX_HOR_DIST): uploaded fences are obstacles of the MPCs instead
-        _int("GF_ACTION", 2, "geofence breach action " + NO_EFFECT),
+        # geofence (GeoFenceController: GF_MAX_HOR_DIST): GF_ACTION is bridge.sitl.geofence's (it acts);
+        # the geofence always predicts the breach (GF_PREDICT is kept for the ground stations)
         _real("GF_MAX_HOR_DIST", 0.0, "circular fence radius around home (0: none) [m] " + NO_EFFECT, 0.0, 10000.0),
         _real("GF_MAX_VER_DIST", 0.0, "fence height above home (0: none) [m] " + NO_EFFECT, 0.0, 10000.0),
         _int("GF_SOURCE", 0, "geofence position source " + NO_EFFECT),
