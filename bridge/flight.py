@@ -14,6 +14,13 @@ start, every control step (the state at t, the command for [t, t + T_s) and the 
 `controllers.base.Diagnostics`, before the plant steps) and the result; its time is not counted in
 the controller's step time. A step where the controller raised has diagnostics with
 `Status.ERROR` and the exception as detail (and no command).
+
+A failing observer never ends a flight either: each call (flight_started, control_step,
+flight_ended) and each `progress` / `on_step` call that raises is counted and the first is logged
+with its traceback (`ObserverGuard`); the flight goes on with the same commands, so its summary is
+the one it has without the observer. The summary's `telemetry_errors` is that count plus the
+failures the observer absorbed itself (its `errors`, e.g. `FlightTelemetry.errors`: messages the
+publisher or a sink could not write), counted after `flight_ended` (the recording's close included).
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from typing import Protocol
 
 import numpy as np
 
+from bridge.failures import FailureLog
 from controllers.base import Controller, Diagnostics, Status
 from controllers.load_metrics import load_summary
 from controllers.metrics import iadu, mse, timing
@@ -73,6 +81,43 @@ class FlightObserver(Protocol):
         diagnostics: the command's, or Status.ERROR with the exception as detail when it raised."""
 
     def flight_ended(self, result: FlightResult) -> None: ...
+
+
+class ObserverGuard:
+    """Calls an observer and the flight's callbacks so that none of them can end the flight: what
+    they raise is counted and the first is logged with its traceback (`bridge.failures.FailureLog`).
+
+    `errors`: the calls that raised plus the observer's own count of what it absorbed (its `errors`
+    attribute, when it has one) [count].
+    """
+
+    def __init__(self, observer: FlightObserver | None):
+        self.observer = observer
+        self.failures = FailureLog(LOG, "a flight observer")
+
+    def call(self, what: str, function: Callable | None, *args) -> None:
+        """function(*args), unless None; `what` names it in the log."""
+        if function is None:
+            return
+        try:
+            function(*args)
+        except Exception as exc:  # noqa: BLE001 - an observer never ends a flight
+            self.failures.record(exc, f"in {what}")
+
+    def notify(self, method: str, *args) -> None:
+        """observer.method(*args) (nothing without an observer)."""
+        if self.observer is not None:
+            self.call(method, getattr(self.observer, method, None), *args)
+
+    @property
+    def errors(self) -> int:
+        own = 0
+        if self.observer is not None:
+            try:
+                own = int(getattr(self.observer, "errors", 0) or 0)
+            except Exception:  # noqa: BLE001 - a broken counter counts as one failure
+                own = 1
+        return self.failures.count + own
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,14 +173,15 @@ def fly(
     """
     from threadpoolctl import threadpool_limits
 
+    guard = ObserverGuard(observer)
     with threadpool_limits(limits=1):
-        result = _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer)
-    if observer is not None:
-        observer.flight_ended(result)
+        result = _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, guard)
+    guard.notify("flight_ended", result)
+    result.summary["telemetry_errors"] = guard.errors
     return result
 
 
-def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer) -> FlightResult:
+def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, guard: ObserverGuard) -> FlightResult:
     name = controller_name or mission.controller
     seed = mission.seed if seed is None else int(seed)
     vehicle = mission_vehicle(mission)
@@ -147,8 +193,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     noise = mission.noise
     reference = mission.reference
     controller.reset(measure(state, noise, rng), reference)
-    if observer is not None:
-        observer.flight_started(mission, vehicle, controller, seed, state)
+    guard.notify("flight_started", mission, vehicle, controller, seed, state)
     log = FlightLog()
     u_prev = state.u.copy()
     limits_min, limits_max = vehicle.limits.u_min, vehicle.limits.u_max
@@ -186,18 +231,15 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         log.step_time_s.append(step_time)
         log.status.append(diagnostics.status)
         log.detail.append(diagnostics.detail)
-        if observer is not None:
-            observer.control_step(state.t, state, command, u_cmd, diagnostics)
+        guard.notify("control_step", state.t, state, command, u_cmd, diagnostics)
         t1 = time.perf_counter()
         state = simulator.step(u_cmd, until_t=min(state.t + controller.period_s, mission.duration))
         log.plant_time_s.append(time.perf_counter() - t1)
         log.u.append(state.u)
         u_prev = u_cmd
         loops.record(command)
-        if on_step is not None:
-            on_step(state, command)
-        if progress is not None:
-            progress(state.t, mission.duration)
+        guard.call("on_step", on_step, state, command)
+        guard.call("progress", progress, state.t, mission.duration)
         if state.outcome is not None:
             outcome, detail = state.outcome, state.detail
             break
@@ -240,6 +282,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
             controller.period_s,
         ),
         **loops.tube(),
+        "telemetry_errors": 0,  # set by `fly` once the observer has seen the end (ObserverGuard)
         "wall_time_s": wall,
         "real_time_factor": float(state.t) / wall if wall > 0 else None,
     }

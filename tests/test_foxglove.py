@@ -242,7 +242,7 @@ def test_a_foxglove_failure_never_ends_a_flight(tmp_path, caplog):
     pub.publish_mode(0.0, "MISSION", True)
     pub.publish_status(0.0, "info", "hello")
     pub.close()
-    assert pub.errors == 2
+    assert pub.errors == 3  # the two writes and the close of the broken sink, counted
     assert [r.key for r in read_messages(path)] == ["tiltrotor/tee/mode", "tiltrotor/tee/status"]
 
 

@@ -183,15 +183,18 @@ def run(args: argparse.Namespace) -> int:
     try:
         stats = autopilot.run(stop, until_t=args.duration)
         bad = stats.bad_packets(autopilot.links)
+        foreign = sum(link.foreign_packets for link in autopilot.links)
     finally:
         autopilot.close()
         if autopilot.telemetry is not None:
             autopilot.telemetry.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
+    telemetry_errors = autopilot.telemetry.errors if autopilot.telemetry is not None else 0
     print(
         f"autopilot stopped at t = {autopilot.state.t:.3f} s: {stats.steps} steps, {stats.lockstep_steps} in "
-        f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets",
+        f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets, {foreign} ignored from a "
+        f"second companion, {stats.handler_errors} handler errors, {telemetry_errors} telemetry errors",
         file=sys.stderr,
         flush=True,
     )

@@ -88,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
         if companion.telemetry is not None:
             companion.telemetry.close()
     summary = stats.summary(link.bad_packets)
+    summary["telemetry_errors"] = companion.telemetry.errors if companion.telemetry is not None else 0
     LOG.info("companion stopped: %s", summary)
     if args.summary:
         with open(args.summary, "w", encoding="utf-8") as f:

@@ -134,6 +134,11 @@ def print_table(summary: dict, out=None) -> None:
             f"  tube containment {summary['tube_containment']:.3f} (outer steps with the mismatch in its reachable set)",
             file=out,
         )
+    if summary.get("telemetry_errors"):
+        print(
+            f"  telemetry errors {summary['telemetry_errors']} (the flight went on; the first is on stderr with its traceback)",
+            file=out,
+        )
     if summary.get("min_obstacle_clearance_m") is not None:
         print(
             f"  obstacle clearance (B and load) {summary['min_obstacle_clearance_m']:.3f} m, "

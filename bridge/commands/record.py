@@ -6,18 +6,28 @@ messages, e.g. the tube of a controller that has none; the `mission` names the c
 = arrival time (wall clock), publish time = the publisher's stamp (the sample's attachment). The
 file is chunked, zstd-compressed and flushed at least every second; SIGINT (Ctrl-C) and SIGTERM
 close it cleanly (summary section written). `--duration S` stops after S wall seconds.
+
+A failing write (a full disk) never ends the process: the recording stops there (the file keeps
+every chunk written before, ended as a valid MCAP, see `bridge.telemetry.mcap_io`), the first
+failure is logged with its traceback, the messages that could not be written are counted, and the
+process runs until it is stopped like any other time, exiting 0; its last line says how many
+messages were recorded and how many were not ("... 1234 not written: OSError: ...").
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 import threading
 import time
 
+from bridge.failures import FailureLog
 from bridge.telemetry import zenoh_pub
 from bridge.telemetry.topics import ROOT, markdown_table
+
+LOG = logging.getLogger("bridge.telemetry.record")
 
 
 def register(subparsers) -> None:
@@ -56,10 +66,16 @@ def run(args: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     session = zenoh_pub.session_from_args(args)
     recorder = McapRecorder(args.out, chunk_size=args.chunk_size, compression=args.compression, register_table=True)
+    failures = FailureLog(LOG, f"recording to {args.out}")
+
+    def on_sample(key: str, data: bytes, stamp: int | None) -> None:
+        try:
+            recorder.write(key, data, time.time_ns(), stamp)
+        except Exception as exc:  # noqa: BLE001 - a failing disk never ends the recorder
+            failures.record(exc, f"on {key}")
+
     try:
-        subscriber = zenoh_pub.subscribe(
-            session, args.keys, lambda key, data, stamp: recorder.write(key, data, time.time_ns(), stamp)
-        )
+        subscriber = zenoh_pub.subscribe(session, args.keys, on_sample)
         print(f"recording {args.keys} to {args.out} (Ctrl-C to stop)", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while not stop.is_set():
@@ -67,12 +83,21 @@ def run(args: argparse.Namespace) -> int:
             if remaining is not None and remaining <= 0:
                 break
             stop.wait(0.5 if remaining is None else min(0.5, remaining))
-            recorder.flush_if_idle()
+            try:
+                recorder.flush_if_idle()
+            except Exception as exc:  # noqa: BLE001 - a failing disk never ends the recorder
+                failures.record(exc, "flushing the file")
         subscriber.undeclare()
     finally:
         session.close()
-        recorder.close()
+        try:
+            recorder.close()
+        except Exception as exc:  # noqa: BLE001 - the file is ended and closed; count the failure
+            failures.record(exc, "closing the file")
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    print(f"recorded {recorder.count} messages on {len(recorder.channels)} channels to {args.out}", file=sys.stderr)
+    lost = f"; {failures.count} not written: {failures.first}" if failures.count else ""
+    print(
+        f"recorded {recorder.count} messages on {len(recorder.channels)} channels to {args.out}{lost}", file=sys.stderr
+    )
     return 0

@@ -24,7 +24,9 @@ Every time-based behaviour counts simulated time; HEARTBEAT also goes out at lea
 second on every link (MAVSDK drops a system after 3 s of silence).
 
 A bad packet never stops the loop: undecodable datagrams are counted per link, non-finite
-setpoints are counted and announced once (STATUSTEXT), a handler that raises is logged.
+setpoints are counted and announced once (STATUSTEXT), both logged at most once per second with
+the count; a handler that raises is counted and the first is logged with its traceback. The peer
+of each link follows `bridge.sitl.links` (GCS, API: the last good sender; companion: kept).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.failures import FailureLog, RateLimitedLog
 from bridge.flight import mission_simulator, mission_vehicle, reset_to_initial
 from bridge.frames import ned_to_enu, psi_from_yaw_ned
 from bridge.sitl import streams
@@ -172,6 +175,8 @@ class Autopilot:
         self._u_companion: np.ndarray | None = None  # the latest companion/offboard setpoint
         self._u_companion_usec = -1
         self._bad_setpoint_announced = False
+        self._bad_setpoint_log = RateLimitedLog(LOG, "bad setpoint")  # one line per second with the count
+        self._handler_failures = FailureLog(LOG, "a message handler")  # the first with its traceback
         self._companion_wall = -math.inf  # wall time of the companion's last HEARTBEAT
         self._degraded = False  # lockstep fell back to real-time pacing after a time-out
         self._source = Source.IDLE
@@ -218,7 +223,7 @@ class Autopilot:
         try:
             self.links.append(Link("gcs", p.gcs_local, p.gcs_remote, "--gcs-local"))
             self.links.append(Link("api", p.api_local, p.api_remote, "--api-local"))
-            self.links.append(Link("companion", p.companion, None, "--companion-url"))
+            self.links.append(Link("companion", p.companion, None, "--companion-url", keep_peer=True))
         except Exception:
             self.close()
             raise
@@ -409,9 +414,9 @@ class Autopilot:
                     link.send(link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
             elif kind == "FILE_TRANSFER_PROTOCOL":
                 self._ftp_nak(link, msg)
-        except Exception:  # noqa: BLE001 - one bad message must not end the flight
+        except Exception as exc:  # noqa: BLE001 - one bad message must not end the flight
             self.stats.handler_errors += 1
-            LOG.exception("%s link: handling %s failed", link.kind, kind)
+            self._handler_failures.record(exc, f"handling {kind} from the {link.kind} link")
 
     def _setpoint(self, link: Link, msg) -> None:
         if msg.target_system not in (0, 1):
@@ -420,7 +425,7 @@ class Autopilot:
             u = decode_setpoint(msg, self.vehicle)
         except BadPacket as exc:
             self.stats.bad_setpoints += 1
-            LOG.warning("%s link: %s (%d bad setpoints)", link.kind, exc, self.stats.bad_setpoints)
+            self._bad_setpoint_log.event(f"on the {link.kind} link: {exc}")
             if not self._bad_setpoint_announced:
                 self._bad_setpoint_announced = True
                 self.logic.say(f"Bad setpoint ignored: {exc}", M.MAV_SEVERITY_WARNING)

@@ -1,18 +1,38 @@
 """UDP MAVLink links: the autopilot's (PX4 style), the companion's, the MAVLink telemetry output's.
 
-A `Link` is one UDP socket bound to a local address with one peer address:
-- GCS and API links send to a configured remote (127.0.0.1:14550+I, 127.0.0.1:14540+I) from a
-  fixed local port (18570+I, 14580+I) and switch the remote to whatever address talks back (as PX4
-  does: a ground station that answers from another port is followed).
-- The companion link listens (local 127.0.0.1:14600+I) and has no remote until the companion
-  speaks first.
-- The companion's own link (`connected=True`) binds any free port and is connected to the
-  autopilot's companion port: only the autopilot's datagrams arrive, the remote never changes.
+A `Link` is one UDP socket bound to a local address with one peer address (`remote`).
+
+Who is the peer (the rule per link):
+- GCS link (autopilot, local 18570+I, first remote 127.0.0.1:14550+I) and API link (local 14580+I,
+  first remote 127.0.0.1:14540+I): the peer is WHOEVER SENT THE LAST GOOD MESSAGE (as PX4 does: a
+  ground station or a MAVSDK script that answers from another port, or restarts on a new one, is
+  followed at once). "Good" means it decoded with a valid checksum (and a valid signature on a
+  signed link); a datagram that holds nothing good never moves the peer, so garbage from a
+  stranger cannot steal the link, but any sender of a valid message can.
+- Companion link (autopilot, local 127.0.0.1:14600+I, `keep_peer=True`): no peer until the first
+  good message; from then on the link KEEPS ITS COMPANION: good messages from another address are
+  ignored (not handled) and counted in `foreign_packets`, until the companion has been silent
+  for `peer_timeout_s` (COMPANION_TIMEOUT_S, 3 s of wall time: the autopilot's own "companion
+  lost"); then the next good sender becomes the companion (a restarted companion binds a new
+  port). Signing says otherwise: on a signed link a correctly signed message proves its sender
+  holds the key, so it takes the link at once.
+- The companion's own link (`connected=True`, component 191) binds any free port and is connected
+  to the autopilot's companion port: the kernel delivers only the autopilot's datagrams, and the
+  remote never changes.
+- The MAVLink telemetry output (`tiltrotor replay --to-mavlink`) is a GCS-style link.
+
+Each datagram is parsed on its own (UDP datagrams do not continue each other): one that does not
+decode, fails its checksum or ends inside a message is ONE bad packet, and the parser starts afresh
+on the next datagram, so a short datagram that starts a long frame cannot swallow the valid ones
+after it. Datagrams longer than MAX_PARSED_BYTES (14 full MAVLink 2 frames) are bad packets without
+being parsed, and one `receive()` reads at most `max_datagrams` datagrams, so a flood cannot hold
+the caller's loop (its heartbeats go on; the kernel drops what overflows its socket buffer).
 
 Each link has its own pymavlink MAVLink 2 encoder (its own sequence numbers) and parser, its own
-stream schedule (set by the caller) and counts what it could not parse: a bad packet (one that
-does not decode, fails its checksum or ends inside a message) is counted and logged, never
-raised, and the parser starts afresh on the next datagram.
+stream schedule (set by the caller) and counters (`received`, `bad_packets`, `foreign_packets`,
+`sent`, `send_errors`). Bad packets are never raised and are logged at most once per second per
+link, with the count (`bridge.failures.RateLimitedLog`): the first at once, then one line with how
+many came in that second.
 
 Signing (opt-in per link, MAVLink 2): `enable_signing(secret_key, link_id)` signs what the link
 sends and accepts only correctly signed messages (others are counted as bad packets). The key of a
@@ -34,10 +54,15 @@ import time
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.errors import UserError
-from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, Endpoint, new_mavlink
+from bridge.failures import RateLimitedLog
+from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, COMPANION_TIMEOUT_S, SYSTEM_ID, Endpoint, new_mavlink
 
 LOG = logging.getLogger(__name__)
 MAX_DATAGRAM = 65535
+MAX_FRAME_BYTES = 280  # the longest MAVLink 2 frame: 10 header + 255 payload + 2 CRC + 13 signature
+MAX_PARSED_BYTES = 14 * MAX_FRAME_BYTES  # longer datagrams are bad packets, not parsed (3,920 bytes)
+MAX_DATAGRAMS_PER_RECEIVE = 64  # one receive() call reads at most this many datagrams
+BAD_PACKET_LOG_INTERVAL_S = 1.0  # at most one bad-packet line per link per this wall time [s]
 _PREFIXES = ("udp://", "udpout://", "udpin://", "udpout:", "udpin:", "udp:")
 
 
@@ -81,8 +106,11 @@ class Link:
     local: the address to bind (port 0: any free port); remote: the peer (None: whoever speaks
     first); option: the command-line option the addresses came from, for error messages;
     component_id: this end's MAVLink component (system `SYSTEM_ID`); connected: connect the socket
-    to `remote` (only the peer's datagrams arrive, the remote never changes; the companion's link),
-    otherwise the remote follows whoever talks (PX4's links).
+    to `remote` (only the peer's datagrams arrive, the remote never changes; the companion's link);
+    keep_peer: keep the first peer while it is alive (`peer_timeout_s` [wall s] since its last good
+    message), ignoring and counting other senders (the autopilot's companion link); otherwise the
+    remote follows the sender of the last good message (PX4's GCS and API links);
+    max_datagrams: the most datagrams one `receive()` reads.
     """
 
     def __init__(
@@ -94,6 +122,9 @@ class Link:
         *,
         component_id: int = AUTOPILOT_COMPONENT_ID,
         connected: bool = False,
+        keep_peer: bool = False,
+        peer_timeout_s: float = COMPANION_TIMEOUT_S,
+        max_datagrams: int = MAX_DATAGRAMS_PER_RECEIVE,
     ):
         if connected and remote is None:
             raise ValueError("a connected link needs a remote address")
@@ -101,6 +132,9 @@ class Link:
         self.local = local
         self.remote: tuple[str, int] | None = None if remote is None else (remote.host, remote.port)
         self.connected = connected
+        self.keep_peer = keep_peer
+        self.peer_timeout_s = float(peer_timeout_s)
+        self.max_datagrams = int(max_datagrams)
         self.mav = new_mavlink(component_id, SYSTEM_ID)
         self.parser = new_mavlink(component_id, SYSTEM_ID)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -119,13 +153,19 @@ class Link:
                 self.sock.close()
                 raise UserError(f"{option or kind}: cannot connect to {remote} ({exc.strerror or exc})") from None
         self.sock.setblocking(False)
-        self.bad_packets = 0
-        self.received = 0
+        self.bad_packets = 0  # datagrams that held something that did not decode
+        self.foreign_packets = 0  # good datagrams from another sender than the kept peer (keep_peer)
+        self.received = 0  # good messages
         self.sent = 0
         self.send_errors = 0
         self.peer_seen = False
+        self.last_good_wall = -float("inf")  # time.monotonic() of the peer's last good message
         self.schedule = None  # telemetry.StreamSchedule, set by the autopilot
         self.signed = False
+        self._bad_log = RateLimitedLog(LOG, f"{kind} link: bad packet", interval_s=BAD_PACKET_LOG_INTERVAL_S)
+        self._foreign_log = RateLimitedLog(
+            LOG, f"{kind} link: ignored a second sender", interval_s=BAD_PACKET_LOG_INTERVAL_S
+        )
 
     def enable_signing(self, secret_key: bytes, link_id: int) -> None:
         """Sign outgoing messages and reject unsigned or badly signed incoming ones."""
@@ -164,16 +204,16 @@ class Link:
             LOG.debug("%s link: send to %s failed (%s)", self.kind, self.remote, exc)
 
     def receive(self, timeout: float = 0.0) -> list:
-        """The messages that arrive within `timeout` [s] (0: those waiting; all that are queued once
-        one datagram arrived); bad data counted and logged, never raised.
-
-        Each datagram is parsed on its own: one that does not decode, or ends inside a message (UDP
-        datagrams do not continue each other), counts as a bad packet and leaves the parser empty
-        for the next one."""
+        """The good messages of the datagrams that arrive within `timeout` [s] (0: those waiting),
+        at most `max_datagrams` datagrams per call (the rest wait for the next call); bad data
+        counted and logged (rate-limited), never raised. Each datagram is parsed on its own (module
+        docstring); messages from a second sender on a `keep_peer` link are dropped and counted."""
         out = []
+        self._bad_log.flush(force=False)  # a pending count goes out once its second is over
+        self._foreign_log.flush(force=False)
         if timeout > 0.0:
             select.select([self.sock], [], [], timeout)
-        while True:
+        for _ in range(self.max_datagrams):
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
@@ -181,37 +221,56 @@ class Link:
             except OSError as exc:  # ICMP port unreachable of an earlier send, on some systems
                 LOG.debug("%s link: receive error %s", self.kind, exc)
                 continue
-            try:
-                msgs = self.parser.parse_buffer(data) or []
-            except Exception as exc:  # noqa: BLE001 - a bad packet never crashes the process
-                self._bad(addr, str(exc))
+            good = self._parse(data, addr)
+            if not good:
                 continue
-            if self.parser.buf_len() > 0:
-                self._bad(addr, "truncated message")
-            good = []
-            for msg in msgs:
-                if msg.get_type() == "BAD_DATA":
-                    self._bad(addr, getattr(msg, "reason", "?"), reset=False)
-                else:
-                    good.append(msg)
-            if good:
-                if self.remote != addr:
-                    LOG.info("%s link: peer at %s:%d", self.kind, *addr)
-                self.remote = addr
-                self.peer_seen = True
-                self.received += len(good)
-                out.extend(good)
+            if not self._accept_sender(addr):
+                self.foreign_packets += 1
+                self._foreign_log.event(f"from {addr[0]}:{addr[1]} (the peer is {self.remote[0]}:{self.remote[1]})")
+                continue
+            if self.remote != addr:
+                LOG.info("%s link: peer at %s:%d", self.kind, *addr)
+            self.remote = addr
+            self.peer_seen = True
+            self.last_good_wall = time.monotonic()
+            self.received += len(good)
+            out.extend(good)
         return out
 
-    def _bad(self, addr, reason: str, reset: bool = True) -> None:
-        """Count a bad packet from addr; `reset`: drop what the parser holds of it."""
+    def _parse(self, data: bytes, addr) -> list:
+        """The good messages of one datagram; anything else in it makes it one bad packet."""
+        if len(data) > MAX_PARSED_BYTES:
+            self._bad(addr, f"{len(data)}-byte datagram, longer than {MAX_PARSED_BYTES} bytes")
+            return []
+        try:
+            msgs = self.parser.parse_buffer(data) or []
+        except Exception as exc:  # noqa: BLE001 - a bad packet never crashes the process
+            self._bad(addr, str(exc) or type(exc).__name__)
+            return []
+        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        if self.parser.buf_len() > 0:
+            self._bad(addr, f"ends inside a message ({self.parser.buf_len()} bytes left)")
+        elif len(good) < len(msgs):
+            bad = next(m for m in msgs if m.get_type() == "BAD_DATA")
+            self._bad(addr, getattr(bad, "reason", "?"))
+        return good
+
+    def _accept_sender(self, addr) -> bool:
+        """Whether good messages from `addr` are handled (the peer rule of the module docstring)."""
+        if not self.keep_peer or self.remote is None or addr == self.remote or self.signed:
+            return True
+        return time.monotonic() - self.last_good_wall > self.peer_timeout_s
+
+    def _bad(self, addr, reason: str) -> None:
+        """Count one bad datagram from addr, log it (rate-limited) and empty the parser."""
         self.bad_packets += 1
-        LOG.warning("%s link: bad data from %s:%d (%s), %d so far", self.kind, *addr, reason, self.bad_packets)
-        if reset:
-            self.parser.buf = bytearray()
-            self.parser.buf_index = 0
-            self.parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
-            self.parser.have_prefix_error = False
+        self._bad_log.event(f"from {addr[0]}:{addr[1]} ({reason})")
+        self.parser.buf = bytearray()
+        self.parser.buf_index = 0
+        self.parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        self.parser.have_prefix_error = False
 
     def close(self) -> None:
+        self._bad_log.flush()
+        self._foreign_log.flush()
         self.sock.close()

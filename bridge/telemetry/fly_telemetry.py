@@ -7,6 +7,10 @@ At every control step it publishes the state at t, the reference at t, the comma
 [t, t + T_s) and the controller's diagnostics — the same topics the autopilot and the companion
 publish in SITL; at the start the mission and the world scene, a status line at start and end.
 The publisher is closed when the flight ends (`close_on_end`).
+
+Nothing here raises (a telemetry failure never ends a flight): the publisher counts and logs its
+own failures (`TelemetryPublisher.errors`), and a step that fails here is counted the same way;
+`errors` is the total that `fly` reports as the summary's `telemetry_errors`.
 """
 
 from __future__ import annotations
@@ -35,11 +39,18 @@ class FlightTelemetry:
         self.publish_cpu_s: list[float] = []
         self._mission = None
         self._last_status = Status.OPTIMAL
-        self._failed = False
+
+    @property
+    def errors(self) -> int:
+        """Telemetry failures of the flight so far (the publisher's count, its sink's included)."""
+        return self.publisher.errors
 
     def flight_started(self, mission, vehicle, controller, seed: int, state) -> None:
         self._mission = mission
-        self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
+        try:
+            self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
+        except Exception as exc:  # noqa: BLE001 - a telemetry failure never ends a flight
+            self.publisher.failures.record(exc, "reading the vehicle's limits")
         self.publisher.publish_mission(state.t, mission, vehicle, controller.name, seed, controller.period_s)
         self.publisher.publish_status(state.t, "info", f"flight of {mission.name} with {controller.name}, seed {seed}")
         self.publisher.publish_mode(state.t, "MISSION", True)  # `fly` has no autopilot: the mission, armed throughout
@@ -53,10 +64,7 @@ class FlightTelemetry:
         try:
             self._publish_step(t, state, command, u_cmd, diagnostics)
         except Exception as exc:  # noqa: BLE001
-            self.publisher.errors += 1
-            if not self._failed:
-                self._failed = True
-                LOG.warning("telemetry at t = %.3f failed (%s); the flight goes on", t, exc)
+            self.publisher.failures.record(exc, f"at t = {t:.3f} s")
         self.publish_time_s.append(time.perf_counter() - t0)
         self.publish_cpu_s.append(time.thread_time() - c0)
 
@@ -73,11 +81,11 @@ class FlightTelemetry:
         self._last_status = status
 
     def flight_ended(self, result) -> None:
-        level = "info" if result.outcome.ok else "error"
-        self.publisher.publish_status(
-            float(result.summary["duration_s"]),
-            level,
-            f"flight ended: {result.outcome.value} ({result.summary['outcome_detail']})",
-        )
+        try:
+            level = "info" if result.outcome.ok else "error"
+            text = f"flight ended: {result.outcome.value} ({result.summary['outcome_detail']})"
+            self.publisher.publish_status(float(result.summary["duration_s"]), level, text)
+        except Exception as exc:  # noqa: BLE001 - a telemetry failure never ends a flight
+            self.publisher.failures.record(exc, "at the end of the flight")
         if self.close_on_end:
             self.publisher.close()

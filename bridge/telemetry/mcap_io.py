@@ -9,6 +9,16 @@ extra dependency), and the open chunk is finished and flushed to the OS at least
 chunk and message indexes). Times: `log_time` = when the recorder got the message (for `fly
 --record` the publisher's stamp), `publish_time` = the publisher's stamp.
 
+A recording never ends a flight. The file is written unbuffered through `_Output`, which knows
+the offset after the last complete record. When a write fails (a full disk: ENOSPC, a file-size
+limit: EFBIG, an I/O error), the recorder stops writing (`failed` says why; every later message is
+dropped and raised as `RecordingStopped`, so the publisher counts it), and `close()` cuts the file
+back to the last complete record and ends it with a DataEnd record, a Footer without summary
+section and the closing magic: a valid MCAP holding every chunk completed before the failure
+(readers then read it linearly: `read_messages` does, `mcap info` does). If even that cannot be
+written (no byte left), the file is left cut at the last complete record, and `recover_messages`
+reads it. `close()` itself never raises for a failed disk.
+
 Reading: `read_messages(path)` uses the indexed (seeking) reader and yields messages in log-time
 order. A file whose writer was killed (SIGKILL, power loss) has no summary section and ends in the
 middle of a record: `recover_messages(path)` reads it with the library's `NonSeekingReader`
@@ -22,17 +32,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
+import struct
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from bridge.failures import FailureLog
 from bridge.telemetry.topics import Topic, schema_text, topic_for_key
 
 LOG = logging.getLogger(__name__)
 
 PROFILE = ""
 CHUNK_SIZE = 256 * 1024
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # the 8 bytes that open and close every MCAP file
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,8 +64,75 @@ class Record:
         return json.loads(self.data)
 
 
+class RecordingStopped(OSError):
+    """A message dropped because the recording stopped at an earlier write failure."""
+
+
+class _Output:
+    """The recording's file, unbuffered, for `mcap.writer.Writer`: write / tell / flush, with the
+    offset of the last complete record (`good`, set by the recorder after each complete writer call).
+
+    The writer writes a record group at a time (a chunk, its message indexes, the summary), so an
+    unbuffered file costs a few system calls per chunk; in exchange a failed write never leaves
+    bytes in a Python buffer that a later flush would put after the cut."""
+
+    def __init__(self, path: Path):
+        self.file = open(path, "wb", buffering=0)
+        self.position = 0
+        self.good = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        while view:
+            n = self.file.write(view)  # a short write (disk full) writes the rest next round, or raises
+            if n is None:
+                raise BlockingIOError("the recording's file is non-blocking")
+            self.position += n
+            view = view[n:]
+        return len(data)
+
+    def tell(self) -> int:
+        return self.position
+
+    def flush(self) -> None:
+        pass  # unbuffered
+
+    def end_after_failure(self) -> bool:
+        """Cut the file back to the last complete record and end it (DataEnd, a Footer without
+        summary, the magic); False when not even that could be written (then it stays cut)."""
+        from mcap.opcode import Opcode
+
+        fd = self.file.fileno()
+        try:
+            os.ftruncate(fd, self.good)
+        except OSError:  # not a regular file (a pipe, /dev/full): nothing to cut
+            return False
+        tail = struct.pack("<BQI", Opcode.DATA_END, 4, 0)  # data section CRC 0: not computed
+        tail += struct.pack("<BQQQI", Opcode.FOOTER, 20, 0, 0, 0)  # no summary section, offsets, CRC
+        tail += MCAP_MAGIC
+        try:
+            os.lseek(fd, self.good, os.SEEK_SET)
+            written = 0
+            while written < len(tail):
+                written += os.write(fd, tail[written:])
+            return True
+        except OSError:
+            try:
+                os.ftruncate(fd, self.good)
+            except OSError:
+                pass
+            return False
+
+    def close(self) -> None:
+        self.file.close()
+
+
 class McapRecorder:
-    """Thread-safe MCAP writer keyed by key expression (channels registered on first use)."""
+    """Thread-safe MCAP writer keyed by key expression (channels registered on first use).
+
+    A write that fails stops the recording (module docstring): `failed` holds the reason, later
+    messages raise `RecordingStopped` (counted in `dropped`), `close()` ends the file at the last
+    complete record."""
 
     def __init__(
         self,
@@ -64,15 +145,24 @@ class McapRecorder:
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
+        self.failed: str | None = None  # why the recording stopped ("" while it records)
+        self.dropped = 0  # messages not recorded because it stopped
         try:
-            self._file = open(self.path, "wb")
+            self._file = _Output(self.path)
         except OSError as exc:
             from bridge.errors import UserError
 
             raise UserError(f"{path}: cannot write ({exc.strerror})") from None
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=kinds[compression])
-        self._writer.start(profile=PROFILE, library="tiltrotor-sitl telemetry")
+        try:
+            self._writer.start(profile=PROFILE, library="tiltrotor-sitl telemetry")
+        except OSError as exc:  # nothing recorded yet: the user's disk or path, say so before flying
+            self._file.close()
+            from bridge.errors import UserError
+
+            raise UserError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        self._file.good = self._file.position
         self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -85,11 +175,28 @@ class McapRecorder:
         self.count = 0
         self.closed = False
 
+    def _guarded(self, action, *args):
+        """Run a writer action; a failure stops the recording (raised once, then `RecordingStopped`)."""
+        if self.failed is not None:
+            self.dropped += 1
+            raise RecordingStopped(f"{self.path}: the recording stopped ({self.failed})")
+        try:
+            out = action(*args)
+        except Exception as exc:
+            self.failed = f"{type(exc).__name__}: {exc}"  # raised to the caller, which logs it once
+            raise
+        self._file.good = self._file.position
+        return out
+
     def channel(self, key: str, schema: str | None = None) -> int:
         """The channel id of `key`, registering it (and its schema) if new. Schema: from the topic
         table when None; keys outside the table get a channel without schema."""
         with self._lock:
-            return self._channel(key, schema)
+            if key in self._channels:
+                return self._channels[key]
+            if self.failed is not None:  # the ids of a stopped recording are never written
+                return self._channels.setdefault(key, -len(self._channels) - 1)
+            return self._guarded(self._channel, key, schema)
 
     def _channel(self, key: str, schema: str | None) -> int:
         if key in self._channels:
@@ -132,18 +239,24 @@ class McapRecorder:
                     self._channel(t.key_for(vehicle, controller), t.schema)
 
     def write(self, key: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
+        """Record one message on key (its channel registered on first use); raises when the disk
+        fails (the first time) or the recording stopped (`RecordingStopped`)."""
         with self._lock:
             if self.closed:
                 return
-            if self.register_table and (key not in self._channels or key.endswith("/mission")):
-                self._register_table(key, data)
-            cid = self._channel(key, None)
-            self._write(cid, data, log_time, publish_time)
+            self._guarded(self._write_key, key, data, log_time, publish_time)
+
+    def _write_key(self, key: str, data: bytes, log_time: int, publish_time: int | None) -> None:
+        if self.register_table and (key not in self._channels or key.endswith("/mission")):
+            self._register_table(key, data)
+        cid = self._channel(key, None)
+        self._write(cid, data, log_time, publish_time)
 
     def write_channel(self, cid: int, data: bytes, log_time: int, publish_time: int | None = None) -> None:
+        """Record one message on a channel id of `channel()` (raises like `write`)."""
         with self._lock:
             if not self.closed:
-                self._write(cid, data, log_time, publish_time)
+                self._guarded(self._write, cid, data, log_time, publish_time)
 
     def _write(self, cid: int, data: bytes, log_time: int, publish_time: int | None) -> None:
         seq = self._sequence[cid]
@@ -167,30 +280,61 @@ class McapRecorder:
         return dict(self._channels)
 
     def flush_if_idle(self) -> None:
-        """Flush when messages wait longer than the flush interval (a quiet publisher)."""
+        """Flush when messages wait longer than the flush interval (a quiet publisher); a failed
+        disk stops the recording here too (raised once, like a failed write)."""
         with self._lock:
-            if not self.closed and time.monotonic() - self._last_flush >= self._flush_interval:
+            if self.closed or self.failed is not None:
+                return
+            if time.monotonic() - self._last_flush >= self._flush_interval:
                 self._last_flush = time.monotonic()
-                self._writer.flush()
+                self._guarded(self._writer.flush)
 
     def flush(self) -> None:
         with self._lock:
-            if not self.closed:
-                self._writer.flush()
+            if not self.closed and self.failed is None:
+                self._guarded(self._writer.flush)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         with self._lock:
             if not self.closed:
-                self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+                self._guarded(self._writer.add_metadata, name, {k: str(v) for k, v in data.items()})
 
     def close(self) -> None:
-        """Finish the file: the last chunk, the summary section, the footer."""
+        """Finish the file: the last chunk, the summary section, the footer. After a write failure
+        (now or before): the file ends at the last complete record (module docstring). A failure of
+        the finish itself is raised once the file is ended and closed (so the caller counts it); an
+        earlier failure is not raised again."""
+        finish_error = None
         with self._lock:
             if self.closed:
                 return
             self.closed = True
-            self._writer.finish()
-            self._file.close()
+            if self.failed is None:
+                try:
+                    self._guarded(self._writer.finish)
+                except Exception as exc:  # noqa: BLE001 - ended below, raised after
+                    finish_error = exc
+            try:
+                if self.failed is not None:
+                    try:
+                        ended = self._file.end_after_failure()
+                    except Exception:  # noqa: BLE001 - never raise for the disk
+                        ended = False
+                    LOG.warning(
+                        "%s: recording stopped (%s); the file keeps the %d bytes written before%s, %d messages dropped",
+                        self.path,
+                        self.failed,
+                        self._file.good,
+                        " and is a valid MCAP without index" if ended else " (no footer: use recover_messages)",
+                        self.dropped,
+                    )
+            finally:
+                try:
+                    self._file.close()
+                except OSError:
+                    pass
+        if finish_error is not None:
+            raise finish_error
 
 
 class McapSink:
@@ -201,7 +345,11 @@ class McapSink:
     thread drains a queue every `batch_s` [s] instead; measured, that halves the median cost but the
     drains take the GIL from the control loop (up to Python's 5 ms switch interval), so the p99 is
     no better. A recorder in another process (`tiltrotor record`, `tiltrotor sitl --record`) costs
-    the control loop only the Zenoh put. `close()` drains the queue and finishes the file."""
+    the control loop only the Zenoh put. `close()` drains the queue and finishes the file.
+
+    Failures: synchronous writes raise to the publisher (which counts them); the background writer
+    counts what it could not write in `errors` (the publisher adds it to its own count) and logs the
+    first with its traceback."""
 
     _STOP = object()
 
@@ -210,6 +358,7 @@ class McapSink:
 
         self.batch_s = batch_s
         self.recorder = McapRecorder(path, **kwargs)
+        self._background_failures = FailureLog(LOG, f"the MCAP writer thread of {path}")
         self._queue = queue.SimpleQueue() if background else None
         self._thread = None
         if background:
@@ -230,8 +379,13 @@ class McapSink:
                     return
                 try:
                     self.recorder.write_channel(*item)
-                except Exception:  # noqa: BLE001 - one bad write never stops the writer
-                    LOG.exception("MCAP writer: message dropped")
+                except Exception as exc:  # noqa: BLE001 - one bad write never stops the writer
+                    self._background_failures.record(exc, "(message dropped)")
+
+    @property
+    def errors(self) -> int:
+        """Messages the background writer could not write (synchronous writes raise instead)."""
+        return self._background_failures.count
 
     def register(self, topic: Topic, key: str):
         return self.recorder.channel(key, topic.schema)

@@ -18,8 +18,12 @@
 
 Every method is cheap when the topic is not due: each topic of `topics.TOPICS` is published at
 its period in SIMULATED time (the first call at or after each multiple of the period), so callers
-simply call every step. A method never raises because of telemetry: an encoding or transport
-error is logged once per topic and counted in `errors`.
+simply call every step. No method ever raises (a telemetry failure never ends a flight): an
+encoding error, a sink that raises (a full disk, a closed Zenoh session) or a bad argument is
+counted in `errors` (with what the sink absorbed on its own, e.g. a background writer's failures)
+and the first is logged with its traceback (`bridge.failures.FailureLog`); the others are only
+counted, and the caller reports the count (`fly`'s summary `telemetry_errors`, the SITL processes'
+exit lines).
 
 Timestamps: `clock="simulated"` (default) stamps messages with epoch_ns + t (epoch: wall clock at
 construction unless given; `fly` and lockstep SITL, where simulated time runs faster or slower
@@ -34,7 +38,8 @@ MAX_PATH_POINTS points), `tube` (its boxes) and `goal` (goal[0], the goal now, a
 horizon) when due and present, and their 3-D scene.
 
 Sinks implement `register(topic, key) -> handle`, `write(handle, payload: bytes, time_ns: int)`
-and `close()`.
+and `close()`; a sink may raise from any of them (counted here). A sink that absorbs failures itself
+(a background writer) says how many in an `errors` attribute.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ from typing import Protocol
 import numpy as np
 import orjson
 
+from bridge.failures import FailureLog, never_raises
 from bridge.telemetry import messages as msg
 from bridge.telemetry.topics import TOPICS, Topic
 
@@ -81,6 +87,11 @@ class TeeSink:
     def __init__(self, sinks: Sequence[Sink]):
         self.sinks = list(sinks)
 
+    @property
+    def errors(self) -> int:
+        """The failures the sinks absorbed themselves (their `errors`)."""
+        return sum(int(getattr(s, "errors", 0)) for s in self.sinks)
+
     def register(self, topic: Topic, key: str):
         return [s.register(topic, key) for s in self.sinks]
 
@@ -97,11 +108,19 @@ class TeeSink:
             raise error
 
     def close(self) -> None:
+        """Close every sink; one failing to close never keeps the others open (the first error is
+        raised after all were closed, so the publisher counts it)."""
+        error = None
         for s in self.sinks:
             try:
                 s.close()
-            except Exception:  # noqa: BLE001 - one sink failing to close never keeps the others open
-                LOG.exception("telemetry: closing %s failed", type(s).__name__)
+            except Exception as exc:  # noqa: BLE001
+                error = error or exc
+        if error is not None:
+            raise error
+
+
+_never_raises = never_raises(lambda publisher: publisher.failures)
 
 
 class TelemetryPublisher:
@@ -135,9 +154,14 @@ class TelemetryPublisher:
         self._due: dict[str, float] = {name: -math.inf for name in self.topics}
         self._latched: dict[str, dict] = {}
         self.counts = {name: 0 for name in self.topics}
-        self.errors = 0
-        self._failed: set[str] = set()
+        self.failures = FailureLog(LOG, f"telemetry of {vehicle_name}")
         self._closed = False
+
+    @property
+    def errors(self) -> int:
+        """Failures so far: the publisher's (raised by a sink, an encoding, a bad argument) and what
+        the sink absorbed itself (its `errors`)."""
+        return self.failures.count + int(getattr(self.sink, "errors", 0))
 
     # ------------------------------------------------------------------ plumbing
     def time_ns(self, t: float) -> int:
@@ -168,12 +192,7 @@ class TelemetryPublisher:
             self.sink.write(self._handles[name], data, time_ns)
             self.counts[name] += 1
         except Exception as exc:  # noqa: BLE001 - telemetry never stops a flight
-            self.errors += 1
-            if name not in self._failed:
-                self._failed.add(name)
-                LOG.warning(
-                    "telemetry topic %s: %s (further errors of this topic are only counted)", self.keys.get(name), exc
-                )
+            self.failures.record(exc, f"on {self.keys.get(name)}")
 
     def _tick(self, t: float) -> None:
         """Republish the latched topics (mission, world scene) when due: the same bytes as their first
@@ -184,10 +203,10 @@ class TelemetryPublisher:
                     self.sink.write(self._handles[name], data, self.time_ns(t))
                     self.counts[name] += 1
                 except Exception as exc:  # noqa: BLE001
-                    self.errors += 1
-                    LOG.warning("telemetry topic %s: %s", self.keys.get(name), exc)
+                    self.failures.record(exc, f"on {self.keys.get(name)}")
 
     # ------------------------------------------------------------------ the API
+    @_never_raises
     def publish_mission(self, t: float, mission, vehicle, controller: str, seed: int, period_s: float) -> None:
         """The mission (tiltrotor.Mission) and the world scene, now and then every period (latched;
         a new mission replaces the previous one at once)."""
@@ -200,8 +219,7 @@ class TelemetryPublisher:
                 self.origin = mission.origin
             geo = msg.obstacles_geojson(self.map_origin(), record["obstacles"])
         except Exception as exc:  # noqa: BLE001
-            self.errors += 1
-            LOG.warning("telemetry: cannot describe the mission (%s)", exc)
+            self.failures.record(exc, "describing the mission")
             return
         for name, payload in (("mission", record), ("scene_world", scene), ("geo_world", geo)):
             self._latch(t, name, payload)
@@ -215,9 +233,9 @@ class TelemetryPublisher:
                 self._latched[name] = orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
                 self._due[name] = -math.inf
             except Exception as exc:  # noqa: BLE001
-                self.errors += 1
-                LOG.warning("telemetry topic %s: %s", self.keys.get(name), exc)
+                self.failures.record(exc, f"on {self.keys.get(name)}")
 
+    @_never_raises
     def publish_state(self, t: float, state) -> None:
         """The plant state (`plant.simulator.State`): state_uav, state_load, poses, tf, vehicle scene."""
         self._tick(t)
@@ -230,8 +248,7 @@ class TelemetryPublisher:
             uav = msg.uav_pose(np.asarray(state.x_uav, dtype=float))
             load = msg.load_pose(np.asarray(state.x_load, dtype=float))
         except Exception as exc:  # noqa: BLE001
-            self.errors += 1
-            LOG.warning("telemetry: bad state at t = %.3f (%s)", t, exc)
+            self.failures.record(exc, f"reading the state at t = {t:.3f} s")
             return
         for name in names:
             if name == "state_uav":
@@ -251,12 +268,14 @@ class TelemetryPublisher:
             else:
                 self._send(name, msg.vehicle_scene(ts, uav, load), ts_ns)
 
+    @_never_raises
     def publish_reference(self, t: float, sample, tracks: str) -> None:
         """The reference sample at t (`mission.reference.at(t)`) of the tracked point ("load" or "uav")."""
         self._tick(t)
         if self.due("reference", t):
             self._send("reference", msg.reference(t, sample, tracks), self.time_ns(t))
 
+    @_never_raises
     def publish_setpoint(self, t: float, u) -> None:
         """The actuator command u = [f_R, f_L, tau_alpha_R, tau_alpha_L] (N, N, N m, N m) for [t, t + T_s)."""
         if not self.due("setpoint", t):
@@ -267,6 +286,7 @@ class TelemetryPublisher:
             lo, hi = (np.asarray(v, dtype=float).tolist() for v in self.limits)
         self._send("setpoint", msg.setpoint(t, u, lo, hi), self.time_ns(t))
 
+    @_never_raises
     def publish_controller(self, t: float, diagnostics, *, error: bool = False) -> None:
         """Controller step: stats every step; prediction, tube, goal and their scene when due and present.
 
@@ -290,8 +310,7 @@ class TelemetryPublisher:
             boxes = None if tube is None else (tube.centres, tube.half_widths)
             goal = None if goal is None else np.atleast_2d(np.asarray(goal, dtype=float))
         except Exception as exc:  # noqa: BLE001
-            self.errors += 1
-            LOG.warning("telemetry: cannot read the controller's diagnostics at t = %.3f (%s)", t, exc)
+            self.failures.record(exc, f"reading the controller's diagnostics at t = {t:.3f} s")
             return
         if path is not None and self.due("prediction", t):
             points, dt = path
@@ -306,11 +325,11 @@ class TelemetryPublisher:
             try:
                 scene = msg.controller_scene(msg.stamp(ts_ns), None if path is None else path[0], boxes, goal)
             except Exception as exc:  # noqa: BLE001 - telemetry never stops a flight
-                self.errors += 1
-                LOG.warning("telemetry: cannot draw the controller's scene at t = %.3f (%s)", t, exc)
+                self.failures.record(exc, f"drawing the controller's scene at t = {t:.3f} s")
                 return
             self._send("scene_controller", scene, ts_ns)
 
+    @_never_raises
     def publish_mode(self, t: float, mode: str, armed: bool) -> None:
         """The flight mode (a `bridge.sitl.protocol.FlightMode` name) and arming state; call it on changes
         (latched: repeated every period with its first stamp, so a late subscriber knows the mode)."""
@@ -328,13 +347,16 @@ class TelemetryPublisher:
             self.origin = LocalFrame(*DEFAULT_HOME)
         return self.origin
 
+    @_never_raises
     def publish_status(self, t: float, level: str, text: str) -> None:
         """A status line (foxglove.Log); level: debug, info, warning, error, fatal."""
         if "status" in self.topics:
             self._send("status", msg.status(text, level, f"{self.vehicle_name}"), self.time_ns(t))
 
+    @_never_raises
     def close(self) -> None:
-        """Close the sink (once; later calls do nothing)."""
+        """Close the sink (once; later calls do nothing). A sink that fails to close (an MCAP file on
+        a full disk) is counted like any other failure."""
         if not self._closed:
             self._closed = True
             self.sink.close()

@@ -14,12 +14,18 @@ Both stamp with the wall clock (`clock="wall"`): the two processes then agree wi
 epoch; every payload's `t` is the plant's simulated time (the state frame's time_usec), so a
 report pairs the autopilot's states with the companion's references and setpoints by `t`.
 The vehicle name defaults to `sitl<I>` (I = the instance), the same in both processes.
+
+No adapter method raises (a telemetry failure never ends a SITL process): what fails is counted in
+the publisher's `errors` (the first logged with its traceback), which the adapter's `errors`
+reports; `tiltrotor autopilot` prints it in its exit line, `tiltrotor companion` in its summary
+(`telemetry_errors`).
 """
 
 from __future__ import annotations
 
 import logging
 
+from bridge.failures import never_raises
 from bridge.telemetry import zenoh_pub
 from bridge.telemetry.publisher import TeeSink, TelemetryPublisher
 
@@ -76,6 +82,9 @@ def child_arguments(args) -> list[str]:
     return out
 
 
+_never_raises = never_raises(lambda adapter: adapter.publisher.failures)
+
+
 class AutopilotTelemetry:
     """The plant's topics (state/*, pose/*, tf, scene/vehicle) and the autopilot's status lines."""
 
@@ -86,6 +95,12 @@ class AutopilotTelemetry:
             publisher.origin = home
         self._mode = None
 
+    @property
+    def errors(self) -> int:
+        """Telemetry failures so far (the publisher's, its sink's included)."""
+        return self.publisher.errors
+
+    @_never_raises
     def step(self, t: float, state, mode_name: str | None = None, armed: bool | None = None) -> None:
         self.publisher.publish_state(t, state)
         if mode_name is not None and (mode_name, armed) != self._mode:
@@ -93,11 +108,12 @@ class AutopilotTelemetry:
             self.publisher.publish_mode(t, mode_name, bool(armed))
             self.publisher.publish_status(t, "info", f"mode {mode_name}, {'armed' if armed else 'disarmed'}")
 
+    @_never_raises
     def status(self, t: float, severity: int, text: str) -> None:
         self.publisher.publish_status(t, SEVERITY_LEVEL.get(int(severity), "info"), text)
 
     def close(self) -> None:
-        self.publisher.close()
+        self.publisher.close()  # never raises (counted)
 
 
 class CompanionTelemetry:
@@ -108,6 +124,12 @@ class CompanionTelemetry:
         self.vehicle = vehicle
         self.publisher.limits = (vehicle.limits.u_min, vehicle.limits.u_max)
 
+    @property
+    def errors(self) -> int:
+        """Telemetry failures so far (the publisher's, its sink's included)."""
+        return self.publisher.errors
+
+    @_never_raises
     def started(self, t: float, mission, controller_name: str, seed: int, period_s: float) -> None:
         """A MISSION/OFFBOARD flight starts (mission None: an OFFBOARD hold has no mission record)."""
         if mission is not None:
@@ -116,6 +138,7 @@ class CompanionTelemetry:
             t, "info", f"companion: {controller_name} flies" + (f" {mission.name}" if mission is not None else "")
         )
 
+    @_never_raises
     def step(self, t: float, reference, mission_t: float, tracks: str, u, command=None, error: bool = False) -> None:
         """One answered state frame at plant time t [s]; `reference` is sampled at mission time mission_t.
         The command's prediction, tube and goal are world positions and are published as they are."""
@@ -131,4 +154,4 @@ class CompanionTelemetry:
             pub.publish_controller(t, diagnostics, error=error)
 
     def close(self) -> None:
-        self.publisher.close()
+        self.publisher.close()  # never raises (counted)

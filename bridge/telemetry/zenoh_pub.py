@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from bridge.errors import UserError
+from bridge.failures import FailureLog
 from bridge.telemetry.publisher import ATTACHMENT_BYTES
 from bridge.telemetry.topics import Topic
 
@@ -123,9 +124,6 @@ class ZenohSink:
             time.sleep(0.02)
         return True
 
-    def write(self, handle, payload: bytes, time_ns: int) -> None:
-        handle.put(payload, attachment=int(time_ns).to_bytes(ATTACHMENT_BYTES, "little"))
-
     def put(self, key: str, payload: bytes, time_ns: int) -> None:
         """Publish on any key (replay) without declaring a publisher."""
         import zenoh
@@ -136,6 +134,10 @@ class ZenohSink:
             encoding=zenoh.Encoding.APPLICATION_JSON,
             attachment=int(time_ns).to_bytes(ATTACHMENT_BYTES, "little"),
         )
+
+    def write(self, handle, payload: bytes, time_ns: int) -> None:
+        """Put one sample (raises what Zenoh raises, e.g. ZError "session closed": the publisher counts it)."""
+        handle.put(payload, attachment=int(time_ns).to_bytes(ATTACHMENT_BYTES, "little"))
 
     def close(self) -> None:
         for p in self._publishers:
@@ -149,7 +151,9 @@ class ZenohSink:
 
 
 def subscribe(session, key_expr: str, callback: Callable[[str, bytes, int | None], None]):
-    """Subscribe to `key_expr`; callback(key, payload, publisher stamp [ns] or None) on Zenoh's thread."""
+    """Subscribe to `key_expr`; callback(key, payload, publisher stamp [ns] or None) on Zenoh's thread.
+    A sample whose callback raises is dropped and counted; the first is logged with its traceback."""
+    failures = FailureLog(LOG, f"the telemetry subscriber of {key_expr}")
 
     def on_sample(sample) -> None:
         stamp = None
@@ -159,8 +163,8 @@ def subscribe(session, key_expr: str, callback: Callable[[str, bytes, int | None
                 stamp = int.from_bytes(raw, "little")
         try:
             callback(str(sample.key_expr), sample.payload.to_bytes(), stamp)
-        except Exception:  # noqa: BLE001 - a bad sample never kills the subscriber
-            LOG.exception("telemetry subscriber: sample on %s dropped", sample.key_expr)
+        except Exception as exc:  # noqa: BLE001 - a bad sample never kills the subscriber
+            failures.record(exc, f"(a sample on {sample.key_expr} dropped)")
 
     try:
         return session.declare_subscriber(key_expr, on_sample)
