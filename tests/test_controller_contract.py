@@ -90,6 +90,7 @@ def flown(request):
     steps = _Steps()
     result = fly(_mission_for(name), name, observer=steps)
     assert result.outcome.ok and result.summary["controller_errors"] == 0, result.summary
+    assert result.summary["telemetry_errors"] == 0  # the observer's assertions raised nowhere (they are counted)
     return name, result, steps.steps, steps.controller
 
 
