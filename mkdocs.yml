@@ -78,6 +78,7 @@ nav:
       - MAVSDK examples: sitl/examples.md
       - Ground stations: sitl/ground-stations.md
       - Parameters: sitl/parameters.md
+      - Robustness (bad packets, failing telemetry): sitl/robustness.md
   - Telemetry:
       - telemetry/index.md
       - Recording, replay, reports: telemetry/recording.md

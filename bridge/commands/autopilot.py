@@ -184,6 +184,7 @@ def run(args: argparse.Namespace) -> int:
         stats = autopilot.run(stop, until_t=args.duration)
         bad = stats.bad_packets(autopilot.links)
         foreign = sum(link.foreign_packets for link in autopilot.links)
+        per_link = ", ".join(f"{link.kind} {link.bad_packets}" for link in autopilot.links)
     finally:
         autopilot.close()
         if autopilot.telemetry is not None:
@@ -193,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
     telemetry_errors = autopilot.telemetry.errors if autopilot.telemetry is not None else 0
     print(
         f"autopilot stopped at t = {autopilot.state.t:.3f} s: {stats.steps} steps, {stats.lockstep_steps} in "
-        f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets, {foreign} ignored from a "
+        f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets ({per_link} datagrams, "
+        f"{stats.bad_setpoints} bad setpoints), {foreign} ignored from a "
         f"second companion, {stats.handler_errors} handler errors, {telemetry_errors} telemetry errors",
         file=sys.stderr,
         flush=True,

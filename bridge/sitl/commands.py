@@ -26,6 +26,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.failures import FailureLog
 from bridge.sitl.protocol import AUTOPILOT_COMPONENT_ID, SYSTEM_ID, FlightMode, flight_mode_of_px4
 from bridge.sitl.streams import STREAM_IDS
 
@@ -56,6 +57,7 @@ class CommandHandler:
 
     def __init__(self, autopilot):
         self.ap = autopilot
+        self.failures = FailureLog(LOG, "a command handler")  # answered FAILED; the first logged with its traceback
         self._handlers = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             M.MAV_CMD_NAV_TAKEOFF: self._takeoff,
@@ -89,7 +91,7 @@ class CommandHandler:
             try:
                 answer = handler(link, params)
             except Exception as exc:  # noqa: BLE001 - a command never crashes the autopilot
-                LOG.exception("command %d failed", msg.command)
+                self.failures.record(exc, f"on command {msg.command} from the {link.kind} link")
                 answer = (M.MAV_RESULT_FAILED, str(exc))
             result, reason = answer[0], answer[1]
             follow_up = list(answer[2]) if len(answer) > 2 else []
@@ -114,10 +116,13 @@ class CommandHandler:
         base = int(p[0]) if math.isfinite(p[0]) else 0
         if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return M.MAV_RESULT_UNSUPPORTED, "only PX4 custom modes are supported"
-        mode = flight_mode_of_px4(int(p[1]), int(p[2]) if math.isfinite(p[2]) else 0)
+        if not math.isfinite(p[1]):  # a fuzzer's NaN main mode raised here before
+            return M.MAV_RESULT_DENIED, f"param2 (PX4 main mode) {p[1]} is not a number"
+        sub = int(p[2]) if math.isfinite(p[2]) else 0
+        mode = flight_mode_of_px4(int(p[1]), sub)
         if mode is None:
             self.ap.logic.say(
-                f"Mode {int(p[1])}/{int(p[2])} not supported (hold, mission, offboard, land, RTL, takeoff)",
+                f"Mode {int(p[1])}/{sub} not supported (hold, mission, offboard, land, RTL, takeoff)",
                 M.MAV_SEVERITY_WARNING,
             )
             return M.MAV_RESULT_UNSUPPORTED, "mode not supported"

@@ -22,11 +22,14 @@ Who is the peer (the rule per link):
 - The MAVLink telemetry output (`tiltrotor replay --to-mavlink`) is a GCS-style link.
 
 Each datagram is parsed on its own (UDP datagrams do not continue each other): one that does not
-decode, fails its checksum or ends inside a message is ONE bad packet, and the parser starts afresh
+decode, fails its checksum, ends inside a message or holds a message of an id the common dialect
+does not define (pymavlink then returns it undecoded: its checksum cannot be checked without the
+message's CRC_EXTRA, so any garbage starting with a magic byte would pass) is ONE bad packet, and the parser starts afresh
 on the next datagram, so a short datagram that starts a long frame cannot swallow the valid ones
 after it. Datagrams longer than MAX_PARSED_BYTES (14 full MAVLink 2 frames) are bad packets without
 being parsed, and one `receive()` reads at most `max_datagrams` datagrams, so a flood cannot hold
-the caller's loop (its heartbeats go on; the kernel drops what overflows its socket buffer).
+the caller's loop (its heartbeats go on); the socket asks for a 1 MiB receive buffer
+(RECEIVE_BUFFER_BYTES; the kernel drops what overflows it).
 
 Each link has its own pymavlink MAVLink 2 encoder (its own sequence numbers) and parser, its own
 stream schedule (set by the caller) and counters (`received`, `bad_packets`, `foreign_packets`,
@@ -63,6 +66,7 @@ MAX_FRAME_BYTES = 280  # the longest MAVLink 2 frame: 10 header + 255 payload + 
 MAX_PARSED_BYTES = 14 * MAX_FRAME_BYTES  # longer datagrams are bad packets, not parsed (3,920 bytes)
 MAX_DATAGRAMS_PER_RECEIVE = 64  # one receive() call reads at most this many datagrams
 BAD_PACKET_LOG_INTERVAL_S = 1.0  # at most one bad-packet line per link per this wall time [s]
+RECEIVE_BUFFER_BYTES = 1 << 20  # asked of the kernel for each link's socket (it caps it at net.core.rmem_max)
 _PREFIXES = ("udp://", "udpout://", "udpin://", "udpout:", "udpin:", "udp:")
 
 
@@ -139,6 +143,10 @@ class Link:
         self.parser = new_mavlink(component_id, SYSTEM_ID)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
+        try:  # a burst (a mission upload, a fuzzer) waits in the kernel instead of being dropped
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+        except OSError:
+            pass
         try:
             self.sock.bind((local.host, local.port))
         except OSError as exc:
@@ -247,12 +255,15 @@ class Link:
         except Exception as exc:  # noqa: BLE001 - a bad packet never crashes the process
             self._bad(addr, str(exc) or type(exc).__name__)
             return []
-        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        good = [m for m in msgs if m.get_type() != "BAD_DATA" and not isinstance(m, mavlink2.MAVLink_unknown)]
         if self.parser.buf_len() > 0:
             self._bad(addr, f"ends inside a message ({self.parser.buf_len()} bytes left)")
         elif len(good) < len(msgs):
-            bad = next(m for m in msgs if m.get_type() == "BAD_DATA")
-            self._bad(addr, getattr(bad, "reason", "?"))
+            bad = next(m for m in msgs if m not in good)
+            if isinstance(bad, mavlink2.MAVLink_unknown):
+                self._bad(addr, f"message id {bad.get_msgId()} unknown, its checksum cannot be checked")
+            else:
+                self._bad(addr, getattr(bad, "reason", "?"))
         return good
 
     def _accept_sender(self, addr) -> bool:
