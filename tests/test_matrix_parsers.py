@@ -338,6 +338,7 @@ def _fuzz_every_link(frames: int) -> list[dict]:
     finally:
         code = other.stop()
     assert code == 0, "".join(other.stderr)[-3000:]
+    print("\n" + other.stderr[-1].strip())
     per_link = dict(zip(("gcs", "api", "companion"), map(int, PER_LINK.search(other.stderr[-1]).groups()), strict=True))
     for r in results:
         print(
