@@ -52,7 +52,9 @@ from bridge.telemetry.zenoh_pub import open_session, subscribe
 from controllers.registry import controller_names
 from missions import load_mission, resolve_mission
 
-SHORT_S = 3.0  # [s] of the default suite's flights (250 control steps)
+SHORT_S = (
+    3.0  # [s] of the default suite's flights (250 steps; a controller that ignores the sphere enters it at 2.04 s)
+)
 
 
 def _short_mission(directory: Path) -> Path:

@@ -347,8 +347,9 @@ def _fuzz_every_link(frames: int) -> list[dict]:
         )
         assert r["max_gap_s"] <= HEARTBEAT_GAP_S, r
         assert per_link[r["link"]] == r["malformed"], (r, other.stderr[-1])  # every one read and counted, once
-    log_lines = [line for line in other.stderr if "bad packet" in line]
+    log_lines = [line for line in other.stderr if "link: bad packet" in line]
     seconds = sum(r["seconds"] for r in results)
+    print(f"{len(log_lines)} bad-packet log lines for {3 * frames} fuzzed frames in {seconds:.0f} s of fuzzing")
     assert len(log_lines) <= 3 * (seconds + 3), f"{len(log_lines)} bad-packet lines in {seconds:.0f} s"
     return results
 

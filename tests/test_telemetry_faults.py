@@ -114,6 +114,22 @@ def test_a_sink_whose_disk_fills_mid_flight_is_counted_and_the_other_sink_keeps_
     assert "No space left on device" in logged.getMessage()
 
 
+class RefusesToDeclare(DiskFull):
+    """A sink that cannot even declare its topics (a transport that fails at once)."""
+
+    def register(self, topic, key):
+        raise ConnectionError(f"cannot declare {key}")
+
+
+def test_a_sink_that_cannot_declare_its_topics_never_ends_the_flight(reference):
+    publisher = TelemetryPublisher("nodecl", RefusesToDeclare(capacity=0), controller="lti-mpc")
+    declared = len(publisher.topics)
+    assert publisher.errors == declared  # every declaration counted, none raised
+    result = fly(_mission(), "lti-mpc", observer=FlightTelemetry(publisher))
+    assert result.outcome.ok and flight_metrics(result.summary) == flight_metrics(reference)
+    assert result.summary["telemetry_errors"] > declared + STEPS  # and every message after
+
+
 def test_a_zenoh_session_that_dies_mid_flight_is_counted_and_the_flight_goes_on(reference, tmp_path):
     from bridge.telemetry.zenoh_pub import ZenohSink, open_session
 

@@ -150,11 +150,11 @@ class TelemetryPublisher:
         wanted = set(topics) if topics is not None else None
         self.topics = {t.name: t for t in TOPICS if wanted is None or t.name in wanted}
         self.keys = {name: t.key_for(vehicle_name, controller) for name, t in self.topics.items()}
-        self._handles = {name: sink.register(t, self.keys[name]) for name, t in self.topics.items()}
+        self.failures = FailureLog(LOG, f"telemetry of {vehicle_name}")
+        self._handles = {name: self._register(t, self.keys[name]) for name, t in self.topics.items()}
         self._due: dict[str, float] = {name: -math.inf for name in self.topics}
         self._latched: dict[str, dict] = {}
         self.counts = {name: 0 for name in self.topics}
-        self.failures = FailureLog(LOG, f"telemetry of {vehicle_name}")
         self._closed = False
 
     @property
@@ -164,6 +164,14 @@ class TelemetryPublisher:
         return self.failures.count + int(getattr(self.sink, "errors", 0))
 
     # ------------------------------------------------------------------ plumbing
+    def _register(self, topic: Topic, key: str):
+        """The sink's handle of a topic; None (every write then fails and is counted) if it refused."""
+        try:
+            return self.sink.register(topic, key)
+        except Exception as exc:  # noqa: BLE001 - telemetry never stops a flight
+            self.failures.record(exc, f"declaring {key}")
+            return None
+
     def time_ns(self, t: float) -> int:
         """The stamp of simulated time t [s]."""
         return time.time_ns() if self.clock == "wall" else self.epoch_ns + int(round(t * 1e9))
