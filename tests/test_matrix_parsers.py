@@ -276,7 +276,7 @@ def test_one_short_datagram_does_not_blind_the_api_link(api):
     mav, carried = new_mavlink(190, 255), new_mavlink()
     command = mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(mav)
     stream = [m for chunk in (SHORT_START, *[command] * 4) for m in carried.parse_buffer(chunk) or []]
-    assert sum(m.get_type() == "COMMAND_LONG" for m in stream) < 4
+    assert len(command) == 44 and [m.get_type() for m in stream] == []  # all four swallowed by the 212-byte claim
 
 
 def test_a_thousand_malformed_datagrams_each_followed_by_a_command_answered_within_100_ms(api, autopilot):
