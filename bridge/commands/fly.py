@@ -137,6 +137,11 @@ def print_table(summary: dict, out=None) -> None:
             f"one-step disturbance in W {summary.get('tube_disturbance_in_W', float('nan')):.3f}",
             file=out,
         )
+    if summary.get("telemetry_errors"):
+        print(
+            f"  telemetry errors {summary['telemetry_errors']} (the flight went on; the first is on stderr with its traceback)",
+            file=out,
+        )
     if summary.get("min_obstacle_clearance_m") is not None:
         print(
             f"  obstacle clearance (body and load) {summary['min_obstacle_clearance_m']:.3f} m, "
