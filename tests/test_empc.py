@@ -152,14 +152,18 @@ def test_short_flight_of_the_obstacle_mission():
 @pytest.mark.slow
 def test_ch4_obstacles_passes_all_three_and_returns_to_the_path():
     """Thesis Figures 4.7-4.9: past three spheres with clearance, back on the path, every request inside
-    the input limits (the thrust touches its 15 N limit at a few steps near t = 14 s: saturated, not beyond)."""
+    the input limits. Since the supporting-halfspace detours (house, obstacles branch) no actuator
+    reaches its limit (thrust at most 12.5 N of 15 N; before them f_R, f_L touched 15 N at 4 steps):
+    the saturated count equals the recount from the commands, 0."""
     mission = load_mission(ROOT / "missions/thesis/ch4_obstacles.yaml")
     result = fly(mission, "empc")
     s = result.summary
     assert s["outcome"] == "completed"
     assert s["min_obstacle_clearance_m"] > 0.0 and s["no_fly_violations"] == 0
     assert s["input_limit_violations"] == 0 and s["controller_errors"] == 0
-    assert 0 < s["saturated_steps"] <= 10  # measured: 4 (f_R and f_L at 15 N)
+    u_cmd, limits = np.array(result.log.u_cmd), result.vehicle.limits
+    at_limit = np.any((u_cmd <= limits.u_min + 1e-6) | (u_cmd >= limits.u_max - 1e-6), axis=1)
+    assert s["saturated_steps"] == int(at_limit.sum()) == 0
     assert s["solver_failures"] <= 5
     log = result.log.arrays()
     t, x_uav, ref = log["t"], log["x_uav"], log["ref_p"]

@@ -70,8 +70,9 @@ def test_quick_start_flies_the_obstacle_scenario_and_writes_its_figures(tmp_path
     assert summary["mission"] == "ch4_obstacles" and summary["controller"] == "empc"
     assert summary["outcome"] == "completed" and summary["no_fly_violations"] == 0
     assert summary["min_obstacle_clearance_m"] > 0.0
-    # the EMPC touches the 15 N thrust limit near t = 14 s; it clips nothing it asked for beyond it
-    assert summary["saturated_steps"] > 0 and summary["saturated_steps_by_input"]["f_R"] > 0
+    # no request beyond the limits, none at them (thrust at most 12.5 N since the halfspace detours;
+    # the counts of a saturating flight: tests/test_limit_metrics.py)
+    assert summary["input_limit_violations"] == 0 and summary["saturated_steps"] == 0
     report = tmp_path / "report-ch4_obstacles-empc"
     for name in ("trajectory_3d.png", "regulated.png", "errors.png", "remaining_dof.png", "inputs.png", "overview.png"):
         assert (report / name).stat().st_size > 10_000, name
