@@ -163,6 +163,7 @@ class LinkPeer:
         self.peer = peer
         self.mav = new_mavlink(COMPANION_COMPONENT_ID, 1) if companion else new_mavlink(190, 255)
         self.heartbeats: list[float] = []
+        self.system_id = 0  # the autopilot's MAVLink system (MAV_SYS_ID = 1 + instance), from its HEARTBEAT
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._peer_known = threading.Event()
         if peer is not None:
@@ -199,6 +200,7 @@ class LinkPeer:
             for msg in parser.parse_buffer(data) or []:
                 kind = msg.get_type()
                 if kind == "HEARTBEAT":
+                    self.system_id = msg.get_srcSystem()
                     self.heartbeats.append(arrived)
                 elif kind != "BAD_DATA":
                     self._queue.put(msg)
@@ -236,7 +238,9 @@ class LinkPeer:
         self.drain()
         start = time.monotonic()
         self.send(
-            self.mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(self.mav)
+            self.mav.command_long_encode(self.system_id, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(
+                self.mav
+            )
         )
         ack = self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_REQUEST_MESSAGE, timeout)
         return ack, time.monotonic() - start
