@@ -50,6 +50,9 @@ def _mission_for(name: str):
         # (0.94 m/s at most): the avoidance acts within the flight
         data = yaml.safe_load(resolve_mission("ch4_obstacles").read_text())
         data["obstacles"][0]["centre"] = [1.0, 0.05, 1.5]
+        # no noise: the tube MPCs' nominal starts from the measured state (docs/decisions.md, "Tube MPCs
+        # started in motion"), so a noisy start would be predicted, not flown; checked noise-free
+        data.pop("noise", None)
         data["reference"]["segments"] = [
             {"kind": "hold", "duration": 0.2},
             {"kind": "line", "to": [2.0, 0.0, 1.5], "duration": 4.0},
