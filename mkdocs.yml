@@ -96,4 +96,5 @@ nav:
       - Performance (issue 15): performance.md
       - Earlier measurements: results/earlier.md
   - Decisions: decisions.md
+  - Tests audit: tests-audit.md
   - Changelog: changelog.md
