@@ -4,7 +4,9 @@ The Python -> CasADi call overhead (~25 us) and the CasADi virtual machine are t
 integration, so the simulator's multi-step integrators are generated as C, compiled with the
 system C compiler and loaded with `casadi.external`. The cache key is the SHA-256 of the generated
 source and the compiler flags, so a changed model or vehicle gives a new file and an unchanged one
-is never compiled twice.
+is never compiled twice. Concurrent processes on an empty cache (campaign workers) take a lock per
+entry, so one compiles and the others wait, and the library is renamed into place atomically from a
+uniquely named temporary file (`plant.cachefiles`): no process ever loads a partial file.
 
 The compiled code is called through `ctypes` with preallocated numpy buffers (`NativeFunction`):
 CasADi's own Python call converts every numpy argument to a DM (~50 us each), which would cost more
@@ -26,6 +28,8 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from plant.cachefiles import copy_atomically, entry_lock
 
 LOG = logging.getLogger(__name__)
 CFLAGS = ("-O1", "-fPIC", "-shared")
@@ -152,15 +156,19 @@ def compile_function(function: ca.Function, cache_dir: Path | None = None) -> Na
         digest = hashlib.sha256(code + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:20]
         target = cache_dir / f"{name}-{digest}.so"
         if not target.exists():
-            cache_dir.mkdir(parents=True, exist_ok=True)
-            LOG.info("compiling %s (once; cached in %s)", name, cache_dir)
-            partial = Path(tmp) / target.name
-            result = subprocess.run(
-                [cc, *CFLAGS, str(source), "-o", str(partial), "-lm"], capture_output=True, text=True
-            )
-            if result.returncode != 0:
-                LOG.warning("compiling %s failed, running interpreted: %s", name, result.stderr.strip()[:300])
-                return InterpretedFunction(function)
-            shutil.move(str(partial), str(target.with_suffix(".tmp")))
-            os.replace(target.with_suffix(".tmp"), target)
+            with entry_lock(target):  # concurrent processes: one compiles, the others wait for it
+                if not target.exists() and not _compile(cc, source, target, Path(tmp)):
+                    return InterpretedFunction(function)
     return NativeFunction(target, function)
+
+
+def _compile(cc: str, source: Path, target: Path, workdir: Path) -> bool:
+    """Compile `source` in `workdir` and move the library onto `target` atomically; False on failure."""
+    LOG.info("compiling %s (once; cached in %s)", target.stem.rsplit("-", 1)[0], target.parent)
+    partial = workdir / target.name
+    result = subprocess.run([cc, *CFLAGS, str(source), "-o", str(partial), "-lm"], capture_output=True, text=True)
+    if result.returncode != 0:
+        LOG.warning("compiling %s failed, running interpreted: %s", target.name, result.stderr.strip()[:300])
+        return False
+    copy_atomically(partial, target, mode=0o755)
+    return True

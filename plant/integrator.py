@@ -3,10 +3,15 @@
 Each integrator advances N sub-steps of length h inside one compiled call (CasADi `mapaccum`,
 generated as C by `plant.codegen`), with the input u held and the disturbance d given per sub-step:
 
-    advance(x0, u, D, l, h) -> (X, S)
+    advance(x0, u, D, W, l, h, p, k) -> (X, S)
       x0: state at the start; u: input (4); D: disturbances d = [d_B, d_L] per sub-step (6 x N) [N];
-      l: rope length [m]; h: sub-step [s];
+      W: air velocities w = [w_B, w_L] per sub-step (6 x N) [m/s]; l: rope length [m]; h: sub-step [s];
+      p: mass scales (3) [-]; k: drag coefficients (4) [kg/m] (zeros: no aerodynamic force);
       X: state after each sub-step (n_x x N); S: signals at the start of each sub-step (n_s x N).
+
+They are built from the plant models (`Model(..., plant=True)`): the masses are the runtime
+parameters p and the drag of `plant.aerodynamics` adds to d, so one compiled plant serves every
+mass perturbation and every wind.
 
 Modes and their signals (see `plant.simulator` for the switching logic):
 - carried  (UAV coordinates, 20 states): S = [T, z_L, z_L_dot], the rope tension [N] and the height
@@ -16,7 +21,8 @@ Modes and their signals (see `plant.simulator` for the switching logic):
 - free     (the aircraft alone, 8 coordinates, 16 states): S = [z_ddot] of B [m/s^2]
 
 Rope tension: with the load's acceleration xi_L_ddot and the unit vector e from the load to B,
-T = (m_L (xi_L_ddot - g^I) - d_L) . e, the pull of the rope on the load (positive when taut).
+T = (m_L (xi_L_ddot - g^I) - F_L) . e, the pull of the rope on the load (positive when taut), with
+F_L the external force on the load (its disturbance d_L plus its drag).
 """
 
 from __future__ import annotations
@@ -26,10 +32,11 @@ from pathlib import Path
 
 import casadi as ca
 
+from plant.aerodynamics import N_AERO, N_WIND
 from plant.codegen import compile_function
 from plant.coordinates import FREE_UAV, LOAD, N_U, UAV
 from plant.lagrangian import spd_solve
-from plant.model import N_DIST, Model
+from plant.model import N_DIST, N_MASS_SCALES, Model
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,37 +50,54 @@ class Integrators:
 
 
 def _rk4_step(name: str, rhs: ca.Function, n_x: int) -> ca.Function:
-    """One RK4 step x -> x_next with the signals of the first stage, from rhs(x,u,d,l) -> (x_dot, s)."""
+    """One RK4 step x -> x_next with the signals of the first stage, from rhs(x,u,d,w,l,p,k) -> (x_dot, s)."""
     x = ca.SX.sym("x", n_x)
     u = ca.SX.sym("u", N_U)
     d = ca.SX.sym("d", N_DIST)
+    w = ca.SX.sym("w", N_WIND)
     l = ca.SX.sym("l")
     h = ca.SX.sym("h")
-    k1, s = rhs(x, u, d, l)
-    k2, _ = rhs(x + h / 2 * k1, u, d, l)
-    k3, _ = rhs(x + h / 2 * k2, u, d, l)
-    k4, _ = rhs(x + h * k3, u, d, l)
+    p = ca.SX.sym("p", N_MASS_SCALES)
+    k = ca.SX.sym("k", N_AERO)
+    k1, s = rhs(x, u, d, w, l, p, k)
+    k2, _ = rhs(x + h / 2 * k1, u, d, w, l, p, k)
+    k3, _ = rhs(x + h / 2 * k2, u, d, w, l, p, k)
+    k4, _ = rhs(x + h * k3, u, d, w, l, p, k)
     x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function(name, [x, u, d, l, h], [x_next, s], ["x", "u", "d", "l", "h"], ["x_next", "s"])
+    return ca.Function(
+        name, [x, u, d, w, l, h, p, k], [x_next, s], ["x", "u", "d", "w", "l", "h", "p", "k"], ["x_next", "s"]
+    )
 
 
 def _multi_step(name: str, step: ca.Function, n_x: int, substeps: int) -> ca.Function:
-    """`substeps` RK4 steps in one function: (x0, u, D, l, h) -> (X, S)."""
+    """`substeps` RK4 steps in one function: (x0, u, D, W, l, h, p, k) -> (X, S)."""
     acc = step.mapaccum(f"{name}_acc", substeps, [0], [0])
     x0 = ca.MX.sym("x0", n_x)
     u = ca.MX.sym("u", N_U)
     D = ca.MX.sym("D", N_DIST, substeps)
+    W = ca.MX.sym("W", N_WIND, substeps)
     l = ca.MX.sym("l")
     h = ca.MX.sym("h")
-    X, S = acc(x0, ca.repmat(u, 1, substeps), D, ca.repmat(l, 1, substeps), ca.repmat(h, 1, substeps))
-    return ca.Function(name, [x0, u, D, l, h], [X, S], ["x0", "u", "D", "l", "h"], ["X", "S"])
+    p = ca.MX.sym("p", N_MASS_SCALES)
+    k = ca.MX.sym("k", N_AERO)
+
+    def held(value):
+        return ca.repmat(value, 1, substeps)
+
+    X, S = acc(x0, held(u), D, W, held(l), held(h), held(p), held(k))
+    return ca.Function(name, [x0, u, D, W, l, h, p, k], [X, S], ["x0", "u", "D", "W", "l", "h", "p", "k"], ["X", "S"])
+
+
+def _plant_inputs(model: Model) -> list:
+    """The inputs of every right-hand side: (x, u, d, w, l, p, k)."""
+    return [model.x, model.u, model.d, model.w, model.l, model.p, model.k_aero]
 
 
 def rope_tension_expr(model: Model, xi_L_ddot: ca.SX, e: ca.SX) -> ca.SX:
-    """T = (m_L (xi_L_ddot - g^I) - d_L) . e [N] (see module docstring)."""
+    """T = (m_L (xi_L_ddot - g^I) - F_L) . e [N] (see module docstring)."""
     v = model.vehicle
     g_vec = ca.vertcat(0, 0, -v.g)
-    return ca.dot(v.load.mass * (xi_L_ddot - g_vec) - model.d[3:6], e)
+    return ca.dot(model.load_mass * (xi_L_ddot - g_vec) - model.d_external[3:6], e)
 
 
 def carried_rhs(model: Model) -> ca.Function:
@@ -86,7 +110,7 @@ def carried_rhs(model: Model) -> ca.Function:
     e = model.kin.R_L @ ca.DM([0, 0, 1])
     T = rope_tension_expr(model, xi_L_ddot, e)
     signals = ca.vertcat(T, model.kin.xi_L[2], xi_L_dot[2])
-    return ca.Function("carried_rhs", [model.x, model.u, model.d, model.l], [model.phi_expr, signals])
+    return ca.Function("carried_rhs", _plant_inputs(model), [model.phi_expr, signals])
 
 
 def tethered_rhs(model: Model) -> ca.Function:
@@ -113,16 +137,16 @@ def tethered_rhs(model: Model) -> ca.Function:
     # the load is at rest: the gravity, ground reaction and disturbance on it balance the rope's pull
     v = model.vehicle
     e = model.kin.R_L @ ca.DM([0, 0, 1])
-    T = -ca.dot(lam + ca.vertcat(0, 0, -v.load.mass * v.g) + model.d[3:6], e)
+    T = -ca.dot(lam + ca.vertcat(0, 0, -model.load_mass * v.g) + model.d_external[3:6], e)
     x_dot = ca.cse(ca.vertcat(qdot_held, q_ddot))
-    return ca.Function("tethered_rhs", [model.x, model.u, model.d, model.l], [x_dot, ca.vertcat(lam[2], T)])
+    return ca.Function("tethered_rhs", _plant_inputs(model), [x_dot, ca.vertcat(lam[2], T)])
 
 
 def free_rhs(model: Model) -> ca.Function:
     """Dynamics of the aircraft alone, with the vertical acceleration of B as signal."""
     n = FREE_UAV.n_q
     z_ddot = model.phi_expr[n + FREE_UAV.q("z")]
-    return ca.Function("free_rhs", [model.x, model.u, model.d, model.l], [model.phi_expr, z_ddot])
+    return ca.Function("free_rhs", _plant_inputs(model), [model.phi_expr, z_ddot])
 
 
 def build_integrators(
@@ -133,9 +157,14 @@ def build_integrators(
     compiled: bool = True,
     cache_dir: Path | None = None,
 ) -> Integrators:
-    """The three N-step integrators of a vehicle, compiled to C and cached unless `compiled` is False."""
+    """The three N-step integrators of a vehicle, compiled to C and cached unless `compiled` is False.
+
+    The models must be plant models (`Model(vehicle, coordinates, plant=True)`).
+    """
     if uav_model.coords is not UAV or load_model.coords is not LOAD or free_model.coords is not FREE_UAV:
         raise ValueError("build_integrators needs the UAV-coordinate, load-coordinate and free-aircraft models")
+    if not (uav_model.plant and load_model.plant and free_model.plant):
+        raise ValueError("build_integrators needs plant models (Model(..., plant=True))")
     parts = {
         "carried": (carried_rhs(uav_model), UAV.n_x),
         "tethered": (tethered_rhs(load_model), LOAD.n_x),

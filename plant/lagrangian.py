@@ -32,8 +32,8 @@ class Body:
     centre-of-mass position p(q) in the inertial frame [m], rotation R(q) body -> inertial."""
 
     name: str
-    mass: float
-    inertia: np.ndarray
+    mass: float | ca.SX  # an expression when the plant's masses are runtime parameters
+    inertia: np.ndarray | ca.SX
     position: ca.SX
     rotation: ca.SX
 
@@ -63,7 +63,7 @@ class Lagrangian:
         M = ca.SX.zeros(n, n)
         for b in bodies:
             Jp, Jw = self.J_p[b.name], self.J_w[b.name]
-            M += b.mass * (Jp.T @ Jp) + Jw.T @ ca.DM(b.inertia) @ Jw
+            M += b.mass * (Jp.T @ Jp) + Jw.T @ _matrix(b.inertia) @ Jw
         self.M = M
         self.K = 0.5 * ca.dot(qdot, M @ qdot)
         self.U = sum(b.mass * g * b.position[2] for b in bodies)
@@ -72,7 +72,7 @@ class Lagrangian:
         C_qdot = ca.SX.zeros(n)
         for b in bodies:
             Jp, Jw = self.J_p[b.name], self.J_w[b.name]
-            inertia = ca.DM(b.inertia)
+            inertia = _matrix(b.inertia)
             w = Jw @ qdot
             C_qdot += b.mass * Jp.T @ ca.jtimes(Jp @ qdot, q, qdot)
             C_qdot += Jw.T @ (inertia @ ca.jtimes(w, q, qdot) + ca.cross(w, inertia @ w))
@@ -107,6 +107,11 @@ class Lagrangian:
         """Generalized force of a torque [N m] on `body`, in inertial axes."""
         R = self.bodies[body].rotation
         return self.J_w[body].T @ (R.T @ torque_inertial)
+
+
+def _matrix(inertia):
+    """An inertia as a CasADi matrix (numeric DM, or the SX expression it already is)."""
+    return inertia if isinstance(inertia, ca.SX) else ca.DM(inertia)
 
 
 def spd_solve(A: ca.SX, b: ca.SX) -> ca.SX:

@@ -34,12 +34,14 @@ import functools
 import casadi as ca
 import numpy as np
 
+from plant.aerodynamics import N_AERO, N_WIND, drag_expressions
 from plant.coordinates import FREE_UAV, LOAD, N_U, UAV, Coordinates, Perspective
 from plant.lagrangian import Body, Lagrangian, spd_solve
 from plant.rotations import rot_x, rot_y, rot_zyx
-from plant.vehicle import ThrustMoments, Vehicle
+from plant.vehicle import RigidBody, ThrustMoments, Vehicle
 
 N_DIST = 6  # d = [d_B (3), d_L (3)]: inertial disturbance forces at B and at the load [N]
+N_MASS_SCALES = 3  # p = [aircraft mass, aircraft inertia, load mass] scales of the plant model [-]
 A_Z = ca.DM([0.0, 0.0, 1.0])
 A_Y = ca.DM([0.0, 1.0, 0.0])
 
@@ -98,6 +100,13 @@ def free_uav_kinematics(q: ca.SX, l: ca.SX, beta: float) -> Kinematics:
     return Kinematics(q[c.qs("x", "y", "z")], R_B, R_C2_B, R_C3_B, None, None)
 
 
+def _body(name: str, body: RigidBody, position, rotation, mass_scale, inertia_scale) -> Body:
+    """A `Body` of the Lagrangian; with symbolic scales its mass and inertia are expressions of them."""
+    if mass_scale is None:
+        return Body(name, body.mass, body.inertia, position, rotation)
+    return Body(name, body.mass * mass_scale, ca.DM(body.inertia) * inertia_scale, position, rotation)
+
+
 _KINEMATICS = {"uav": uav_kinematics, "load": load_kinematics, "free_uav": free_uav_kinematics}
 
 
@@ -128,13 +137,22 @@ class Model:
       points(q, l)                 [xi_B, xi_L, p_R, p_L_rotor] inertial positions [m] (3 x 4)
       centre_of_mass(q, l)         (p_com [m], J_com = d p_com / d q) of all bodies
     with u = [f_R, f_L, tau_alpha_R, tau_alpha_L] and d = [d_B, d_L] (inertial forces, N).
+
+    plant=True builds the simulator's model: the mass properties become runtime parameters
+    p = [aircraft mass scale, aircraft inertia scale, load mass scale] (`plant.vehicle.MassScales`,
+    one compiled plant for every mass perturbation of a campaign), and the aerodynamic drag of
+    `plant.aerodynamics` in the air velocity w = [w_B, w_L] [m/s] with coefficients k_aero [kg/m]
+    (zero: no drag) adds to d. Then M, M_dot, C_qdot, G, energy and centre_of_mass take p after l,
+    and theta and phi take (p, w, k_aero) after l. The controllers' models (plant=False) have
+    neither, exactly as the thesis.
     """
 
-    def __init__(self, vehicle: Vehicle, coordinates: Coordinates | Perspective = Perspective.UAV):
+    def __init__(self, vehicle: Vehicle, coordinates: Coordinates | Perspective = Perspective.UAV, plant: bool = False):
         if isinstance(coordinates, Perspective):
             coordinates = UAV if coordinates is Perspective.UAV else LOAD
         self.vehicle = vehicle
         self.coords = coordinates
+        self.plant = plant
         n = coordinates.n_q
         self.q = q = ca.SX.sym("q", n)
         self.qdot = qdot = ca.SX.sym("q_dot", n)
@@ -144,48 +162,77 @@ class Model:
         kin = _KINEMATICS[coordinates.name](q, l, vehicle.beta)
         self.kin = kin
         v = vehicle
+        if plant:  # runtime mass scales p and drag in wind w with coefficients k (see class docstring)
+            self.p = ca.SX.sym("p", N_MASS_SCALES)
+            self.w = ca.SX.sym("w", N_WIND)
+            self.k_aero = ca.SX.sym("k_aero", N_AERO)
+            s_m, s_I, s_L = self.p[0], self.p[1], self.p[2]
+        else:
+            s_m = s_I = s_L = None
         bodies = [
-            Body("main_body", v.main_body.mass, v.main_body.inertia, kin.xi_B + kin.R_B @ v.main_body.d_B, kin.R_B),
-            Body(
+            _body("main_body", v.main_body, kin.xi_B + kin.R_B @ v.main_body.d_B, kin.R_B, s_m, s_I),
+            _body(
                 "right_thruster",
-                v.right_thruster.mass,
-                v.right_thruster.inertia,
+                v.right_thruster,
                 kin.xi_B + kin.R_B @ v.right_thruster.d_B,
                 kin.R_B @ kin.R_C2_B,
+                s_m,
+                s_I,
             ),
-            Body(
+            _body(
                 "left_thruster",
-                v.left_thruster.mass,
-                v.left_thruster.inertia,
+                v.left_thruster,
                 kin.xi_B + kin.R_B @ v.left_thruster.d_B,
                 kin.R_B @ kin.R_C3_B,
+                s_m,
+                s_I,
             ),
         ]
         if kin.xi_L is not None:
-            bodies.append(Body("load", v.load.mass, v.load.inertia, kin.xi_L, kin.R_L))
+            bodies.append(_body("load", v.load, kin.xi_L, kin.R_L, s_L, s_L))
+        self.load_mass = bodies[-1].mass if kin.xi_L is not None else 0.0  # m_L [kg] (an expression of p)
         self.lag = lag = Lagrangian(q, qdot, bodies, v.g)
-        self.theta_expr = self._generalized_forces(lag, kin, u, d)
+        if plant:
+            v_B = ca.jacobian(kin.xi_B, q) @ qdot
+            v_L = lag.J_p["load"] @ qdot if kin.xi_L is not None else None
+            self.drag_expr = drag_expressions(kin.R_B, v_B, v_L, self.w, self.k_aero)
+            self.d_external = d + self.drag_expr
+            extra = [self.p]
+            names = ["p"]
+        else:
+            self.d_external = d
+            extra, names = [], []
+        self.theta_expr = self._generalized_forces(lag, kin, u, self.d_external)
         qddot = spd_solve(lag.M, self.theta_expr - lag.C_qdot - lag.G)
         self.x = ca.vertcat(q, qdot)
         self.phi_expr = ca.cse(ca.vertcat(qdot, qddot))
+        forcing = [self.w, self.k_aero] if plant else []
+        forcing_names = ["w", "k_aero"] if plant else []
+        self._more = {False: (extra, names), True: (extra + forcing, names + forcing_names)}
 
-        self.M = ca.Function("M", [q, l], [lag.M], ["q", "l"], ["M"])
-        self.M_dot = ca.Function("M_dot", [q, qdot, l], [lag.M_dot], ["q", "q_dot", "l"], ["M_dot"])
-        self.C_qdot = ca.Function("C_qdot", [q, qdot, l], [lag.C_qdot], ["q", "q_dot", "l"], ["C_qdot"])
-        self.G = ca.Function("G", [q, l], [lag.G], ["q", "l"], ["G"])
-        self.theta = ca.Function(
-            "theta", [q, qdot, u, d, l], [self.theta_expr], ["q", "q_dot", "u", "d", "l"], ["theta"]
+        def function(name, inputs, input_names, outputs, output_names, forced=False):
+            more, more_names = self._more[forced]
+            return ca.Function(name, inputs + more, outputs, input_names + more_names, output_names)
+
+        self._function = function
+
+        self.M = function("M", [q, l], ["q", "l"], [lag.M], ["M"])
+        self.M_dot = function("M_dot", [q, qdot, l], ["q", "q_dot", "l"], [lag.M_dot], ["M_dot"])
+        self.C_qdot = function("C_qdot", [q, qdot, l], ["q", "q_dot", "l"], [lag.C_qdot], ["C_qdot"])
+        self.G = function("G", [q, l], ["q", "l"], [lag.G], ["G"])
+        self.theta = function(
+            "theta", [q, qdot, u, d, l], ["q", "q_dot", "u", "d", "l"], [self.theta_expr], ["theta"], forced=True
         )
-        self.energy = ca.Function("energy", [q, qdot, l], [ca.vertcat(lag.K, lag.U)], ["q", "q_dot", "l"], ["KU"])
-        self.phi = ca.Function("phi", [self.x, u, d, l], [self.phi_expr], ["x", "u", "d", "l"], ["x_dot"])
+        self.energy = function("energy", [q, qdot, l], ["q", "q_dot", "l"], [ca.vertcat(lag.K, lag.U)], ["KU"])
+        self.phi = function("phi", [self.x, u, d, l], ["x", "u", "d", "l"], [self.phi_expr], ["x_dot"], forced=True)
         p_R = kin.xi_B + kin.R_B @ v.right_thruster.d_B
         p_Lr = kin.xi_B + kin.R_B @ v.left_thruster.d_B
         xi_L = kin.xi_L if kin.xi_L is not None else kin.xi_B
         self.points = ca.Function("points", [q, l], [ca.horzcat(kin.xi_B, xi_L, p_R, p_Lr)], ["q", "l"], ["P"])
         mass = sum(b.mass for b in bodies)
         com = sum(b.mass * b.position for b in bodies) / mass
-        self.centre_of_mass = ca.Function(
-            "centre_of_mass", [q, l], [com, ca.jacobian(com, q)], ["q", "l"], ["p_com", "J_com"]
+        self.centre_of_mass = function(
+            "centre_of_mass", [q, l], ["q", "l"], [com, ca.jacobian(com, q)], ["p_com", "J_com"]
         )
 
     # ---------------------------------------------------------------- generalized forces
@@ -228,7 +275,7 @@ class Model:
     @functools.cached_property
     def C(self) -> ca.Function:
         """C(q, q_dot, l) by the Christoffel symbols (A.8); slow to build, for analysis and tests."""
-        return ca.Function("C", [self.q, self.qdot, self.l], [self.lag.christoffel_C()], ["q", "q_dot", "l"], ["C"])
+        return self._function("C", [self.q, self.qdot, self.l], ["q", "q_dot", "l"], [self.lag.christoffel_C()], ["C"])
 
     @functools.cached_property
     def jacobians(self) -> ca.Function:
@@ -236,8 +283,8 @@ class Model:
         A = ca.jacobian(self.phi_expr, self.x)
         B = ca.jacobian(self.phi_expr, self.u)
         Bd = ca.jacobian(self.phi_expr, self.d)
-        return ca.Function(
-            "phi_jacobians", [self.x, self.u, self.d, self.l], [A, B, Bd], ["x", "u", "d", "l"], ["A", "B", "B_d"]
+        return self._function(
+            "phi_jacobians", [self.x, self.u, self.d, self.l], ["x", "u", "d", "l"], [A, B, Bd], ["A", "B", "B_d"], True
         )
 
     @functools.cached_property
@@ -254,7 +301,7 @@ class Model:
         theta_u = ca.substitute(
             self.theta_expr, ca.vertcat(self.qdot, self.d), ca.vertcat(zero_qd, ca.SX.zeros(N_DIST))
         )
-        return ca.Function("B_u", [self.q, self.l], [ca.jacobian(theta_u, self.u)], ["q", "l"], ["B"])
+        return self._function("B_u", [self.q, self.l], ["q", "l"], [ca.jacobian(theta_u, self.u)], ["B"], True)
 
     def state_derivative(self, x, u, d=None, l=None) -> np.ndarray:
         """x_dot = phi(x, u, d) as a numpy vector (convenience for analysis, not for loops)."""

@@ -4,6 +4,13 @@
 of Appendix A with fixed-step RK4 (default 1 kHz) until `until_t`, with the disturbance forces
 d(t) = [d_B, d_L] (inertial, N) sampled at every sub-step, and returns the new `State`.
 
+Wind (not in the thesis): given `wind`, the air velocities w(t) = [w_B, w_L] (inertial, m/s) are
+sampled at every sub-step too and each body feels the quadratic drag of `plant.aerodynamics` from
+its velocity relative to the air, with the vehicle file's drag areas (without `wind`: no drag, the
+thesis's plant). `mass_scales` (`plant.vehicle.MassScales`) scale the vehicle's masses and inertias:
+they are runtime parameters of the one compiled plant, so a campaign that spreads the masses
+compiles nothing new.
+
 Contact with the ground (take-off and landing with the load on the ground, chapter 3 scenario 2)
 is a hybrid system of three modes (`ContactMode`), all derived from the same Lagrangian:
 
@@ -34,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import logging
 import math
 from collections.abc import Callable
@@ -41,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plant.aerodynamics import N_AERO, N_WIND, drag_forces, load_drag
 from plant.codegen import InterpretedFunction, compile_function
 from plant.coordinates import FREE_UAV, LOAD, N_U, UAV, Perspective
 from plant.integrator import build_integrators
@@ -49,11 +58,12 @@ from plant.outcome import RunOutcome
 from plant.perspectives import PerspectiveMap
 from plant.rotations import rot_zyx
 from plant.trim import Trim, hover_trim
-from plant.vehicle import Vehicle
+from plant.vehicle import MassScales, Vehicle
 
 LOG = logging.getLogger(__name__)
 
-Disturbance = Callable[[float], np.ndarray]
+Disturbance = Callable[[float], np.ndarray]  # d(t) (6,) [N]; an optional .sample(times) -> (n, 6)
+Wind = Callable[[float], np.ndarray]  # w(t) = [w_B, w_L] (6,) [m/s]; an optional .sample(times) -> (n, 6)
 
 
 class ContactMode(enum.Enum):
@@ -88,7 +98,7 @@ class State:
     rope_length: float  # rope length in use l_k: l when taut, |B - load| when slack [m]
     rope_tension: float  # pull of the rope on the load [N] (0 when slack)
     u: np.ndarray  # input applied over the last period, after saturation
-    d: np.ndarray  # disturbance [d_B, d_L] at t [N]
+    d: np.ndarray  # external forces [d_B, d_L] at t: the disturbance plus the drag in wind [N]
     outcome: RunOutcome | None = None  # set when the run ended (ground impact, NaN, bound)
     detail: str = ""  # what happened, for people
 
@@ -104,7 +114,11 @@ class State:
 
 
 class Simulator:
-    """The tilt-rotor with its load, integrated one control period per `step`."""
+    """The tilt-rotor with its load, integrated one control period per `step`.
+
+    `vehicle` is the plant as the vehicle file gives it; with `mass_scales` the plant flown is
+    `vehicle.scaled(mass_scales)` (`self.vehicle`).
+    """
 
     def __init__(
         self,
@@ -113,6 +127,8 @@ class Simulator:
         period: float = 0.012,
         dt: float = 0.001,
         disturbance: Disturbance | None = None,
+        wind: Wind | None = None,
+        mass_scales: MassScales = MassScales(),
         ground_height: float = 0.0,
         bounds: StateBounds = StateBounds(),
         slack_tension: float = 0.05,
@@ -122,19 +138,29 @@ class Simulator:
         substeps = round(period / dt)
         if substeps < 1 or not math.isclose(substeps * dt, period, rel_tol=1e-9):
             raise ValueError(f"period {period} s must be a whole number of integration steps dt = {dt} s")
-        self.vehicle = vehicle
+        if wind is not None and vehicle.aerodynamics is None:
+            raise ValueError(
+                f"wind needs the drag areas of the vehicle: {vehicle.source or vehicle.name} has no aerodynamics"
+            )
+        self.vehicle = vehicle.scaled(mass_scales)
+        self.mass_scales = mass_scales
         self.period = period
         self.dt = dt
         self.disturbance = disturbance
+        self.wind = wind
         self.ground_height = float(ground_height)
         self.bounds = bounds
         self.slack_tension = slack_tension
-        self.model_uav = Model(vehicle, Perspective.UAV)
-        self.model_load = Model(vehicle, Perspective.LOAD)
-        self.model_free = Model(vehicle, FREE_UAV)
         self.integrators = build_integrators(
-            self.model_uav, self.model_load, self.model_free, substeps, compiled, cache_dir
+            Model(vehicle, Perspective.UAV, plant=True),
+            Model(vehicle, Perspective.LOAD, plant=True),
+            Model(vehicle, FREE_UAV, plant=True),
+            substeps,
+            compiled,
+            cache_dir,
         )
+        self._p = mass_scales.as_array()
+        self._k_aero = vehicle.aerodynamics.coefficients() if wind is not None else np.zeros(N_AERO)
         maps = PerspectiveMap()
         self._maps = maps
         if compiled:
@@ -159,6 +185,22 @@ class Simulator:
         self._u = np.zeros(N_U)
         self._outcome: RunOutcome | None = None
         self._detail = ""
+
+    # ------------------------------------------------------------------ models of the plant flown
+    @functools.cached_property
+    def model_uav(self) -> Model:
+        """The plant's model in UAV coordinates (numeric masses; for trim and contact events)."""
+        return Model(self.vehicle, Perspective.UAV)
+
+    @functools.cached_property
+    def model_load(self) -> Model:
+        """The plant's model in load coordinates."""
+        return Model(self.vehicle, Perspective.LOAD)
+
+    @functools.cached_property
+    def model_free(self) -> Model:
+        """The aircraft alone (rope slack)."""
+        return Model(self.vehicle, FREE_UAV)
 
     # ------------------------------------------------------------------ set-up
     def trim(self, position=(0.0, 0.0, 2.0), psi: float = 0.0, perspective: Perspective = Perspective.UAV) -> Trim:
@@ -251,27 +293,32 @@ class Simulator:
         self._state = self._make_state()
         return self._state
 
-    def _disturbances(self, chunk: int, h: float) -> np.ndarray:
-        D = np.zeros((N_DIST, self.integrators.substeps))
-        if self.disturbance is None:
-            return D
+    def _sampled(self, signal, rows: int, chunk: int, h: float) -> np.ndarray:
+        """A signal of time (d or w) at the starts of the next `chunk` sub-steps, (rows x substeps)."""
+        out = np.zeros((rows, self.integrators.substeps))
+        if signal is None:
+            return out
         times = self._t + h * np.arange(chunk)
-        sample = getattr(self.disturbance, "sample", None)
+        sample = getattr(signal, "sample", None)
         if sample is not None:
-            D[:, :chunk] = np.asarray(sample(times), dtype=float).reshape(chunk, N_DIST).T
+            out[:, :chunk] = np.asarray(sample(times), dtype=float).reshape(chunk, rows).T
         else:
             for j, t in enumerate(times):
-                D[:, j] = np.asarray(self.disturbance(t), dtype=float).ravel()
-        return D
+                out[:, j] = np.asarray(signal(t), dtype=float).ravel()
+        return out
 
     def _advance(self, chunk: int, h: float) -> int:
         """Advance up to `chunk` sub-steps in the current mode; stop early at an event. Returns sub-steps done."""
-        D = self._disturbances(chunk, h)
+        D = self._sampled(self.disturbance, N_DIST, chunk, h)
+        W = self._sampled(self.wind, N_WIND, chunk, h)
         if self._mode is ContactMode.CARRIED:
-            return self._advance_carried(chunk, h, D)
+            return self._advance_carried(chunk, h, D, W)
         if self._mode is ContactMode.TETHERED:
-            return self._advance_tethered(chunk, h, D)
-        return self._advance_slack(chunk, h, D)
+            return self._advance_tethered(chunk, h, D, W)
+        return self._advance_slack(chunk, h, D, W)
+
+    def _integrate(self, integrator, D: np.ndarray, W: np.ndarray, h: float):
+        return integrator(self._x, self._u, D, W, self.vehicle.l, h, self._p, self._k_aero)
 
     def _accept(self, x: np.ndarray, steps: int, h: float) -> int:
         self._x = x
@@ -308,8 +355,8 @@ class Simulator:
             self._end_bad(x)
         return kind, j + 1
 
-    def _advance_carried(self, chunk: int, h: float, D: np.ndarray) -> int:
-        X, S = self.integrators.carried(self._x, self._u, D, self.vehicle.l, h)
+    def _advance_carried(self, chunk: int, h: float, D: np.ndarray, W: np.ndarray) -> int:
+        X, S = self._integrate(self.integrators.carried, D, W, h)
         X, (T, z_L, zd_L) = X[:, :chunk], S[:, :chunk]
         kind, done = self._settle(
             X,
@@ -328,8 +375,8 @@ class Simulator:
             self._carried_to_slack(resting=False)
         return done
 
-    def _advance_tethered(self, chunk: int, h: float, D: np.ndarray) -> int:
-        X, S = self.integrators.tethered(self._x, self._u, D, self.vehicle.l, h)
+    def _advance_tethered(self, chunk: int, h: float, D: np.ndarray, W: np.ndarray) -> int:
+        X, S = self._integrate(self.integrators.tethered, D, W, h)
         X, (lam_z, T) = X[:, :chunk], S[:, :chunk]
         kind, done = self._settle(
             X,
@@ -350,17 +397,17 @@ class Simulator:
             self._carried_to_slack(resting=True)
         return done
 
-    def _advance_slack(self, chunk: int, h: float, D: np.ndarray) -> int:
-        X, S = self.integrators.free(self._x, self._u, D, self.vehicle.l, h)
+    def _advance_slack(self, chunk: int, h: float, D: np.ndarray, W: np.ndarray) -> int:
+        X, S = self._integrate(self.integrators.free, D, W, h)
         if self._uav_landed:
             if S[0] <= 0:  # thrust does not lift the aircraft: it stays on its gear
-                self._fly_load(chunk, h, D)
+                self._fly_load(chunk, h, D, W)
                 self._t += chunk * h
                 return chunk
             self._uav_landed = False
             LOG.debug("t=%.3f aircraft lifted off", self._t)
         X = X[:, :chunk]
-        P, V = self._fly_load(chunk, h, D, commit=False)
+        P, V = self._fly_load(chunk, h, D, W, commit=False)
         bad = self._first_bad(X, FREE_UAV)
         z_B, zd_B = X[FREE_UAV.q("z")], X[FREE_UAV.qdot("z")]
         touchdown = np.flatnonzero((z_B <= self.ground_height + self.vehicle.ground.clearance) & (zd_B < 0))
@@ -381,8 +428,9 @@ class Simulator:
         return last + 1
 
     # ------------------------------------------------------------------ events
-    def _fly_load(self, chunk: int, h: float, D: np.ndarray, commit: bool = True):
-        """Positions and velocities of the slack load after each sub-step (ballistic or resting)."""
+    def _fly_load(self, chunk: int, h: float, D: np.ndarray, W: np.ndarray, commit: bool = True):
+        """Positions and velocities of the slack load after each sub-step (ballistic, with its drag in
+        wind held over each sub-step, or resting)."""
         P = np.empty((3, chunk))
         V = np.empty((3, chunk))
         p, v = self._load_p.copy(), self._load_v.copy()
@@ -390,7 +438,8 @@ class Simulator:
         resting = self._load_resting
         for j in range(chunk):
             if not resting:
-                a = np.array([0.0, 0.0, -g]) + D[3:6, j] / m_L
+                force = D[3:6, j] + load_drag(v, W[3:6, j], self._k_aero[3]) if self.wind is not None else D[3:6, j]
+                a = np.array([0.0, 0.0, -g]) + force / m_L
                 p = p + h * v + 0.5 * h * h * a
                 v = v + h * a
                 if p[2] <= self.ground_height:
@@ -546,6 +595,8 @@ class Simulator:
             x_uav = self._to_uav(x_load, l)[0]
             rope_length, tension = l, self._tension
         d = np.zeros(N_DIST) if self.disturbance is None else np.asarray(self.disturbance(self._t), dtype=float).ravel()
+        if self.wind is not None:
+            d = d + self._drag(x_uav, x_load)
         return State(
             t=self._t,
             x_uav=x_uav,
@@ -561,6 +612,14 @@ class Simulator:
             outcome=self._outcome,
             detail=self._detail,
         )
+
+    def _drag(self, x_uav: np.ndarray, x_load: np.ndarray) -> np.ndarray:
+        """[F_B, F_L] the drag forces at the state [N] (the load's true velocity, taut or slack)."""
+        w = np.asarray(self.wind(self._t), dtype=float).ravel()
+        R_B = rot_zyx(*x_uav[UAV.qs("phi", "theta", "psi")])
+        v_B = x_uav[UAV.qdots("x", "y", "z")]
+        v_L = x_load[LOAD.qdots("x_L", "y_L", "z_L")]
+        return drag_forces(R_B, v_B, v_L, w, self._k_aero)
 
     def _slack_gamma(self, q8, p_L):
         """Rope angles (gamma_1, gamma_2) of the straight line from B to the load, and its length [m]."""

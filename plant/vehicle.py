@@ -90,6 +90,47 @@ class Ground:
 
 
 @dataclasses.dataclass(frozen=True)
+class Aerodynamics:
+    """Quadratic drag of the airframe and of the load (not in the thesis; used with wind, see
+    `plant.aerodynamics`).
+
+    air_density: rho [kg/m^3]; aircraft_drag_area: C_D A of the aircraft along its body axes x, y, z
+    [m^2] (the force acts at B); load_drag_area: C_D A of the load, the same in every direction [m^2].
+    """
+
+    air_density: float
+    aircraft_drag_area: np.ndarray
+    load_drag_area: float
+
+    def coefficients(self) -> np.ndarray:
+        """k = rho C_D A / 2 [kg/m]: [k_x, k_y, k_z] of the aircraft's body axes, then k_L of the load."""
+        return 0.5 * self.air_density * np.r_[self.aircraft_drag_area, self.load_drag_area]
+
+
+@dataclasses.dataclass(frozen=True)
+class MassScales:
+    """Factors on the vehicle file's mass properties (campaign perturbations of the plant).
+
+    aircraft_mass: on m_1, m_2, m_3; aircraft_inertia: on I_1, I_2, I_3; load_mass: on m_L and I_L
+    (a load of the same shape and another density). All 1: the vehicle as written.
+    """
+
+    aircraft_mass: float = 1.0
+    aircraft_inertia: float = 1.0
+    load_mass: float = 1.0
+
+    def __post_init__(self):
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"mass scale {field.name} must be a positive finite number, got {value}")
+
+    def as_array(self) -> np.ndarray:
+        """[aircraft_mass, aircraft_inertia, load_mass], the order of the plant model's parameter p."""
+        return np.array([self.aircraft_mass, self.aircraft_inertia, self.load_mass], dtype=float)
+
+
+@dataclasses.dataclass(frozen=True)
 class Vehicle:
     """Parameters of the tilt-rotor UAV with suspended load (Table A.1), SI units."""
 
@@ -109,6 +150,7 @@ class Vehicle:
     thrust_moments: ThrustMoments
     limits: Limits
     ground: Ground
+    aerodynamics: Aerodynamics | None = None  # drag areas (optional section of the file)
     source: str = ""  # the file it came from
 
     @property
@@ -126,6 +168,23 @@ class Vehicle:
         if not (math.isfinite(l) and l > 0):
             raise ValueError(f"rope length must be a positive finite number, got {l}")
         return dataclasses.replace(self, l=float(l))
+
+    def scaled(self, scales: MassScales) -> Vehicle:
+        """The same vehicle with its masses and inertias multiplied by `scales`."""
+
+        def body(b: RigidBody, mass: float, inertia: float) -> RigidBody:
+            scaled_inertia = b.inertia * inertia
+            scaled_inertia.setflags(write=False)
+            return RigidBody(mass=b.mass * mass, d_B=b.d_B, inertia=scaled_inertia)
+
+        a, i, m_L = scales.aircraft_mass, scales.aircraft_inertia, scales.load_mass
+        return dataclasses.replace(
+            self,
+            main_body=body(self.main_body, a, i),
+            right_thruster=body(self.right_thruster, a, i),
+            left_thruster=body(self.left_thruster, a, i),
+            load=body(self.load, m_L, m_L),
+        )
 
     def with_thrust_moments(self, moments: ThrustMoments) -> Vehicle:
         """The same vehicle with the other thrust-moment model."""
@@ -208,6 +267,7 @@ def vehicle_from_dict(data: Any, source: str = "<dict>") -> Vehicle:
             max_touchdown_speed=reader.positive("ground.max_touchdown_speed"),
             max_touchdown_tilt=reader.positive("ground.max_touchdown_tilt"),
         ),
+        aerodynamics=reader.aerodynamics("aerodynamics"),
         source=source,
     )
     return vehicle
@@ -291,6 +351,19 @@ class _Reader:
         if arr[0] >= arr[1]:
             self.fail(field, f"lower bound {arr[0]} must be below upper bound {arr[1]}")
         return float(arr[0]), float(arr[1])
+
+    def aerodynamics(self, field: str) -> Aerodynamics | None:
+        """The optional drag section (None when the file has none)."""
+        if field not in self.data:
+            return None
+        area = self.array(f"{field}.aircraft_drag_area", (3,))
+        if np.any(area < 0):
+            self.fail(f"{field}.aircraft_drag_area", "must not be negative")
+        return Aerodynamics(
+            air_density=self.positive(f"{field}.air_density"),
+            aircraft_drag_area=area,
+            load_drag_area=self.non_negative(f"{field}.load_drag_area"),
+        )
 
     def body(self, field: str, needs_position: bool = True) -> RigidBody:
         mass = self.positive(f"{field}.mass")

@@ -112,8 +112,11 @@ def test_energy_conserved_without_inputs_and_friction(vehicle, rng):
 
     frictionless = dataclasses.replace(v, mu_gamma=0.0)
     uav = Model(frictionless, UAV)
-    free = Model(frictionless, __import__("plant.coordinates", fromlist=["FREE_UAV"]).FREE_UAV)
-    integ = build_integrators(uav, Model(frictionless, LOAD), free, 12, compiled=False)
+    free_coords = __import__("plant.coordinates", fromlist=["FREE_UAV"]).FREE_UAV
+    integ = build_integrators(
+        *(Model(frictionless, c, plant=True) for c in (UAV, LOAD, free_coords)), 12, compiled=False
+    )
+    still_air = (np.zeros((6, 12)), 1.0, 0.001, np.ones(3), np.zeros(4))  # W, l, h, mass scales, no drag
     x = random_state(rng, UAV, rate_scale=0.8)
     x[UAV.q("z")] = 100.0
 
@@ -122,16 +125,16 @@ def test_energy_conserved_without_inputs_and_friction(vehicle, rng):
 
     E0 = energy(x)
     for _ in range(int(2.0 / 0.012)):
-        X, _ = integ.carried(x, np.zeros(4), np.zeros((6, 12)), 1.0, 0.001)
+        X, _ = integ.carried(x, np.zeros(4), np.zeros((6, 12)), *still_air)
         x = X[:, -1]
     assert abs(energy(x) - E0) < 1e-6 * max(1.0, abs(E0))
     # with the hinge friction of Table A.1 the same motion loses energy
-    integ_f = build_integrators(Model(v, UAV), Model(v, LOAD), Model(v, free.coords), 12, compiled=False)
+    integ_f = build_integrators(*(Model(v, c, plant=True) for c in (UAV, LOAD, free_coords)), 12, compiled=False)
     x = random_state(np.random.default_rng(1), UAV, rate_scale=0.8)
     x[UAV.q("z")] = 100.0
     E0 = energy(x)
     for _ in range(int(1.0 / 0.012)):
-        X, _ = integ_f.carried(x, np.zeros(4), np.zeros((6, 12)), 1.0, 0.001)
+        X, _ = integ_f.carried(x, np.zeros(4), np.zeros((6, 12)), *still_air)
         x = X[:, -1]
     assert energy(x) < E0 - 1e-6
 

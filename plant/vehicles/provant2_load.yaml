@@ -61,3 +61,11 @@ ground:
                                     # (not in the thesis; chosen for the PROVANT-2's landing gear)
   max_touchdown_speed: 1.0          # faster vertical touchdown of the aircraft is a ground impact [m/s]
   max_touchdown_tilt: 0.35          # larger |phi| or |theta| at touchdown is a ground impact [rad]
+
+aerodynamics:                       # quadratic drag in wind, F = -rho C_D A |v_r| v_r / 2 (not in the thesis;
+                                    # used only by missions with a `turbulence` disturbance; see docs/decisions.md)
+  air_density: 1.225                # rho, ISA sea level [kg/m^3]
+  aircraft_drag_area: [0.040, 0.030, 0.120]  # C_D A along the body axes x, y, z [m^2]: our estimate for the
+                                    # PROVANT-2 (fuselage and nacelles ~0.04 m^2 seen from ahead, rotor disks
+                                    # and arms ~0.12 m^2 seen from above, C_D ~ 1); acts at B
+  load_drag_area: 0.0037            # C_D A of the load [m^2]: a 5 cm radius sphere, C_D = 0.47
