@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "bridge.commands.autopilot",
     "bridge.commands.companion",
     "bridge.commands.sitl",
+    "bridge.commands.campaign",
 )
 
 

@@ -4,7 +4,12 @@
     repeat: command = controller.update(t, measure(state), reference); state = simulator.step(command.u)
 
 Deterministic for a given seed (the one `numpy.random.Generator` of the run draws the measurement
-noise). A controller that raises does not end the flight: the previous command is held, the error
+noise; a child generator spawned from it draws the mission's turbulence, so the wind of a flight is
+fixed by its seed too).
+
+A `PlantVariation` makes the flown plant differ from the mission's vehicle (rope length, mass and
+inertia scales: the campaign perturbations of `bridge.campaign.perturb`); the controller is always
+built for the mission's vehicle, as a real controller is designed for the nominal model. A controller that raises does not end the flight: the previous command is held, the error
 is logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
 plant reports an outcome (ground impact, NaN, state bound) or when the wall-clock limit passes
 (TIMEOUT).
@@ -31,7 +36,7 @@ from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
 from plant.sensors import SensorNoise, measure
 from plant.simulator import Simulator, State
-from plant.vehicle import Vehicle, load_vehicle
+from plant.vehicle import MassScales, Vehicle, load_vehicle
 
 LOG = logging.getLogger(__name__)
 
@@ -92,9 +97,45 @@ def mission_vehicle(mission) -> Vehicle:
     return vehicle
 
 
-def mission_simulator(mission, vehicle: Vehicle, period_s: float) -> Simulator:
-    """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)."""
-    return Simulator(vehicle, period=period_s, disturbance=mission.disturbance)
+@dataclasses.dataclass(frozen=True)
+class PlantVariation:
+    """How the flown plant differs from the mission's vehicle: rope length l [m] (None: the mission's)
+    and mass scales; the controller keeps the mission's vehicle."""
+
+    rope_length: float | None = None
+    mass_scales: MassScales = MassScales()
+
+
+WIND_MARGIN_S = 1.0  # the wind is realised this long past the mission's end (then held) [s]
+
+
+def wind_generator(seed: int) -> np.random.Generator:
+    """The generator of a flight's wind: the first child spawned from the flight's generator
+    `default_rng(seed)` (spawning leaves the parent's stream, the measurement noise, untouched)."""
+    return np.random.default_rng(seed).spawn(1)[0]
+
+
+def mission_simulator(
+    mission,
+    vehicle: Vehicle,
+    period_s: float,
+    wind_rng: np.random.Generator | None = None,
+    plant: PlantVariation | None = None,
+) -> Simulator:
+    """The plant of a mission: `vehicle` (varied by `plant`), control period `period_s` [s], the
+    mission's disturbance d(t) and its wind, realised with `wind_rng` (default: `wind_generator` of
+    the mission's seed). A mission with a turbulence entry has the drag of the vehicle file, also when
+    its wind is zero (see `plant.aerodynamics`)."""
+    plant = plant or PlantVariation()
+    if plant.rope_length is not None:
+        vehicle = vehicle.with_rope_length(plant.rope_length)
+    wind = None
+    if mission.wind is not None:
+        rng = wind_rng if wind_rng is not None else wind_generator(mission.seed)
+        wind = mission.wind.realise(rng, mission.duration + WIND_MARGIN_S)
+    return Simulator(
+        vehicle, period=period_s, disturbance=mission.disturbance, wind=wind, mass_scales=plant.mass_scales
+    )
 
 
 def reset_to_initial(simulator: Simulator, mission) -> State:
@@ -127,8 +168,11 @@ def fly(
     wall_limit_s: float | None = None,
     on_step: Callable[[State, object], None] | None = None,
     observer: FlightObserver | None = None,
+    plant: PlantVariation | None = None,
 ) -> FlightResult:
     """Fly `mission` (a `missions.Mission`) in lockstep and return the result with its summary.
+
+    plant: how the flown plant differs from the mission's vehicle (the controller's model).
 
     BLAS is held to one thread for the flight: the matrices are small and more threads only spin
     against the plant on a small machine (the LTV-MPC step was 5-30x slower with them).
@@ -136,21 +180,21 @@ def fly(
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        result = _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer)
+        result = _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer, plant)
     if observer is not None:
         observer.flight_ended(result)
     return result
 
 
-def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer) -> FlightResult:
+def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer, plant) -> FlightResult:
     name = controller_name or mission.controller
     seed = mission.seed if seed is None else int(seed)
     vehicle = mission_vehicle(mission)
     overrides = mission.controller_overrides if name == mission.controller else {}
     controller: Controller = make_controller(name, vehicle, overrides, obstacles=mission.obstacles)
-    simulator = mission_simulator(mission, vehicle, controller.period_s)
-    state = reset_to_initial(simulator, mission)
     rng = np.random.default_rng(seed)
+    simulator = mission_simulator(mission, vehicle, controller.period_s, rng.spawn(1)[0], plant)
+    state = reset_to_initial(simulator, mission)
     noise = mission_noise(mission)
     reference = mission.reference
     controller.reset(measure(state, noise, rng), reference)

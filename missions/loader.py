@@ -14,6 +14,7 @@ Relative paths in a mission file (vehicle, reference.plan) are relative to the m
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import types
 from collections.abc import Collection
@@ -34,6 +35,7 @@ from missions.noise import NoiseSpec
 from missions.obstacles import Cylinder, Prism, Sphere, counter_clockwise, polygon_problem
 from missions.qgc import load_plan
 from missions.segments import build_reference
+from missions.turbulence import W20_BY_INTENSITY, Turbulence, low_altitude_parameters
 from missions.yamlio import read_yaml
 from plant.vehicle import VehicleFileError, default_vehicle_path, load_vehicle
 
@@ -98,7 +100,7 @@ _TAG_CHOICES = MappingProxyType(
         "segments": schema.SEGMENT_KINDS,
         "yaw": ("constant", "ramp", "head_on"),
         "obstacles": ("sphere", "cylinder", "prism"),
-        "disturbance": ("constant", "ramp", "gust"),
+        "disturbance": ("constant", "ramp", "gust", "turbulence"),
     }
 )
 
@@ -307,6 +309,7 @@ class _Assembler:
             tracks=spec.tracks,
             obstacles=obstacles,
             disturbance=self.disturbance(),
+            wind=self.wind(reference, vehicle),
             noise=NoiseSpec(**spec.noise.model_dump()),
             controller=spec.controller,
             controller_overrides=overrides,
@@ -373,9 +376,25 @@ class _Assembler:
                     where = f"obstacles[{k}]" if k < n_own else f"a fence of {plan_path}"
                     self.fail("initial", f"the {who} starts at {_fmt(point)} m, inside {where} ({obstacle.describe()})")
 
+    def wind(self, reference, vehicle) -> Turbulence | None:
+        """The mission's wind (at most one `turbulence` entry), or None."""
+        entries = [(k, d) for k, d in enumerate(self.spec.disturbance) if isinstance(d, schema.TurbulenceSpec)]
+        if len(entries) > 1:
+            self.fail(f"disturbance[{entries[1][0]}]", "only one turbulence entry per mission")
+        if not entries:
+            return None
+        k, spec = entries[0]
+        if vehicle.aerodynamics is None:
+            self.fail(
+                f"disturbance[{k}]", f"the vehicle file {vehicle.source} has no aerodynamics section (drag areas)"
+            )
+        return turbulence_from_spec(spec, mean_reference_height(reference) if spec.altitude is None else spec.altitude)
+
     def disturbance(self) -> DisturbanceProfile:
         pieces = []
         for d in self.spec.disturbance:
+            if isinstance(d, schema.TurbulenceSpec):
+                continue
             force = _frozen(d.force)
             if isinstance(d, schema.ConstantForceSpec):
                 pieces.append(ConstantForce(d.body, force, float(d.start), _z(d.end, math.inf)))
@@ -393,6 +412,33 @@ class _Assembler:
                     )
                 )
         return DisturbanceProfile(tuple(pieces))
+
+
+def mean_reference_height(reference) -> float:
+    """Mean height of the reference's tracked point over its duration, sampled every second [m]
+    (the default altitude of the low-altitude turbulence model)."""
+    times = np.linspace(0.0, reference.duration, max(2, int(reference.duration) + 1))
+    return float(np.mean([reference.at(float(t)).p_d[0][2] for t in times]))
+
+
+def turbulence_from_spec(spec: schema.TurbulenceSpec, altitude: float) -> Turbulence:
+    """The `Turbulence` of a validated `turbulence` entry, at `altitude` [m] when it has none of its own."""
+    mean = _frozen(spec.mean_wind)
+    airspeed = None if spec.airspeed is None else float(spec.airspeed)
+    if spec.sigma is not None:
+        _, lengths = low_altitude_parameters(0.0, altitude)
+        if spec.scale_lengths is not None:
+            lengths = np.array(spec.scale_lengths, dtype=float)
+        V = Turbulence.default_airspeed(mean) if airspeed is None else airspeed
+        return Turbulence(mean, _frozen(spec.sigma), _frozen(lengths), V, altitude=float(altitude))
+    if spec.intensity is not None:
+        w20 = W20_BY_INTENSITY[spec.intensity]
+    else:
+        w20 = 0.0 if spec.wind_speed_20ft is None else float(spec.wind_speed_20ft)
+    turbulence = Turbulence.low_altitude(w20, altitude, mean, airspeed)
+    if spec.scale_lengths is not None:
+        turbulence = dataclasses.replace(turbulence, scale_lengths=_frozen(spec.scale_lengths))
+    return turbulence
 
 
 def _frozen(values) -> np.ndarray:

@@ -19,6 +19,7 @@ from missions.geodesy import LocalFrame
 from missions.noise import NoiseSpec
 from missions.obstacles import Obstacle
 from missions.reference import Reference, Tracks
+from missions.turbulence import Turbulence
 
 
 class FrozenMapping(Mapping):
@@ -80,7 +81,8 @@ class Mission:
     rope_length: override of the vehicle's rope length l [m] (None: the vehicle's);
     initial: `Initial`; duration: simulated time [s]; reference: `Reference`; tracks: "load" or
     "uav" (which point the reference positions are of); obstacles: spheres, cylinders, prisms;
-    disturbance: d(t) = [d_B, d_L] [N]; noise: `NoiseSpec`; controller: registry name;
+    disturbance: d(t) = [d_B, d_L] [N]; wind: mean wind and Dryden turbulence (`Turbulence`, realised
+    per flight from its seed; None: still air, no drag); noise: `NoiseSpec`; controller: registry name;
     controller_overrides: read-only mapping of plain values; seed: of the run's random generator;
     origin: geodetic origin of the local ENU frame (None if the mission gives none and has no .plan);
     plan: the .plan file the reference came from, if any; segment_origins: for each segment index
@@ -102,6 +104,7 @@ class Mission:
     controller: str
     controller_overrides: Mapping[str, Any] = dataclasses.field(default_factory=FrozenMapping)
     seed: int = 0
+    wind: Turbulence | None = None
     origin: LocalFrame | None = None
     plan: Path | None = None
     segment_origins: tuple[str, ...] = ()

@@ -31,6 +31,12 @@ def _extrusion_distance(d_xy: np.ndarray, z: np.ndarray, z_min: float, z_max: fl
     return np.minimum(np.maximum(d_xy, d_z), 0.0) + outside
 
 
+def _frozen(values: np.ndarray) -> np.ndarray:
+    arr = np.array(values, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
 class _Solid:
     """What every obstacle shares: containment from its signed distance."""
 
@@ -56,6 +62,10 @@ class Sphere(_Solid):
         d = np.linalg.norm(pts - self.centre, axis=1) - self.radius
         return float(d[0]) if single else d
 
+    def translated(self, dx: float, dy: float) -> Sphere:
+        """The same sphere moved by (dx, dy) [m] horizontally."""
+        return dataclasses.replace(self, centre=_frozen(self.centre + np.array([dx, dy, 0.0])))
+
     def describe(self) -> str:
         c = ", ".join(f"{v:g}" for v in self.centre)
         return f"sphere centre [{c}] m, radius {self.radius:g} m, d* {self.d_star:g} m"
@@ -80,6 +90,10 @@ class Cylinder(_Solid):
         d = _extrusion_distance(d_xy, pts[:, 2], self.z_min, self.z_max)
         return float(d[0]) if single else d
 
+    def translated(self, dx: float, dy: float) -> Cylinder:
+        """The same cylinder moved by (dx, dy) [m] horizontally."""
+        return dataclasses.replace(self, centre_xy=_frozen(self.centre_xy + np.array([dx, dy])))
+
     def describe(self) -> str:
         c = ", ".join(f"{v:g}" for v in self.centre_xy)
         return f"cylinder axis [{c}] m, radius {self.radius:g} m, z {_z_text(self.z_min, self.z_max)}, d* {self.d_star:g} m"
@@ -102,6 +116,10 @@ class Prism(_Solid):
         d_xy = polygon_signed_distance(pts[:, :2], self.vertices_xy)
         d = _extrusion_distance(d_xy, pts[:, 2], self.z_min, self.z_max)
         return float(d[0]) if single else d
+
+    def translated(self, dx: float, dy: float) -> Prism:
+        """The same prism moved by (dx, dy) [m] horizontally."""
+        return dataclasses.replace(self, vertices_xy=_frozen(self.vertices_xy + np.array([dx, dy])))
 
     def describe(self) -> str:
         return f"prism of {len(self.vertices_xy)} vertices, z {_z_text(self.z_min, self.z_max)}, d* {self.d_star:g} m"

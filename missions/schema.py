@@ -300,7 +300,30 @@ class GustForceSpec(Model):
     fall: Positive | None = None
 
 
-DisturbanceSpec = Annotated[ConstantForceSpec | RampForceSpec | GustForceSpec, Field(discriminator="kind")]
+class TurbulenceSpec(Model):
+    """Mean wind plus Dryden turbulence (`missions.turbulence`): forces on both bodies through the drag
+    areas of the vehicle file. Intensity: one of `intensity` (MIL-HDBK-1797 low altitude: light,
+    moderate, severe), `wind_speed_20ft` (W_20 [m/s] of the low-altitude model) or `sigma` [m/s]
+    (with `scale_lengths` [m], default those of the low-altitude model); none: the mean wind alone."""
+
+    kind: Literal["turbulence"]
+    mean_wind: Vec3 = (0.0, 0.0, 0.0)  # [m/s] inertial, the direction the air moves to
+    intensity: Literal["light", "moderate", "severe"] | None = None
+    wind_speed_20ft: NonNegative | None = None  # W_20 [m/s]
+    sigma: tuple[NonNegative, NonNegative, NonNegative] | None = None  # [u, v, w] [m/s]
+    scale_lengths: tuple[Positive, Positive, Positive] | None = None  # [L_u, L_v, L_w] [m]
+    altitude: Positive | None = None  # h of the low-altitude model [m] (default: the reference's mean height)
+    airspeed: Positive | None = None  # V [m/s] (default: |mean_wind|, at least 1 m/s)
+
+    @model_validator(mode="after")
+    def _one_intensity(self):
+        _one_of(self, "intensity", "wind_speed_20ft", "sigma", required=False)
+        return self
+
+
+DisturbanceSpec = Annotated[
+    ConstantForceSpec | RampForceSpec | GustForceSpec | TurbulenceSpec, Field(discriminator="kind")
+]
 
 
 # --------------------------------------------------------------------------------------- the rest
@@ -386,5 +409,6 @@ UNION_TAGS = frozenset(
         "cylinder",
         "prism",
         "gust",
+        "turbulence",
     }
 )

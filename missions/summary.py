@@ -81,6 +81,12 @@ def summary_lines(mission: Mission) -> list[str]:
             )
     else:
         lines.append("  disturbance none")
+    if mission.wind is not None:
+        w = mission.wind
+        lines.append(
+            f"  wind        mean {_v(w.mean_wind)} m/s, Dryden sigma [u, v, w] {_v(w.sigma)} m/s, "
+            f"scale lengths {_v(w.scale_lengths)} m, airspeed {w.airspeed:.3g} m/s"
+        )
     return lines
 
 

@@ -38,10 +38,15 @@ def read_yaml(path: Path) -> Any:
         raise MissionError(str(path), "", "file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise MissionError(str(path), "", f"cannot read the file ({getattr(exc, 'strerror', None) or exc})") from None
+    return parse_yaml(text, path)
+
+
+def parse_yaml(text: str, source: str | Path) -> Any:
+    """The parsed YAML document `text` (duplicate keys refused); MissionError naming `source`."""
     try:
         return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "(top level)"
         problem = getattr(exc, "problem", None) or "not valid YAML"
-        raise MissionError(str(path), where, f"not valid YAML: {problem}") from None
+        raise MissionError(str(source), where, f"not valid YAML: {problem}") from None

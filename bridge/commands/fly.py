@@ -47,6 +47,15 @@ def register(subparsers) -> None:
         help="the {vehicle} chunk of the telemetry keys (default: the vehicle file's name)",
     )
     p.add_argument("--timeout", type=float, metavar="S", help="wall-clock limit [s]; the run ends as timeout")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a perturbation of the campaigns (repeatable): rope_length, load_mass, aircraft_mass_scale, "
+        "aircraft_inertia_scale, noise_scale, turbulence_intensity, mean_wind_speed, mean_wind_direction_deg, "
+        "gust_scale, obstacle.K.dx, obstacle.K.dy (see docs/campaigns.md)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     zenoh_pub.add_arguments(p)
     p.set_defaults(handler=run)
@@ -73,6 +82,8 @@ def print_table(summary: dict, out=None) -> None:
     out = sys.stdout if out is None else out
     print(f"mission {summary['mission']}  controller {summary['controller']}  seed {summary['seed']}", file=out)
     print(f"outcome: {summary['outcome']} ({summary['outcome_detail']}) after {summary['duration_s']:.2f} s", file=out)
+    if summary.get("perturbation"):
+        print("  perturbed: " + ", ".join(f"{k} = {v:.6g}" for k, v in summary["perturbation"].items()), file=out)
     print("  MSE   " + "  ".join(f"{k} {v:.3e}" for k, v in summary["mse"].items()), file=out)
     print("  IADU  " + "  ".join(f"{k} {v:.4g}" for k, v in summary["iadu"].items()), file=out)
     for loop, stats in summary["step_time_ms"].items():
@@ -118,12 +129,22 @@ def run(args: argparse.Namespace) -> int:
             f"{mission.source}: controller: {mission.controller!r} is not available yet; "
             f"choose one with --controller ({', '.join(controller_names())})"
         )
+    perturbation = parse_sets(args.set, mission)
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     observer = _telemetry(args, mission)
     try:
-        result = fly(
-            mission, args.controller, args.seed, progress=progress, wall_limit_s=args.timeout, observer=observer
-        )
+        if perturbation:
+            from bridge.campaign.task import fly_perturbed
+
+            seed = mission.seed if args.seed is None else args.seed
+            name = args.controller or mission.controller
+            result = fly_perturbed(
+                mission, name, seed, perturbation, args.timeout, progress=progress, observer=observer
+            )
+        else:
+            result = fly(
+                mission, args.controller, args.seed, progress=progress, wall_limit_s=args.timeout, observer=observer
+            )
     except ValueError as exc:  # e.g. an unknown controller override in the mission
         raise UserError(f"{mission.source}: {exc}") from None
     finally:
@@ -142,6 +163,26 @@ def run(args: argparse.Namespace) -> int:
         if args.report:
             write_report(data, args.report)
     return 0 if result.outcome.ok else 1
+
+
+def parse_sets(items: list[str], mission) -> dict[str, float]:
+    """--set NAME=VALUE items as {name: value}; UserError naming the bad item."""
+    from bridge.campaign.perturb import check_values
+
+    values: dict[str, float] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise UserError(f"--set {item!r}: expected NAME=VALUE")
+        try:
+            values[name] = float(text)
+        except ValueError:
+            raise UserError(f"--set {item!r}: {text!r} is not a number") from None
+    problem = check_values(values, len(mission.obstacles))
+    if problem:
+        raise UserError(f"--set {problem}")
+    return values
 
 
 def vehicle_name(mission, override: str | None) -> str:
