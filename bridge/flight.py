@@ -35,7 +35,7 @@ from controllers.registry import make_controller
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
 from plant.sensors import SensorNoise, measure
-from plant.simulator import Simulator, State
+from plant.simulator import PlantCode, Simulator, State
 from plant.vehicle import MassScales, Vehicle, load_vehicle
 
 LOG = logging.getLogger(__name__)
@@ -121,11 +121,12 @@ def mission_simulator(
     period_s: float,
     wind_rng: np.random.Generator | None = None,
     plant: PlantVariation | None = None,
+    builds: PlantBuilds | None = None,
 ) -> Simulator:
     """The plant of a mission: `vehicle` (varied by `plant`), control period `period_s` [s], the
     mission's disturbance d(t) and its wind, realised with `wind_rng` (default: `wind_generator` of
     the mission's seed). A mission with a turbulence entry has the drag of the vehicle file, also when
-    its wind is zero (see `plant.aerodynamics`)."""
+    its wind is zero (see `plant.aerodynamics`). `builds`: compiled plants kept from earlier flights."""
     plant = plant or PlantVariation()
     if plant.rope_length is not None:
         vehicle = vehicle.with_rope_length(plant.rope_length)
@@ -133,9 +134,29 @@ def mission_simulator(
     if mission.wind is not None:
         rng = wind_rng if wind_rng is not None else wind_generator(mission.seed)
         wind = mission.wind.realise(rng, mission.duration + WIND_MARGIN_S)
+    code = builds.plant_code(vehicle, period_s) if builds is not None else None
     return Simulator(
-        vehicle, period=period_s, disturbance=mission.disturbance, wind=wind, mass_scales=plant.mass_scales
+        vehicle, period=period_s, disturbance=mission.disturbance, wind=wind, mass_scales=plant.mass_scales, code=code
     )
+
+
+class PlantBuilds:
+    """The compiled plants (`plant.simulator.PlantCode`) of one process, by vehicle and period: a
+    campaign worker keeps one so that its flights after the first skip generating the plant's code.
+    The flights are the same with or without it (the code keeps no state between calls)."""
+
+    def __init__(self) -> None:
+        self._codes: dict[str, PlantCode] = {}
+
+    def plant_code(self, vehicle: Vehicle, period_s: float, dt: float = 0.001) -> PlantCode:
+        substeps = round(period_s / dt)
+        key = PlantCode.key_of(vehicle, substeps, dt, True)
+        if key not in self._codes:
+            self._codes[key] = PlantCode.build(vehicle, substeps, dt)
+        return self._codes[key]
+
+    def __len__(self) -> int:
+        return len(self._codes)
 
 
 def reset_to_initial(simulator: Simulator, mission) -> State:
@@ -169,10 +190,12 @@ def fly(
     on_step: Callable[[State, object], None] | None = None,
     observer: FlightObserver | None = None,
     plant: PlantVariation | None = None,
+    builds: PlantBuilds | None = None,
 ) -> FlightResult:
     """Fly `mission` (a `missions.Mission`) in lockstep and return the result with its summary.
 
     plant: how the flown plant differs from the mission's vehicle (the controller's model).
+    builds: compiled plants to reuse (a campaign worker's `PlantBuilds`).
 
     BLAS is held to one thread for the flight: the matrices are small and more threads only spin
     against the plant on a small machine (the LTV-MPC step was 5-30x slower with them).
@@ -180,20 +203,20 @@ def fly(
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        result = _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer, plant)
+        result = _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer, plant, builds)
     if observer is not None:
         observer.flight_ended(result)
     return result
 
 
-def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer, plant) -> FlightResult:
+def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observer, plant, builds) -> FlightResult:
     name = controller_name or mission.controller
     seed = mission.seed if seed is None else int(seed)
     vehicle = mission_vehicle(mission)
     overrides = mission.controller_overrides if name == mission.controller else {}
     controller: Controller = make_controller(name, vehicle, overrides, obstacles=mission.obstacles)
     rng = np.random.default_rng(seed)
-    simulator = mission_simulator(mission, vehicle, controller.period_s, rng.spawn(1)[0], plant)
+    simulator = mission_simulator(mission, vehicle, controller.period_s, rng.spawn(1)[0], plant, builds)
     state = reset_to_initial(simulator, mission)
     noise = mission_noise(mission)
     reference = mission.reference

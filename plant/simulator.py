@@ -52,7 +52,7 @@ import numpy as np
 from plant.aerodynamics import N_AERO, N_WIND, drag_forces, load_drag
 from plant.codegen import InterpretedFunction, compile_function
 from plant.coordinates import FREE_UAV, LOAD, N_U, UAV, Perspective
-from plant.integrator import build_integrators
+from plant.integrator import Integrators, build_integrators
 from plant.model import N_DIST, Model
 from plant.outcome import RunOutcome
 from plant.perspectives import PerspectiveMap
@@ -113,11 +113,58 @@ class State:
         return self.x_load[LOAD.qs("x_L", "y_L", "z_L")]
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlantCode:
+    """The compiled parts of a simulator: the three integrators and the two perspective maps.
+
+    They depend on the vehicle's geometry, its nominal masses (the mass scales and the rope length
+    are runtime inputs), the number of sub-steps and the step, never on a flight: the functions keep
+    no state between calls, so one `PlantCode` serves any number of simulators of that vehicle in
+    one thread, one after the other (a campaign worker builds it once; `Simulator(code=...)`).
+    Building it generates the C code of every function (about 1 s) even when the libraries are cached.
+    """
+
+    key: str
+    integrators: Integrators
+    to_uav: object
+    to_load: object
+
+    @staticmethod
+    def key_of(vehicle: Vehicle, substeps: int, dt: float, compiled: bool) -> str:
+        """What the code depends on: the vehicle (rope length and drag areas aside), sub-steps, step."""
+        fixed = dataclasses.replace(vehicle, l=1.0, aerodynamics=None, source="")
+        return f"{fixed.fingerprint()}|substeps={substeps}|dt={dt!r}|compiled={compiled}"
+
+    @classmethod
+    def build(
+        cls, vehicle: Vehicle, substeps: int, dt: float, compiled: bool = True, cache_dir: Path | None = None
+    ) -> PlantCode:
+        """Generate (and compile once, cached on disk) the plant of `vehicle`."""
+        integrators = build_integrators(
+            Model(vehicle, Perspective.UAV, plant=True),
+            Model(vehicle, Perspective.LOAD, plant=True),
+            Model(vehicle, FREE_UAV, plant=True),
+            substeps,
+            compiled,
+            cache_dir,
+        )
+        maps = PerspectiveMap()
+        if compiled:
+            to_uav, to_load = (
+                compile_function(maps.load_to_uav, cache_dir),
+                compile_function(maps.uav_to_load, cache_dir),
+            )
+        else:
+            to_uav, to_load = InterpretedFunction(maps.load_to_uav), InterpretedFunction(maps.uav_to_load)
+        return cls(cls.key_of(vehicle, substeps, dt, compiled), integrators, to_uav, to_load)
+
+
 class Simulator:
     """The tilt-rotor with its load, integrated one control period per `step`.
 
     `vehicle` is the plant as the vehicle file gives it; with `mass_scales` the plant flown is
-    `vehicle.scaled(mass_scales)` (`self.vehicle`).
+    `vehicle.scaled(mass_scales)` (`self.vehicle`). `code`: the compiled parts, built before for the
+    same vehicle (`PlantCode`); default: built here.
     """
 
     def __init__(
@@ -134,6 +181,7 @@ class Simulator:
         slack_tension: float = 0.05,
         compiled: bool = True,
         cache_dir: Path | None = None,
+        code: PlantCode | None = None,
     ):
         substeps = round(period / dt)
         if substeps < 1 or not math.isclose(substeps * dt, period, rel_tol=1e-9):
@@ -151,24 +199,15 @@ class Simulator:
         self.ground_height = float(ground_height)
         self.bounds = bounds
         self.slack_tension = slack_tension
-        self.integrators = build_integrators(
-            Model(vehicle, Perspective.UAV, plant=True),
-            Model(vehicle, Perspective.LOAD, plant=True),
-            Model(vehicle, FREE_UAV, plant=True),
-            substeps,
-            compiled,
-            cache_dir,
-        )
+        if code is None:
+            code = PlantCode.build(vehicle, substeps, dt, compiled, cache_dir)
+        elif code.key != PlantCode.key_of(vehicle, substeps, dt, compiled):
+            raise ValueError("the plant code was built for another vehicle, period or integration step")
+        self.code = code
+        self.integrators = code.integrators
+        self._to_uav, self._to_load = code.to_uav, code.to_load
         self._p = mass_scales.as_array()
         self._k_aero = vehicle.aerodynamics.coefficients() if wind is not None else np.zeros(N_AERO)
-        maps = PerspectiveMap()
-        self._maps = maps
-        if compiled:
-            self._to_uav = compile_function(maps.load_to_uav, cache_dir)
-            self._to_load = compile_function(maps.uav_to_load, cache_dir)
-        else:
-            self._to_uav = InterpretedFunction(maps.load_to_uav)
-            self._to_load = InterpretedFunction(maps.uav_to_load)
         self._bound_rows = {c.name: self._bound_vector(c) for c in (UAV, LOAD, FREE_UAV)}
         self._u_min = vehicle.limits.u_min
         self._u_max = vehicle.limits.u_max

@@ -266,6 +266,9 @@ def _fly_all(client, pending, rows: dict, log: RowLog, progress: Progress) -> tu
     """Submit every pending flight and record each row as it finishes (cancelled on interrupt)."""
     from distributed import as_completed
 
+    from bridge.campaign.worker import PlantBuildsPlugin
+
+    client.register_plugin(PlantBuildsPlugin())
     run = uuid.uuid4().hex[:8]
     futures = {
         client.submit(run_flight, task.as_dict(), key=f"flight-{task.index}-{run}", pure=False): task

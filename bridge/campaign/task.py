@@ -72,12 +72,20 @@ def _run_flight(task: dict) -> dict:
         "seed": task["seed"],
     }
     try:
+        from bridge.campaign.worker import worker_builds
         from missions.loader import mission_from_data
         from missions.yamlio import parse_yaml
 
         path = Path(spec["path"])
         mission = mission_from_data(parse_yaml(spec["text"], path), path)
-        result = fly_perturbed(mission, task["controller"], task["seed"], task["perturbation"], task["wall_limit_s"])
+        result = fly_perturbed(
+            mission,
+            task["controller"],
+            task["seed"],
+            task["perturbation"],
+            task["wall_limit_s"],
+            builds=worker_builds(),
+        )
         summary = result.summary
     except Exception as exc:  # noqa: BLE001 - a crashed flight is a row, never a lost campaign
         LOG.error("flight %s crashed: %s", task["index"], traceback.format_exc(limit=4))
