@@ -4,6 +4,9 @@
 - `tiltrotor bench telemetry [--sink zenoh|mcap|both] [--controller NAME]`: a flight of the mission
   (default ch3_square, 1500 steps) publishing every topic of the telemetry table each control step;
   the wall time of the publishing per step (median, p99) against the 12 ms budget.
+- `tiltrotor bench campaign [--campaign SPEC] [--limit N]`: flights per minute of the first N flights
+  of a campaign (default campaigns/obstacles.yaml, 12 flights) with 1 and then 2 embedded Dask
+  workers, the speed-up and the engine's overhead per flight (`bridge.campaign.bench`).
 - `tiltrotor bench autopilot`: one period of the SITL autopilot without a companion (built-in
   stabiliser holding the hover, plant, telemetry packed and sent on the three UDP links, PX4 rates).
 - `tiltrotor bench --controller NAME ...`: controller steps on recorded states. The states are
@@ -42,9 +45,9 @@ def register(subparsers) -> None:
     p.add_argument(
         "target",
         nargs="?",
-        choices=["plant", "telemetry", "autopilot"],
+        choices=["plant", "telemetry", "autopilot", "campaign"],
         help="plant: the simulator alone (RK4 at 1 kHz, 12 ms steps); telemetry: publishing cost per "
-        "control step; autopilot: one SITL autopilot period",
+        "control step; autopilot: one SITL autopilot period; campaign: flights per minute with 1 and 2 workers",
     )
     p.add_argument(
         "--sink",
@@ -64,6 +67,12 @@ def register(subparsers) -> None:
     p.add_argument("--backend", choices=["daqp", "osqp"], help="QP back-end of the MPCs (default: each one's own)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle YAML for the plant benchmark (default: the shipped one)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated time of the plant benchmark [s] (default 20)")
+    p.add_argument(
+        "--campaign", metavar="SPEC", help="campaign benchmark: the campaign file (default campaigns/obstacles.yaml)"
+    )
+    p.add_argument(
+        "--limit", type=int, default=12, metavar="N", help="campaign benchmark: the first N flights (default 12)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run)
 
@@ -262,7 +271,51 @@ def bench_telemetry(mission_name: str, steps: int, sink_kind: str, controller: s
     }
 
 
+def default_campaign() -> str:
+    """campaigns/obstacles.yaml of the working directory, else of the source tree."""
+    from pathlib import Path
+
+    here = Path("campaigns") / "obstacles.yaml"
+    if here.is_file():
+        return str(here)
+    return str(Path(__file__).resolve().parents[2] / "campaigns" / "obstacles.yaml")
+
+
+def run_campaign_bench(args: argparse.Namespace) -> int:
+    from bridge.campaign.bench import bench_campaign
+    from bridge.campaign.spec import load_campaign
+    from bridge.commands.campaign import quiet_engine_logs
+    from bridge.errors import UserError
+
+    if args.limit < 2:
+        raise UserError(f"--limit: at least 2 flights (two workers), got {args.limit}")
+    if not getattr(args, "verbose", False):
+        quiet_engine_logs()
+    campaign = load_campaign(args.campaign or default_campaign())
+    result = bench_campaign(campaign, args.limit)
+    result["machine"] = machine()
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(
+        f"campaign {result['campaign']}: the first {result['flights']} flights with 1 and 2 embedded workers "
+        f"on {result['machine']}; load average {result['load_before'][0]:.2f} before, {result['load_after'][0]:.2f} after"
+    )
+    for r in result["runs"]:
+        print(
+            f"  {r['workers']} worker(s): {r['flights_per_min']:.2f} flights/min (makespan {r['makespan_s']:.1f} s, "
+            f"cluster start {r['cluster_start_s']:.1f} s); per flight: task {r['task_time_s_mean']:.2f} s = flight loop "
+            f"{r['flight_loop_s_mean']:.2f} s + building {r['build_s_mean']:.2f} s; engine overhead "
+            f"{1e3 * r['engine_overhead_s_per_flight']:.0f} ms = {100 * r['engine_overhead_fraction']:.2f} % of a task; "
+            f"idle tail {r['idle_tail_s']:.1f} s; outcomes {r['outcomes']}"
+        )
+    print(f"  speed-up 2 vs 1 worker: {result['speed_up']:.2f}x (goal >= 1.8x on 2 free cores)")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.target == "campaign":
+        return run_campaign_bench(args)
     if args.target == "telemetry":
         result = bench_telemetry(args.mission, args.steps, args.sink, (args.controller or ["lti-mpc"])[0])
         if args.json:

@@ -45,6 +45,9 @@ def quiet_engine_logs() -> None:
             logger = logging.getLogger(name)
             if logger.level < logging.WARNING:
                 logger.setLevel(logging.WARNING)
+    # "Worker process still alive after 4 s, killing": the nanny ending a worker busy in a flight (Ctrl-C)
+    # or slow to exit on a loaded machine; expected, not a problem to report
+    logging.getLogger("distributed.nanny").setLevel(logging.ERROR)
 
 
 def run(args: argparse.Namespace) -> int:
