@@ -256,6 +256,18 @@ def test_the_row_log_drops_a_torn_last_line(tmp_path):
     assert log.path.read_text().count("\n") == 2 and log.path.read_text().endswith("\n")
 
 
+def test_the_engine_overhead_is_the_waiting_between_tasks():
+    from bridge.campaign.bench import timeline
+
+    rows = [
+        {"task.worker": "a", "task.start": 101.0, "task.end": 103.0},
+        {"task.worker": "b", "task.start": 102.0, "task.end": 106.0},
+        {"task.worker": "a", "task.start": 103.5, "task.end": 105.0},
+    ]
+    engine_s, tail_s, used = timeline(rows, 100.0, 107.0)
+    assert engine_s == pytest.approx(1.0 + 0.5 + 2.0) and tail_s == pytest.approx(2.0 + 1.0) and used == 2
+
+
 # ---------------------------------------------------------------------------------------- a campaign
 def test_acceptance_campaign_on_the_embedded_cluster(tmp_path):
     """2 controllers x 8 seeds x 2 perturbation draws of a short mission, on 2 worker processes."""

@@ -37,6 +37,22 @@ def _warm() -> bool:
     return True
 
 
+def timeline(rows: list[dict], start: float, end: float) -> tuple[float, float, int]:
+    """(engine time, idle tail, workers used) of rows flown between `start` and `end` (wall clock [s]):
+    per worker, the wait before its first task plus the gaps between its tasks (the engine), and the
+    time after its last task (the tail), summed over the workers."""
+    by_worker: dict[str, list[dict]] = {}
+    for row in rows:
+        by_worker.setdefault(row["task.worker"], []).append(row)
+    engine_s = tail_s = 0.0
+    for mine in by_worker.values():
+        mine = sorted(mine, key=lambda r: r["task.start"])
+        engine_s += mine[0]["task.start"] - start
+        engine_s += sum(b["task.start"] - a["task.end"] for a, b in zip(mine, mine[1:], strict=False))
+        tail_s += max(0.0, end - mine[-1]["task.end"])
+    return engine_s, tail_s, len(by_worker)
+
+
 def run_flights(campaign: Campaign, limit: int, workers: int) -> dict:
     """Fly the first `limit` flights of `campaign` on `workers` fresh worker processes; the timings."""
     from distributed import as_completed
@@ -55,16 +71,7 @@ def run_flights(campaign: Campaign, limit: int, workers: int) -> dict:
         futures = [client.submit(run_flight, t.as_dict(), pure=False) for t in tasks]
         rows = [f.result() for f in as_completed(futures)]
         makespan = time.perf_counter() - t0
-    by_worker: dict[str, list[dict]] = {}
-    for row in rows:
-        by_worker.setdefault(row["task.worker"], []).append(row)
-    engine_s = tail_s = 0.0
-    end = t0_wall + makespan
-    for mine in by_worker.values():
-        mine.sort(key=lambda r: r["task.start"])
-        engine_s += mine[0]["task.start"] - t0_wall
-        engine_s += sum(b["task.start"] - a["task.end"] for a, b in zip(mine, mine[1:], strict=False))
-        tail_s += max(0.0, end - mine[-1]["task.end"])
+    engine_s, tail_s, used = timeline(rows, t0_wall, t0_wall + makespan)
     task_times = np.array([r["task.time_s"] for r in rows])
     loops = np.array([number(r, "wall_time_s") for r in rows])
     return {
@@ -80,7 +87,7 @@ def run_flights(campaign: Campaign, limit: int, workers: int) -> dict:
         "engine_overhead_s_per_flight": engine_s / len(rows),
         "engine_overhead_fraction": engine_s / len(rows) / float(np.mean(task_times)),
         "idle_tail_s": tail_s,
-        "workers_used": len(by_worker),
+        "workers_used": used,
     }
 
 

@@ -237,19 +237,20 @@ def run_campaign(campaign: Campaign, options: RunOptions, stream: TextIO | None 
     interrupted = False
     start = time.perf_counter()
     engine_start = 0.0
-    flown = failed = 0
     if pending:
         try:
             with _sigterm_as_interrupt(), engine(options.workers, options.scheduler) as client:
                 engine_start = time.perf_counter() - start
-                flown, failed = _fly_all(client, pending, rows, log, progress)
+                if options.scheduler and not client.scheduler_info().get("workers"):
+                    stream.write(
+                        f"waiting for workers to connect to {options.scheduler} (dask worker {options.scheduler})\n"
+                    )
+                _fly_all(client, pending, rows, log, progress)
         except KeyboardInterrupt:
             interrupted = True
         finally:
             progress.close()
     wall = time.perf_counter() - start
-    flown = progress.flown
-    failed = progress.failed
     done_rows = [rows[i] for i in sorted(rows)]
     if done_rows:
         write_parquet(done_rows, options.out / RESULTS_FILE)
@@ -258,11 +259,18 @@ def run_campaign(campaign: Campaign, options: RunOptions, stream: TextIO | None 
 
             write_report(done_rows, campaign, options.out / REPORT_DIR)
     return RunSummary(
-        len(tasks), len(tasks) - len(pending), flown, failed, interrupted, wall, engine_start, tuple(done_rows)
+        len(tasks),
+        len(tasks) - len(pending),
+        progress.flown,
+        progress.failed,
+        interrupted,
+        wall,
+        engine_start,
+        tuple(done_rows),
     )
 
 
-def _fly_all(client, pending, rows: dict, log: RowLog, progress: Progress) -> tuple[int, int]:
+def _fly_all(client, pending, rows: dict, log: RowLog, progress: Progress) -> None:
     """Submit every pending flight and record each row as it finishes (cancelled on interrupt)."""
     from distributed import as_completed
 
@@ -289,7 +297,6 @@ def _fly_all(client, pending, rows: dict, log: RowLog, progress: Progress) -> tu
     except BaseException:
         client.cancel(list(futures))
         raise
-    return progress.flown, progress.failed
 
 
 def outcome_counts(rows) -> dict[str, int]:
