@@ -155,15 +155,17 @@ def test_a_worker_killed_mid_flight_has_its_flight_flown_elsewhere(embedded, das
             busy = {w: keys for w, keys in client.processing().items() if keys}
             if done >= 1 and busy:  # a flight is in progress on this worker: kill it (no nanny restarts it)
                 worker = next(iter(busy))
-                pid = client.scheduler_info()["workers"][worker]["pid"]
+                pid = client.run(os.getpid, workers=[worker])[worker]
                 os.kill(pid, signal.SIGKILL)
-                killed = (worker, busy[worker])
+                killed = (pid, [int(str(key).split("-")[1]) for key in busy[worker]])  # keys flight-INDEX-RUN
             time.sleep(0.1)
     stdout, stderr = campaign.communicate(timeout=600)
     assert killed is not None and campaign.returncode == 0, stderr
     result = pq.read_table(out / "results.parquet").to_pylist()
     assert len(result) == 8 and all(r["outcome"] == "completed" for r in result)
-    assert len({r["task.worker"] for r in result}) == 2  # the survivor flew the rest, the lost flight again
+    pid, lost = killed
+    for index in lost:  # the flight in progress on the killed worker was flown again by the other one
+        assert not result[index]["task.worker"].endswith(f":{pid}")
     assert _differences(rows[:8], result) == []
 
 
