@@ -1,7 +1,8 @@
 """`DIR/report/` of a campaign: success rates, distributions, the worst flights and how to re-fly them.
 
 Files:
-- `report.md`: the campaign, the success rate per controller and mission, medians and spreads of
+- `report.md`: the campaign, the success rate per controller and mission (and how many flights
+  entered an obstacle: no-fly violations, which a completed flight can have), medians and spreads of
   the metrics, the tube containment of the tube MPCs, and the five worst flights per controller,
   each with the one `tiltrotor fly ... --set NAME=VALUE` command that re-flies it alone.
 - `success.png`: success rate (outcome completed) per controller and mission.
@@ -196,8 +197,8 @@ def write_report(rows: Sequence[dict], campaign, directory: Path) -> list[Path]:
         "",
         "## Success rate (outcome completed)",
         "",
-        "| controller | " + " | ".join(missions) + " | outcomes |",
-        "|---|" + "---|" * len(missions) + "---|",
+        "| controller | " + " | ".join(missions) + " | outcomes | flights with no-fly violations |",
+        "|---|" + "---|" * len(missions) + "---|---|",
     ]
     for c in controllers:
         cells = []
@@ -207,9 +208,9 @@ def write_report(rows: Sequence[dict], campaign, directory: Path) -> list[Path]:
         counts: dict[str, int] = {}
         for r in by[c]:
             counts[r.get("outcome")] = counts.get(r.get("outcome"), 0) + 1
-        lines.append(
-            f"| {c} | " + " | ".join(cells) + " | " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + " |"
-        )
+        inside = sum(1 for r in by[c] if number(r, "no_fly_violations") > 0)
+        outcomes = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+        lines.append(f"| {c} | " + " | ".join(cells) + f" | {outcomes} | {inside} of {len(by[c])} |")
     lines += [
         "",
         "## Metrics per controller (median, and 10th-90th percentile)",
@@ -242,14 +243,15 @@ def write_report(rows: Sequence[dict], campaign, directory: Path) -> list[Path]:
             "",
             f"### {c}",
             "",
-            "| index | mission | seed | outcome | position MSE [m^2] | re-fly alone |",
-            "|---|---|---|---|---|---|",
+            "| index | mission | seed | outcome | position MSE [m^2] | least clearance [m] | no-fly steps | re-fly alone |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in worst_flights(rows, c):
             label = labels.get(r.get("mission"), str(r.get("mission_file")))
             lines.append(
                 f"| {r['index']} | {r.get('mission')} | {r.get('seed')} | {r.get('outcome')} | "
-                f"{_fmt(position_mse(r))} | `{fly_command(r, label)}` |"
+                f"{_fmt(position_mse(r))} | {_fmt(number(r, 'min_obstacle_clearance_m'))} | "
+                f"{_fmt(number(r, 'no_fly_violations'), '.0f')} | `{fly_command(r, label)}` |"
             )
     (directory / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     written.append(directory / "report.md")
