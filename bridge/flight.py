@@ -9,8 +9,10 @@ fixed by its seed too).
 
 A `PlantVariation` makes the flown plant differ from the mission's vehicle (rope length, mass and
 inertia scales: the campaign perturbations of `bridge.campaign.perturb`); the controller is always
-built for the mission's vehicle, as a real controller is designed for the nominal model. A controller that raises does not end the flight: the previous command is held, the error
-is logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
+built for the mission's vehicle, as a real controller is designed for the nominal model.
+
+A controller that raises does not end the flight: the previous command is held, the error is
+logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
 plant reports an outcome (ground impact, NaN, state bound) or when the wall-clock limit passes
 (TIMEOUT).
 
