@@ -1,7 +1,8 @@
 """The in-process lockstep flight: mission -> simulator -> controller, one period at a time.
 
     state = simulator.reset(...);  controller.reset(measure(state), reference)
-    repeat: command = controller.update(t, measure(state), reference); state = simulator.step(command.u)
+    repeat: command = controller.update(t, measure(state), reference); controller.prepare()
+            state = simulator.step(command.u)
 
 Deterministic for a given seed (the one `numpy.random.Generator` of the run draws the measurement
 noise; a child generator spawned from it draws the mission's turbulence, so the wind of a flight is
@@ -14,11 +15,14 @@ built for the mission's vehicle, as a real controller is designed for the nomina
 A controller that raises does not end the flight: the previous command is held, the error is
 logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
 plant reports an outcome (ground impact, NaN, state bound) or when the wall-clock limit passes
-(TIMEOUT).
+(TIMEOUT). Obstacles are solid: the simulator ends the run with COLLISION when a ball of the
+vehicle's body or the load touches one (`plant.collision`; the decision in docs/obstacles.md).
 
 An `observer` (`FlightObserver`, e.g. `bridge.telemetry.fly_telemetry.FlightTelemetry`) sees the flight
-start, every control step (the state at t and the command for [t, t + T_s), before the plant
-steps) and the result; its time is not counted in the controller's step time.
+start, every control step (the state at t, the command for [t, t + T_s) and the step's
+`controllers.base.Diagnostics`, before the plant steps) and the result; its time is not counted in
+the controller's step time. A step where the controller raised has diagnostics with
+`Status.ERROR` and the exception as detail (and no command).
 """
 
 from __future__ import annotations
@@ -31,14 +35,16 @@ from typing import Protocol
 
 import numpy as np
 
-from controllers.base import Controller
+from controllers.base import Controller, Diagnostics, Status
+from controllers.load_metrics import load_summary
 from controllers.metrics import iadu, mse, timing
 from controllers.registry import make_controller
+from plant.collision import body_points, clearances, rotations_zyx
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
-from plant.sensors import SensorNoise, measure
+from plant.sensors import measure
 from plant.simulator import PlantCode, Simulator, State
-from plant.vehicle import MassScales, Vehicle, load_vehicle
+from plant.vehicle import BodyGeometry, MassScales, Vehicle, load_vehicle
 
 LOG = logging.getLogger(__name__)
 
@@ -57,13 +63,15 @@ class FlightLog:
     rope_length: list = dataclasses.field(default_factory=list)
     rope_tension: list = dataclasses.field(default_factory=list)
     mode: list = dataclasses.field(default_factory=list)
-    step_time_s: list = dataclasses.field(default_factory=list)
+    step_time_s: list = dataclasses.field(default_factory=list)  # update + prepare [s]
+    feedback_time_s: list = dataclasses.field(default_factory=list)  # update alone: measurement -> command [s]
     plant_time_s: list = dataclasses.field(default_factory=list)
-    status: list = dataclasses.field(default_factory=list)
+    status: list = dataclasses.field(default_factory=list)  # controllers.base.Status of each step
+    detail: list = dataclasses.field(default_factory=list)  # its detail text ("" when none)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The numeric columns as numpy arrays."""
-        return {k: np.asarray(v) for k, v in dataclasses.asdict(self).items() if k not in ("mode", "status")}
+        return {k: np.asarray(v) for k, v in dataclasses.asdict(self).items() if k not in ("mode", "status", "detail")}
 
 
 class FlightObserver(Protocol):
@@ -71,8 +79,9 @@ class FlightObserver(Protocol):
 
     def flight_started(self, mission, vehicle: Vehicle, controller: Controller, seed: int, state: State) -> None: ...
 
-    def control_step(self, t: float, state: State, command, u_cmd: np.ndarray, status: str) -> None:
-        """command: the controller's `Command` (None when it raised and u_cmd is the held one)."""
+    def control_step(self, t: float, state: State, command, u_cmd: np.ndarray, diagnostics: Diagnostics) -> None:
+        """command: the controller's `Command` (None when it raised and u_cmd is the held one);
+        diagnostics: the command's, or Status.ERROR with the exception as detail when it raised."""
 
     def flight_ended(self, result: FlightResult) -> None: ...
 
@@ -126,9 +135,10 @@ def mission_simulator(
     builds: PlantBuilds | None = None,
 ) -> Simulator:
     """The plant of a mission: `vehicle` (varied by `plant`), control period `period_s` [s], the
-    mission's disturbance d(t) and its wind, realised with `wind_rng` (default: `wind_generator` of
-    the mission's seed). A mission with a turbulence entry has the drag of the vehicle file, also when
-    its wind is zero (see `plant.aerodynamics`). `builds`: compiled plants kept from earlier flights."""
+    mission's disturbance d(t), its obstacles as solids (touching one ends the run with COLLISION) and
+    its wind, realised with `wind_rng` (default: `wind_generator` of the mission's seed). A mission
+    with a turbulence entry has the drag of the vehicle file, also when its wind is zero (see
+    `plant.aerodynamics`). `builds`: compiled plants kept from earlier flights."""
     plant = plant or PlantVariation()
     if plant.rope_length is not None:
         vehicle = vehicle.with_rope_length(plant.rope_length)
@@ -138,7 +148,13 @@ def mission_simulator(
         wind = mission.wind.realise(rng, mission.duration + WIND_MARGIN_S)
     code = builds.plant_code(vehicle, period_s) if builds is not None else None
     return Simulator(
-        vehicle, period=period_s, disturbance=mission.disturbance, wind=wind, mass_scales=plant.mass_scales, code=code
+        vehicle,
+        period_s=period_s,
+        disturbance=mission.disturbance,
+        wind=wind,
+        mass_scales=plant.mass_scales,
+        code=code,
+        solids=mission.obstacles,
     )
 
 
@@ -161,6 +177,49 @@ class PlantBuilds:
         return len(self._codes)
 
 
+def ignored_obstacles_warning(controller_name: str, obstacles) -> str | None:
+    """One line warning that controller `controller_name` does not avoid the mission's obstacles
+    (`ControllerInfo.avoids_obstacles` False), or None (no obstacles, or a controller that avoids them)."""
+    from controllers.registry import REGISTRY
+
+    info = REGISTRY.get(controller_name)
+    if not obstacles or info is None or info.avoids_obstacles:
+        return None
+    return (
+        f"warning: controller {controller_name} does not avoid obstacles; the mission has {len(obstacles)}, "
+        f"so the flight may end in a collision (obstacle-avoiding controllers: {', '.join(avoiding_controllers())})"
+    )
+
+
+def rest_points(reference, step_s: float = 0.05) -> np.ndarray:
+    """Where `reference` (a `missions.Reference`) rests: its start, every sample at rest (speed below
+    1 mm/s, sampled every step_s [s]) and its end, (n, 3) [m]."""
+    n = int(reference.duration / step_s) + 1
+    window = reference.window(0.0, step_s, n)
+    p = np.asarray(window.p_d, dtype=float)
+    resting = np.linalg.norm(p[:, 1, :], axis=1) < 1e-3
+    end = np.asarray(reference.at(reference.duration).p_d[0], dtype=float)
+    return np.vstack([p[:1, 0, :], p[resting, 0, :], end[None, :]])
+
+
+def refusal(controller: Controller, mission) -> str | None:
+    """Why `controller` cannot possibly fly `mission` (one line), or None. So far: the REMPC cascade
+    (planar avoidance) asked to rest over or under an obstacle (`Rempc.rest_problem`)."""
+    from controllers.cascade import CascadeController
+    from controllers.tube.rempc import Rempc
+
+    if mission.obstacles and isinstance(controller, CascadeController) and isinstance(controller.outer, Rempc):
+        return controller.outer.rest_problem(rest_points(mission.reference))
+    return None
+
+
+def avoiding_controllers() -> list[str]:
+    """Names of the registered controllers that avoid obstacles."""
+    from controllers.registry import REGISTRY
+
+    return [name for name, info in REGISTRY.items() if info.avoids_obstacles]
+
+
 def reset_to_initial(simulator: Simulator, mission) -> State:
     """Reset `simulator` to the mission's initial state (on the ground, or hovering in trim)."""
     initial = mission.initial
@@ -169,18 +228,6 @@ def reset_to_initial(simulator: Simulator, mission) -> State:
         return simulator.reset_on_ground(float(x), float(y), float(initial.psi))
     perspective = Perspective.LOAD if initial.tracks == "load" else Perspective.UAV
     return simulator.reset_hover(tuple(initial.position), float(initial.psi), perspective)
-
-
-def mission_noise(mission) -> SensorNoise:
-    """The measurement noise of a mission as `plant.sensors.SensorNoise`."""
-    spec = mission.noise
-    return SensorNoise(
-        enabled=spec.enabled,
-        position_3sigma=spec.position_3sigma,
-        angle_3sigma=spec.angle_3sigma,
-        velocity_3sigma=spec.velocity_3sigma,
-        angular_rate_3sigma=spec.angular_rate_3sigma,
-    )
 
 
 def fly(
@@ -217,10 +264,13 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     vehicle = mission_vehicle(mission)
     overrides = mission.controller_overrides if name == mission.controller else {}
     controller: Controller = make_controller(name, vehicle, overrides, obstacles=mission.obstacles)
+    problem = refusal(controller, mission)
+    if problem is not None:
+        raise ValueError(problem)  # refused before flying (the command line: one line, exit code 2)
     rng = np.random.default_rng(seed)
     simulator = mission_simulator(mission, vehicle, controller.period_s, rng.spawn(1)[0], plant, builds)
     state = reset_to_initial(simulator, mission)
-    noise = mission_noise(mission)
+    noise = mission.noise
     reference = mission.reference
     controller.reset(measure(state, noise, rng), reference)
     if observer is not None:
@@ -237,16 +287,23 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         t0 = time.perf_counter()
         try:
             command = controller.update(state.t, meas, reference)
-            u_cmd, status = np.asarray(command.u, dtype=float), command.diagnostics.status
-            failures = command.diagnostics.solver_failures
+            u_cmd, diagnostics = np.asarray(command.u, dtype=float), command.diagnostics
+            failures = diagnostics.solver_failures
             if not np.all(np.isfinite(u_cmd)):
                 raise FloatingPointError("non-finite command")
         except Exception as exc:  # noqa: BLE001 - a controller error never ends the flight
             command = None
             errors += 1
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
-            u_cmd, status = u_prev, f"error: {exc}"
+            u_cmd, diagnostics = u_prev, Diagnostics(status=Status.ERROR, detail=str(exc) or type(exc).__name__)
         step_time = time.perf_counter() - t0
+        t_prepared = time.perf_counter()
+        try:  # the next step's preparation (real-time iteration), after the command
+            controller.prepare()
+        except Exception as exc:  # noqa: BLE001 - update() prepares again if this failed
+            errors += 1
+            LOG.warning("t=%.3f controller %s preparation failed (%s)", state.t, name, exc)
+        preparation_time = time.perf_counter() - t_prepared
         if np.any(u_cmd < limits_min - 1e-9) or np.any(u_cmd > limits_max + 1e-9):
             violations += 1
         sample = reference.at(state.t)
@@ -259,10 +316,12 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         log.rope_tension.append(state.rope_tension)
         log.mode.append(state.mode.value)
         log.u_cmd.append(u_cmd)
-        log.step_time_s.append(step_time)
-        log.status.append(status)
+        log.step_time_s.append(step_time + preparation_time)
+        log.feedback_time_s.append(step_time)
+        log.status.append(diagnostics.status)
+        log.detail.append(diagnostics.detail)
         if observer is not None:
-            observer.control_step(state.t, state, command, u_cmd, status)
+            observer.control_step(state.t, state, command, u_cmd, diagnostics)
         t1 = time.perf_counter()
         state = simulator.step(u_cmd, until_t=min(state.t + controller.period_s, mission.duration))
         log.plant_time_s.append(time.perf_counter() - t1)
@@ -297,13 +356,24 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
         "iadu": iadu(arrays["u"]) if len(log.t) else {},
         "step_time_ms": {
             name: timing(arrays["step_time_s"]),
+            "feedback": timing(arrays["feedback_time_s"]),
             "plant": timing(arrays["plant_time_s"]),
             **loops.step_times(),
         },
         "input_limit_violations": violations,
         "solver_failures": int(failures),
         "controller_errors": errors,
-        **obstacle_clearance(arrays, mission.obstacles),
+        **obstacle_clearance(arrays, mission.obstacles, vehicle.body, final=state),
+        **load_summary(
+            arrays["x_uav"].reshape(len(log.t), -1),
+            arrays["x_load"].reshape(len(log.t), -1),
+            log.mode,
+            arrays["rope_tension"],
+            arrays["ref_p"].reshape(len(log.t), 3),
+            mission.tracks,
+            float(simulator.vehicle.l),  # the flown rope (a campaign may vary it from the mission's)
+            controller.period_s,
+        ),
         **loops.tube(),
         "wall_time_s": wall,
         "real_time_factor": float(state.t) / wall if wall > 0 else None,
@@ -311,23 +381,53 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, observ
     return FlightResult(mission, name, seed, outcome, detail, log, summary, vehicle)
 
 
-def obstacle_clearance(arrays: dict, obstacles) -> dict:
-    """`min_obstacle_clearance_m`: the least signed distance [m] of the aircraft's point B and of the
-    load's centre to every obstacle surface over the control steps (negative inside; None without
-    obstacles); `no_fly_violations`: the number of control steps at which B or the load was inside
-    an obstacle."""
-    if not obstacles or len(arrays["t"]) == 0:
-        return {"min_obstacle_clearance_m": None, "no_fly_violations": 0}
-    points = (arrays["x_uav"][:, UAV.qs("x", "y", "z")], arrays["x_load"][:, LOAD.qs("x_L", "y_L", "z_L")])
-    per_step = np.min([np.atleast_1d(ob.distance(p)) for ob in obstacles for p in points], axis=0)
-    return {"min_obstacle_clearance_m": float(np.min(per_step)), "no_fly_violations": int(np.sum(per_step < 0.0))}
+def obstacle_clearance(arrays: dict, obstacles, body: BodyGeometry, final: State | None = None) -> dict:
+    """The obstacle metrics of a flight from its logged states (and the `final` state, where the run
+    may have ended in a collision):
+
+    `min_obstacle_clearance_m`: the least clearance d_l(p_k) - r_k [m] of every body ball (B, the rotor
+    centres, ... of `Vehicle.body`) and of the load's ball to every obstacle over the control steps
+    (negative inside; None without obstacles); `no_fly_violations`: the number of those states with
+    any ball inside an obstacle; `collisions`: 1 if the run ended in a collision, else 0;
+    `collision`: {"obstacle": index in the mission's list, "obstacle_text", "point", "t_s", "depth_m"}
+    of that collision, or None.
+    """
+    contact = final.contact if final is not None else None
+    out = {
+        "min_obstacle_clearance_m": None,
+        "no_fly_violations": 0,
+        "collisions": int(contact is not None),
+        "collision": None
+        if contact is None
+        else {
+            "obstacle": contact.solid,
+            "obstacle_text": contact.solid_text,
+            "point": contact.point,
+            "t_s": contact.t,
+            "depth_m": contact.depth_m,
+        },
+    }
+    x_uav, x_load = np.asarray(arrays["x_uav"]), np.asarray(arrays["x_load"])
+    if final is not None:
+        x_uav = np.vstack([x_uav.reshape(-1, UAV.n_x), final.x_uav])
+        x_load = np.vstack([x_load.reshape(-1, LOAD.n_x), final.x_load])
+    if not obstacles or len(x_uav) == 0:
+        return out
+    c = UAV
+    R_B = rotations_zyx(x_uav[:, c.q("phi")], x_uav[:, c.q("theta")], x_uav[:, c.q("psi")])
+    points = body_points(body, x_uav[:, c.qs("x", "y", "z")], R_B, x_load[:, LOAD.qs("x_L", "y_L", "z_L")])
+    per_step = clearances(obstacles, body, points).min(axis=(1, 2))
+    out["min_obstacle_clearance_m"] = float(np.min(per_step))
+    out["no_fly_violations"] = int(np.sum(per_step < 0.0))
+    return out
 
 
 class CascadeRecord:
-    """Per-loop step times of cascade controllers (diagnostics.extra `step_time_inner_s`, and
-    `step_time_outer_s` at the outer steps) and the tube containment of the tube MPCs (`in_tube`
-    at each outer step): the summary's `step_time_ms` {"inner", "outer"} and `tube_containment`
-    (the fraction of outer steps at which the mismatch error lay in its reachable set)."""
+    """Per-loop step times of cascade controllers (`Diagnostics.loops`: the inner loop's every step,
+    the outer loop's at the outer steps) and the tube containment of the tube MPCs
+    (`Diagnostics.in_tube` at each outer step): the summary's `step_time_ms` {"inner", "outer"} and
+    `tube_containment` (the fraction of outer steps at which the mismatch error lay in its
+    reachable set)."""
 
     def __init__(self) -> None:
         self.inner: list[float] = []
@@ -335,13 +435,16 @@ class CascadeRecord:
         self.in_tube: list[bool] = []
 
     def record(self, command) -> None:
-        extra = command.diagnostics.extra if command is not None else {}
-        if extra.get("step_time_inner_s") is not None:
-            self.inner.append(float(extra["step_time_inner_s"]))
-        if extra.get("step_time_outer_s") is not None:
-            self.outer.append(float(extra["step_time_outer_s"]))
-        if extra.get("in_tube") is not None and extra.get("step_time_outer_s") is not None:
-            self.in_tube.append(bool(extra["in_tube"]))
+        if command is None:
+            return
+        diagnostics = command.diagnostics
+        loops = diagnostics.loops
+        if loops is not None:
+            self.inner.append(float(loops.inner_s))
+            if loops.outer_s is not None:
+                self.outer.append(float(loops.outer_s))
+        if diagnostics.in_tube is not None:
+            self.in_tube.append(bool(diagnostics.in_tube))
 
     def step_times(self) -> dict:
         out = {}

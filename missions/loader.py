@@ -31,16 +31,13 @@ from missions.disturbance import ConstantForce, DisturbanceProfile, GustForce, R
 from missions.errors import MissionError, join_path
 from missions.geodesy import LocalFrame
 from missions.mission import FrozenMapping, Initial, Mission
-from missions.noise import NoiseSpec
 from missions.obstacles import Cylinder, Prism, Sphere, counter_clockwise, polygon_problem
 from missions.qgc import load_plan
 from missions.segments import build_reference
 from missions.turbulence import W20_BY_INTENSITY, Turbulence, low_altitude_parameters
 from missions.yamlio import read_yaml
+from plant.sensors import SensorNoise
 from plant.vehicle import VehicleFileError, default_vehicle_path, load_vehicle
-
-#: Controller names known today (the registry of `controllers` may pass its own list).
-KNOWN_CONTROLLERS = ("lti-mpc", "lti-mpc-short", "ltv-mpc", "empc", "rmpc", "rempc", "inner-loop")
 
 _SEGMENT_LIST = list[schema.SegmentSpec]
 _SEGMENTS = TypeAdapter(_SEGMENT_LIST)
@@ -49,7 +46,10 @@ _SEGMENTS = TypeAdapter(_SEGMENT_LIST)
 def load_mission(path: str | Path, known_controllers: Collection[str] | None = None) -> Mission:
     """Load and validate the mission file at `path`.
 
-    known_controllers: accepted `controller` names (default `KNOWN_CONTROLLERS`).
+    known_controllers: accepted `controller` names. The names live in `controllers.registry`, a
+    floor above this one, so the loader keeps no list of its own: the bridge passes the registry's
+    (`bridge.mission_files.load_mission_file`); None accepts any name (it is checked where the
+    controller is built).
     Raises MissionError (a ValueError) with one line `<file>: <field.path>: <problem>`.
     """
     path = Path(path)
@@ -230,7 +230,7 @@ class _Assembler:
         self.path = path
         self.source = str(path)
         self.spec = spec
-        self.known = tuple(known_controllers) if known_controllers is not None else KNOWN_CONTROLLERS
+        self.known = tuple(known_controllers) if known_controllers is not None else None
 
     def fail(self, field: str, problem: str):
         raise MissionError(self.source, field, problem)
@@ -241,7 +241,7 @@ class _Assembler:
 
     def mission(self) -> Mission:
         spec = self.spec
-        if spec.controller not in self.known:
+        if self.known is not None and spec.controller not in self.known:
             self.fail("controller", f"unknown controller {spec.controller!r} (known: {', '.join(self.known)})")
         overrides = _plain(spec.controller_overrides, "controller_overrides", self.fail)
         vehicle_path = self.relative(spec.vehicle) if spec.vehicle is not None else default_vehicle_path()
@@ -268,7 +268,7 @@ class _Assembler:
         obstacles = self.obstacles()
         if plan is not None:
             obstacles += plan.obstacles(origin, spec.reference.fence_d_star)
-        self.check_start(initial, obstacles, plan_path)
+        self.check_start(initial, obstacles, plan_path, vehicle.body)
 
         ref_spec = spec.reference
         if plan is None:
@@ -310,7 +310,7 @@ class _Assembler:
             obstacles=obstacles,
             disturbance=self.disturbance(),
             wind=self.wind(reference, vehicle),
-            noise=NoiseSpec(**spec.noise.model_dump()),
+            noise=SensorNoise(**spec.noise.model_dump()),
             controller=spec.controller,
             controller_overrides=overrides,
             seed=spec.seed,
@@ -368,13 +368,22 @@ class _Assembler:
                 out.append(Prism(v, _z(o.z_min, -math.inf), _z(o.z_max, math.inf), float(o.d_star)))
         return tuple(out)
 
-    def check_start(self, initial: Initial, obstacles: tuple, plan_path: Path | None) -> None:
+    def check_start(self, initial: Initial, obstacles: tuple, plan_path: Path | None, body) -> None:
+        """Refuse a start with a ball of the vehicle's body (`Vehicle.body`: B, the rotors, ... at level
+        attitude and the initial yaw) or of the load in an obstacle (obstacles are solid)."""
         n_own = len(self.spec.obstacles)
+        c, s = math.cos(initial.psi), math.sin(initial.psi)
+        yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        balls = [(f"UAV's {p.name}", initial.uav_position + yaw @ p.position_B, p.radius) for p in body.points]
+        balls.append(("load", initial.load_position, body.load_radius))
         for k, obstacle in enumerate(obstacles):
-            for who, point in (("UAV", initial.uav_position), ("load", initial.load_position)):
-                if obstacle.contains(point):
+            for who, point, radius in balls:
+                if obstacle.distance(point) <= radius:
                     where = f"obstacles[{k}]" if k < n_own else f"a fence of {plan_path}"
-                    self.fail("initial", f"the {who} starts at {_fmt(point)} m, inside {where} ({obstacle.describe()})")
+                    ball = f" (its ball of {radius:g} m)" if radius > 0 else ""
+                    self.fail(
+                        "initial", f"the {who} starts at {_fmt(point)} m{ball}, inside {where} ({obstacle.describe()})"
+                    )
 
     def wind(self, reference, vehicle) -> Turbulence | None:
         """The mission's wind (at most one `turbulence` entry), or None."""

@@ -9,48 +9,16 @@ import numpy as np
 import pytest
 
 from bridge.flight import fly, obstacle_clearance
+from controllers.base import Point, Status
 from controllers.economic.empc import Empc
 from controllers.registry import make_controller
-from missions import load_mission
+from missions import ConstantReference, load_mission
 from missions.obstacles import Sphere
 from plant.coordinates import UAV
 from plant.sensors import SensorNoise, measure
 from plant.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@dataclasses.dataclass(frozen=True)
-class _Sample:
-    t: float
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str = "uav"
-
-
-@dataclasses.dataclass(frozen=True)
-class _Window:
-    t: np.ndarray
-    p_d: np.ndarray
-    psi_d: np.ndarray
-
-
-class FixedPoint:
-    """A reference that holds B at one point p [m] with yaw psi [rad] (ReferenceLike)."""
-
-    tracks = "uav"
-
-    def __init__(self, p, psi=0.0):
-        self.p_d = np.zeros((5, 3))
-        self.p_d[0] = p
-        self.psi_d = np.zeros(5)
-        self.psi_d[0] = psi
-
-    def at(self, t):
-        return _Sample(t, self.p_d.copy(), self.psi_d.copy())
-
-    def window(self, t0, dt, n):
-        return _Window(t0 + dt * np.arange(n), np.tile(self.p_d, (n, 1, 1)), np.tile(self.psi_d, (n, 1)))
 
 
 @pytest.fixture(scope="module")
@@ -94,10 +62,10 @@ def test_without_obstacles_the_empc_is_the_lqr(vehicle, empc_free):
     x[UAV.qdot("y")] -= 0.03
     x[UAV.q("psi")] += 0.02
     meas = dataclasses.replace(meas, x_uav=x)
-    reference = FixedPoint([0.0, 0.0, 1.5])
+    reference = ConstantReference([0.0, 0.0, 1.5])
     c.reset(meas, reference)
     command = c.update(0.0, meas, reference)
-    assert command.diagnostics.status == "optimal"
+    assert command.diagnostics.status is Status.OPTIMAL and command.diagnostics.detail == ""
     assert not command.diagnostics.extra["avoiding"]
     dx_hat = np.concatenate([x - _trim_x(c), np.zeros(4)])
     u_lqr = c.trim.u + c.K @ dx_hat
@@ -107,10 +75,14 @@ def test_without_obstacles_the_empc_is_the_lqr(vehicle, empc_free):
     rollout = [dx_hat]
     for _ in range(c.L.N_p):
         rollout.append(A_K @ rollout[-1])
-    predicted = command.diagnostics.predicted - _trim_x(c)
+    predicted = command.diagnostics.extra["x_predicted"] - _trim_x(c)
     assert predicted == pytest.approx(np.array(rollout[1:])[:, :20], abs=1e-6)
+    # the typed prediction is B's positions of that rollout, one control period apart
+    prediction = command.diagnostics.prediction
+    assert prediction.point is Point.AIRCRAFT and prediction.dt_s == c.period_s
+    assert prediction.points == pytest.approx(predicted[:, UAV.qs("x", "y", "z")] + [0.0, 0.0, 1.5], abs=1e-9)
     # the goal is the path
-    assert command.diagnostics.extra["xi_goal"] == pytest.approx(np.tile([0.0, 0.0, 1.5], (11, 1)), abs=1e-12)
+    assert command.diagnostics.goal == pytest.approx(np.tile([0.0, 0.0, 1.5], (11, 1)), abs=1e-12)
 
 
 def _trim_x(c):
@@ -120,46 +92,50 @@ def _trim_x(c):
 
 
 def test_no_fly_zones_hold_on_the_solution(vehicle):
-    """The reference sits inside a sphere: the predicted B, load and goal stay out of the grown sphere."""
-    sphere = Sphere(centre=np.array([0.6, 0.0, 2.5]), radius=0.3, d_star=0.5)
+    """The reference sits inside a sphere: the predicted B, load and goal stay out of the sphere grown by
+    the margin and the body's radius (the aircraft's bounding ball about B and the goal, the load's ball)."""
+    # B starts 0.29 m clear of the sphere grown by the aircraft's bounding ball (0.41 m)
+    sphere = Sphere(centre=np.array([1.0, 0.0, 2.5]), radius=0.3, d_star=0.5)
     c = make_controller("empc", vehicle, {}, obstacles=[sphere])
-    reference = FixedPoint([0.6, 0.02, 2.5])
+    reference = ConstantReference([1.0, 0.02, 2.5])
     sim, state, meas = _hover_measurement(vehicle, position=(0.0, 0.0, 2.5))
     c.reset(meas, reference)
     margin = c.tuning.no_fly_margin
+    r_B, r_L = vehicle.body.bounding_radius, vehicle.body.load_radius
     for k in range(150):
         command = c.update(state.t, meas, reference)
         d = command.diagnostics
-        assert d.status.startswith("optimal"), d.status
+        assert d.status is Status.OPTIMAL, d.status_text
         assert d.extra["avoiding"]
-        assert np.min(sphere.distance(d.predicted[:, :3])) >= margin - 1e-6
+        assert np.min(sphere.distance(d.prediction.points)) >= margin + r_B - 1e-6
         # the goal starts on the reference, deep inside; it moves out at the goal's speed bound (soft rows
         # relaxed meanwhile), and then stays out with every row satisfied
-        if k >= 60:
-            assert d.status == "optimal", (k, d.status)
-            assert np.min(sphere.distance(d.extra["xi_goal"][1:])) >= margin - 1e-6
+        # (0.74 m to the surface grown by the aircraft's ball, at <= 1 m/s: 62 steps at least; 110 measured)
+        if k >= 120:
+            assert d.status is Status.OPTIMAL and d.detail == "", (k, d.status_text)
+            assert np.min(sphere.distance(d.goal[1:])) >= margin + r_B - 1e-6
         # the load's kinematics are linearised: its rows hold to second order
-        assert np.min(sphere.distance(d.extra["predicted_load"])) >= margin - 0.01
+        assert np.min(sphere.distance(d.extra["predicted_load"])) >= margin + r_L - 0.01
         state = sim.step(command.u)
         meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(k))
-        assert sphere.distance(state.x_uav[:3]) > 0.0 and sphere.distance(state.x_load[:3]) > 0.0
+        assert sphere.distance(state.x_uav[:3]) > r_B and sphere.distance(state.x_load[:3]) > r_L
     assert d.solver_failures == 0
     # pushed out of the safe zone by the repulsion, it stays near it (the weak attraction kappa)
-    assert 0.0 < sphere.distance(state.x_uav[:3]) < 0.8
+    assert r_B < sphere.distance(state.x_uav[:3]) < r_B + 0.8
 
 
-def test_summary_clearance_counts_steps_inside():
+def test_summary_clearance_counts_steps_inside(vehicle):
     sphere = Sphere(centre=np.array([0.0, 0.0, 1.0]), radius=0.5, d_star=0.5)
     x_uav = np.zeros((3, 20))
     x_load = np.zeros((3, 20))
     x_uav[:, 2] = [3.0, 1.2, 2.0]  # B: 1.5, -0.3 (inside), 0.5 m
     x_load[:, 2] = [2.0, 0.2, 1.0]  # load: 0.5, 0.3, -0.5 (inside)
-    out = obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, (sphere,))
-    assert out == {"min_obstacle_clearance_m": pytest.approx(-0.5), "no_fly_violations": 2}
-    assert obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, ()) == {
-        "min_obstacle_clearance_m": None,
-        "no_fly_violations": 0,
-    }
+    out = obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, (sphere,), vehicle.body)
+    # the load's centre 0.5 m inside, its ball by its radius more (the body balls: tests/test_collision.py)
+    assert out["min_obstacle_clearance_m"] == pytest.approx(-0.5 - vehicle.body.load_radius)
+    assert out["no_fly_violations"] == 2
+    empty = obstacle_clearance({"t": np.arange(3), "x_uav": x_uav, "x_load": x_load}, (), vehicle.body)
+    assert empty["min_obstacle_clearance_m"] is None and empty["no_fly_violations"] == 0
 
 
 def test_short_flight_of_the_obstacle_mission():
@@ -206,3 +182,22 @@ def test_sample_qgc_plan_flies_with_its_own_controller():
     assert s["min_obstacle_clearance_m"] > 0.0 and s["no_fly_violations"] == 0
     assert s["input_limit_violations"] == 0 and s["controller_errors"] == 0
     assert s["mse"]["z"] < 0.01
+
+
+def test_qp_iteration_cap_bounds_a_step_and_falls_back():
+    """EmpcTuning.qp_iteration_limit (issue 15): a QP that needs more DAQP iterations than the cap is a
+    documented fallback (status FALLBACK, detail "daqp exitflag -4", counted), the flight goes on."""
+    import dataclasses
+
+    from bridge.flight import fly
+    from controllers.base import Status
+    from missions import load_mission, resolve_mission
+
+    mission = load_mission(resolve_mission("ch4_obstacles"))
+    mission = dataclasses.replace(
+        mission, duration=4.0, controller="empc", controller_overrides={"qp_iteration_limit": 1}
+    )
+    result = fly(mission)
+    capped = [d for s, d in zip(result.log.status, result.log.detail, strict=True) if s is Status.FALLBACK]
+    assert capped and all("exitflag -4" in d for d in capped)
+    assert result.summary["solver_failures"] == len(capped)

@@ -11,7 +11,7 @@ import pytest
 import bridge.flight as flight_module
 from bridge.cli import main
 from bridge.flight import fly
-from controllers.base import Command, Controller
+from controllers.base import Command, Controller, Status
 from missions import load_mission, resolve_mission
 
 SUMMARY_KEYS = {
@@ -28,10 +28,10 @@ SUMMARY_KEYS = {
 }
 
 
-def test_fly_default_mission_writes_summary(tmp_path, capsys):
+def test_fly_hover_mission_writes_summary(tmp_path, capsys):
     out = tmp_path / "s.json"
     plot = tmp_path / "f.png"
-    assert main(["fly", "--quiet", "--summary", str(out), "--plot", str(plot)]) == 0
+    assert main(["fly", "hover", "--quiet", "--summary", str(out), "--plot", str(plot)]) == 0
     summary = json.loads(out.read_text())
     assert SUMMARY_KEYS <= set(summary)
     assert summary["outcome"] == "completed" and summary["mission"] == "hover"
@@ -42,6 +42,37 @@ def test_fly_default_mission_writes_summary(tmp_path, capsys):
     assert plot.stat().st_size > 10_000
     table = capsys.readouterr().out
     assert "MSE" in table and "IADU" in table and "completed" in table
+    assert "report:" not in table and not list(tmp_path.glob("report-*"))  # a named mission writes no report
+
+
+def test_only_the_quick_start_writes_a_default_report():
+    from bridge.cli import build_parser
+    from bridge.commands.fly import DEFAULT_MISSION, _report_dir
+
+    mission = load_mission(resolve_mission(DEFAULT_MISSION))
+    parse = build_parser().parse_args
+    assert _report_dir(parse(["fly"]), mission) == f"report-{DEFAULT_MISSION}-{mission.controller}"
+    assert _report_dir(parse(["fly", "--controller", "rempc"]), mission) == f"report-{DEFAULT_MISSION}-rempc"
+    assert _report_dir(parse(["fly", "--no-report"]), mission) is None
+    assert _report_dir(parse(["fly", DEFAULT_MISSION]), mission) is None
+    assert _report_dir(parse(["fly", DEFAULT_MISSION, "--report", "r"]), mission) == "r"
+
+
+@pytest.mark.slow
+def test_quick_start_flies_the_obstacle_scenario_and_writes_its_figures(tmp_path, monkeypatch, capsys):
+    """`tiltrotor fly` without arguments: ch4_obstacles with the EMPC, figures in report-.../ (the README)."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["fly", "--quiet", "--summary", "s.json"]) == 0
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["mission"] == "ch4_obstacles" and summary["controller"] == "empc"
+    assert summary["outcome"] == "completed" and summary["no_fly_violations"] == 0
+    assert summary["min_obstacle_clearance_m"] > 0.0
+    report = tmp_path / "report-ch4_obstacles-empc"
+    for name in ("trajectory_3d.png", "regulated.png", "errors.png", "remaining_dof.png", "inputs.png", "overview.png"):
+        assert (report / name).stat().st_size > 10_000, name
+    assert "ch4_obstacles" in (report / "metrics.md").read_text()
+    out = capsys.readouterr().out
+    assert f"report: {report.resolve()}/" in out
 
 
 def test_square_start_tracks_with_both_chapter3_mpcs():
@@ -94,7 +125,8 @@ def test_a_failing_controller_does_not_end_the_flight(monkeypatch):
     result = fly(mission, "lti-mpc")
     assert result.outcome.ok
     assert result.summary["controller_errors"] == 16
-    assert result.log.status[2].startswith("error: solver exploded")
+    assert result.log.status[2] is Status.ERROR and result.log.detail[2] == "solver exploded"
+    assert result.log.status[:2] == [Status.OPTIMAL] * 2
 
 
 def test_fly_refuses_bad_input_with_exit_2(tmp_path, capsys):
@@ -103,3 +135,22 @@ def test_fly_refuses_bad_input_with_exit_2(tmp_path, capsys):
     assert len(err) == 1 and "no-such-mission.yaml" in err[0]
     assert main(["fly", "--controller", "pid", "--quiet"]) == 2
     assert "unknown controller" in capsys.readouterr().err
+
+
+def test_a_mission_naming_an_unknown_controller_is_one_line_naming_file_and_field(tmp_path, capsys):
+    """The loader gets the registry's names from the bridge (its one list): an unknown name is one
+    line `<file>: controller: ...` listing them, exit 2; a registered one (stabiliser) flies."""
+    text = resolve_mission("hover").read_text()
+    assert "controller: lti-mpc" in text
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("controller: lti-mpc", "controller: pid", 1))
+    for argv in (["fly", str(bad), "--quiet"], ["missions", "validate", str(bad)]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"tiltrotor: error: {bad}: controller: unknown controller 'pid'")
+        assert "stabiliser" in err[0]
+    good = tmp_path / "stabiliser.yaml"
+    good.write_text(text.replace("controller: lti-mpc", "controller: stabiliser", 1))
+    from bridge.mission_files import load_mission_file
+
+    assert load_mission_file(good).controller == "stabiliser"

@@ -3,7 +3,8 @@
     tiltrotor companion [--mission FILE] [--controller NAME] [--connect udpout:127.0.0.1:14600]
 
 It speaks first on the companion link (`bridge.sitl.protocol`): HEARTBEAT as
-MAV_TYPE_ONBOARD_CONTROLLER, component 191, at 1 Hz (wall clock; at 10 Hz until the first state
+MAV_TYPE_ONBOARD_CONTROLLER, component 191 of its system (`--sys-id`, default 1 + instance; it
+adopts the system id of the autopilot's first HEARTBEAT and addresses everything to it), at 1 Hz (wall clock; at 10 Hz until the first state
 frame arrives, so a lockstep autopilot starting after it finds it within 0.1 s). It answers EVERY state frame
 (ODOMETRY + DEBUG_FLOAT_ARRAY "TR_STATE" of one time_usec) with one SET_ACTUATOR_CONTROL_TARGET of
 the same time_usec, so a lockstep autopilot never waits for it:
@@ -47,8 +48,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import select
-import socket
 import threading
 import time
 from collections.abc import Callable
@@ -57,8 +56,8 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.errors import UserError
 from bridge.sitl import protocol
+from bridge.sitl.links import Link, parse_address
 from bridge.sitl.mission_reference import (
     MISSION_TYPE_FENCE,
     MISSION_TYPE_MISSION,
@@ -67,6 +66,9 @@ from bridge.sitl.mission_reference import (
     mission_start,
 )
 from bridge.sitl.params import CONTROLLER_OVERRIDES, controller_overrides
+from bridge.sitl.protocol import Endpoint
+from controllers.registry import avoids_obstacles, make_controller
+from missions.reference import ConstantReference
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.sensors import Measurement, SensorNoise
 
@@ -84,119 +86,20 @@ CONTROLLER_PARAMS = ("TR_CTRL", *CONTROLLER_OVERRIDES, ROPE_PARAM)
 CHAPTER3_MPCS = ("lti-mpc", "lti-mpc-short", "ltv-mpc")
 
 
-def parse_udp_url(url: str) -> tuple[str, int]:
-    """(host, port) of `udpout:HOST:PORT` (or `udp:HOST:PORT`); UserError naming the address."""
-    parts = url.split(":")
-    if len(parts) != 3 or parts[0] not in ("udpout", "udp"):
-        raise UserError(f"--connect {url!r}: expected udpout:HOST:PORT")
-    try:
-        port = int(parts[2])
-    except ValueError:
-        raise UserError(f"--connect {url!r}: port {parts[2]!r} is not a number") from None
-    if not 0 < port < 65536:
-        raise UserError(f"--connect {url!r}: port {port} out of range")
-    return parts[1], port
-
-
-class Link:
-    """A connected UDP socket speaking MAVLink 2 as system 1, component 191."""
-
-    def __init__(self, url: str):
-        self.address = parse_udp_url(url)
-        self.mav = protocol.new_mavlink(protocol.COMPANION_COMPONENT_ID)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.connect(self.address)
-        except OSError as exc:
-            raise UserError(f"--connect {url!r}: {exc.strerror or exc}") from None
-        self.sock.setblocking(False)
-        self.bad_packets = 0
-
-    def send(self, msg) -> None:
-        try:
-            self.sock.send(msg.pack(self.mav))
-        except OSError as exc:  # nobody listening yet (ICMP refused) or a full buffer: drop it
-            LOG.debug("send failed: %s", exc)
-
-    def receive(self, timeout: float) -> list:
-        """The messages that arrive within `timeout` [s] (all that are queued once one arrived)."""
-        out = []
-        ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
-        while ready:
-            try:
-                data = self.sock.recv(65535)
-            except BlockingIOError:
-                break
-            except OSError:  # ICMP port unreachable from an earlier send
-                break
-            try:
-                msgs = self.mav.parse_buffer(data) or []
-            except Exception as exc:  # noqa: BLE001 - a bad packet never stops the companion
-                self.bad_packets += 1
-                self._reset_parser()
-                LOG.debug("undecodable packet: %s", exc)
-                continue
-            if self.mav.buf_len() > 0:  # a truncated message: UDP datagrams do not continue each other
-                self.bad_packets += 1
-                self._reset_parser()
-            for msg in msgs:
-                if msg.get_type() == "BAD_DATA":
-                    self.bad_packets += 1
-                else:
-                    out.append(msg)
-            ready, _, _ = select.select([self.sock], [], [], 0.0)
-        return out
-
-    def _reset_parser(self) -> None:
-        self.mav.buf = bytearray()
-        self.mav.buf_index = 0
-        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        self.mav.have_prefix_error = False
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-@dataclasses.dataclass(frozen=True)
-class _Sample:
-    t: float
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str
-
-
-@dataclasses.dataclass(frozen=True)
-class _Window:
-    t: np.ndarray
-    p_d: np.ndarray
-    psi_d: np.ndarray
-    tracks: str
-
-
-class HoldReference:
-    """A constant reference of B: `position` [m], `psi` [rad], every derivative zero (OFFBOARD hold)."""
-
-    tracks = "uav"
-
-    def __init__(self, position, psi: float, duration: float = math.inf):
-        self.position = np.asarray(position, dtype=float)
-        self.psi = float(psi)
-        self.duration = duration
-
-    def at(self, t: float) -> _Sample:
-        p = np.zeros((5, 3))
-        p[0] = self.position
-        psi = np.zeros(5)
-        psi[0] = self.psi
-        return _Sample(float(t), p, psi, self.tracks)
-
-    def window(self, t0: float, dt: float, n: int) -> _Window:
-        t = t0 + dt * np.arange(n)
-        p = np.zeros((n, 5, 3))
-        p[:, 0, :] = self.position
-        psi = np.zeros((n, 5))
-        psi[:, 0] = self.psi
-        return _Window(t, p, psi, self.tracks)
+def companion_link(url: str, system_id: int = protocol.SYSTEM_ID) -> Link:
+    """The companion's link to the autopilot's companion port `url` (udpout:HOST:PORT, or any form
+    `bridge.sitl.links.parse_address` takes), from any free local port, as component 191 of
+    `system_id` (the autopilot's MAV_SYS_ID);
+    `UserError` naming --connect when the address is not one."""
+    return Link(
+        "autopilot",
+        Endpoint("0.0.0.0", 0),
+        parse_address(url, "--connect"),
+        "--connect",
+        system_id,
+        component_id=protocol.COMPANION_COMPONENT_ID,
+        connected=True,
+    )
 
 
 @dataclasses.dataclass
@@ -210,6 +113,7 @@ class CompanionStats:
     downloads: int = 0
     download_failures: int = 0
     step_times_s: list = dataclasses.field(default_factory=list)  # controller.update [s]
+    preparation_times_s: list = dataclasses.field(default_factory=list)  # controller.prepare, after the setpoint [s]
     frame_times_s: list = dataclasses.field(default_factory=list)  # decode -> setpoint sent [s]
     tracked: list = dataclasses.field(default_factory=list)  # MISSION frames: [x, y, z, psi] of the tracked point
     reference: list = dataclasses.field(default_factory=list)  # the reference at their mission times
@@ -232,6 +136,11 @@ class CompanionStats:
             "controller_steps": int(times.size),
             "step_time_ms_p50": float(np.median(times)) if times.size else None,
             "step_time_ms_p99": float(np.percentile(times, 99)) if times.size else None,
+            "preparation_time_ms_p99": (
+                float(np.percentile(np.asarray(self.preparation_times_s) * 1e3, 99))
+                if self.preparation_times_s
+                else None
+            ),
             "frame_time_ms_p50": float(np.median(frames)) if frames.size else None,
             "frame_time_ms_p99": float(np.percentile(frames, 99)) if frames.size else None,
         }
@@ -250,7 +159,7 @@ class Companion:
         overrides: dict | None = None,
         vehicle=None,
     ):
-        from bridge.flight import mission_noise, mission_vehicle
+        from bridge.flight import mission_vehicle
         from plant.model import Model
         from plant.trim import hover_trim
         from plant.vehicle import load_vehicle
@@ -264,21 +173,20 @@ class Companion:
         self._overrides = dict(overrides or {})
         self._explicit_controller = controller_name is not None
         self._obstacles: tuple = tuple(mission.obstacles) if mission is not None else ()
-        self.controller = make_controller_with_obstacles(
-            self.controller_name, self.vehicle, self._overrides, self._obstacles
-        )
+        self.controller = make_controller(self.controller_name, self.vehicle, self._overrides, self._obstacles)
         self.params: dict[str, float] = {}  # the autopilot's TR_* controller parameters, as last seen
         self._params_requested = False
         self._rebuild: tuple[str, dict] | None = None
         self._rope_l: float | None = None  # a new rope length to rebuild with
         self._announced: int | None = None
         self.seed = int(seed if seed is not None else (mission.seed if mission is not None else 0))
-        self.noise = mission_noise(mission) if mission is not None else SensorNoise(enabled=False)
+        self.noise = mission.noise if mission is not None else SensorNoise(enabled=False)
         self.rng = np.random.default_rng(self.seed)
         self.trim_u = hover_trim(Model(self.vehicle, Perspective.UAV), (0.0, 0.0, 0.0), 0.0).u.copy()
         self.stats = CompanionStats()
         self.home: tuple[float, float, float] | None = None
         self.autopilot_seen = False
+        self.target_system = int(link.mav.srcSystem)  # the autopilot's system id (adopted from its HEARTBEAT)
         self._odometry: dict[int, Any] = {}
         self._active: protocol.FlightMode | None = None
         self._reference = None
@@ -291,6 +199,7 @@ class Companion:
         self.telemetry = None  # bridge.telemetry.sitl.CompanionTelemetry (tiltrotor companion --zenoh / --record)
         self._flown_mission = None  # the Mission of the reference flown (file or download), for telemetry
         self._command_obj = None  # the controller's Command of this frame (None: no update, True: it raised)
+        self._command_prepared = True  # no controller step is waiting for its preparation
 
     # ------------------------------------------------------------------ messages
     def heartbeat(self) -> None:
@@ -320,16 +229,21 @@ class Companion:
                 return
             self.on_frame(frame)
             self.stats.frame_times_s.append(time.perf_counter() - start)
+            self._prepare_next()
         elif kind == "HOME_POSITION":
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == protocol.AUTOPILOT_COMPONENT_ID:
             self.autopilot_seen = True
+            if msg.get_srcSystem() != self.target_system:
+                LOG.info("the autopilot is system %d: the companion joins it", msg.get_srcSystem())
+                self.target_system = msg.get_srcSystem()
+                self.link.mav.srcSystem = self.target_system
             if not self._params_requested:
                 self._params_requested = True
                 for name in CONTROLLER_PARAMS:
                     self.link.send(
                         self.link.mav.param_request_read_encode(
-                            protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID, name.encode(), -1
+                            self.target_system, protocol.AUTOPILOT_COMPONENT_ID, name.encode(), -1
                         )
                     )
         elif kind == "PARAM_VALUE" and msg.get_srcComponent() == protocol.AUTOPILOT_COMPONENT_ID:
@@ -380,7 +294,7 @@ class Companion:
         mine = names.index(self.controller_name)
         self.link.send(
             self.link.mav.param_set_encode(
-                protocol.SYSTEM_ID,
+                self.target_system,
                 protocol.AUTOPILOT_COMPONENT_ID,
                 b"TR_CTRL",
                 encode_value(mine, param_type),
@@ -423,7 +337,7 @@ class Companion:
         vehicle = self.vehicle if self._rope_l is None else self.vehicle.with_rope_length(self._rope_l)
         self._rebuild = self._rope_l = None
         try:
-            controller = make_controller_with_obstacles(name, vehicle, overrides, self._obstacles)
+            controller = make_controller(name, vehicle, overrides, self._obstacles)
             trim_u = hover_trim(Model(vehicle, Perspective.UAV), (0.0, 0.0, 0.0), 0.0).u.copy()
         except Exception as exc:  # noqa: BLE001 - a bad parameter combination keeps the old controller
             LOG.warning("cannot build controller %s %s (%s); keeping %s", name, overrides, exc, self.controller_name)
@@ -451,7 +365,7 @@ class Companion:
                 LOG.info("%s ended at t = %.3f s (now %s)", self._active.name, frame.t, mode.name)
             self._active = None
             u = self.trim_u
-        self.link.send(protocol.encode_setpoint(self.link.mav, frame.time_usec, u, self.vehicle))
+        self.link.send(protocol.encode_setpoint(self.link.mav, frame.time_usec, u, self.vehicle, self.target_system))
         self.stats.setpoints += 1
         if self.telemetry is not None and mode.flown_by_companion:  # never raises
             updated, self._command_obj = self._command_obj, None
@@ -505,7 +419,7 @@ class Companion:
         else:
             self._reference = None
         if self._reference is None:
-            self._reference = HoldReference(position, psi)
+            self._reference = ConstantReference(position, psi)
         t = self._time(frame)
         try:
             self.controller.reset(self._measure(frame, t), self._reference)
@@ -524,6 +438,7 @@ class Companion:
             self._frames_since_update += 1
             return self._u
         self._frames_since_update = 1
+        self._command_prepared = False
         t = self._time(frame)
         measurement = self._measure(frame, t)
         start = time.perf_counter()
@@ -540,6 +455,21 @@ class Companion:
             LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", t, self.controller_name, exc)
         self.stats.step_times_s.append(time.perf_counter() - start)
         return self._u
+
+    def _prepare_next(self) -> None:
+        """The controller's preparation of its next step (`Controller.prepare`), after the setpoint
+        of a frame that ran the controller was sent; a failure is counted, never raised."""
+        if self._command_prepared or self._active is None:
+            return
+        self._command_prepared = True
+        try:
+            preparation = self.controller.prepare()
+        except Exception as exc:  # noqa: BLE001 - update() prepares again if this failed
+            self.stats.controller_errors += 1
+            LOG.warning("controller %s preparation failed: %s", self.controller_name, exc)
+            return
+        if preparation is not None:
+            self.stats.preparation_times_s.append(preparation.time_s)
 
     # ------------------------------------------------------------------ mission download
     def _mission_reference(self, frame: protocol.StateFrame):
@@ -572,12 +502,16 @@ class Companion:
 
     def _use_obstacles(self, obstacles: tuple) -> None:
         """Rebuild an obstacle-avoiding controller (EMPC, REMPC) for the downloaded fences, if they changed."""
-        if obstacles == self._obstacles or not takes_obstacles(self.controller_name):
+        if obstacles == self._obstacles or not avoids_obstacles(self.controller_name):
+            if obstacles and obstacles != self._obstacles:
+                from bridge.flight import ignored_obstacles_warning
+
+                LOG.warning("%s", ignored_obstacles_warning(self.controller_name, obstacles))
             self._obstacles = obstacles
             return
         start = time.perf_counter()
         try:
-            controller = make_controller_with_obstacles(self.controller_name, self.vehicle, self._overrides, obstacles)
+            controller = make_controller(self.controller_name, self.vehicle, self._overrides, obstacles)
         except Exception as exc:  # noqa: BLE001 - keep flying with the previous obstacles
             LOG.warning("cannot rebuild %s with %d obstacles (%s)", self.controller_name, len(obstacles), exc)
             return
@@ -608,7 +542,9 @@ class Companion:
         elif msg.time_usec in self._odometry and protocol.is_state_array(msg):
             self._odometry.pop(msg.time_usec)
             self.stats.frames += 1
-            self.link.send(protocol.encode_setpoint(self.link.mav, msg.time_usec, self._u, self.vehicle))
+            self.link.send(
+                protocol.encode_setpoint(self.link.mav, msg.time_usec, self._u, self.vehicle, self.target_system)
+            )
             self.stats.setpoints += 1
 
     def _request(self, send: Callable[[], None], match: Callable[[Any], bool], what: str):
@@ -622,7 +558,7 @@ class Companion:
     def download(self, mission_type: int) -> list[MissionItem]:
         """The items of `mission_type` (0 mission, 1 fence) by the mission protocol (download)."""
         mav = self.link.mav
-        target = (protocol.SYSTEM_ID, protocol.AUTOPILOT_COMPONENT_ID)
+        target = (self.target_system, protocol.AUTOPILOT_COMPONENT_ID)
         count = self._request(
             lambda: self.link.send(mav.mission_request_list_encode(*target, mission_type)),
             lambda m: m.get_type() == "MISSION_COUNT" and m.mission_type == mission_type,
@@ -649,7 +585,7 @@ class Companion:
         msg = self._request(
             lambda: self.link.send(
                 mav.command_long_encode(
-                    protocol.SYSTEM_ID,
+                    self.target_system,
                     protocol.AUTOPILOT_COMPONENT_ID,
                     mavlink2.MAV_CMD_REQUEST_MESSAGE,
                     0,
@@ -667,21 +603,6 @@ class Companion:
         )
         self.handle(msg)
         return self.home
-
-
-def takes_obstacles(name: str) -> bool:
-    """Whether registry controller `name` is built with the mission's obstacles (`ControllerInfo.obstacles`)."""
-    from controllers.registry import REGISTRY
-
-    info = REGISTRY.get(name)
-    return bool(getattr(info, "obstacles", False))
-
-
-def make_controller_with_obstacles(name: str, vehicle, overrides: dict, obstacles: tuple):
-    """`controllers.registry.make_controller` with the obstacles (used by the controllers that avoid them)."""
-    from controllers.registry import make_controller
-
-    return make_controller(name, vehicle, dict(overrides), obstacles=tuple(obstacles))
 
 
 def run(companion: Companion, stop: threading.Event, max_frames: int | None = None) -> CompanionStats:

@@ -69,3 +69,17 @@ aerodynamics:                       # quadratic drag in wind, F = -rho C_D A |v_
                                     # PROVANT-2 (fuselage and nacelles ~0.04 m^2 seen from ahead, rotor disks
                                     # and arms ~0.12 m^2 seen from above, C_D ~ 1); acts at B
   load_drag_area: 0.0037            # C_D A of the load [m^2]: a 5 cm radius sphere, C_D = 0.47
+
+body:                               # the vehicle's extent for obstacles (collision check, clearance, the
+                                    # obstacle-avoiding MPCs); not in Table A.1, the radii are our choice
+  points:                           # balls fixed in the body frame B (they do not move when the thrusters tilt)
+    - name: B                       # the geometric centre; its ball holds the main body and the inner arms
+      at: [0.0, 0.0, 0.0]           # position in B [m] (the first point must be B at the origin)
+      radius: 0.15                  # [m] (0.15 + 0.127 >= 0.278: it meets the propeller balls along the arms)
+    - name: rotor_R                 # the right rotor centre
+      at: right_thruster            # d_C2^B of right_thruster above (a body's name stands for its d_B)
+      radius: 0.127                 # propeller radius (10 in propellers) [m]
+    - name: rotor_L                 # the left rotor centre
+      at: left_thruster             # d_C3^B
+      radius: 0.127                 # [m]
+  load_radius: 0.0086               # the load as a solid ball of m_4 and I_4 (Table A.1): sqrt(5 I_4 / (2 m_4)) [m]
