@@ -81,6 +81,7 @@ nav:
       - Parameters: sitl/parameters.md
       - Several vehicles, sticks, link loss: sitl-multi.md
       - QGroundControl's connect sequence: qgroundcontrol.md
+      - Combination matrix: sitl/matrix.md
   - Telemetry:
       - telemetry/index.md
       - Recording, replay, reports: telemetry/recording.md

@@ -15,9 +15,13 @@ Starts every `python -m bridge.cli companion ...` first and waits until each is 
 built; it says hello at 10 Hz), then the `python -m bridge.cli autopilot ...` processes with the same
 mission, seed and instance, so a lockstep autopilot finds its companion at once; once every autopilot
 printed its banner (links open) it prints the connection strings and runs until Ctrl-C or SIGTERM,
-then stops every child (SIGTERM, SIGKILL after `STOP_GRACE_S`) and exits 0. If any process ends on
-its own, all others are stopped too and the exit code is non-zero (the child's code, or 1). Children
-run in their own sessions, so a Ctrl-C reaches only this process, which stops them in order.
+then stops every child (SIGTERM, SIGKILL after `STOP_GRACE_S`) and exits 0. If an autopilot ends on
+its own, every other process is stopped too and the exit code is non-zero (the autopilot's code, or
+1); if a companion ends, its autopilot stays up and flies its offboard-loss failsafe, the wrapper says
+what died, and `--restart-companion` starts that companion again (`bridge.commands.sitl_supervisor`).
+A `--mission` its `--controller` cannot fly is refused before anything starts
+(`bridge.sitl.feasibility`). Children run in their own sessions, so a Ctrl-C reaches only this
+process, which stops them in order.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import sys
 import threading
 import time
 
+from bridge.commands.sitl_supervisor import supervise
 from bridge.errors import UserError
 from controllers.registry import controller_names
 
@@ -96,6 +101,11 @@ def register(subparsers) -> None:
         "--autostart", action="store_true", help="start at the mission's initial state, armed, in MISSION mode at t = 0"
     )
     p.add_argument("--seed", type=int, help="seed of the measurement noise (default: the mission's)")
+    p.add_argument(
+        "--restart-companion",
+        action="store_true",
+        help="start the companion again when it dies (the autopilot stays up either way and flies its failsafe)",
+    )
     from bridge.telemetry import sitl as sitl_telemetry
 
     sitl_telemetry.add_arguments(p)  # --record OUT.mcap: a `tiltrotor record` process records the children
@@ -163,17 +173,23 @@ def plan_vehicles(args: argparse.Namespace) -> list[VehiclePlan]:
     for name in controllers:
         if name is not None and name not in controller_names():
             raise UserError(f"--controller {name!r}: unknown; available: {', '.join(controller_names())}")
+    from bridge.sitl.feasibility import mission_problem
+
     missions = []
     origin = None
-    for name in _per_vehicle(args.mission, args.count, "--mission"):
+    for name, controller in zip(_per_vehicle(args.mission, args.count, "--mission"), controllers, strict=True):
         if name is None:
             missions.append(None)
             continue
         mission = load_mission_file(name)  # one clear line now rather than two from the children
-        path = mission.source
+        path = str(mission.source.resolve())
+        flown_by = controller or mission.controller
+        problem = mission_problem(mission, flown_by) if flown_by in controller_names() else None
+        if problem:
+            raise UserError(f"--mission {path} with --controller {flown_by}: {problem}")
         if origin is None and mission.origin is not None:
             origin = mission.origin
-        missions.append(str(path.resolve()))
+        missions.append(path)
     if args.autostart and any(m is None for m in missions):
         raise UserError("--autostart needs --mission FILE (the mission whose initial state it starts from)")
     base = origin if origin is not None else LocalFrame(*DEFAULT_HOME)
@@ -383,6 +399,41 @@ def _banner(
     print("  Ctrl-C stops both" if len(plans) == 1 else f"  Ctrl-C stops all {len(plans)} vehicles", flush=True)
 
 
+def _supervise_all(
+    args: argparse.Namespace,
+    plans: list[VehiclePlan],
+    companions: list[_Child],
+    autopilots: list[_Child],
+    companion_argvs: list[list[str]],
+    stop: threading.Event,
+    ready_line: str,
+) -> tuple[int | None, list[_Child]]:
+    """One `sitl_supervisor.supervise` per vehicle (a thread each), until Ctrl-C or an autopilot ends
+    (then every vehicle is stopped: its code is returned). Returns (that code or None, the children
+    alive at the end, restarted companions included)."""
+    watched = [
+        {"companion": companion, "autopilot": autopilot}
+        for companion, autopilot in zip(companions, autopilots, strict=True)
+    ]
+    codes: list[int | None] = [None] * len(plans)
+
+    def watch(k: int) -> None:
+        plan, argv = plans[k], companion_argvs[k]
+        restart = None
+        if getattr(args, "restart_companion", False):
+            restart = lambda: _Child(f"companion{plan.name_suffix}", argv, ready_line)  # noqa: E731
+        codes[k] = supervise(watched[k], stop, restart)
+        stop.set()  # an autopilot ended (or Ctrl-C): every vehicle stops
+
+    threads = [threading.Thread(target=watch, args=(k,), daemon=True) for k in range(len(plans))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    alive = [c for w in watched for c in (w.get("companion"), w["autopilot"]) if c is not None]
+    return next((code for code in codes if code is not None), None), alive
+
+
 def run(args: argparse.Namespace) -> int:
     from bridge.commands.companion import READY_LINE
 
@@ -397,6 +448,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     children: list[_Child] = []
     listeners: list[_Child] = []
+    autopilot_code: int | None = None
     try:
         listeners, telemetry_argv = _telemetry(args, stop)
         argvs = [child_commands(args, plan) for plan in plans]
@@ -420,10 +472,13 @@ def run(args: argparse.Namespace) -> int:
                 children.append(child)
             if _wait_ready(autopilots, children, stop, deadline):
                 _banner(args, plans, list(zip(companions, autopilots, strict=True)), listeners)
-        while not stop.is_set():
-            if len(children) < 2 * len(plans) or any(c.poll() is not None for c in children):
-                break
-            stop.wait(0.2)
+                companion_argvs = [
+                    argv[0] + telemetry_argv + _vehicle_name(args, plan)
+                    for plan, argv in zip(plans, argvs, strict=True)
+                ]
+                autopilot_code, children = _supervise_all(
+                    args, plans, companions, autopilots, companion_argvs, stop, READY_LINE
+                )
     finally:
         codes = {c.name: c.stop() for c in reversed(children)}
         for listener in listeners:  # last: the recorder closes the file (summary section) on SIGTERM
@@ -432,6 +487,8 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
     if received:
         return 0
+    if autopilot_code is not None:  # the autopilot ended on its own (sitl_supervisor said so)
+        return autopilot_code
     failed = {name: code for name, code in codes.items() if code not in (0, None)}
     for name, code in codes.items():
         print(f"tiltrotor sitl: {name} exited with code {code}", file=sys.stderr)
