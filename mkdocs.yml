@@ -82,6 +82,7 @@ nav:
       - Several vehicles, sticks, link loss: sitl-multi.md
       - QGroundControl's connect sequence: qgroundcontrol.md
       - Combination matrix: sitl/matrix.md
+      - Robustness (bad packets, failing telemetry): sitl/robustness.md
   - Telemetry:
       - telemetry/index.md
       - Recording, replay, reports: telemetry/recording.md

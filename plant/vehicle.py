@@ -130,6 +130,7 @@ class MassScales:
         return np.array([self.aircraft_mass, self.aircraft_inertia, self.load_mass], dtype=float)
 
 
+@dataclasses.dataclass(frozen=True)
 class BodyPoint:
     """A point of the aircraft that obstacles must not touch (not in Table A.1).
 

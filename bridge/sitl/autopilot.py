@@ -31,7 +31,9 @@ messages to every vehicle. MANUAL_CONTROL feeds `bridge.sitl.manual_control`, a 
 MAV_TYPE_GCS the data-link-loss failsafe.
 
 A bad packet never stops the loop: undecodable datagrams are counted per link, non-finite
-setpoints are counted and announced once (STATUSTEXT), a handler that raises is logged.
+setpoints are counted and announced once (STATUSTEXT), both logged at most once per second with
+the count; a handler that raises is counted and the first is logged with its traceback. The peer
+of each link follows `bridge.sitl.links` (GCS, API: the last good sender; companion: kept).
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.failures import FailureLog, RateLimitedLog
 from bridge.flight import mission_simulator, mission_vehicle, reset_to_initial
 from bridge.frames import ned_to_enu, psi_from_yaw_ned
 from bridge.sitl import crash, streams
@@ -225,6 +228,8 @@ class Autopilot:
         self._companion_wall = -math.inf  # wall time of the companion's last HEARTBEAT
         self._deferred: list[tuple[Link, object]] = []  # messages that arrived while a frame waited for its setpoint
         self._companion_texts = StatusTextAssembler()
+        self._bad_setpoint_log = RateLimitedLog(LOG, "bad setpoint")  # one line per second with the count
+        self._handler_failures = FailureLog(LOG, "a message handler")  # the first with its traceback
         self.missions = MissionServer(
             system_id=self.system_id,
             validate=self._validate_upload,
@@ -338,7 +343,7 @@ class Autopilot:
         try:
             self.links.append(Link("gcs", p.gcs_local, p.gcs_remote, "--gcs-local", self.system_id))
             self.links.append(Link("api", p.api_local, p.api_remote, "--api-local", self.system_id))
-            self.links.append(Link("companion", p.companion, None, "--companion-url", self.system_id))
+            self.links.append(Link("companion", p.companion, None, "--companion-url", self.system_id, keep_peer=True))
         except Exception:
             self.close()
             raise
@@ -486,9 +491,9 @@ class Autopilot:
             elif kind == "FILE_TRANSFER_PROTOCOL":
                 if msg.target_system in (0, self.system_id) and msg.target_component in (0, 1):
                     self._ftp_nak(link, msg)
-        except Exception:  # noqa: BLE001 - one bad message must not end the flight
+        except Exception as exc:  # noqa: BLE001 - one bad message must not end the flight
             self.stats.handler_errors += 1
-            LOG.exception("%s link: handling %s failed", link.kind, kind)
+            self._handler_failures.record(exc, f"handling {kind} from the {link.kind} link")
 
     def _addressed(self, msg) -> bool:
         """The message names this autopilot (its system or all systems, component 1 or all)."""
@@ -508,7 +513,7 @@ class Autopilot:
             u = decode_setpoint(msg, self.vehicle)
         except BadPacket as exc:
             self.stats.bad_setpoints += 1
-            LOG.warning("%s link: %s (%d bad setpoints)", link.kind, exc, self.stats.bad_setpoints)
+            self._bad_setpoint_log.event(f"on the {link.kind} link: {exc}")
             if not self._bad_setpoint_announced:
                 self._bad_setpoint_announced = True
                 self.logic.say(f"Bad setpoint ignored: {exc}", M.MAV_SEVERITY_WARNING)
