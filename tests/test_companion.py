@@ -120,7 +120,7 @@ def test_companion_identity_and_url_errors():
 
 def test_companion_flies_like_fly_with_the_same_seed(short_square):
     """The same mission, controller and seed: the lockstep flight over MAVLink and `fly` agree
-    (float32 wire rounding only), MSE within 10 %."""
+    (float32 wire rounding only), MSE within 1e-5 (measured 1.2e-7)."""
     vehicle = mission_vehicle(short_square)
     peer = Peer()
     companion, stop, thread, _ = start_companion(peer, controller_name="lti-mpc", mission=short_square, seed=7)
@@ -130,9 +130,13 @@ def test_companion_flies_like_fly_with_the_same_seed(short_square):
         stop.set()
         thread.join(5)
     sitl = mse(rows, refs)
-    direct = fly(short_square, "lti-mpc", seed=7).summary["mse"]
+    flown = fly(short_square, "lti-mpc", seed=7).summary
+    direct = flown["mse"]
+    reported = companion.stats.summary()
+    for key in ("input_limit_violations", "saturated_steps", "saturated_steps_by_input"):
+        assert reported[key] == flown[key], key
     for axis in ("x", "y", "z"):
-        assert sitl[axis] == pytest.approx(direct[axis], rel=0.10), axis
+        assert sitl[axis] == pytest.approx(direct[axis], rel=1e-5), axis  # measured: 1.2e-7 (float32 wire)
     assert companion.stats.controller_errors == 0 and companion.stats.bad_frames == 0
     assert companion.stats.setpoints == companion.stats.frames == len(rows)
 
@@ -169,7 +173,7 @@ def test_bad_packets_do_not_stop_it_and_offboard_holds(short_square):
         stop.set()
         thread.join(5)
     assert thread.is_alive() is False
-    assert companion.stats.bad_frames >= len(sent) // 50  # the NaN frames
+    assert companion.stats.bad_frames == len(range(0, len(sent), 50))  # the NaN frames, every one
     assert companion.link.bad_packets >= len(sent) // 50  # the garbage
     assert isinstance(companion._reference, ConstantReference)
 
@@ -289,3 +293,28 @@ def test_a_controller_that_raises_does_not_stop_it(short_square, monkeypatch):
     assert companion.stats.controller_errors == Flaky.calls // 10 > 30
     assert companion.stats.setpoints == companion.stats.frames == len(rows)
     assert max(mse(rows, refs)[a] for a in ("x", "y", "z")) < 0.01  # it still flew the mission
+
+
+def test_the_companion_counts_the_limits_it_hits_as_fly_does(tmp_path):
+    """Pushed down by 15 N (more than the thrust can carry), the hover saturates: the companion's
+    summary counts the same requests beyond the limits and saturated steps as `fly` (lti-mpc with the
+    thesis's hard state rows, whose infeasible QPs fall back beyond the thrust limit: 7, 26; with the
+    default soft rows no request leaves the limits, tests/test_limit_metrics.py)."""
+    data = yaml.safe_load(resolve_mission("hover").read_text())
+    data["duration"] = 0.6
+    data["controller_overrides"] = {"soft_state_constraints": False}
+    data["disturbance"] = [{"kind": "constant", "body": "uav", "force": [0.0, 0.0, -15.0]}]
+    path = tmp_path / "pushed.yaml"
+    path.write_text(yaml.safe_dump(data))
+    pushed = load_mission(path)
+    peer = Peer()
+    companion, stop, thread, _ = start_companion(peer, controller_name="lti-mpc", mission=pushed, seed=0)
+    try:
+        lockstep(peer, pushed, mission_vehicle(pushed))
+    finally:
+        stop.set()
+        thread.join(5)
+    reported, flown = companion.stats.summary(), fly(pushed, "lti-mpc", seed=0).summary
+    assert flown["saturated_steps"] > 0 and flown["input_limit_violations"] > 0
+    for key in ("input_limit_violations", "saturated_steps", "saturated_steps_by_input"):
+        assert reported[key] == flown[key], key
