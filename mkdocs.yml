@@ -88,6 +88,7 @@ nav:
       - Recording, replay, reports: telemetry/recording.md
       - Foxglove, live view and map: visualisation.md
       - ULog export: ulog.md
+  - Campaigns (robustness, Dask): campaigns.md
   - Results against the thesis:
       - results/index.md
       - Chapter 3: results/chapter3.md

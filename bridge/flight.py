@@ -5,8 +5,15 @@
             state = simulator.step(command.u)
 
 Deterministic for a given seed (the one `numpy.random.Generator` of the run draws the measurement
-noise). A controller that raises does not end the flight: the previous command is held, the error
-is logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
+noise; a child generator spawned from it draws the mission's turbulence, so the wind of a flight is
+fixed by its seed too).
+
+A `PlantVariation` makes the flown plant differ from the mission's vehicle (rope length, mass and
+inertia scales: the campaign perturbations of `bridge.campaign.perturb`); the controller is always
+built for the mission's vehicle, as a real controller is designed for the nominal model.
+
+A controller that raises does not end the flight: the previous command is held, the error is
+logged and counted. The run ends when the mission's duration is reached (COMPLETED), when the
 plant reports an outcome (ground impact, NaN, state bound) or when the wall-clock limit passes
 (TIMEOUT). Obstacles are solid: the simulator ends the run with COLLISION when a ball of the
 vehicle's body or the load touches one (`plant.collision`; the decision in docs/obstacles.md).
@@ -44,8 +51,8 @@ from plant.collision import body_points, clearances, rotations_zyx
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.outcome import RunOutcome
 from plant.sensors import measure
-from plant.simulator import Simulator, State
-from plant.vehicle import BodyGeometry, Vehicle, load_vehicle
+from plant.simulator import PlantCode, Simulator, State
+from plant.vehicle import BodyGeometry, MassScales, Vehicle, load_vehicle
 
 LOG = logging.getLogger(__name__)
 
@@ -150,10 +157,73 @@ def mission_vehicle(mission) -> Vehicle:
     return vehicle
 
 
-def mission_simulator(mission, vehicle: Vehicle, period_s: float) -> Simulator:
-    """The plant of a mission: `vehicle`, control period `period_s` [s], the mission's disturbance d(t)
-    and its obstacles as solids (touching one ends the run with COLLISION)."""
-    return Simulator(vehicle, period_s=period_s, disturbance=mission.disturbance, solids=mission.obstacles)
+@dataclasses.dataclass(frozen=True)
+class PlantVariation:
+    """How the flown plant differs from the mission's vehicle: rope length l [m] (None: the mission's)
+    and mass scales; the controller keeps the mission's vehicle."""
+
+    rope_length: float | None = None
+    mass_scales: MassScales = MassScales()
+
+
+WIND_MARGIN_S = 1.0  # the wind is realised this long past the mission's end (then held) [s]
+
+
+def wind_generator(seed: int) -> np.random.Generator:
+    """The generator of a flight's wind: the first child spawned from the flight's generator
+    `default_rng(seed)` (spawning leaves the parent's stream, the measurement noise, untouched)."""
+    return np.random.default_rng(seed).spawn(1)[0]
+
+
+def mission_simulator(
+    mission,
+    vehicle: Vehicle,
+    period_s: float,
+    wind_rng: np.random.Generator | None = None,
+    plant: PlantVariation | None = None,
+    builds: PlantBuilds | None = None,
+) -> Simulator:
+    """The plant of a mission: `vehicle` (varied by `plant`), control period `period_s` [s], the
+    mission's disturbance d(t), its obstacles as solids (touching one ends the run with COLLISION) and
+    its wind, realised with `wind_rng` (default: `wind_generator` of the mission's seed). A mission
+    with a turbulence entry has the drag of the vehicle file, also when its wind is zero (see
+    `plant.aerodynamics`). `builds`: compiled plants kept from earlier flights."""
+    plant = plant or PlantVariation()
+    if plant.rope_length is not None:
+        vehicle = vehicle.with_rope_length(plant.rope_length)
+    wind = None
+    if mission.wind is not None:
+        rng = wind_rng if wind_rng is not None else wind_generator(mission.seed)
+        wind = mission.wind.realise(rng, mission.duration + WIND_MARGIN_S)
+    code = builds.plant_code(vehicle, period_s) if builds is not None else None
+    return Simulator(
+        vehicle,
+        period_s=period_s,
+        disturbance=mission.disturbance,
+        wind=wind,
+        mass_scales=plant.mass_scales,
+        code=code,
+        solids=mission.obstacles,
+    )
+
+
+class PlantBuilds:
+    """The compiled plants (`plant.simulator.PlantCode`) of one process, by vehicle and period: a
+    campaign worker keeps one so that its flights after the first skip generating the plant's code.
+    The flights are the same with or without it (the code keeps no state between calls)."""
+
+    def __init__(self) -> None:
+        self._codes: dict[str, PlantCode] = {}
+
+    def plant_code(self, vehicle: Vehicle, period_s: float, dt: float = 0.001) -> PlantCode:
+        substeps = round(period_s / dt)
+        key = PlantCode.key_of(vehicle, substeps, dt, True)
+        if key not in self._codes:
+            self._codes[key] = PlantCode.build(vehicle, substeps, dt)
+        return self._codes[key]
+
+    def __len__(self) -> int:
+        return len(self._codes)
 
 
 def ignored_obstacles_warning(controller_name: str, obstacles) -> str | None:
@@ -217,8 +287,13 @@ def fly(
     wall_limit_s: float | None = None,
     on_step: Callable[[State, object], None] | None = None,
     observer: FlightObserver | None = None,
+    plant: PlantVariation | None = None,
+    builds: PlantBuilds | None = None,
 ) -> FlightResult:
     """Fly `mission` (a `missions.Mission`) in lockstep and return the result with its summary.
+
+    plant: how the flown plant differs from the mission's vehicle (the controller's model).
+    builds: compiled plants to reuse (a campaign worker's `PlantBuilds`).
 
     BLAS is held to one thread for the flight: the matrices are small and more threads only spin
     against the plant on a small machine (the LTV-MPC step was 5-30x slower with them).
@@ -227,13 +302,15 @@ def fly(
 
     guard = ObserverGuard(observer)
     with threadpool_limits(limits=1):
-        result = _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, guard)
+        result = _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, guard, plant, builds)
     guard.notify("flight_ended", result)
     result.summary["telemetry_errors"] = guard.errors
     return result
 
 
-def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, guard: ObserverGuard) -> FlightResult:
+def _fly(
+    mission, controller_name, seed, progress, wall_limit_s, on_step, guard: ObserverGuard, plant, builds
+) -> FlightResult:
     name = controller_name or mission.controller
     seed = mission.seed if seed is None else int(seed)
     vehicle = mission_vehicle(mission)
@@ -242,9 +319,9 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, guard:
     problem = refusal(controller, mission)
     if problem is not None:
         raise ValueError(problem)  # refused before flying (the command line: one line, exit code 2)
-    simulator = mission_simulator(mission, vehicle, controller.period_s)
-    state = reset_to_initial(simulator, mission)
     rng = np.random.default_rng(seed)
+    simulator = mission_simulator(mission, vehicle, controller.period_s, rng.spawn(1)[0], plant, builds)
+    state = reset_to_initial(simulator, mission)
     noise = mission.noise
     reference = mission.reference
     controller.reset(measure(state, noise, rng), reference)
@@ -342,7 +419,7 @@ def _fly(mission, controller_name, seed, progress, wall_limit_s, on_step, guard:
             arrays["rope_tension"],
             arrays["ref_p"].reshape(len(log.t), 3),
             mission.tracks,
-            float(vehicle.l),
+            float(simulator.vehicle.l),  # the flown rope (a campaign may vary it from the mission's)
             controller.period_s,
         ),
         "telemetry_errors": 0,  # set by `fly` once the observer has seen the end (ObserverGuard)

@@ -74,6 +74,15 @@ def register(subparsers) -> None:
         help="with --foxglove: wait up to S seconds for a Foxglove client to subscribe before flying (default 0)",
     )
     p.add_argument("--timeout", type=float, metavar="S", help="wall-clock limit [s]; the run ends as timeout")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a perturbation of the campaigns (repeatable): rope_length, load_mass, aircraft_mass_scale, "
+        "aircraft_inertia_scale, noise_scale, turbulence_intensity, mean_wind_speed, mean_wind_direction_deg, "
+        "gust_scale, obstacle.K.dx, obstacle.K.dy (see docs/campaigns.md)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     zenoh_pub.add_arguments(p)
     p.set_defaults(handler=run)
@@ -100,6 +109,8 @@ def print_table(summary: dict, out=None) -> None:
     out = sys.stdout if out is None else out
     print(f"mission {summary['mission']}  controller {summary['controller']}  seed {summary['seed']}", file=out)
     print(f"outcome: {summary['outcome']} ({summary['outcome_detail']}) after {summary['duration_s']:.2f} s", file=out)
+    if summary.get("perturbation"):
+        print("  perturbed: " + ", ".join(f"{k} = {v:.6g}" for k, v in summary["perturbation"].items()), file=out)
     print("  MSE   " + "  ".join(f"{k} {v:.3e}" for k, v in summary["mse"].items()), file=out)
     print("  IADU  " + "  ".join(f"{k} {v:.4g}" for k, v in summary["iadu"].items()), file=out)
     for loop, stats in summary["step_time_ms"].items():
@@ -163,12 +174,22 @@ def run(args: argparse.Namespace) -> int:
     warning = ignored_obstacles_warning(args.controller or mission.controller, mission.obstacles)
     if warning is not None:
         print(warning, file=sys.stderr)
+    perturbation = parse_sets(args.set, mission)
     progress = None if args.quiet or not sys.stderr.isatty() else _progress_bar(sys.stderr)
     observer = _telemetry(args, mission)
     try:
-        result = fly(
-            mission, args.controller, args.seed, progress=progress, wall_limit_s=args.timeout, observer=observer
-        )
+        if perturbation:
+            from bridge.campaign.task import fly_perturbed
+
+            seed = mission.seed if args.seed is None else args.seed
+            name = args.controller or mission.controller
+            result = fly_perturbed(
+                mission, name, seed, perturbation, args.timeout, progress=progress, observer=observer
+            )
+        else:
+            result = fly(
+                mission, args.controller, args.seed, progress=progress, wall_limit_s=args.timeout, observer=observer
+            )
     except ValueError as exc:  # e.g. an unknown controller override in the mission
         raise UserError(f"{mission.source}: {exc}") from None
     finally:
@@ -191,6 +212,26 @@ def run(args: argparse.Namespace) -> int:
                 raise UserError(f"--report {report_dir}: cannot write the report ({exc.strerror or exc})") from None
             print(f"report: {Path(report_dir).resolve()}/ ({', '.join(paths)}; start with overview.png)")
     return 0 if result.outcome.ok else 1
+
+
+def parse_sets(items: list[str], mission) -> dict[str, float]:
+    """--set NAME=VALUE items as {name: value}; UserError naming the bad item."""
+    from bridge.campaign.perturb import check_values
+
+    values: dict[str, float] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise UserError(f"--set {item!r}: expected NAME=VALUE")
+        try:
+            values[name] = float(text)
+        except ValueError:
+            raise UserError(f"--set {item!r}: {text!r} is not a number") from None
+    problem = check_values(values, len(mission.obstacles))
+    if problem:
+        raise UserError(f"--set {problem}")
+    return values
 
 
 def _report_dir(args: argparse.Namespace, mission) -> str | None:
