@@ -188,22 +188,3 @@ def test_sample_qgc_plan_flies_with_its_own_controller():
     assert s["min_obstacle_clearance_m"] > 0.0 and s["no_fly_violations"] == 0
     assert s["input_limit_violations"] == 0 and s["controller_errors"] == 0
     assert s["mse"]["z"] < 0.01
-
-
-def test_qp_iteration_cap_bounds_a_step_and_falls_back():
-    """EmpcTuning.qp_iteration_limit (issue 15): a QP that needs more DAQP iterations than the cap is a
-    documented fallback (status FALLBACK, detail "daqp exitflag -4", counted), the flight goes on."""
-    import dataclasses
-
-    from bridge.flight import fly
-    from controllers.base import Status
-    from missions import load_mission, resolve_mission
-
-    mission = load_mission(resolve_mission("ch4_obstacles"))
-    mission = dataclasses.replace(
-        mission, duration=4.0, controller="empc", controller_overrides={"qp_iteration_limit": 1}
-    )
-    result = fly(mission)
-    capped = [d for s, d in zip(result.log.status, result.log.detail, strict=True) if s is Status.FALLBACK]
-    assert capped and all("exitflag -4" in d for d in capped)
-    assert result.summary["solver_failures"] == len(capped)

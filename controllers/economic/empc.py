@@ -69,7 +69,8 @@ Additions of ours (each an `EmpcTuning` field, the reasons in README, "Economic 
 
 Bounded work per step (the tail): at most `sqp_iterations` QPs per step, each solved at most twice
 (without and, lazily, with Omega's rows), each by at most `qp_iteration_limit` DAQP iterations
-(default 100; on ch4_obstacles the most any QP took was 27, p99 23); a QP that reaches the cap is a
+(default 300; on ch4_obstacles the most any QP took was 27, p99 23; a goal starting inside a sphere,
+tests/test_empc.py, took 113 at most); a QP that reaches the cap is a
 failure like any other: the shifted previous plan (documented below), status FALLBACK, detail
 "daqp exitflag -4" (iteration limit).
 

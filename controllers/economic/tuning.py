@@ -50,7 +50,7 @@ class EmpcTuning:
     climb_rate_max: float | None = None  # bound on B's predicted vertical speed while avoiding (soft) [m/s]
     aircraft_floor: bool = False  # B's prediction kept as high as the goal's floor too (soft rows) [-]
     sqp_iterations: int = 1  # QPs per control step (1: real-time iteration)
-    qp_iteration_limit: int = 100  # DAQP iterations per QP, the bound on a step's work; reached: fallback [-]
+    qp_iteration_limit: int = 300  # DAQP iterations per QP, the bound on a step's work; reached: fallback [-]
     slack_weight: float = 1e4  # quadratic weight rho_2 of the no-fly rows' slack [1/m^2]
     slack_linear_weight: float = 1e4  # linear weight rho_1 of the no-fly rows' slack [1/m]
     goal_speed_max: float = 1.0  # bound on the goal's horizontal speed relative to the path, per axis [m/s]
