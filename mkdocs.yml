@@ -97,5 +97,6 @@ nav:
       - Performance (issue 15): performance.md
       - Earlier measurements: results/earlier.md
   - Decisions: decisions.md
+  - Combination matrix: matrix.md
   - Tests audit: tests-audit.md
   - Changelog: changelog.md
