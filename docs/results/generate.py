@@ -368,8 +368,9 @@ def chapter4(runs: dict[str, Run], stamp: dict) -> str:
         "The thesis gives chapter 4's results as figures and sentences, not tables; its words stand beside "
         "our measured numbers. Missions: `ch4_obstacles` (Figure 4.4) and `ch4_square_yaw` (Figures 4.5, "
         "4.6), both with the thesis's measurement noise, `ch4_square_yaw` with the gusts of Figure 4.6. "
-        "Clearance is the least signed distance, over the control steps, of point B and of the load's "
-        "centre to every obstacle surface (negative inside).",
+        "Clearance is the least signed distance d - r, over the control steps, of the vehicle's body balls "
+        "(about B and the rotors) and the load's ball to every obstacle surface (negative inside: a "
+        "collision ends the flight).",
         stamp,
     )
     empc, rempc = runs["c4_empc"], runs["c4_rempc"]
@@ -395,10 +396,13 @@ def chapter4(runs: dict[str, Run], stamp: dict) -> str:
         f"{r.get('input_limit_violations', '–')} violations |",
         f"| tube containment | – | – | – | {sci(r.get('tube_containment'))} |",
         "",
-        "The large x and y MSE of the EMPC is the detour itself: B waits in front of the first sphere while "
-        "the reference runs on, then catches up (the thesis's Figure 4.10 shows the same). Where the thesis "
-        "passes the third sphere over the top, ours keeps the load out too "
-        "([Decisions](../decisions.md#whole-body-the-load-is-kept-out-too)).",
+        "The y MSE of both is the detour itself: the obstacles are solid and the body's balls and the load "
+        "keep out of them, so both go round the spheres sideways and come back to the path (the EMPC by "
+        "its detour halfspaces, [Obstacles](../obstacles.md#how-the-controllers-avoid-them)). Where the "
+        "thesis passes the third sphere over the top, ours keeps the load out too "
+        "([Decisions](../decisions.md#whole-body-the-load-is-kept-out-too)). Clearance is over the body "
+        "balls and the load. Tube containment is the share of outer steps whose mismatch lies in the "
+        "bounded reachable set of the flight's tube ([Tube MPCs](../controllers/tube.md)).",
         "",
     ]
     rmpc, inner = runs["c4_rmpc"], runs["c4_inner"]
