@@ -293,6 +293,11 @@ def test_acceptance_campaign_on_the_embedded_cluster(tmp_path):
         ("perturbation.rope_length", pa.float64()),
         ("perturbation.obstacle.0.dx", pa.float64()),
         ("wall_time_s", pa.float64()),
+        ("load_swing.rms_rad", pa.float64()),  # issue 14: the load's swing in every row
+        ("load_swing.max_rate_rad_s", pa.float64()),
+        ("rope_tension.slack_events", pa.int64()),
+        ("saturated_steps", pa.int64()),
+        ("collisions", pa.int64()),
     ]:
         assert schema.field(column).type == kind, column
     rows = result.to_pylist()
