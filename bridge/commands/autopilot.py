@@ -7,9 +7,9 @@ import argparse
 import logging
 import signal
 import sys
-import threading
 
 from bridge.errors import UserError
+from bridge.stop_flag import StopFlag
 
 LOG = logging.getLogger(__name__)
 
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     if publisher is not None:
         autopilot.telemetry = sitl_telemetry.AutopilotTelemetry(publisher, home=autopilot.home)
     autopilot.open_links()
-    stop = threading.Event()
+    stop = StopFlag()  # set by the signal handler: no lock (bridge.stop_flag)
 
     def on_signal(signum, frame):
         stop.set()

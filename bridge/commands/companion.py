@@ -7,9 +7,9 @@ import json
 import logging
 import signal
 import sys
-import threading
 
 from bridge.errors import UserError
+from bridge.stop_flag import StopFlag
 from controllers.registry import controller_names
 
 LOG = logging.getLogger("bridge.sitl.companion")
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     publisher = sitl_telemetry.publisher_from_args(args, controller=companion.controller_name)
     if publisher is not None:
         companion.telemetry = sitl_telemetry.CompanionTelemetry(publisher, companion.vehicle)
-    stop = threading.Event()
+    stop = StopFlag()  # set by the signal handler: no lock (bridge.stop_flag)
 
     def on_signal(signum, _frame):
         stop.set()

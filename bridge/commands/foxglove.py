@@ -13,9 +13,9 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
 import time
 
+from bridge.stop_flag import StopFlag
 from bridge.telemetry import zenoh_pub
 from bridge.telemetry.topics import ROOT
 
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"{args.layout}: cannot write ({exc.strerror})") from None
         print(f"wrote the Foxglove layout for vehicle {args.vehicle} to {args.layout}", file=sys.stderr)
         return 0
-    stop = threading.Event()
+    stop = StopFlag()  # set by the signal handler: no lock (bridge.stop_flag)
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     sink = FoxgloveSink(args.port, args.host)
     if sink.server is None:

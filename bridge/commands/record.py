@@ -20,10 +20,10 @@ import argparse
 import logging
 import signal
 import sys
-import threading
 import time
 
 from bridge.failures import FailureLog
+from bridge.stop_flag import StopFlag
 from bridge.telemetry import zenoh_pub
 from bridge.telemetry.topics import ROOT, markdown_table
 
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise UserError("record: name the MCAP file to write (tiltrotor record out.mcap)")
-    stop = threading.Event()
+    stop = StopFlag()  # set by the signal handler: no lock (bridge.stop_flag)
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     session = zenoh_pub.session_from_args(args)
     recorder = McapRecorder(args.out, chunk_size=args.chunk_size, compression=args.compression, register_table=True)

@@ -36,6 +36,7 @@ import time
 
 from bridge.commands.sitl_supervisor import supervise
 from bridge.errors import UserError
+from bridge.stop_flag import StopFlag
 from controllers.registry import controller_names
 
 STOP_GRACE_S = 5.0
@@ -438,7 +439,7 @@ def run(args: argparse.Namespace) -> int:
     from bridge.commands.companion import READY_LINE
 
     plans = plan_vehicles(args)
-    stop = threading.Event()
+    stop = StopFlag()  # set by the signal handler: no lock (bridge.stop_flag)
     received: list[int] = []
 
     def on_signal(signum, _frame):
