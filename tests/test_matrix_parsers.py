@@ -40,7 +40,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 from support.autopilot_process import FIRST_INSTANCE, AutopilotProcess
-from support.mavlink_client import Client
+from support.mavlink_client import MAVLINK_INT_RANGES, Client
 from test_sitl_autopilot import FUZZED
 
 from bridge.sitl.protocol import COMPANION_COMPONENT_ID, new_mavlink
@@ -62,16 +62,6 @@ def _exit_counts(stderr_last_line: str) -> dict[str, int]:
     }
 
 
-INT_RANGES = {
-    "uint8_t": (0, 255),
-    "int8_t": (-128, 127),
-    "uint16_t": (0, 65535),
-    "int16_t": (-32768, 32767),
-    "uint32_t": (0, 2**32 - 1),
-    "int32_t": (-(2**31), 2**31 - 1),
-    "uint64_t": (0, 2**62),
-    "int64_t": (-(2**62), 2**62),
-}
 SMALL_INTS = (0, 1, 2, 3, 4, 5, 6, 20, 21, 22, 176, 255, 300, 400, 511, 512)  # ids, modes, commands
 SPECIAL_FLOATS = (math.nan, math.inf, -math.inf, 1e30, -1.0, 0.0, 1.0)
 
@@ -96,7 +86,7 @@ class FrameFuzzer:
         rng = self.rng
         if fieldtype in ("float", "double"):
             return rng.choice(SPECIAL_FLOATS) if rng.random() < 0.5 else rng.gauss(0.0, 100.0)
-        lo, hi = INT_RANGES[fieldtype]
+        lo, hi = MAVLINK_INT_RANGES[fieldtype]
         return min(max(rng.choice(SMALL_INTS), lo), hi) if rng.random() < 0.6 else rng.randint(lo, hi)
 
     def _values(self, fieldtype: str, length: int):

@@ -11,7 +11,7 @@ import sys
 import pytest
 from pymavlink.dialects.v20 import common as M
 from support.autopilot_process import FIRST_INSTANCE, ROOT, AutopilotProcess, child_env
-from support.mavlink_client import Client, statustext
+from support.mavlink_client import MAVLINK_INT_RANGES, Client, statustext
 
 from bridge.sitl.mission_reference import items_from_plan_file
 from bridge.sitl.params import decode_value, encode_value
@@ -402,16 +402,6 @@ FUZZED = (
     "FILE_TRANSFER_PROTOCOL",
     "HEARTBEAT",
 )
-_INT_RANGES = {
-    "uint8_t": (0, 255),
-    "int8_t": (-128, 127),
-    "uint16_t": (0, 65535),
-    "int16_t": (-32768, 32767),
-    "uint32_t": (0, 2**32 - 1),
-    "int32_t": (-(2**31), 2**31 - 1),
-    "uint64_t": (0, 2**62),
-    "int64_t": (-(2**62), 2**62),
-}
 
 
 def _random_value(rng, fieldtype: str, length: int):
@@ -423,7 +413,7 @@ def _random_value(rng, fieldtype: str, length: int):
         def pick():
             return float(rng.choice([*specials, float(rng.normal(0, 100))]))
     else:
-        lo, hi = _INT_RANGES[fieldtype]
+        lo, hi = MAVLINK_INT_RANGES[fieldtype]
         small = [0, 1, 2, 3, 4, 5, 6, 176, 400, 22, 21, 20, 300, 511, 512, 1, 255]
 
         def pick():

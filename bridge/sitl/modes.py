@@ -316,15 +316,8 @@ class FlightLogic:
             return M.MAV_RESULT_DENIED, "disarmed"
         if mode is FlightMode.READY:
             mode = FlightMode.HOLD
-        self._enter(mode)
-        if mode is FlightMode.HOLD:
-            self._hold_here()
-        elif mode is FlightMode.LAND:
-            self._land_here()
-        elif mode is FlightMode.RTL:
-            self._rtl_phase = RtlPhase.CLIMB
-            self._rtl_targets()
-        elif mode is FlightMode.MISSION:
+        self._enter_from_here(mode)
+        if mode is FlightMode.MISSION:
             self._start_mission()
         return M.MAV_RESULT_ACCEPTED, ""
 
@@ -369,6 +362,10 @@ class FlightLogic:
         """Enter HOLD (here), RTL or LAND (here) for a link-loss failsafe (`bridge.sitl.failsafes`)."""
         if not self.armed:
             return
+        self._enter_from_here(mode)
+
+    def _enter_from_here(self, mode: FlightMode) -> None:
+        """Enter `mode`; HOLD and LAND take their target here, RTL starts with its climb."""
         self._enter(mode)
         if mode is FlightMode.HOLD:
             self._hold_here()

@@ -13,6 +13,18 @@ import time
 
 from bridge.sitl.protocol import new_mavlink
 
+# the values a MAVLink integer field can carry, for fuzzing (64-bit ones held to +-2**62: numpy's integers)
+MAVLINK_INT_RANGES = {
+    "uint8_t": (0, 255),
+    "int8_t": (-128, 127),
+    "uint16_t": (0, 65535),
+    "int16_t": (-32768, 32767),
+    "uint32_t": (0, 2**32 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**62),
+    "int64_t": (-(2**62), 2**62),
+}
+
 
 class Client:
     def __init__(self, mode: str, port: int, system_id: int = 255, component_id: int = 190):
