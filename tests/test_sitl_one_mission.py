@@ -100,8 +100,8 @@ def test_an_upload_while_climbing_is_the_mission_both_fly(short_line):
     try:
         pair.wait(lambda: ap.owner.companion_revision == 0, 30, "the companion holding the file's plan")
         assert ap.owner.stamp().mission_source is PlanSource.FILE
-        # take-off to 8 m, MISSION at 2.5 m: still climbing, however fast the lockstep pair runs
-        assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, ap.home.alt0 + 8.0).result == 0
+        # take-off to 30 m, MISSION at 2.5 m: still climbing at full rate, however far the lockstep pair runs ahead
+        assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, ap.home.alt0 + 30.0).result == 0
         square = [_item(ap, k, e, n, 3.0) for k, (e, n) in enumerate([(1, 0), (1, 1), (0, 1), (0, 0)])]
         fence = [_item(ap, 0, 0.5, -0.85, 0.0, 1, frame=5, command=M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, param1=0.2)]
         assert _upload(gcs, square, M.MAV_MISSION_TYPE_MISSION) == M.MAV_MISSION_ACCEPTED
