@@ -60,14 +60,9 @@ REFUSED = {
 # `tiltrotor sitl` refuses a --mission its --controller cannot fly before it starts anything
 REFUSED_AT_START = {("inner-loop", column) for column in COLUMNS if column != "upload"}
 DEFAULT_CELLS = {("rmpc", "upload+file")}
-# Open findings of the matrix (docs/sitl/matrix.md, "Open findings"): cells that fail in some runs.
-# - rempc x upload+file+fence: the fence's edge is 0.65 m beside the first leg, inside the REMPC's
-#   keep-out (d* 0.5 m + the body's 0.41 m), so its soft no-fly rows push it off the square at more
-#   than 1 m/s; the predictive geofence then holds and the mission does not finish (CI run of
-#   da242ad: breach at B = (-0.38, -0.19) m; passed in a rerun: 8 s).
-KNOWN_FAILURES = {
-    ("rempc", "upload+file+fence"): "REMPC pushed off the path by a fence inside its keep-out; geofence hold",
-}
+# Open findings of the matrix (docs/sitl/matrix.md, "Open findings"): cells that fail in some runs,
+# marked xfail (not strict) until fixed. None open.
+KNOWN_FAILURES: dict[tuple[str, str], str] = {}
 CELLS = [(c, column) for c in controller_names() for column in COLUMNS]
 RESULTS: list[dict] = []
 

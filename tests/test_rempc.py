@@ -163,3 +163,54 @@ def test_ipopt_and_sqp_agree_where_the_problem_is_convex(vehicle, mission):
         commands.append(cmd.Upsilon)
     assert np.abs(commands[0]).max() > 0.05  # not a trivial step
     assert np.allclose(commands[0], commands[1], atol=1e-4)
+
+
+def test_no_fly_side_is_chosen_per_direction_of_travel(vehicle):
+    """A square round an obstacle: the side chosen on one leg (passing it on the left, travelling +x)
+    must not be imposed on a leg travelling the other way past it (-y, west of it), where "left" is
+    the disc's far side. Each ahead point's halfspace keeps the side of the disc the point is on
+    (n . (p - c) > 0); with one side per obstacle the second leg's normal pointed east (n . v = -0.5)."""
+    ob = Disc(np.array([0.5, -0.85]), 0.2, 0.5)
+    policy = Rempc(vehicle, obstacles=[Cylinder(ob.centre_xy, ob.radius, 0.0, 10.0, ob.d_star)])
+    leg_1 = np.array([[0.0, 0.0]])  # travelling +x, the disc to the right: passes on the left
+    normals, near = policy._normals(leg_1, ob, np.array([[0.6, 0.0]]), 0)
+    assert near[0] and np.allclose(normals[0], [0.0, 1.0])
+    leg_4 = np.array([[0.0, 0.3]])  # travelling -y west of the disc: passes on its west (right) side
+    normals, near = policy._normals(leg_4, ob, np.array([[0.0, -0.6]]), 0)
+    assert near[0] and np.allclose(normals[0], [-1.0, 0.0])
+    assert normals[0] @ (leg_4[0] - ob.centre_xy) > 0.0
+    # the first leg's choice is kept while travelling that way, even from the other side
+    normals, _ = policy._normals(np.array([[0.0, -1.0]]), ob, np.array([[0.6, 0.0]]), 0)
+    assert np.allclose(normals[0], [0.0, 1.0])
+
+
+def test_rempc_flies_a_square_past_a_fence_inside_its_keep_out():
+    """The SITL matrix cell rempc x upload+file+fence in one process: the uploaded 1 m square, started
+    at 2.5 m climbing at 0.6 m/s, with the exclusion circle (r 0.2 m) 0.65 m beside its first leg,
+    inside the REMPC's keep-out (r + the body's 0.41 m + the tube's extent). It completes near the
+    square: with one no-fly side per obstacle the last leg's rows pushed it to x = 2.9 m (x MSE 0.43 m^2);
+    measured now x MSE 8.4e-3 m^2 (the EMPC 1.2e-2), B within x -0.38 .. 1.06 m."""
+    import math
+
+    from bridge.flight import fly
+    from bridge.sitl.mission_reference import DEG_E7, MissionItem, mission_from_items
+
+    home = (-19.8697, -43.9640, 800.0)
+
+    def at(east: float, north: float) -> tuple[int, int]:
+        lat = home[0] + math.degrees(north / 6378137.0)
+        lon = home[1] + math.degrees(east / (6378137.0 * math.cos(math.radians(home[0]))))
+        return int(round(lat * DEG_E7)), int(round(lon * DEG_E7))
+
+    square = [(1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)]
+    items = [MissionItem(k, 6, 16, 0.0, 1.0, 0.0, math.nan, *at(e, n), 3.0) for k, (e, n) in enumerate(square)]
+    fence = [MissionItem(0, 5, 5004, 0.2, 0.0, 0.0, math.nan, *at(0.5, -0.85), 0.0, mission_type=1)]
+    mission = mission_from_items(
+        items, fence, home=home, start=(0.0, 0.02, 2.5), on_ground=False, velocity=(0.0, 0.0, 0.6), controller="rempc"
+    )
+    result = fly(mission, "rempc", seed=1)
+    s = result.summary
+    assert s["outcome"] == "completed" and s["no_fly_violations"] == 0 and s["min_obstacle_clearance_m"] > 0.0
+    assert s["mse"]["x"] < 0.03 and s["mse"]["y"] < 0.03
+    B = np.array(result.log.x_uav)[:, :2]
+    assert B[:, 0].max() < 1.3 and B[:, 1].max() < 1.3  # never pushed far past the square's corners

@@ -109,6 +109,11 @@ class Listener:
         self.vz_down: list[tuple[float, float, float]] = []  # (simulated s, height [m], downward speed [m/s])
         self.landed_state = None
 
+    def close(self) -> None:
+        """Release the port now: a socket left to the garbage collector keeps the port bound (pymavlink
+        sets SO_REUSEADDR), and the next module's MAVSDK on that instance got none of the datagrams."""
+        self.conn.close()
+
     def pump(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -171,6 +176,7 @@ def test_killing_the_companion_holds_then_lands_softly():
         listener.pump(1.0)
         assert autopilot.poll() is None, "the autopilot died"
     finally:
+        listener.close()
         for proc in (companion, autopilot):
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)

@@ -28,7 +28,7 @@ Decisions (README, "Tube-based MPC"):
   the quadratic cost exact, the repulsive potentials by Gauss-Newton, each no-fly zone by a
   halfspace n . (p - c) >= r (+ the aircraft's radius and the tube's planar extent for the nominal;
   these rows share one slack with an exact penalty, as the EMPC's) with n radial beside or
-  past the disc and lateral (side chosen once per obstacle) ahead of it; any unit n excludes the
+  past the disc and lateral (side chosen once per obstacle and direction of travel) ahead of it; any unit n excludes the
   disc, so every iterate keeps the predicted points near a disc (within r + d* + `nofly_range` at
   the linearisation point) out of it, and the lateral choice avoids the stop-in-front deadlock
   of tangent planes. `solver="ipopt"`: IPOPT on the CasADi NLP (exact Hessian, warm start), kept for
@@ -57,6 +57,7 @@ from controllers.tube.rmpc import TubeCore
 from plant.vehicle import Vehicle
 
 POS = [ix("x"), ix("y")]
+SIDE_CONE_RAD = np.pi / 4  # directions of travel within this angle share their side of an obstacle [rad]
 INT = [ix("int_x"), ix("int_y")]
 
 
@@ -474,8 +475,11 @@ class Rempc(TubeCore):
         the points (N, 2) near disc `ob` (within r + d* + `nofly_range`; the others get no row).
 
         Beside or past the disc: the radial direction (the tangent halfspace). Ahead of it, along the
-        reference's direction of travel: the lateral direction on the side the plan is on (chosen
-        once per obstacle and kept), so that the halfspace asks to go round, never to stop in front.
+        reference's direction of travel t: the lateral direction on the side the plan is on, so that
+        the halfspace asks to go round, never to stop in front. The side is chosen once per obstacle
+        and direction of travel (`_side`) and kept while the reference travels that way: a path that
+        comes back past the obstacle on another leg (a square round it) gets its own choice, not the
+        first leg's, which there would ask for the far side of the disc.
         """
         v = points - ob.centre_xy
         dist = np.linalg.norm(v, axis=1)
@@ -483,15 +487,23 @@ class Rempc(TubeCore):
         normals = v / np.maximum(dist, 1e-9)[:, None]
         speed = np.linalg.norm(velocity, axis=1)
         ahead = near & (speed > 1e-3) & (np.einsum("ij,ij->i", v, velocity) < 0.0)
-        if np.any(ahead):
-            t = velocity[ahead] / speed[ahead, None]
-            lateral = t[:, 0] * v[ahead, 1] - t[:, 1] * v[ahead, 0]  # (t x v)_z: + left of the path
-            side = self._sides.get(l)
-            if side is None:
-                side = 1.0 if lateral[0] >= 0.0 else -1.0
-                self._sides[l] = side
-            normals[ahead] = side * np.column_stack([-t[:, 1], t[:, 0]])
+        for i in np.flatnonzero(ahead):
+            t = velocity[i] / speed[i]
+            lateral = t[0] * v[i, 1] - t[1] * v[i, 0]  # (t x v)_z: + left of the path
+            normals[i] = self._side(l, t, lateral) * np.array([-t[1], t[0]])
         return normals, near
+
+    def _side(self, l: int, t: np.ndarray, lateral: float) -> float:
+        """The side (+1 left, -1 right of the direction of travel t, a unit 2-vector) on which the plan
+        passes obstacle l: the one chosen for a direction within `SIDE_CONE_RAD` of t, else chosen now
+        by the sign of `lateral` ((t x (p - c))_z of the first point ahead) and kept."""
+        chosen = self._sides.setdefault(l, [])
+        for t_s, side in chosen:
+            if float(t_s @ t) >= np.cos(SIDE_CONE_RAD):
+                return side
+        side = 1.0 if lateral >= 0.0 else -1.0
+        chosen.append((t.copy(), side))
+        return side
 
     def _solve_ipopt(self, x0, zeta, K0, ref, chi, tight, b_term, extent):
         """IPOPT on the NLP built by `_build` (tuning.solver = "ipopt").
