@@ -156,6 +156,66 @@ class TubeCheck:
 NOT_SATURATED = (False, False, False, False)
 
 
+class LazyExtra(dict):
+    """`Diagnostics.extra` whose entries in `lazy` (name -> zero-argument callable) are computed when
+    first read, once (e.g. the chapter 3 MPCs' predicted states, a product of the whole horizon that
+    only their tests read). Reading an entry, `get`, `items`, `values`, `copy`, `dict(extra)`,
+    `update` and pickling all see the computed values."""
+
+    __slots__ = ("_lazy",)
+
+    def __init__(self, values: dict | None = None, lazy: dict[str, Callable[[], Any]] | None = None):
+        super().__init__(values or {})
+        self._lazy = dict(lazy or {})
+        for key in self._lazy:
+            super().__setitem__(key, None)
+
+    def _force(self, key):
+        make = self._lazy.pop(key, None)
+        if make is not None:
+            super().__setitem__(key, make())
+
+    def __getitem__(self, key):
+        if self._lazy:
+            self._force(key)
+        return super().__getitem__(key)
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+    def __iter__(self):  # a dict subclass with its own iterator: `dict(extra)` and `update` read __getitem__
+        return iter(list(self.keys()))
+
+    def _force_all(self) -> None:
+        for key in list(self._lazy):
+            self._force(key)
+
+    def items(self):
+        self._force_all()
+        return super().items()
+
+    def values(self):
+        self._force_all()
+        return super().values()
+
+    def __repr__(self) -> str:
+        self._force_all()
+        return super().__repr__()
+
+    def __eq__(self, other):
+        self._force_all()
+        return super().__eq__(other)
+
+    def copy(self) -> dict:
+        self._force_all()
+        return dict(self)
+
+    def __reduce__(self):  # pickled as the plain dict of its computed values
+        return (dict, (self.copy(),))
+
+    __hash__ = None
+
+
 @dataclasses.dataclass(frozen=True)
 class Diagnostics:
     """How a command was obtained (see the module docstring).

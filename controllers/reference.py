@@ -49,12 +49,12 @@ def _reference_states(
     psi = np.asarray(window.psi_d, dtype=float)
     n = p.shape[0]
     pos, i_psi = coords.qs(*position), coords.q(yaw)
-    Q = np.tile(q_eq, (n, 1))
-    Q_dot = np.zeros((n, coords.n_q))
-    Q_ddot = np.zeros((n, coords.n_q))
-    for order, M in enumerate((Q, Q_dot, Q_ddot)):
-        M[:, pos] = p[:, order, :]
-        M[:, i_psi] = psi[:, order]
+    # the three matrices in one buffer, filled by three assignments (not three per matrix)
+    out = np.zeros((3, n, coords.n_q))
+    out[0] = q_eq
+    out[:, :, pos] = p[:, :3, :].transpose(1, 0, 2)
+    out[:, :, i_psi] = psi[:, :3].T
+    Q, Q_dot, Q_ddot = out
     Q[:, pos] += offset
     return Q, Q_dot, Q_ddot
 

@@ -160,7 +160,29 @@ class Reference:
 
     def window(self, t0: float, dt: float, n: int) -> RefWindow:
         """The reference at t0, t0 + dt, ..., t0 + (n-1) dt [s], vectorised."""
+        if n == 1:  # the controllers' sliding samples: one point per step
+            return self._evaluate_one(float(t0))
         return self._evaluate(t0 + dt * np.arange(n), monotonic=dt >= 0.0)
+
+    def _evaluate_one(self, t: float) -> RefWindow:
+        """`_evaluate` of one time t [s] with the same numbers bit for bit (the same sequential powers
+        as `np.vander` and the same (1, DEGREE + 1) product), in Python floats where `_evaluate`
+        spends a dozen numpy calls on one point."""
+        clipped = min(max(t, 0.0), self._t_end)
+        k = bisect.bisect_right(self._start_list, clipped) - 1
+        u = (clipped - self._start_list[k]) * self._inverse_list[k]
+        basis = [1.0] * (DEGREE + 1)
+        power = u
+        for j in range(1, DEGREE + 1):  # u, u*u, (u*u)*u, ... as np.multiply.accumulate in np.vander
+            basis[j] = power
+            power = power * u
+        values = (np.array([basis]) @ self._matrices[k]).reshape(1, ORDERS, CHANNELS)
+        if t < 0.0 or t > self._t_end:  # the start / last point is held: derivatives zero
+            values[0, 1:] = 0.0
+        values.flags.writeable = False
+        times = np.array([t])
+        times.flags.writeable = False
+        return RefWindow(t=times, p_d=values[:, :, :3], psi_d=values[:, :, 3], tracks=self._tracks)
 
     def sample(self, t: np.ndarray) -> RefWindow:
         """The reference at arbitrary times t (n,) [s]."""

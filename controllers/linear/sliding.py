@@ -26,9 +26,16 @@ z_{N_c-1}, an n x m block propagated from step N_c on.
 
 No sums are subtracted and every block leaves the window after N_c slides, so the update does not
 drift: `tests/test_sliding.py` checks it against a full rebuild after many slides.
+
+H is double-buffered (the slide writes the spare buffer, which then becomes H). A caller may hold
+the H of a step to form that step's prediction later (the LTI/LTV-MPCs' lazy `x_bar_predicted`):
+a spare buffer that anyone besides the window still references is never overwritten; that slide
+writes into a fresh one instead.
 """
 
 from __future__ import annotations
+
+import sys
 
 import numpy as np
 
@@ -111,6 +118,8 @@ class SlidingCondensed:
         self.A_K[-1], self.B[-1], self.K[-1] = A_K_new, B_new, K_new
         A_K, B, K = self.A_K, self.B, self.K
         H_old, Hu_old = self.H, self.H_u
+        if sys.getrefcount(self._spare_H) > 2:  # held by someone (a lazy prediction of a past step)
+            self._spare_H = np.empty_like(H_old)  # ... which keeps it: a fresh buffer for this slide
         H, Hu = self._spare_H, self._spare_Hu  # double buffers: no large allocation per step
         H[:-1, :, old_cols] = H_old[1:, :, m:]
         Hu[:-1, :, old_cols] = Hu_old[1:, :, m:]

@@ -40,7 +40,17 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Preparation, Status, saturation
+from controllers.base import (
+    Command,
+    Controller,
+    Diagnostics,
+    LazyExtra,
+    Point,
+    Prediction,
+    Preparation,
+    Status,
+    saturation,
+)
 from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
 from controllers.linear.kernels import Kernels
@@ -58,6 +68,11 @@ from plant.perspectives import PerspectiveMap
 from plant.rotations import wrap_angle
 from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
+
+
+def _none() -> None:
+    """`Diagnostics.extra["x_bar_predicted"]` of a failed step."""
+    return None
 
 
 @dataclasses.dataclass
@@ -158,6 +173,7 @@ class Chapter3Mpc(Controller):
         self._ff_l = None
         self._last: tuple[float, float, object] | None = None  # (t, l, reference) of the last step
         self._i_psi = LOAD.q("psi_L")
+        self._regulated = np.array(self.layout.regulated_indices)  # the integrated entries of dx
         self._last_qp = None  # (x_bar, f, lower, upper, u_tr, z, delta_u) of the last step
 
     # -------------------------------------------------------------- reference
@@ -249,31 +265,44 @@ class Chapter3Mpc(Controller):
         """(QPResult, free response x_bar part P x_bar (N_p n,) or None, P_u x_bar (N_p m,) or None)."""
         raise NotImplementedError
 
-    def _predicted(self, x_bar: np.ndarray, result, Px: np.ndarray) -> np.ndarray | None:
-        """Predicted x_bar_{k+1..k+N_p} (deviations from the reference), N_p x n_bar."""
-        if not result.ok:
-            return None
+    def _predicted(self, x_bar: np.ndarray, z: np.ndarray, Px: np.ndarray | None):
+        """A zero-argument function giving the predicted x_bar_{k+1..k+N_p} (deviations from the
+        reference), N_p x n_bar: P x_bar + H z (3.38), computed when first called, once (two products
+        of the whole horizon, 2800 x 28 and 2800 x 40 for N_p = 100, that only the tests and the
+        telemetry's prediction read). Px: P x_bar (N_p n,) if the step formed it (the LTV-MPC's free
+        response), else formed then from the constant P (the LTI-MPC). The function holds this step's
+        H: the LTV-MPC's window does not overwrite a held H (`SlidingCondensed.slide`)."""
         H = self._responses()[0]
-        N_p, n, k = H.shape
-        return (Px + H.reshape(-1, k) @ result.z).reshape(N_p, n)
+        done: list[np.ndarray] = []
+
+        def predicted() -> np.ndarray:
+            if not done:
+                free = self._P_flat @ x_bar if Px is None else Px
+                N_p, n, k = H.shape
+                done.append((free + H.reshape(-1, k) @ z).reshape(N_p, n))
+            return done[0]
+
+        return predicted
 
     def _responses(self) -> tuple[np.ndarray, np.ndarray]:
         """(H, H_u) of the prediction (3.38): the responses of the states and increments to z."""
         return self.prediction.H, self.prediction.H_u
 
-    def _load_prediction(self, t: float, reference, predicted: np.ndarray, l: float) -> Prediction:
+    def _load_prediction(self, t: float, reference, predicted, l: float) -> Prediction:
         """The predicted load positions in the world frame: the load reference xi_tr_{k+i} (3.57) (a
         reference of B lowered by the rope length in use l [m], as `load_reference_states` does) plus
-        the predicted position deviations of x_bar_{k+i} (3.53), i = 1..N_p. Computed when read
-        (a reference window of N_p = 100 points costs about a fifth of an LTI-MPC step)."""
+        the predicted position deviations of x_bar_{k+i} (3.53), i = 1..N_p (`predicted()`, see
+        `_predicted`). Computed when read (a reference window of N_p = 100 points costs about a fifth
+        of an LTI-MPC step)."""
         dt = self.period_s
         lowered = reference.tracks == "uav"
 
-        def points() -> np.ndarray:  # `predicted` is this step's own array, never changed afterwards
-            xi_tr = np.array(reference.window(t + dt, dt, len(predicted)).p_d, dtype=float)[:, 0, :]
+        def points() -> np.ndarray:  # `predicted()` is this step's own array, never changed afterwards
+            states = predicted()
+            xi_tr = np.array(reference.window(t + dt, dt, len(states)).p_d, dtype=float)[:, 0, :]
             if lowered:
                 xi_tr[:, 2] -= l
-            return xi_tr + predicted[:, LOAD.qs("x_L", "y_L", "z_L")]
+            return xi_tr + states[:, LOAD.qs("x_L", "y_L", "z_L")]
 
         return Prediction(points, Point.LOAD, dt)
 
@@ -308,8 +337,8 @@ class Chapter3Mpc(Controller):
         self._du_prev = self._du_prev + delta_u
         u = prepared.u_tr[0] + self._du_prev
         if not slack:
-            self._integral = self._integral + self.period_s * dx[self.layout.regulated_indices]
-        predicted = self._predicted(x_bar, result, Px)
+            self._integral = self._integral + self.period_s * dx[self._regulated]
+        predicted = self._predicted(x_bar, result.z, Px) if result.ok else None
         limits = self.vehicle.limits
         prediction = None if predicted is None else self._load_prediction(t, reference, predicted, l)
         diagnostics = Diagnostics(
@@ -322,12 +351,14 @@ class Chapter3Mpc(Controller):
             solver_failures=self._failures,
             prediction=prediction,
             saturated=saturation(u, limits.u_min, limits.u_max),
-            extra={
-                "x_bar_predicted": predicted,
-                "slack": result.slack,
-                "qp_time_s": result.solve_time_s,
-                "prepared_inline": inline_solve > 0 or prepared.t != t,
-            },
+            extra=LazyExtra(
+                {
+                    "slack": result.slack,
+                    "qp_time_s": result.solve_time_s,
+                    "prepared_inline": inline_solve > 0 or prepared.t != t,
+                },
+                lazy={"x_bar_predicted": predicted or _none},
+            ),
         )
         return Command(u=u, diagnostics=diagnostics)
 
@@ -478,8 +509,7 @@ class LtiMpc(Chapter3Mpc):
         lower, upper = prepared.bounds
         self._qp_vectors = (self.F @ x_bar, *finite_bounds(lower - shift, upper - shift))
         result = self._backend.solve(*self._qp_vectors)
-        Px = self._P_flat @ x_bar if result.ok else None
-        return result, Px, self._P_u0 @ x_bar
+        return result, None, self._P_u0 @ x_bar  # P x_bar: formed when the prediction is read
 
 
 class LtvMpc(Chapter3Mpc):
