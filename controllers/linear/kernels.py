@@ -23,8 +23,44 @@ import numpy as np
 from plant.codegen import compile_c_library
 
 SOURCE = r"""
-/* row-major: A (N, n, n), C (N, n, m), X (N + 1, n) */
+/* row-major: A (N, n, n), C (N, n, m), X (N + 1, n). Every entry is summed in the order
+   s = 0..n-1 (the order of the plain loops); rows are computed in pairs or fours only so that
+   independent sums overlap in the pipeline (a single sum chain waits on each addition). */
+static void propagate4(const double *A, double *C, int N, int n, int first) {
+    for (int i = first; i < N; ++i) {
+        const double *a = A + (long)i * n * n;
+        const double *prev = C + (long)(i - 1) * n * 4;
+        double *out = C + (long)i * n * 4;
+        int r = 0;
+        for (; r + 1 < n; r += 2) {
+            double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0, b0 = 0.0, b1 = 0.0, b2 = 0.0, b3 = 0.0;
+            const double *ar = a + r * n, *br = ar + n;
+            for (int s = 0; s < n; ++s) {
+                const double x = ar[s], y = br[s];
+                const double *p = prev + s * 4;
+                const double p0 = p[0], p1 = p[1], p2 = p[2], p3 = p[3];
+                a0 += x * p0; a1 += x * p1; a2 += x * p2; a3 += x * p3;
+                b0 += y * p0; b1 += y * p1; b2 += y * p2; b3 += y * p3;
+            }
+            double *o = out + r * 4;
+            o[0] = a0; o[1] = a1; o[2] = a2; o[3] = a3; o[4] = b0; o[5] = b1; o[6] = b2; o[7] = b3;
+        }
+        for (; r < n; ++r) {
+            double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
+            const double *ar = a + r * n;
+            for (int s = 0; s < n; ++s) {
+                const double x = ar[s];
+                const double *p = prev + s * 4;
+                a0 += x * p[0]; a1 += x * p[1]; a2 += x * p[2]; a3 += x * p[3];
+            }
+            double *o = out + r * 4;
+            o[0] = a0; o[1] = a1; o[2] = a2; o[3] = a3;
+        }
+    }
+}
+
 void propagate(const double *A, double *C, int N, int n, int m, int first) {
+    if (m == 4) { propagate4(A, C, N, n, first); return; }  /* the chapter 3 MPCs' four inputs */
     for (int i = first; i < N; ++i) {
         const double *a = A + (long)i * n * n;
         const double *prev = C + (long)(i - 1) * n * m;
@@ -48,7 +84,17 @@ void free_response(const double *A, const double *x0, double *X, int N, int n) {
         const double *a = A + (long)i * n * n;
         const double *x = X + (long)i * n;
         double *y = X + (long)(i + 1) * n;
-        for (int r = 0; r < n; ++r) {
+        int r = 0;
+        for (; r + 3 < n; r += 4) {
+            const double *a0 = a + r * n, *a1 = a0 + n, *a2 = a1 + n, *a3 = a2 + n;
+            double c0 = 0.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
+            for (int s = 0; s < n; ++s) {
+                const double xs = x[s];
+                c0 += a0[s] * xs; c1 += a1[s] * xs; c2 += a2[s] * xs; c3 += a3[s] * xs;
+            }
+            y[r] = c0; y[r + 1] = c1; y[r + 2] = c2; y[r + 3] = c3;
+        }
+        for (; r < n; ++r) {
             double acc = 0.0;
             for (int s = 0; s < n; ++s) acc += a[r * n + s] * x[s];
             y[r] = acc;

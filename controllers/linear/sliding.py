@@ -43,6 +43,31 @@ from controllers.linear.condensed import ConstraintSpec, Prediction, prediction_
 from controllers.linear.kernels import Kernels
 
 
+class _Fifo:
+    """A window of N arrays (N, ...) kept as the contiguous view `window` = buffer[head:head + N] of a
+    buffer of 2N: `push` moves the window on by one item (no copy of the other N - 1, which the
+    in-place shift `window[:-1] = window[1:]` made every step: 0.6 MB for the LTV-MPC's A_K) and
+    copies the window back to the start once every N pushes."""
+
+    def __init__(self, items: np.ndarray):
+        self.N = items.shape[0]
+        self._buffer = np.empty((2 * self.N, *items.shape[1:]))
+        self._buffer[: self.N] = items
+        self._head = 0
+        self.window = self._buffer[: self.N]
+
+    def push(self, item: np.ndarray) -> np.ndarray:
+        """Drop the oldest item, append `item`; the new window."""
+        N, head = self.N, self._head + 1
+        if head > N:  # the window reached the buffer's end: its newest N - 1 items back to the start
+            self._buffer[: N - 1] = self._buffer[head : head + N - 1]
+            head = 0
+        self._buffer[head + N - 1] = item
+        self._head = head
+        self.window = self._buffer[head : head + N]
+        return self.window
+
+
 class SlidingCondensed:
     """Condensed prediction, Hessian and constraint rows of a window of N_p step models.
 
@@ -90,7 +115,8 @@ class SlidingCondensed:
     # ------------------------------------------------------------------ full build
     def rebuild(self, A_K: np.ndarray, B: np.ndarray, K: np.ndarray) -> None:
         """Everything from a whole window: A_K (N_p, n, n) = A + B K, B (N_p, n, m), K (N_p, m, n)."""
-        self.A_K, self.B, self.K = np.array(A_K), np.array(B), np.array(K)
+        self._fifos = tuple(_Fifo(np.asarray(x, dtype=float)) for x in (A_K, B, K))
+        self.A_K, self.B, self.K = (fifo.window for fifo in self._fifos)
         pred = prediction_matrices(self.A_K, self.B, self.N_c)  # A_K is closed already: no K here
         # the increments: dU_i = K_i x_i + z_i (prediction_matrices with K = None gave z_i only)
         H_prev = np.concatenate([np.zeros((1, self.n, self.k)), pred.H[:-1]])
@@ -113,9 +139,8 @@ class SlidingCondensed:
         N_c, m, k = self.N_c, self.m, self.k
         new_col = slice(k - m, k)
         old_cols = slice(0, k - m)
-        for window in (self.A_K, self.B, self.K):  # the FIFO (small: N_p models)
-            window[:-1] = window[1:]
-        self.A_K[-1], self.B[-1], self.K[-1] = A_K_new, B_new, K_new
+        # the FIFO of the step models (views of the window, see `_Fifo`)
+        self.A_K, self.B, self.K = (fifo.push(x) for fifo, x in zip(self._fifos, (A_K_new, B_new, K_new), strict=True))
         A_K, B, K = self.A_K, self.B, self.K
         H_old, Hu_old = self.H, self.H_u
         if sys.getrefcount(self._spare_H) > 2:  # held by someone (a lazy prediction of a past step)
