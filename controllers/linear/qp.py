@@ -40,7 +40,10 @@ PRIMAL_TOLERANCE = 1e-5
 
 def constraint_violation(rows: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
     """max(lower - A z, A z - upper, 0) over the rows A z: how far a point leaves its bounds."""
-    return float(max(0.0, np.max(lower - rows, initial=0.0), np.max(rows - upper, initial=0.0)))
+    if rows.shape[0] == 0:
+        return 0.0
+    # the reductions as array methods (np.max with `initial` costs a Python-level wrapper per call)
+    return max(0.0, float(np.subtract(lower, rows).max()), float(np.subtract(rows, upper).max()))
 
 
 def finite_bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
@@ -144,7 +147,12 @@ class DaqpBackend:
         lam = info.get("lam") if isinstance(info, dict) else None
         self.last_multipliers = lam
         active = int(np.count_nonzero(lam)) if lam is not None else None
-        z = np.asarray(z, dtype=float) if status == "optimal" and np.all(np.isfinite(z)) else None
+        if status == "optimal":
+            z = np.asarray(z, dtype=float)
+            if not np.isfinite(z).all():  # (np.all: the same test through a Python-level wrapper)
+                z = None
+        else:
+            z = None
         if z is not None:
             violation = constraint_violation(self._A @ z, lower, upper)
             if violation > PRIMAL_TOLERANCE:  # the warm-started workspace's "optimal" on an infeasible QP

@@ -174,6 +174,7 @@ class Chapter3Mpc(Controller):
         self._last: tuple[float, float, object] | None = None  # (t, l, reference) of the last step
         self._i_psi = LOAD.q("psi_L")
         self._regulated = np.array(self.layout.regulated_indices)  # the integrated entries of dx
+        self._u_min, self._u_max = vehicle.limits.u_min, vehicle.limits.u_max  # (frozen limits)
         self._last_qp = None  # (x_bar, f, lower, upper, u_tr, z, delta_u) of the last step
 
     # -------------------------------------------------------------- reference
@@ -339,7 +340,6 @@ class Chapter3Mpc(Controller):
         if not slack:
             self._integral = self._integral + self.period_s * dx[self._regulated]
         predicted = self._predicted(x_bar, result.z, Px) if result.ok else None
-        limits = self.vehicle.limits
         prediction = None if predicted is None else self._load_prediction(t, reference, predicted, l)
         diagnostics = Diagnostics(
             status=status,
@@ -350,7 +350,7 @@ class Chapter3Mpc(Controller):
             active_constraints=result.active if result.ok else None,
             solver_failures=self._failures,
             prediction=prediction,
-            saturated=saturation(u, limits.u_min, limits.u_max),
+            saturated=saturation(u, self._u_min, self._u_max),
             extra=LazyExtra(
                 {
                     "slack": result.slack,
