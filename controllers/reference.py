@@ -49,6 +49,8 @@ def _reference_states(
     psi = np.asarray(window.psi_d, dtype=float)
     n = p.shape[0]
     pos, i_psi = coords.qs(*position), coords.q(yaw)
+    if pos == list(range(pos[0], pos[0] + len(pos))):  # consecutive: a slice (no fancy indexing)
+        pos = slice(pos[0], pos[0] + len(pos))
     # the three matrices in one buffer, filled by three assignments (not three per matrix)
     out = np.zeros((3, n, coords.n_q))
     out[0] = q_eq
