@@ -6,7 +6,11 @@ overhead each, more than the arithmetic):
 - `propagate(A_K, C, first)`: C[i] = A_K[i] C[i-1] for i = first..N_p-1 (the response of the
   predictions to the newest free increment, `controllers.linear.sliding`), C (N_p, n, m);
 - `free_response(A_K, x0, X)`: X[0] = x0, X[i+1] = A_K[i] X[i] (the free response of the measured
-  x_bar, the feedback phase), X (N_p + 1, n).
+  x_bar, the feedback phase), X (N_p + 1, n);
+- `shifted_bounds(lower0, upper0, values, index, offset)`: the QP's bounds of the feedback phase,
+  `finite_bounds(lower0 - s, upper0 - s)` with the state's shift s = values[index] (s[:len(offset)]
+  += offset): one pass instead of six numpy calls (gather, add, two differences, two clips), the
+  same operations on every entry (bit for bit).
 
 `Kernels(cache_dir)` compiles them once (`plant.codegen.compile_c_library`) and falls back on the
 same loops in numpy when there is no C compiler; the results agree to round-off (tests/test_sliding.py).
@@ -20,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.linear.qp import INFINITE_BOUND, finite_bounds
 from plant.codegen import compile_c_library
 
 SOURCE = r"""
@@ -78,6 +83,17 @@ void propagate(const double *A, double *C, int N, int n, int m, int first) {
     }
 }
 
+void shifted_bounds(const double *lo0, const double *hi0, const double *values, const long *index,
+                    const double *offset, int n_offset, int n, double bound, double *lo, double *hi) {
+    for (int i = 0; i < n; ++i) {
+        double s = index ? values[index[i]] : values[i];
+        if (i < n_offset) s += offset[i];
+        const double l = lo0[i] - s, h = hi0[i] - s;
+        lo[i] = l < -bound ? -bound : l;  /* np.maximum(l, -bound): NaN stays NaN */
+        hi[i] = h > bound ? bound : h;
+    }
+}
+
 void free_response(const double *A, const double *x0, double *X, int N, int n) {
     for (int s = 0; s < n; ++s) X[s] = x0[s];
     for (int i = 0; i < N; ++i) {
@@ -116,6 +132,9 @@ class Kernels:
             self._lib.propagate.restype = None
             self._lib.free_response.argtypes = [double_p, double_p, double_p, ctypes.c_int, ctypes.c_int]
             self._lib.free_response.restype = None
+            void_p, c_int = ctypes.c_void_p, ctypes.c_int
+            self._lib.shifted_bounds.argtypes = [void_p] * 5 + [c_int, c_int, ctypes.c_double, void_p, void_p]
+            self._lib.shifted_bounds.restype = None
             self._p = double_p
 
     @property
@@ -141,3 +160,37 @@ class Kernels:
         x0 = np.ascontiguousarray(x0, dtype=float)
         p = self._p
         self._lib.free_response(A_K.ctypes.data_as(p), x0.ctypes.data_as(p), X.ctypes.data_as(p), N, n)
+
+    def shifted_bounds(
+        self,
+        lower0: np.ndarray,
+        upper0: np.ndarray,
+        values: np.ndarray,
+        index: np.ndarray | None = None,
+        offset: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) = `finite_bounds(lower0 - s, upper0 - s)`, s = values[index] (values when
+        index is None) with s[:len(offset)] += offset. lower0, upper0, values, offset: C-contiguous
+        float64; index: C-contiguous intp."""
+        if self._lib is None:
+            s = values if index is None else values[index]
+            if offset is not None:
+                s = s.copy()
+                s[: len(offset)] += offset
+            return finite_bounds(lower0 - s, upper0 - s)
+        n = lower0.shape[0]
+        lower, upper = np.empty(n), np.empty(n)
+        n_offset = 0 if offset is None else offset.shape[0]
+        self._lib.shifted_bounds(
+            lower0.ctypes.data,
+            upper0.ctypes.data,
+            values.ctypes.data,
+            None if index is None else index.ctypes.data,
+            None if offset is None else offset.ctypes.data,
+            n_offset,
+            n,
+            INFINITE_BOUND,
+            lower.ctypes.data,
+            upper.ctypes.data,
+        )
+        return lower, upper

@@ -202,6 +202,11 @@ class SlidingCondensed:
         return Px[self._row_flat]
 
     @property
+    def row_index(self) -> np.ndarray:
+        """The entry of the stacked x_bar_1..N_p (N_p n,) each constraint row bounds: G x_bar = Px[row_index]."""
+        return self._row_flat
+
+    @property
     def P(self) -> np.ndarray:
         """Free response P[i]: x_bar_{i+1} = P[i] x_bar_0 + H[i] z (N_p, n, n), formed when read
         (not on the controller's path)."""

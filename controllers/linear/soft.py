@@ -185,6 +185,8 @@ class ExactPenaltyBackend:
         lam = getattr(self.hard, "last_multipliers", None)
         if lam is None:
             return False
+        if result.active == 0:  # no nonzero multiplier (the back-end counted them): every sum is 0
+            return True
         weights = np.abs(lam[self.n_hard :]) * self.scale
         if float(weights.sum()) <= self.rho_linear:  # every group's sum is below the total
             return True

@@ -444,6 +444,7 @@ class LtiMpc(Chapter3Mpc):
         self._P_u0 = np.ascontiguousarray(self.prediction.P_u[0])
         self._G = np.ascontiguousarray(self.constraints.G)
         self._n_input_rows = tuning.N_c * self._m
+        self._kernels = Kernels(cache_dir)  # the feedback phase's bounds in one pass
         self._bounded = np.flatnonzero(np.isfinite(self.x_min) | np.isfinite(self.x_max))
 
     def terminal_constraint_box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -505,9 +506,9 @@ class LtiMpc(Chapter3Mpc):
         return prepared
 
     def _solve(self, x_bar, prepared):
-        shift = self._G @ x_bar
         lower, upper = prepared.bounds
-        self._qp_vectors = (self.F @ x_bar, *finite_bounds(lower - shift, upper - shift))
+        bounds = self._kernels.shifted_bounds(lower, upper, self._G @ x_bar)  # finite_bounds(lower - G x, ...)
+        self._qp_vectors = (self.F @ x_bar, *bounds)
         result = self._backend.solve(*self._qp_vectors)
         return result, None, self._P_u0 @ x_bar  # P x_bar: formed when the prediction is read
 
@@ -649,8 +650,8 @@ class LtvMpc(Chapter3Mpc):
     def _solve(self, x_bar, prepared):
         w = self._window
         Px, Pux = w.free_response(x_bar)
-        shift = w.state_shift(Px)
-        shift[: w.n_input_rows] += np.ravel(prepared.u_tr)
-        self._qp_vectors = (w.linear_term(Px, Pux), *finite_bounds(w.lower0 - shift, w.upper0 - shift))
+        # finite_bounds(lower0 - shift, upper0 - shift), shift = G x_bar (+ U u_tr on the input rows)
+        bounds = w.kernels.shifted_bounds(w.lower0, w.upper0, Px, w.row_index, np.ravel(prepared.u_tr))
+        self._qp_vectors = (w.linear_term(Px, Pux), *bounds)
         result = self._backend.solve(*self._qp_vectors)
         return result, Px, Pux
