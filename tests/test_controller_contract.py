@@ -138,6 +138,27 @@ def test_the_contract_types_check_their_shapes_and_compute_lazy_points_once():
     assert Diagnostics().status_text == "optimal"
 
 
+def test_lazy_extra_computes_its_entries_when_read_once():
+    import pickle
+
+    from controllers.base import LazyExtra
+
+    calls = []
+    extra = LazyExtra({"slack": 0.0}, lazy={"x_bar_predicted": lambda: calls.append(1) or np.ones(2)})
+    assert isinstance(extra, dict) and "x_bar_predicted" in extra and len(extra) == 2 and not calls
+    assert extra["x_bar_predicted"] is extra["x_bar_predicted"] and calls == [1]
+    for copy in (
+        dict(LazyExtra({}, lazy={"p": lambda: 3})),
+        LazyExtra({}, lazy={"p": lambda: 3}).copy(),
+        pickle.loads(pickle.dumps(LazyExtra({}, lazy={"p": lambda: 3}))),
+    ):
+        assert copy == {"p": 3}
+    merged = {}
+    merged.update(LazyExtra({}, lazy={"p": lambda: 3}))
+    assert merged == {"p": 3} and LazyExtra({}, lazy={"p": lambda: 3}).get("p") == 3
+    assert list(LazyExtra({}, lazy={"p": lambda: 3}).values()) == [3]
+
+
 def test_the_registry_has_one_factory_signature_and_says_who_avoids_obstacles(vehicle):
     assert set(controller_names()) == set(HORIZON) | NO_SOLVER
     assert {n for n in controller_names() if avoids_obstacles(n)} == {"empc", "rempc"}

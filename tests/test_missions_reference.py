@@ -202,6 +202,20 @@ def test_window_equals_repeated_at_including_outside_the_reference():
             assert sample.tracks == window.tracks == "uav"
 
 
+def test_a_one_point_window_is_the_vectorised_window_bit_for_bit():
+    """`window(t, dt, 1)` (the controllers' sliding samples, in Python floats) gives the numbers of the
+    vectorised evaluation exactly, at the intervals' joints and outside the reference too."""
+    ref = build(KINDS["hold"] + KINDS["line"] + KINDS["square_sharp"], yaw="head_on")
+    times = [-1.0, 0.0, ref.duration, ref.duration + 2.0, *np.linspace(0.0, ref.duration, 301)]
+    times += [float(t) for t in ref._starts] + [float(t) + 1e-13 for t in ref._starts]
+    for t in times:
+        one = ref.window(t, 0.012, 1)
+        vectorised = ref._evaluate(t + 0.012 * np.arange(1), monotonic=True)
+        assert np.array_equal(one.t, vectorised.t) and one.tracks == vectorised.tracks
+        assert np.array_equal(one.p_d, vectorised.p_d) and np.array_equal(one.psi_d, vectorised.psi_d)
+        assert not one.p_d.flags.writeable
+
+
 def test_holds_the_start_before_zero_and_the_last_point_after_the_end():
     ref = build(KINDS["line"] + [{"kind": "hold", "duration": 1.0}], yaw="head_on")
     before, start = ref.at(-3.0), ref.at(0.0)

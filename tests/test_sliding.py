@@ -81,3 +81,73 @@ def test_compiled_window_recursions_equal_the_numpy_loops(rng):
     for i in range(N):
         x = A_K[i] @ x
         assert np.abs(X[i + 1] - x).max() <= 1e-12 * max(1.0, np.abs(x).max())
+
+
+@pytest.mark.parametrize("m", [4, 3])
+def test_compiled_propagation_is_the_plain_loop_bit_for_bit(rng, m):
+    """The m = 4 path (rows in pairs) and the generic one sum every entry in the same order as the
+    plain loop over s: the same numbers exactly (the LTV-MPC's commands did not change)."""
+    from controllers.linear.kernels import Kernels
+
+    kernels = Kernels()
+    N, n = 20, 9
+    A_K = np.ascontiguousarray(rng.normal(size=(N, n, n)) * 0.4)
+    C = np.zeros((N, n, m))
+    C[2] = rng.normal(size=(n, m))
+    expected = C.copy()
+    for i in range(3, N):
+        for r in range(n):
+            for c in range(m):
+                acc = 0.0
+                for s in range(n):
+                    acc += A_K[i, r, s] * expected[i - 1, s, c]
+                expected[i, r, c] = acc
+    kernels.propagate(A_K, C, 3)
+    assert np.array_equal(C, expected)
+
+
+def test_shifted_bounds_are_finite_bounds_of_the_differences(rng):
+    """Kernels.shifted_bounds = finite_bounds(lower0 - s, upper0 - s), s = values[index] (+ offset on
+    the first rows), bit for bit, compiled and in numpy; infinite bounds clipped, NaN kept."""
+    from controllers.linear.kernels import Kernels
+    from controllers.linear.qp import INFINITE_BOUND, finite_bounds
+
+    kernels = Kernels()
+    n, n_values = 40, 60
+    lower0, upper0 = rng.normal(size=n) - 2.0, rng.normal(size=n) + 2.0
+    lower0[[3, 7]], upper0[[5, 7]] = -np.inf, np.inf
+    values = rng.normal(size=n_values) * 10.0
+    values[11] = np.nan
+    index = rng.integers(0, n_values, size=n)
+    index[0] = 11
+    offset = rng.normal(size=6)
+    s = values[index]
+    s[:6] += offset
+    expected = finite_bounds(lower0 - s, upper0 - s)
+    lo, hi = kernels.shifted_bounds(lower0, upper0, values, index, offset)
+    assert np.array_equal(lo, expected[0], equal_nan=True) and np.array_equal(hi, expected[1], equal_nan=True)
+    assert lo[3] == -INFINITE_BOUND and hi[7] == INFINITE_BOUND and np.isnan(lo[0])
+    lo, hi = kernels.shifted_bounds(lower0, upper0, values[:n])
+    assert np.array_equal(lo, finite_bounds(lower0 - values[:n], upper0 - values[:n])[0], equal_nan=True)
+    kernels._lib = None  # the numpy fallback
+    lo, hi = kernels.shifted_bounds(lower0, upper0, values, index, offset)
+    assert np.array_equal(lo, expected[0], equal_nan=True) and np.array_equal(hi, expected[1], equal_nan=True)
+
+
+def test_a_held_H_is_never_overwritten_by_the_slides(rng):
+    """A caller holding the H of a step (the MPCs' lazy predicted states) still reads that step's H
+    after any number of slides; the window's own H is the rebuilt one's all the same."""
+    N_p, N_c, n, m = 10, 3, 5, 2
+    Q, R = np.eye(n), np.eye(m)
+    spec = ConstraintSpec(-np.ones(m), np.ones(m), np.full(n, -np.inf), np.full(n, np.inf), slice(n - m, n))
+    A_K, B, K = _models(rng, N_p + 6, n, m)
+    sliding = SlidingCondensed(N_p, N_c, Q, R, Q, spec)
+    sliding.rebuild(A_K[:N_p], B[:N_p], K[:N_p])
+    sliding.slide(A_K[N_p], B[N_p], K[N_p])
+    held, copy = sliding.H, sliding.H.copy()
+    for s in range(1, 6):
+        sliding.slide(A_K[N_p + s], B[N_p + s], K[N_p + s])
+    assert np.array_equal(held, copy) and sliding.H is not held
+    fresh = SlidingCondensed(N_p, N_c, Q, R, Q, spec)
+    fresh.rebuild(A_K[6 : 6 + N_p], B[6 : 6 + N_p], K[6 : 6 + N_p])
+    assert np.allclose(sliding.H, fresh.H, rtol=1e-10, atol=1e-12)
