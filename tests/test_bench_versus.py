@@ -72,3 +72,45 @@ def test_prepare_after_the_command_gives_the_same_commands(vehicle, simulator, k
         ub = b.update(meas.t, meas, ref).u
         assert np.allclose(ua, ub, atol=1e-12)
         state = simulator.step(ua)
+
+
+def _short_lti_problem(vehicle, simulator):
+    state = simulator.reset_hover((0, 0, 2), 0.0, Perspective.LOAD)
+    meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(0))
+    mpc = LtiMpc(vehicle)
+    here = QuinticMove(state.xi_L, state.xi_L + np.array([0.3, 0.0, 0.0]), t_start=0.0, T=1.0)
+    mpc.reset(meas, here)
+    mpc.update(meas.t, meas, here)
+    return mpc.step_problem()
+
+
+def test_a_peer_runs_in_its_own_process_and_agrees(vehicle, simulator):
+    """`run_peer`: the peer built and solved in a child process gives our first move."""
+    from bridge.commands.versus import run_peer
+
+    sp = _short_lti_problem(vehicle, simulator)
+    run = run_peer("ours-osqp", [sp, sp], budget_s=120.0)
+    assert run.build_error is None and not run.timed_out and len(run.times) == 2
+    assert np.max(np.abs(run.moves[0] - sp.delta_u)) <= FIRST_MOVE_TOL
+
+
+def test_a_peer_over_its_budget_gives_a_lower_bound_row():
+    """A peer whose first step does not finish in its wall budget is a row with `lower_bound` (its
+    time so far), not a run that waits for it: the do-mpc and dense-solver peers take minutes per step
+    on the N_p = 100 problem. A budget of 1 ms cannot hold a cvxpy build and step."""
+    result = bench_versus(
+        ["lti-mpc-short"], ["ch3_square"], steps=25, peer_steps=1, only=["cvxpy-clarabel"], budget_s=1e-3
+    )
+    (row,) = result["rows"]
+    assert row["lower_bound"] and row["steps"] == 0 and row["first_move_equal"] is None
+    assert row["p50"] > 0 and "wall budget" in row["note"]
+
+
+def test_a_peer_over_its_memory_cap_is_reported_not_fatal(vehicle, simulator):
+    """A peer's process is capped (RLIMIT_AS): one that needs more is an error of that peer, and the
+    caller goes on (an unbounded peer once took 23.8 GB and the kernel killed the whole bench)."""
+    from bridge.commands.versus import run_peer
+
+    sp = _short_lti_problem(vehicle, simulator)
+    run = run_peer("cvxpy-clarabel", [sp], budget_s=120.0, memory_bytes=64 * 2**20)
+    assert not run.times and (run.build_error or run.failure)  # MemoryError, or a library that cannot map

@@ -73,6 +73,13 @@ def register(subparsers) -> None:
     )
     p.add_argument("--peer-steps", type=int, default=10, help="versus: recorded steps handed to each peer (default 10)")
     p.add_argument("--peers", nargs="+", metavar="PEER", help="versus: only these peers (default: every one)")
+    p.add_argument(
+        "--peer-budget",
+        type=float,
+        default=600.0,
+        metavar="S",
+        help="versus: wall time each peer gets per controller and mission, in its own process [s] (default 600)",
+    )
     p.add_argument("--steps", type=int, default=1500, help="controller steps to time (default 1500)")
     p.add_argument("--backend", choices=["daqp", "osqp"], help="QP back-end of the MPCs (default: each one's own)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle YAML for the plant benchmark (default: the shipped one)")
@@ -461,10 +468,19 @@ def run(args: argparse.Namespace) -> int:
     if args.target == "campaign":
         return run_campaign_bench(args)
     if args.target == "versus":
-        from bridge.commands.versus import bench_versus, print_versus
+        from bridge.commands.versus import PEER_NAMES, bench_versus, print_versus
+        from bridge.errors import UserError
 
+        unknown = [p for p in args.peers or () if p not in PEER_NAMES]
+        if unknown:
+            raise UserError(f"--peers: unknown peer {unknown[0]!r}; choose from {', '.join(PEER_NAMES)}")
         result = bench_versus(
-            args.controller or ["lti-mpc", "ltv-mpc"], args.mission, args.steps, args.peer_steps, args.peers
+            args.controller or ["lti-mpc", "ltv-mpc"],
+            args.mission,
+            args.steps,
+            args.peer_steps,
+            args.peers,
+            budget_s=args.peer_budget,
         )
         if args.json:
             print(json.dumps(result))

@@ -29,6 +29,7 @@ problem (the products the LTV-MPC's preparation cannot avoid), both timed here.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import sys
@@ -361,32 +362,183 @@ def floor_of(sp, repeats: int = 50) -> dict:
 
 
 # ---------------------------------------------------------------------- the run
-def _make_peers(sp, only: list[str] | None):
-    makers = {
-        "cvxpy-osqp": lambda: CvxpyPeer("OSQP"),
-        "cvxpy-clarabel": lambda: CvxpyPeer("CLARABEL"),
-        **{f"casadi-opti-{p}": (lambda p=p: OptiPeer(p, sp)) for p in CASADI_CONIC},
-        "do-mpc": lambda: DoMpcPeer(sp),
-        "ours-osqp": OursOsqpPeer,
-    }
-    peers, errors = [], {}
-    for name, make in makers.items():
-        if only and name not in only:
-            continue
+PEER_NAMES = (
+    "cvxpy-osqp",
+    "cvxpy-clarabel",
+    *(f"casadi-opti-{p}" for p in CASADI_CONIC),
+    "do-mpc",
+    "ours-osqp",
+)
+PEER_BUDGET_S = 600.0  # wall time one peer gets for its build and steps of one (controller, mission) [s]
+PEER_MEMORY_BYTES = 6 * 2**30  # address space one peer's process may take [bytes]
+
+
+def make_peer(name: str, sp):
+    """The peer called `name` (one of `PEER_NAMES`), built for the problem `sp`."""
+    if name == "cvxpy-osqp":
+        return CvxpyPeer("OSQP")
+    if name == "cvxpy-clarabel":
+        return CvxpyPeer("CLARABEL")
+    if name.startswith("casadi-opti-") and name.removeprefix("casadi-opti-") in CASADI_CONIC:
+        return OptiPeer(name.removeprefix("casadi-opti-"), sp)
+    if name == "do-mpc":
+        return DoMpcPeer(sp)
+    if name == "ours-osqp":
+        return OursOsqpPeer()
+    raise ValueError(f"unknown peer {name!r}; choose from {', '.join(PEER_NAMES)}")
+
+
+def _error_text(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"[:300]
+
+
+def _peer_process(conn, name: str, problems: list, memory_bytes: int) -> None:
+    """In the peer's own process: build it, solve every problem, send each result as it comes:
+    ("built",), ("step", seconds, first move), ("step_error", text), ("build_error", text), ("done",)."""
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+    try:
+        with _quiet_stdout():
+            peer = make_peer(name, problems[0])
+    except BaseException as exc:  # noqa: BLE001 - MemoryError included: reported, the run goes on
+        conn.send(("build_error", _error_text(exc)))
+        return
+    conn.send(("built",))
+    for sp in problems:
         try:
-            peers.append(make())
-        except Exception as exc:  # noqa: BLE001 - a peer that cannot be built is reported, not fatal
-            errors[name] = f"{type(exc).__name__}: {exc}"[:300]
-    return peers, errors
+            with _quiet_stdout():
+                t0 = time.perf_counter()
+                v0 = peer.solve(sp)
+                elapsed = time.perf_counter() - t0
+            conn.send(("step", elapsed, np.asarray(v0, dtype=float)))
+        except BaseException as exc:  # noqa: BLE001 - a failed peer step is reported
+            conn.send(("step_error", _error_text(exc)))
+    conn.send(("done",))
+
+
+@dataclasses.dataclass
+class PeerRun:
+    """What one peer did on the problems of one (controller, mission): its step times [s], its first
+    moves, the last failure, and whether it ran out of its wall budget (then `waited_s` is how long
+    its unfinished step had run) or its process died (memory: `PEER_MEMORY_BYTES`)."""
+
+    times: list
+    moves: list
+    failure: str | None = None
+    build_error: str | None = None
+    timed_out: bool = False
+    waited_s: float = 0.0
+
+
+def run_peer(
+    name: str, problems: list, budget_s: float = PEER_BUDGET_S, memory_bytes: int = PEER_MEMORY_BYTES
+) -> PeerRun:
+    """Run peer `name` on `problems` in a child process (fork) with a wall budget and a memory cap:
+    a peer that takes minutes per step, or tens of gigabytes (a dense solver on the N_p = 100 sparse
+    problem), is reported with what it did in its budget instead of ending the run (or the machine)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    receiver, sender = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_peer_process, args=(sender, name, problems, memory_bytes), daemon=True)
+    proc.start()
+    sender.close()
+    run = PeerRun([], [])
+    start = last = time.monotonic()
+    deadline = start + budget_s
+    try:
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                run.timed_out, run.waited_s = True, time.monotonic() - last
+                break
+            if not receiver.poll(min(remaining, 1.0)):
+                continue
+            try:
+                msg = receiver.recv()
+            except EOFError:
+                proc.join(5)
+                run.failure = (
+                    f"the peer's process died (exit code {proc.exitcode}; memory cap {memory_bytes / 2**30:.0f} GiB)"
+                )
+                if not run.times and run.build_error is None:
+                    run.build_error = run.failure
+                break
+            last = time.monotonic()
+            kind = msg[0]
+            if kind == "step":
+                run.times.append(msg[1])
+                run.moves.append(msg[2])
+            elif kind == "step_error":
+                run.failure = msg[1]
+            elif kind == "build_error":
+                run.build_error = msg[1]
+                break
+            elif kind == "done":
+                break
+    finally:
+        receiver.close()
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+    return run
+
+
+def _peer_row(name: str, controller: str, mission: str, run: PeerRun, problems: list, ours_p50: float, budget_s: float):
+    """The row of one peer (`bench versus --json`'s "rows"), or None when it did nothing to report."""
+    relaxed = sum(1 for sp in problems if sp.slack is not None and float(sp.slack.max()) > 0)
+    row = {"peer": name, "controller": controller, "mission": mission, "relaxed_steps": relaxed}
+    if run.times:
+        times_ms = np.array(run.times) * 1e3
+        diffs = [float(np.max(np.abs(v0 - sp.delta_u))) for v0, sp in zip(run.moves, problems, strict=False)]
+        p50 = float(np.median(times_ms))
+        row.update(
+            p50=p50,
+            p99=float(np.percentile(times_ms, 99)),
+            ratio_p50=p50 / ours_p50,
+            first_move_max_abs_diff=max(diffs),
+            first_move_equal=bool(max(diffs) <= FIRST_MOVE_TOL),
+            steps=len(run.times),
+            lower_bound=False,
+        )
+    elif run.timed_out:  # not one step in the budget: its step takes longer than the time it was given
+        waited_ms = run.waited_s * 1e3
+        row.update(
+            p50=waited_ms,
+            p99=waited_ms,
+            ratio_p50=waited_ms / ours_p50,
+            first_move_max_abs_diff=None,
+            first_move_equal=None,
+            steps=0,
+            lower_bound=True,
+        )
+    else:
+        return None
+    if run.timed_out:
+        row["note"] = f"stopped at its wall budget of {budget_s:.0f} s after {len(run.times)} of {len(problems)} steps"
+    if run.failure:
+        row["failed_steps_note"] = run.failure
+    return row
 
 
 def bench_versus(
-    controllers: list[str], missions: list[str], steps: int, peer_steps: int, only: list[str] | None = None
+    controllers: list[str],
+    missions: list[str],
+    steps: int,
+    peer_steps: int,
+    only: list[str] | None = None,
+    budget_s: float = PEER_BUDGET_S,
 ) -> dict:
-    """Ours and every peer on the same recorded states; one row per (peer, controller, mission)."""
+    """Ours and every peer on the same recorded states; one row per (peer, controller, mission).
+    Each peer runs in its own process (`run_peer`) with `budget_s` of wall time per (controller,
+    mission): a row with `lower_bound` true says its first step did not finish within it."""
     from bridge.commands.bench import _recorded, mission_overrides
     from controllers.registry import make_controller
 
+    for name in only or ():
+        if name not in PEER_NAMES:
+            raise ValueError(f"unknown peer {name!r}; choose from {', '.join(PEER_NAMES)}")
     rows, ours_rows, floors, errors = [], [], {}, {}
     for mission_name in missions:
         for name in controllers:
@@ -419,51 +571,32 @@ def bench_versus(
                 }
             )
             floors[f"{name}/{mission.name}"] = floor_of(problems[0])
-            with _quiet_stdout():
-                peers, build_errors = _make_peers(problems[0], only)
-            for peer_name, err in build_errors.items():
-                errors[f"{peer_name}/{name}/{mission.name}"] = err
-            for peer in peers:
-                times, diffs = [], []
-                failure = None
-                for sp in problems:
-                    try:
-                        with _quiet_stdout():
-                            t0 = time.perf_counter()
-                            v0 = peer.solve(sp)
-                            times.append(time.perf_counter() - t0)
-                        diffs.append(float(np.max(np.abs(v0 - sp.delta_u))))
-                    except Exception as exc:  # noqa: BLE001 - a failed peer step is reported
-                        failure = f"{type(exc).__name__}: {exc}"[:300]
-                if not times:
-                    errors[f"{peer.name}/{name}/{mission.name}"] = failure or "no step"
+            for peer_name in only or PEER_NAMES:
+                run = run_peer(peer_name, problems, budget_s)
+                key = f"{peer_name}/{name}/{mission.name}"
+                if run.build_error is not None:
+                    errors[key] = run.build_error
                     continue
-                times_ms = np.array(times) * 1e3
-                p50 = float(np.median(times_ms))
-                rows.append(
-                    {
-                        "peer": peer.name,
-                        "controller": name,
-                        "mission": mission.name,
-                        "p50": p50,
-                        "p99": float(np.percentile(times_ms, 99)),
-                        "ratio_p50": p50 / ours_p50,
-                        "first_move_max_abs_diff": max(diffs),
-                        "first_move_equal": bool(max(diffs) <= FIRST_MOVE_TOL),
-                        "steps": len(times),
-                        # of the peer's steps, those where our soft state rows had to be relaxed (sigma > 0)
-                        "relaxed_steps": sum(
-                            1 for sp in problems if sp.slack is not None and float(sp.slack.max()) > 0
-                        ),
-                        **({"failed_steps_note": failure} if failure else {}),
-                    }
+                row = _peer_row(peer_name, name, mission.name, run, problems, ours_p50, budget_s)
+                if row is None:
+                    errors[key] = run.failure or "no step"
+                    continue
+                rows.append(row)
+                LOG.info(
+                    "%s on %s/%s: p50 %.2f ms%s",
+                    peer_name,
+                    name,
+                    mission.name,
+                    row["p50"],
+                    " (lower bound)" if row["lower_bound"] else "",
                 )
-                LOG.info("%s on %s/%s: p50 %.2f ms", peer.name, name, mission.name, p50)
     return {
         "target": "versus",
         "machine": machine(),
         "load": load_average(),
         "first_move_tolerance": FIRST_MOVE_TOL,
+        "peer_budget_s": budget_s,
+        "peer_memory_bytes": PEER_MEMORY_BYTES,
         "ours": ours_rows,
         "rows": rows,
         "floor": floors,
@@ -478,10 +611,17 @@ def print_versus(result: dict) -> None:
             f"  ours {o['controller']:<8} {o['mission']:<16} p50 {o['p50']:8.3f}  p99 {o['p99']:8.3f} ms ({o['steps']} steps)"
         )
     for r in result["rows"]:
+        if r["lower_bound"]:
+            print(
+                f"  {r['peer']:<22} {r['controller']:<8} {r['mission']:<16} p50 > {r['p50']:7.0f} ms (no step within "
+                f"its budget)  x > {r['ratio_p50']:.0f}"
+            )
+            continue
         eq = "equal" if r["first_move_equal"] else "DIFFERS"
         print(
             f"  {r['peer']:<22} {r['controller']:<8} {r['mission']:<16} p50 {r['p50']:9.2f}  p99 {r['p99']:9.2f} ms  "
             f"x{r['ratio_p50']:8.1f}  first move {eq} ({r['first_move_max_abs_diff']:.1e}, {r['steps']} steps)"
+            + (f"  [{r['note']}]" if "note" in r else "")
         )
     for key, f in result["floor"].items():
         print(
