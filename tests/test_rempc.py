@@ -57,7 +57,7 @@ def test_affine_plan_is_the_nominal_simulation(rempc, rng):
     zeta, A, B, K = rempc.models(ref, N)
     x0 = 0.05 * rng.normal(size=10)
     rempc._delta0 = np.array([0.02, -0.1])
-    plan = rempc._affine_plan(x0, A, B, K[0])
+    plan = rempc._affine_plan(x0, A[0], B[0], K[0])
     w = rng.normal(size=(Nc + N) * m)
     c, delta = w[: Nc * m].reshape(Nc, m), w[Nc * m :].reshape(N, m)
     x, d = x0.copy(), rempc._delta0.copy()

@@ -198,8 +198,12 @@ class OuterModel:
     # ------------------------------------------------------------------ linearisation
     def upsilon_tr(self, zeta) -> np.ndarray:
         """Upsilon_tr (2,) [N] of (4.100) along a reference with accelerations zeta (x, y rows only)."""
-        M = np.asarray(self.M_q2(np.r_[0.0, 0.0, self.gamma_eq])).reshape(4, 4)
-        return M[:2, :2] @ np.asarray(zeta, dtype=float)
+        return self._M_xy_eq @ np.asarray(zeta, dtype=float)
+
+    @functools.cached_property
+    def _M_xy_eq(self) -> np.ndarray:
+        """M_q2[xy, xy] (2, 2) at x, y = 0 and gamma_eq, the point of (4.100) (one CasADi call, then cached)."""
+        return np.asarray(self.M_q2(np.r_[0.0, 0.0, self.gamma_eq])).reshape(4, 4)[:2, :2].copy()
 
     def continuous(self, zeta) -> tuple[np.ndarray, np.ndarray]:
         """(A(zeta) 8x8, B(zeta) 8x2) of (4.97)-(4.98) at x_tr = [0, 0, gamma_eq, 0], Upsilon_tr(zeta)."""

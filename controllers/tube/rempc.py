@@ -253,11 +253,14 @@ class Rempc(TubeCore):
         A_K = A + np.matmul(B, K)
         tight = tightened_bounds(A_K, K, self.W, self.E, self.V)
         b_term = self.design.Omega_b - tight.R_N.support_rows(self.design.Omega_H)
-        ahead = outer_reference(reference, state.t, self.period_s, tu.c_scale * N + 1)[:, 0, :]
-        chi = obstacle_switch(ahead, self.obstacles).astype(float) if self.obstacles else np.zeros(1)
+        if self.obstacles:
+            ahead = outer_reference(reference, state.t, self.period_s, tu.c_scale * N + 1)[:, 0, :]
+            chi = obstacle_switch(ahead, self.obstacles).astype(float)
+        else:
+            chi = np.zeros(1)
         # no-fly (4.80) for the nominal, tightened by the tube's planar extent; (4.81) for the goal
         extent = np.linalg.norm(self.E.upper[POS] - tight.state_upper[:, POS], axis=1)  # |h_R_i| in x, y
-        plan = self._affine_plan(x0, A, B, K[0])
+        plan = self._affine_plan(x0, A[0], B[0], K[0])
         if tu.solver == "ipopt":
             w, ok, detail, iterations, solve_time = self._solve_ipopt(x0, zeta, K[0], ref, chi, tight, b_term, extent)
         else:
@@ -328,87 +331,107 @@ class Rempc(TubeCore):
         )
 
     # ------------------------------------------------------------------ the plan as affine maps of w
-    def _affine_plan(self, x0: np.ndarray, A: np.ndarray, B: np.ndarray, K0: np.ndarray) -> AffinePlan:
+    def _affine_plan(self, x0: np.ndarray, A0: np.ndarray, B0: np.ndarray, K0: np.ndarray) -> AffinePlan:
         """Every predicted quantity as a + S w, w = [c_0..c_{N_c-1}, delta_1..delta_{N_p}] (numpy).
 
         x_i: the nominal (physical error vs xi^tr, integral vs xi^goal); x_tilde_i = x_i with the
         goal offset delta_i taken off the positions (4.119); g_i = K0 x_tilde_i + c_i (c_i = 0 for
-        i >= N_c); x_{i+1} = A_i x_i + B_i g_i, int(x - x^goal) less T_s delta_i.
+        i >= N_c); x_{i+1} = A0 x_i + B0 g_i, int(x - x^goal) less T_s delta_i.
+
+        The horizon's model is the one at zeta_k for every step (`TubeCore.models`), so the recursion
+        is x_{i+1} = A_cl x_i + B0 c_i + G d_i with A_cl = A0 + B0 K0 and G = -B0 K0[:, POS] - T_s E_int
+        (d_0 = delta_0, d_i = delta_i): the maps are block Toeplitz in the powers A_cl^j, formed with a
+        dozen array operations instead of the step-by-step recursion (issue 15, docs/decisions.md).
         """
         tu = self.tuning
         N, Nc, n, m = tu.N_p, tu.N_c, self.n, self.m
         nw = self._n_w
-        x_a, x_S = x0.copy(), np.zeros((n, nw))
-        d_a, d_S = self._delta0.copy(), np.zeros((m, nw))
-        states_a, states_S, g_a_all, g_S_all, pos_a, pos_S = [], [], [], [], [], []
-        for i in range(N):
-            xt_a, xt_S = x_a.copy(), x_S.copy()
-            xt_a[POS] -= d_a
-            xt_S[POS] -= d_S
-            g_a, g_S = K0 @ xt_a, K0 @ xt_S
-            if i < Nc:
-                g_S[:, i * m : (i + 1) * m] += np.eye(m)
-            g_a_all.append(g_a)
-            g_S_all.append(g_S)
-            x_a, x_S = A[i] @ x_a + B[i] @ g_a, A[i] @ x_S + B[i] @ g_S
-            x_a[INT] -= tu.period_s * d_a
-            x_S[INT] -= tu.period_s * d_S
-            d_a, d_S = np.zeros(m), np.zeros((m, nw))
-            d_S[:, (Nc + i) * m : (Nc + i + 1) * m] = np.eye(m)
-            xt_a, xt_S = x_a.copy(), x_S.copy()
-            xt_a[POS] -= d_a
-            xt_S[POS] -= d_S
-            states_a.append(xt_a)
-            states_S.append(xt_S)
-            pos_a.append(x_a[POS].copy())
-            pos_S.append(x_S[POS].copy())
-        return AffinePlan(
-            np.array(states_a),
-            np.array(states_S),
-            np.array(g_a_all),
-            np.array(g_S_all),
-            np.array(pos_a),
-            np.array(pos_S),
-        )
+        idx = self._toeplitz_index()
+        A_cl = A0 + B0 @ K0
+        G = -B0 @ K0[:, POS]
+        G[INT] -= tu.period_s * np.eye(m)
+        powers = np.empty((N, n, n))  # A_cl^0 .. A_cl^{N-1}
+        powers[0] = np.eye(n)
+        for j in range(1, N):
+            np.matmul(A_cl, powers[j - 1], out=powers[j])
+        PB, PG = powers @ B0, powers @ G  # (N, n, m): A_cl^j B0, A_cl^j G
+        # x_i = A_cl^i x0 + A_cl^{i-1} G delta_0 + sum_j A_cl^{i-1-j} (B0 c_j + G delta_j), i = 0..N
+        x_S = np.zeros((N + 1, n, nw))
+        blocks = x_S.reshape(N + 1, n, nw // m, m)
+        blocks[idx["c_step"], :, idx["c_block"], :] = PB[idx["c_power"]]
+        blocks[idx["d_step"], :, idx["d_block"], :] = PG[idx["d_power"]]
+        x_a = np.empty((N + 1, n))
+        x_a[0] = x0
+        x_a[1:] = A_cl @ powers @ x0 + PG @ self._delta0
+        # x_tilde_i = x_i - E_pos d_i; g_i = K0 x_tilde_i + c_i
+        xt_a, xt_S = x_a.copy(), x_S.copy()
+        xt_a[0, POS] -= self._delta0
+        xt_S[idx["d_all"], POS[0], idx["d_col_x"]] -= 1.0
+        xt_S[idx["d_all"], POS[1], idx["d_col_x"] + 1] -= 1.0
+        g_a = xt_a[:N] @ K0.T
+        g_S = K0 @ xt_S[:N]
+        g_S.reshape(N, m, nw // m, m)[np.arange(Nc), :, np.arange(Nc), :] += np.eye(m)
+        return AffinePlan(xt_a[1:], xt_S[1:], g_a, g_S, x_a[1:, POS], x_S[1:, POS])
+
+    def _toeplitz_index(self) -> dict:
+        """Index arrays of `_affine_plan`'s block Toeplitz maps (horizons only; formed once)."""
+        if getattr(self, "_toeplitz", None) is None:
+            N, Nc, m = self.tuning.N_p, self.tuning.N_c, self.m
+            c = [(i, j, i - 1 - j) for i in range(1, N + 1) for j in range(min(i, Nc))]  # x_i <- c_j
+            d = [(i, Nc + j - 1, i - 1 - j) for i in range(1, N + 1) for j in range(1, i)]  # x_i <- delta_j
+            d_all = np.arange(1, N + 1)  # x_tilde_i <- -delta_i (i >= 1)
+            self._toeplitz = {
+                "c_step": np.array([s for s, _, _ in c]),
+                "c_block": np.array([b for _, b, _ in c]),
+                "c_power": np.array([p for _, _, p in c]),
+                "d_step": np.array([s for s, _, _ in d], dtype=int),
+                "d_block": np.array([b for _, b, _ in d], dtype=int),
+                "d_power": np.array([p for _, _, p in d], dtype=int),
+                "d_all": d_all,
+                "d_col_x": (Nc + d_all - 1) * m,
+            }
+        return self._toeplitz
 
     def _solve_sqp(self, plan: AffinePlan, ref, chi, tight, b_term, extent):
         """Sequential QP on DAQP: quadratic cost exact, repulsive potentials by Gauss-Newton, no-fly
         zones by halfspaces outside each disc (see `_normals`; a convex inner approximation of the free
         space near the obstacle). Returns (w, ok, detail, QP iterations, time inside DAQP [s]: its
-        set-up (factorisation) and its solves)."""
+        set-up (factorisation) and its solves).
+
+        The forming is batched (issue 15): the convex cost is one product of the stacked maps with
+        their weighted copies, H = 2 S^T W S and f = 2 S^T W a over the inputs g_i (R) and the states
+        (Q, P last); the Gauss-Newton terms and the no-fly rows of each obstacle are one product each
+        over its active or near points."""
         tu = self.tuning
         N, Nc, m = tu.N_p, tu.N_c, self.m
         nw = self._n_w
         xi_tr = ref[1:, 0, :]
         # ---- the convex part of the cost and the linear constraints (fixed over the iterations)
-        H = np.zeros((nw, nw))
-        f = np.zeros(nw)
-
-        def quad(a, S, W):
-            nonlocal H, f
-            WS = W @ S
-            H += 2.0 * S.T @ WS
-            f += 2.0 * WS.T @ a
-
-        for i in range(N):
-            quad(plan.g_a[i], plan.g_S[i], self.R)
-            quad(plan.states_a[i], plan.states_S[i], self.P if i == N - 1 else self.Q)
+        S_cost = np.concatenate([plan.g_S.reshape(-1, nw), plan.states_S.reshape(-1, nw)])
+        a_cost = np.concatenate([plan.g_a.ravel(), plan.states_a.ravel()])
+        WS = np.concatenate(
+            [(self.R @ plan.g_S).reshape(-1, nw), (self._state_weights() @ plan.states_S).reshape(-1, nw)]
+        )
+        H = 2.0 * (S_cost.T @ WS)
+        f = 2.0 * (WS.T @ a_cost)
         H[Nc * m :, Nc * m :] += 2.0 * tu.kappa * np.eye(N * m)
         H_O = self.design.Omega_H
-        rows = [plan.g_S.reshape(-1, nw), plan.states_S.reshape(-1, nw), H_O @ plan.states_S[-1]]
-        lower = [
-            tight.input_lower.ravel() - plan.g_a.ravel(),
-            tight.state_lower.ravel() - plan.states_a.ravel(),
-            np.full(len(b_term), -np.inf),
-        ]
-        upper = [
-            tight.input_upper.ravel() - plan.g_a.ravel(),
-            tight.state_upper.ravel() - plan.states_a.ravel(),
-            b_term - H_O @ plan.states_a[-1],
-        ]
-        goal_S = np.zeros((N, m, nw))
-        for i in range(N):
-            goal_S[i, :, (Nc + i) * m : (Nc + i + 1) * m] = np.eye(m)
+        A_fixed = np.concatenate([S_cost, H_O @ plan.states_S[-1]])
+        lo_fixed = np.concatenate(
+            [
+                tight.input_lower.ravel() - plan.g_a.ravel(),
+                tight.state_lower.ravel() - plan.states_a.ravel(),
+                np.full(len(b_term), -np.inf),
+            ]
+        )
+        hi_fixed = np.concatenate(
+            [
+                tight.input_upper.ravel() - plan.g_a.ravel(),
+                tight.state_upper.ravel() - plan.states_a.ravel(),
+                b_term - H_O @ plan.states_a[-1],
+            ]
+        )
+        goal_S = self._goal_map()
         w_bar = self._shifted(self._w) if np.any(self._w) else np.zeros(nw)
         ok_any, iterations, detail, w_best, solve_time = False, 0, "", w_bar, 0.0
         for _ in range(tu.sqp_iterations):
@@ -420,41 +443,45 @@ class Rempc(TubeCore):
             for l, ob in enumerate(self.obstacles):
                 if chi[l]:
                     r, J = _disc_residuals(xi_nom, ob)  # (N,), (N, 2)
-                    active = r != 0.0
-                    nonlinear |= bool(np.any(active))
-                    for i in np.flatnonzero(active):
-                        g_row = J[i] @ plan.pos_S[i]  # dr/dw
-                        H_k += 2.0 * tu.lam * np.outer(g_row, g_row)
-                        f_k += 2.0 * tu.lam * g_row * (r[i] - g_row @ w_bar)
+                    active = np.flatnonzero(r != 0.0)
+                    if len(active):
+                        nonlinear = True
+                        g_rows = np.einsum("ij,ijk->ik", J[active], plan.pos_S[active])  # dr/dw
+                        H_k += 2.0 * tu.lam * (g_rows.T @ g_rows)
+                        f_k += 2.0 * tu.lam * (g_rows.T @ (r[active] - g_rows @ w_bar))
                 # (4.80) nominal, tightened by the tube; (4.81) goal
                 for points, S_all, a_all, rho in (
                     (xi_nom, plan.pos_S, xi_tr + plan.pos_a, ob.radius + self.body_radius + extent),
                     (xi_goal, goal_S, xi_tr, np.full(N, ob.radius)),
                 ):
                     normals, near = self._normals(points, ob, ref[1:, 1, :], l)
-                    for i in np.flatnonzero(near):
-                        extra_rows.append(normals[i] @ S_all[i])
-                        extra_lo.append(rho[i] + normals[i] @ (ob.centre_xy - a_all[i]))
-            A_qp = np.vstack(rows + ([np.array(extra_rows)] if extra_rows else []))
-            lo = np.concatenate(lower + [np.array(extra_lo)])
-            hi = np.concatenate(upper + [np.full(len(extra_lo), np.inf)])
-            H_k = 0.5 * (H_k + H_k.T)
+                    if np.any(near):
+                        n_near = normals[near]
+                        extra_rows.append(np.einsum("ij,ijk->ik", n_near, S_all[near]))
+                        extra_lo.append(rho[near] + np.einsum("ij,ij->i", n_near, ob.centre_xy - a_all[near]))
+            n_fixed = len(A_fixed)
             if extra_rows:
                 # the no-fly rows share one slack sigma >= 0 with the exact penalty rho_1 sigma + rho_2 sigma^2
                 # (no violation while a plan without one exists): with the aircraft's radius in the discs a
                 # plan that turns aside only within the horizon would otherwise make the QP infeasible
-                n_extra = len(extra_rows)
-                col = np.zeros((len(A_qp), 1))
-                col[-n_extra:] = 1.0
-                A_qp = np.vstack([np.hstack([A_qp, col]), np.eye(1, nw + 1, nw)])
-                lo, hi = np.concatenate([lo, [0.0]]), np.concatenate([hi, [np.inf]])
-                H_k = np.block([[H_k, np.zeros((nw, 1))], [np.zeros((1, nw)), 2.0 * tu.slack_weight * np.ones((1, 1))]])
+                extra = np.concatenate(extra_rows)
+                n_extra = len(extra)
+                A_qp = np.zeros((n_fixed + n_extra + 1, nw + 1))
+                A_qp[:n_fixed, :nw] = A_fixed
+                A_qp[n_fixed : n_fixed + n_extra, :nw] = extra
+                A_qp[n_fixed:, nw] = 1.0
+                lo = np.concatenate([lo_fixed, np.concatenate(extra_lo), [0.0]])
+                hi = np.concatenate([hi_fixed, np.full(n_extra + 1, np.inf)])
+                H_qp = np.zeros((nw + 1, nw + 1))
+                H_qp[:nw, :nw] = 0.5 * (H_k + H_k.T)
+                H_qp[nw, nw] = 2.0 * tu.slack_weight
                 f_k = np.concatenate([f_k, [tu.slack_linear_weight]])
+            else:
+                A_qp, lo, hi, H_qp = A_fixed, lo_fixed, hi_fixed, 0.5 * (H_k + H_k.T)
             qp = make_backend("daqp")
             lo, hi = finite_bounds(lo, hi)
-            H_sym = 0.5 * (H_k + H_k.T)
             t_setup = time.perf_counter()
-            qp.setup(H_sym, A_qp, lo, hi)  # DAQP's factorisation and transform of the rows: solver time
+            qp.setup(H_qp, A_qp, lo, hi)  # DAQP's factorisation and transform of the rows: solver time
             solve_time += time.perf_counter() - t_setup
             result = qp.solve(f_k, lo, hi)
             iterations += 1
@@ -468,6 +495,23 @@ class Rempc(TubeCore):
             if not (nonlinear or extra_rows) or np.max(np.abs(step)) < 1e-4:
                 break  # a convex QP (nothing linearised) is solved exactly by one iteration
         return w_best, ok_any, detail, iterations, solve_time
+
+    def _state_weights(self) -> np.ndarray:
+        """(N_p, n, n): the weights Q of the predicted states, P of the last (formed once)."""
+        if getattr(self, "_weights_stack", None) is None:
+            N = self.tuning.N_p
+            self._weights_stack = np.array([self.P if i == N - 1 else self.Q for i in range(N)])
+        return self._weights_stack
+
+    def _goal_map(self) -> np.ndarray:
+        """(N_p, m, n_w): xi^goal_{k+i} - xi^tr_{k+i} = delta_i as a map of w (formed once)."""
+        if getattr(self, "_goal_S", None) is None:
+            tu, m = self.tuning, self.m
+            goal_S = np.zeros((tu.N_p, m, self._n_w))
+            for i in range(tu.N_p):
+                goal_S[i, :, (tu.N_c + i) * m : (tu.N_c + i + 1) * m] = np.eye(m)
+            self._goal_S = goal_S
+        return self._goal_S
 
     def _normals(self, points: np.ndarray, ob: Disc, velocity: np.ndarray, l: int):
         """(normals (N, 2), near (N,)): unit normals of the no-fly halfspaces n . (p - c) >= rho for
