@@ -292,6 +292,10 @@ class Empc(Controller):
             tuning.period_s,
         )
         self.W = self._cost_matrix()
+        # the prediction's rows of the coordinates and of the whole state, steps 1..N_p, as contiguous
+        # (N_p n, n_v) matrices: one matrix-vector product each (`_geometry`, `_predicted_states`)
+        self._T_q = np.ascontiguousarray(self.pred.T_x[1:, : UAV.n_q, :]).reshape(-1, self.L.n_v)
+        self._T_state = np.ascontiguousarray(self.pred.T_x[1:, : UAV.n_x, :]).reshape(-1, self.L.n_v)
         self._build_constant_rows()
         N_p = tuning.N_p
         self._feedforward = compile_function(feedforward_function(self.model).map(N_p), cache_dir)
@@ -355,8 +359,10 @@ class Empc(Controller):
         if self.terminal_set is not None:
             H_omega, b = self.terminal_set
             self._omega_rows, self._omega_b = H_omega @ pred.T_e[L.N_p], np.asarray(b, dtype=float)
+            self._omega_H = np.ascontiguousarray(H_omega, dtype=float)  # on Delta x_tilde_{N_p} (24)
         else:
             self._omega_rows, self._omega_b = np.zeros((0, L.n_v)), np.zeros(0)
+            self._omega_H = np.zeros((0, L.n))
         self._C = np.vstack(rows)
         self._C_lo, self._C_hi = np.concatenate(lo), np.concatenate(hi)
         self._C_sense = np.array(sense, dtype=np.int32)
@@ -406,9 +412,8 @@ class Empc(Controller):
     def _to_model(self, dx_hat: np.ndarray, psi: float) -> np.ndarray:
         """Rotate the horizontal pairs of Delta x_hat (world) into the heading frame."""
         out = dx_hat.copy()
-        R_T = self._rot(psi).T
-        for i, j in ((UAV.q("x"), UAV.q("y")), (UAV.qdot("x"), UAV.qdot("y")), (self.i_int[0], self.i_int[1])):
-            out[[i, j]] = R_T @ dx_hat[[i, j]]
+        pairs = np.array([[UAV.q("x"), UAV.q("y")], [UAV.qdot("x"), UAV.qdot("y")], list(self.i_int[:2])])
+        out[pairs] = dx_hat[pairs] @ self._rot(psi)  # each pair (a, b) -> R^T (a, b)
         return out
 
     # ------------------------------------------------------------------ one step
@@ -438,10 +443,6 @@ class Empc(Controller):
         x0 = self._to_model(np.concatenate([dx, self._integral]), psi_tr)
 
         # chi_l (4.10) and the goal's mode
-        ahead = reference.window(t, L.N_p * self.period_s, tun.c + 1)
-        xi_ahead = np.asarray(ahead.p_d, dtype=float)[:, 0, :]
-        if reference.tracks == "load":
-            xi_ahead = xi_ahead + np.array([0.0, 0.0, l])
         R3 = np.eye(3)
         R3[:2, :2] = R2  # heading frame -> world, 3-D
         v_bar = np.zeros(L.n_v)
@@ -451,13 +452,7 @@ class Empc(Controller):
         eta_guess = np.vstack([self._eta_plan[1:], self._eta_plan[-1:]]) @ R3
         v_bar[L.z_block] = np.vstack([self._z_plan[1:], np.zeros((1, 4))]).ravel()
         # chi_l: the aircraft's ball about a reference point ahead within d_l^* of obstacle l
-        chi = np.array(
-            [
-                np.min(c) <= self._d_star(ob)
-                for c, ob in zip(self._clearance(xi_ahead, "xi_B"), self.obstacles, strict=True)
-            ],
-            dtype=bool,
-        )
+        chi = self._switched_on(t, reference, l)
         travel = halfspaces.horizontal_direction(Qdr[1, self.i_pos])  # the reference's direction of travel
         avoid = bool(np.any(chi))
         rho = np.exp(-self.period_s / tun.goal_decay_s)
@@ -485,6 +480,8 @@ class Empc(Controller):
                     v_bar[L.eta_block][3:] = eta_guess.ravel()
                     geometry = self._geometry(v_bar, Qr, R2, l, travel)
                 self._update_detours(geometry, xi_tr[1])
+            if self._needs_jacobians(geometry, avoid):
+                self._add_jacobians(geometry)
             result = self._solve_qp(v_bar, u_tr, xi_tr, geometry, R3, chi, avoid)
             solve_time += result.get("qp_time_s", 0.0)
             if result["ok"]:
@@ -546,6 +543,33 @@ class Empc(Controller):
         return Command(u=u_sat, diagnostics=diagnostics)
 
     # ------------------------------------------------------------------ pieces
+    def _goal_jacobian(self, R3: np.ndarray) -> np.ndarray:
+        """d xi^goal_{k+i} / d v (N_p, 3, n_v), i = 1..N_p: R3 (heading frame -> world) on eta_i's columns."""
+        L = self.L
+        dgoal = np.zeros((L.N_p, 3, L.n_v))
+        rows = np.arange(L.N_p)
+        cols = L.n + 3 * (rows + 1)  # the first column of eta_{i+1}, i = 0..N_p-1
+        for j in range(3):
+            dgoal[rows, :, cols + j] = R3[:, j]
+        return dgoal
+
+    def _switched_on(self, t: float, reference, l: float) -> np.ndarray:
+        """chi_l (4.10) of every obstacle: the aircraft's ball about a reference point from k to k + c N_p
+        (every N_p steps) within d_l^* of it (no reference look-ahead without obstacles)."""
+        if not self.obstacles:
+            return np.zeros(0, dtype=bool)
+        ahead = reference.window(t, self.L.N_p * self.period_s, self.tuning.c + 1)
+        xi_ahead = np.asarray(ahead.p_d, dtype=float)[:, 0, :]
+        if reference.tracks == "load":
+            xi_ahead = xi_ahead + np.array([0.0, 0.0, l])
+        return np.array(
+            [
+                np.min(c) <= self._d_star(ob)
+                for c, ob in zip(self._clearance(xi_ahead, "xi_B"), self.obstacles, strict=True)
+            ],
+            dtype=bool,
+        )
+
     def _d_star(self, ob) -> float:
         return ob.d_star if self.tuning.d_star is None else self.tuning.d_star
 
@@ -563,38 +587,81 @@ class Empc(Controller):
         """The body's clearance d_l(p) - r [m] at each obstacle l for points (N, 3) standing for `key`."""
         return [np.atleast_1d(signed_distance(points, ob)) - self._radius(key, ob) for ob in self.obstacles]
 
+    def _clearances(self, points: dict[str, np.ndarray]) -> dict[str, list[np.ndarray]]:
+        """`_clearance` of several keys' points (N_p, 3) at once: one distance call per obstacle on all
+        of them stacked (the distances are row by row, so the same numbers as key by key)."""
+        keys = list(points)
+        if not self.obstacles or not keys:
+            return {key: [] for key in keys}
+        stacked = np.concatenate([points[key] for key in keys])
+        bounds = np.cumsum([0] + [len(points[key]) for key in keys])
+        out = {key: [] for key in keys}
+        for ob in self.obstacles:
+            d = np.atleast_1d(signed_distance(stacked, ob))
+            for key, a, b in zip(keys, bounds[:-1], bounds[1:], strict=True):
+                out[key].append(d[a:b] - self._radius(key, ob))
+        return out
+
     def _predicted_states(self, v: np.ndarray, Qr, Qdr, R2) -> np.ndarray:
         """Predicted UAV states x_{k+1..k+N_p} (world frame), N_p x 20."""
-        pred = self.pred
-        X = (pred.T_x[1:, : UAV.n_x] @ v).copy()
+        X = (self._T_state @ v).reshape(self.L.N_p, UAV.n_x)
         for i, j in ((UAV.q("x"), UAV.q("y")), (UAV.qdot("x"), UAV.qdot("y"))):
             X[:, [i, j]] = X[:, [i, j]] @ R2.T
         return X + np.hstack([Qr[1:], Qdr[1:]])
 
-    def _geometry(self, v: np.ndarray, Qr, R2, l: float, travel: np.ndarray | None = None) -> dict:
-        """Predicted positions of B and the load (world), and d xi / d v of each, along v (steps 1..N_p);
-        "travel": the reference's horizontal direction of travel (None at rest), for the no-fly rows."""
-        L, pred = self.L, self.pred
+    def _geometry(
+        self, v: np.ndarray, Qr, R2, l: float, travel: np.ndarray | None = None, jacobians: bool = False
+    ) -> dict:
+        """Predicted positions of B and the load (world) along v (steps 1..N_p), their clearances, and
+        with `jacobians` d xi / d v of each (`_add_jacobians`: only the no-fly rows and the repulsive
+        terms need them); "travel": the reference's horizontal direction of travel (None at rest)."""
+        L = self.L
         n_q = UAV.n_q
-        Tq_world = pred.T_x[1:, :n_q, :].copy()  # (N_p, 10, n_v), then rotated to the world frame
         ix, iy = UAV.q("x"), UAV.q("y")
-        Tq_world[:, [ix, iy], :] = np.matmul(R2, pred.T_x[1:, [ix, iy], :])
-        q_pred = Tq_world @ v + Qr[1:]
-        dxi_B = Tq_world[:, self.i_pos, :]
+        q_pred = (self._T_q @ v).reshape(L.N_p, n_q)  # model frame: x, y rotated to the world frame
+        q_pred[:, [ix, iy]] = q_pred[:, [ix, iy]] @ R2.T
+        q_pred += Qr[1:]
         xi_B = q_pred[:, self.i_pos]
         xi_L, J_L = self._load_point(q_pred.T, l)
         xi_L = np.asarray(xi_L).reshape(3, L.N_p).T
-        J_L = np.asarray(J_L).reshape(3, L.N_p, n_q).transpose(1, 0, 2)
-        dxi_L = np.matmul(J_L, Tq_world)
-        out = {"xi_B": xi_B, "dxi_B": dxi_B, "xi_L": xi_L, "dxi_L": dxi_L, "travel": travel}
+        out = {"xi_B": xi_B, "xi_L": xi_L, "travel": travel, "J_L": J_L, "R2": R2}
         # the rope and the load hanging plumb: points of the vertical segment from B down by l
         for k, s in enumerate(ROPE_POINTS if self.tuning.avoid_load == "rope" else ()):
             out[f"rope_{k}"] = xi_B - np.array([0.0, 0.0, s * l])
-            out[f"drope_{k}"] = dxi_B
         # the body's clearance (signed distance less its radius, `_radius`) of every point to every obstacle,
         # computed once: dist[key][l] (N_p,)
-        out["dist"] = {key: self._clearance(out[key], key) for key in out if key.startswith(("xi_", "rope_"))}
+        out["dist"] = self._clearances({key: out[key] for key in out if key.startswith(("xi_", "rope_"))})
+        if jacobians:
+            self._add_jacobians(out)
         return out
+
+    def _add_jacobians(self, geometry: dict) -> None:
+        """d xi / d v (N_p, 3, n_v) of B, the load and the rope points into `geometry` (once)."""
+        if "dxi_B" in geometry:
+            return
+        L, pred = self.L, self.pred
+        n_q = UAV.n_q
+        ix, iy = UAV.q("x"), UAV.q("y")
+        Tq_world = pred.T_x[1:, :n_q, :].copy()  # (N_p, 10, n_v), rotated to the world frame
+        Tq_world[:, [ix, iy], :] = np.matmul(geometry["R2"], pred.T_x[1:, [ix, iy], :])
+        dxi_B = Tq_world[:, self.i_pos, :]
+        J_L = np.asarray(geometry["J_L"]).reshape(3, L.N_p, n_q).transpose(1, 0, 2)
+        geometry["dxi_B"] = dxi_B
+        geometry["dxi_L"] = np.matmul(J_L, Tq_world)
+        for k in range(len(ROPE_POINTS) if self.tuning.avoid_load == "rope" else 0):
+            geometry[f"drope_{k}"] = dxi_B
+
+    def _needs_jacobians(self, geometry: dict, avoid: bool) -> bool:
+        """Whether the QP has a row or term linearised along the prediction: the goal is free (the
+        repulsive terms, the floor rows) or a body point is within `_reach` of an obstacle (no-fly rows)."""
+        if avoid:
+            return True
+        dist = geometry["dist"]
+        return any(
+            float(np.min(dist[key][l])) <= self._reach(ob)
+            for l, ob in enumerate(self.obstacles)
+            for key, _ in self._bodies(ob)
+        )
 
     def _mode(self, avoid: bool) -> dict:
         """What does not change from step to step in one mode (goal free or not): the decision
@@ -726,9 +793,7 @@ class Empc(Controller):
         goal = xi_tr[1:] + eta_bar[1:] @ R3.T
         if avoid and tun.repel == "goal":
             # the repulsion acts on the goal and on the load hanging plumb below it (see EmpcTuning.repel)
-            dgoal = np.zeros((L.N_p, 3, L.n_v))
-            for i in range(L.N_p):
-                dgoal[i, :, L.eta(i + 1)] = R3
+            dgoal = self._goal_jacobian(R3)
             goal_load = goal - np.array([0.0, 0.0, self.vehicle.l])
             geometry = dict(geometry, xi_G=goal, dxi_G=dgoal, xi_GL=goal_load, dxi_GL=dgoal)
             geometry["dist"] = dict(geometry["dist"])
@@ -765,12 +830,10 @@ class Empc(Controller):
         travel = geometry["travel"]
         body_rows, body_lo, goal_rows, goal_lo = [], [], [], []
         if avoid:
-            dgoal = np.zeros((L.N_p, 3, L.n_v))
-            for i in range(L.N_p):
-                dgoal[i, :, L.eta(i + 1)] = R3
+            dgoal = self._goal_jacobian(R3)
             goal_load = goal - np.array([0.0, 0.0, self.vehicle.l])
-            clear_goal = self._clearance(goal, "xi_G")
-            clear_goal_load = self._clearance(goal_load, "xi_GL")
+            clear = self._clearances({"xi_G": goal, "xi_GL": goal_load})
+            clear_goal, clear_goal_load = clear["xi_G"], clear["xi_GL"]
         for l, ob in enumerate(self.obstacles):
             detour = self._detours.get(l)
             s_dir = None if detour is None or travel is None else halfspaces.detour_candidates(travel)[detour]
@@ -778,7 +841,7 @@ class Empc(Controller):
             for key, dkey in bodies:
                 rho = self._radius(key, ob) + tun.no_fly_margin
                 found = self._no_fly_rows(
-                    ob, geometry[key], geometry[dkey], geometry["dist"][key][l], rho, travel, s_dir, v_bar
+                    ob, geometry[key], geometry.get(dkey), geometry["dist"][key][l], rho, travel, s_dir, v_bar
                 )
                 if found is not None:
                     body_rows.append(found[0])
@@ -819,37 +882,41 @@ class Empc(Controller):
         H = 0.5 * (H + H.T)
         start = np.ascontiguousarray(v_bar[D])
         O_D = mode["O_D"]
+        n_s = len(slack_groups)
         if rows:
             dyn = np.vstack(rows)
-            n_dyn = len(dyn)
-            A_D = np.vstack([mode["C_D"], dyn[:, D]])
-            lo_all = np.concatenate([mode["lo"] - shift, np.concatenate(lo) - dyn[:, F] @ v_F])
-            hi_all = np.concatenate([mode["hi"] - shift, np.full(n_dyn, INFINITE_BOUND)])
-            sense_all = np.concatenate([mode["sense"], np.full(n_dyn, SOFT, dtype=np.int32)])
+            n_dyn, n_c, n_d = len(dyn), len(mode["lo"]), len(D)
+            # the QP's rows [C_D; dyn_D] and, with slack groups, one column and one row sigma_g >= 0 per
+            # group, formed in place (one allocation; the same entries as stacking the blocks)
+            n_row = n_c + n_dyn + n_s
+            A_D = np.zeros((n_row, n_d + n_s))
+            A_D[:n_c, :n_d] = mode["C_D"]
+            A_D[n_c : n_c + n_dyn, :n_d] = dyn[:, D]
+            lo_all = np.empty(n_row)
+            lo_all[:n_c] = mode["lo"] - shift
+            lo_all[n_c : n_c + n_dyn] = np.concatenate(lo) - dyn[:, F] @ v_F
+            lo_all[n_c + n_dyn :] = 0.0
+            hi_all = np.full(n_row, INFINITE_BOUND)
+            hi_all[:n_c] = mode["hi"] - shift
+            sense_all = np.full(n_row, SOFT, dtype=np.int32)
+            sense_all[:n_c] = mode["sense"]
             if slack_groups:
                 # one slack sigma_g >= 0 per group of no-fly rows (the vehicle's, the goal's), penalised by
                 # rho_1 sigma + rho_2 sigma^2: with a 0.12 s horizon and noisy positions, hard rows would ask
                 # for bang-bang inputs (see README)
-                n_c, n_s, n_d = len(mode["lo"]), len(slack_groups), len(D)
-                cols = np.zeros((len(A_D), n_s))
                 start_row = n_c
                 for g, n_rows in enumerate(slack_groups):
-                    cols[start_row : start_row + n_rows, g] = 1.0
+                    A_D[start_row : start_row + n_rows, n_d + g] = 1.0
                     sense_all[start_row : start_row + n_rows] = HARD
                     start_row += n_rows
-                A_D = np.vstack([np.hstack([A_D, cols]), np.hstack([np.zeros((n_s, n_d)), np.eye(n_s)])])
-                lo_all = np.concatenate([lo_all, np.zeros(n_s)])
-                hi_all = np.concatenate([hi_all, np.full(n_s, INFINITE_BOUND)])
-                sense_all = np.concatenate([sense_all, np.full(n_s, HARD, dtype=np.int32)])
-                H = np.block(
-                    [
-                        [H, np.zeros((n_d, n_s))],
-                        [np.zeros((n_s, n_d)), 2.0 * tun.slack_weight * np.eye(n_s)],
-                    ]
-                )
+                A_D[n_c + n_dyn + np.arange(n_s), n_d + np.arange(n_s)] = 1.0
+                sense_all[n_c + n_dyn :] = HARD
+                H_s = np.zeros((n_d + n_s, n_d + n_s))
+                H_s[:n_d, :n_d] = H
+                H_s[n_d + np.arange(n_s), n_d + np.arange(n_s)] = 2.0 * tun.slack_weight
+                H = H_s
                 f = np.concatenate([f, np.full(n_s, tun.slack_linear_weight)])
                 start = np.concatenate([start, np.zeros(n_s)])
-                O_D = np.hstack([O_D, np.zeros((len(O_D), n_s))])
         else:
             A_D, lo_all, hi_all, sense_all = mode["C_D"], mode["lo"] - shift, mode["hi"] - shift, mode["sense"]
         self._last_qp = {"A_D": A_D, "lo": lo_all, "hi": hi_all, "sense": sense_all, "D": D, "n_const": len(mode["lo"])}
@@ -858,13 +925,17 @@ class Empc(Controller):
         if result["ok"] and len(self._omega_b):
             # lazy terminal set: the QP without Omega's rows is a relaxation; if its solution satisfies
             # them it is the solution, otherwise solve once more with all of them
-            omega_hi = self._omega_b - mode["O_F"] @ v_F
-            if np.max(O_D @ result["w"] - omega_hi) > 1e-7:
+            # checked on the 24 entries of Delta x_tilde_{N_p} = T_e[N_p] v (H_Omega: 24 columns) rather than
+            # on the rows' (n_v columns) split into D and F: a third of the products (issue 15)
+            v_check = v_bar.copy()
+            v_check[D] = result["w"][: len(D)]  # the slacks are not in Omega's rows
+            if np.max(self._omega_H @ (self.pred.T_e[L.N_p] @ v_check) - self._omega_b) > 1e-7:
+                omega_hi = self._omega_b - mode["O_F"] @ v_F
                 first = result["qp_time_s"]
                 result = _daqp_solve(
                     H,
                     f,
-                    np.vstack([A_D, O_D]),
+                    np.vstack([A_D, np.hstack([O_D, np.zeros((len(O_D), n_s))]) if n_s else O_D]),
                     np.concatenate([lo_all, np.full(len(omega_hi), -INFINITE_BOUND)]),
                     np.concatenate([hi_all, omega_hi]),
                     np.concatenate([sense_all, np.full(len(omega_hi), SOFT, dtype=np.int32)]),

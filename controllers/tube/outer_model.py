@@ -190,7 +190,7 @@ class OuterModel:
     def n_xy(self, q2, q2_dot, f_B, phi: float, theta: float, psi: float) -> np.ndarray:
         """(n_x, n_y) of (B.27) [N]: the x, y rows of (C + mu) q2_dot + G - F', F' = the thrust's
         body x, y projections f_x^B, f_y^B rotated to the inertial frame."""
-        n = np.asarray(self.n_q2(q2, q2_dot)).ravel()[:2]
+        n = self._n_q2_native(q2, q2_dot)[0].ravel()[:2]
         R = rotation_zyx(phi, theta, psi)
         F_prime = R[:2, :2] @ np.asarray(f_B, dtype=float)[:2]
         return n - F_prime
@@ -199,6 +199,14 @@ class OuterModel:
     def upsilon_tr(self, zeta) -> np.ndarray:
         """Upsilon_tr (2,) [N] of (4.100) along a reference with accelerations zeta (x, y rows only)."""
         return self._M_xy_eq @ np.asarray(zeta, dtype=float)
+
+    @functools.cached_property
+    def _n_q2_native(self):
+        """`n_q2` compiled to C (`plant.codegen.compile_function`, cached on disk): the outer step calls it
+        once per step (`n_xy`), where CasADi's interpreter took about a tenth of the step (issue 15)."""
+        from plant.codegen import compile_function
+
+        return compile_function(self.n_q2)
 
     @functools.cached_property
     def _M_xy_eq(self) -> np.ndarray:
