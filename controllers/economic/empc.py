@@ -249,6 +249,7 @@ class Empc(Controller):
         self.tuning = tuning
         self.period_s = tuning.period_s
         self.obstacles = tuple(obstacles)
+        self._sphere_batch = False  # the spheres' centres and radii for `_distances` (formed at first use)
         # the body's radii [m] for the no-fly rows and the potentials: the aircraft's bounding ball about B
         # (its body points: B, the rotor centres with the propellers) and the load's ball
         self.r_aircraft = vehicle.body.bounding_radius
@@ -583,9 +584,39 @@ class Empc(Controller):
             return self.r_aircraft
         return self.r_load
 
+    def _distances(self, points: np.ndarray) -> list[np.ndarray]:
+        """Signed distances d_l(p) [m] (N,) of points (N, 3) to every obstacle l: the spheres' in one
+        batched call (|p - c_l| - r_l, the same numbers as `Sphere.distance`), the others' one by one."""
+        out = [None] * len(self.obstacles)
+        spheres = self._spheres()
+        if spheres is not None:
+            index, centres, radii = spheres
+            d = np.linalg.norm(points[None, :, :] - centres[:, None, :], axis=2) - radii[:, None]
+            for row, l in enumerate(index):
+                out[l] = d[row]
+        for l, ob in enumerate(self.obstacles):
+            if out[l] is None:
+                out[l] = np.atleast_1d(signed_distance(points, ob))
+        return out
+
+    def _spheres(self):
+        """(indices, centres (k, 3), radii (k,)) of the spherical obstacles, or None (formed once)."""
+        if self._sphere_batch is False:
+            index = [l for l, ob in enumerate(self.obstacles) if ob.kind == "sphere"]
+            self._sphere_batch = (
+                (
+                    index,
+                    np.array([np.asarray(self.obstacles[l].centre, dtype=float) for l in index]),
+                    np.array([float(self.obstacles[l].radius) for l in index]),
+                )
+                if index
+                else None
+            )
+        return self._sphere_batch
+
     def _clearance(self, points: np.ndarray, key: str) -> list[np.ndarray]:
         """The body's clearance d_l(p) - r [m] at each obstacle l for points (N, 3) standing for `key`."""
-        return [np.atleast_1d(signed_distance(points, ob)) - self._radius(key, ob) for ob in self.obstacles]
+        return [d - self._radius(key, ob) for d, ob in zip(self._distances(points), self.obstacles, strict=True)]
 
     def _clearances(self, points: dict[str, np.ndarray]) -> dict[str, list[np.ndarray]]:
         """`_clearance` of several keys' points (N_p, 3) at once: one distance call per obstacle on all
@@ -596,8 +627,7 @@ class Empc(Controller):
         stacked = np.concatenate([points[key] for key in keys])
         bounds = np.cumsum([0] + [len(points[key]) for key in keys])
         out = {key: [] for key in keys}
-        for ob in self.obstacles:
-            d = np.atleast_1d(signed_distance(stacked, ob))
+        for ob, d in zip(self.obstacles, self._distances(stacked), strict=True):
             for key, a, b in zip(keys, bounds[:-1], bounds[1:], strict=True):
                 out[key].append(d[a:b] - self._radius(key, ob))
         return out
