@@ -525,6 +525,8 @@ class Rempc(TubeCore):
         dist = np.linalg.norm(v, axis=1)
         near = (dist <= ob.radius + ob.d_star + self.tuning.nofly_range) & (dist > 1e-9)
         normals = v / np.maximum(dist, 1e-9)[:, None]
+        if not np.any(near):  # no row: the side is chosen only where a point is ahead and near
+            return normals, near
         speed = np.linalg.norm(velocity, axis=1)
         ahead = near & (speed > 1e-3) & (np.einsum("ij,ij->i", v, velocity) < 0.0)
         if np.any(ahead):
