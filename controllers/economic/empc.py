@@ -250,6 +250,7 @@ class Empc(Controller):
         self.period_s = tuning.period_s
         self.obstacles = tuple(obstacles)
         self._sphere_batch = False  # the spheres' centres and radii for `_distances` (formed at first use)
+        self._radius_table: dict[str, tuple[float, ...]] = {}  # `_radii`: the body's radius per key and obstacle
         # the body's radii [m] for the no-fly rows and the potentials: the aircraft's bounding ball about B
         # (its body points: B, the rotor centres with the propellers) and the load's ball
         self.r_aircraft = vehicle.body.bounding_radius
@@ -616,7 +617,14 @@ class Empc(Controller):
 
     def _clearance(self, points: np.ndarray, key: str) -> list[np.ndarray]:
         """The body's clearance d_l(p) - r [m] at each obstacle l for points (N, 3) standing for `key`."""
-        return [d - self._radius(key, ob) for d, ob in zip(self._distances(points), self.obstacles, strict=True)]
+        return [d - r for d, r in zip(self._distances(points), self._radii(key), strict=True)]
+
+    def _radii(self, key: str) -> tuple[float, ...]:
+        """`_radius` of `key` at every obstacle (formed once per key)."""
+        radii = self._radius_table.get(key)
+        if radii is None:
+            radii = self._radius_table[key] = tuple(self._radius(key, ob) for ob in self.obstacles)
+        return radii
 
     def _clearances(self, points: dict[str, np.ndarray]) -> dict[str, list[np.ndarray]]:
         """`_clearance` of several keys' points (N_p, 3) at once: one distance call per obstacle on all
@@ -627,9 +635,9 @@ class Empc(Controller):
         stacked = np.concatenate([points[key] for key in keys])
         bounds = np.cumsum([0] + [len(points[key]) for key in keys])
         out = {key: [] for key in keys}
-        for ob, d in zip(self.obstacles, self._distances(stacked), strict=True):
+        for l, d in enumerate(self._distances(stacked)):
             for key, a, b in zip(keys, bounds[:-1], bounds[1:], strict=True):
-                out[key].append(d[a:b] - self._radius(key, ob))
+                out[key].append(d[a:b] - self._radii(key)[l])
         return out
 
     def _predicted_states(self, v: np.ndarray, Qr, Qdr, R2) -> np.ndarray:
