@@ -137,6 +137,8 @@ class Rempc(TubeCore):
         self._delta0 = np.zeros(2)
         self._w = np.zeros(self._n_w)
         self._cache_dir = cache_dir
+        # formed at first use from the horizons and weights: `_toeplitz_index`, `_state_weights`, `_goal_map`
+        self._toeplitz = self._weights_stack = self._goal_S = None
 
     def with_obstacles(self, obstacles: Sequence) -> Rempc:
         """A REMPC for other obstacles that shares this one's outer model and tube design (they do not
@@ -375,7 +377,7 @@ class Rempc(TubeCore):
 
     def _toeplitz_index(self) -> dict:
         """Index arrays of `_affine_plan`'s block Toeplitz maps (horizons only; formed once)."""
-        if getattr(self, "_toeplitz", None) is None:
+        if self._toeplitz is None:
             N, Nc, m = self.tuning.N_p, self.tuning.N_c, self.m
             c = [(i, j, i - 1 - j) for i in range(1, N + 1) for j in range(min(i, Nc))]  # x_i <- c_j
             d = [(i, Nc + j - 1, i - 1 - j) for i in range(1, N + 1) for j in range(1, i)]  # x_i <- delta_j
@@ -498,14 +500,14 @@ class Rempc(TubeCore):
 
     def _state_weights(self) -> np.ndarray:
         """(N_p, n, n): the weights Q of the predicted states, P of the last (formed once)."""
-        if getattr(self, "_weights_stack", None) is None:
+        if self._weights_stack is None:
             N = self.tuning.N_p
             self._weights_stack = np.array([self.P if i == N - 1 else self.Q for i in range(N)])
         return self._weights_stack
 
     def _goal_map(self) -> np.ndarray:
         """(N_p, m, n_w): xi^goal_{k+i} - xi^tr_{k+i} = delta_i as a map of w (formed once)."""
-        if getattr(self, "_goal_S", None) is None:
+        if self._goal_S is None:
             tu, m = self.tuning, self.m
             goal_S = np.zeros((tu.N_p, m, self._n_w))
             for i in range(tu.N_p):
