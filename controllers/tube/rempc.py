@@ -47,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from controllers.base import Diagnostics, Status
-from controllers.economic.potentials import obstacle_switch, repulsive_potential
+from controllers.economic.potentials import repulsive_potential
 from controllers.linear.qp import finite_bounds, make_backend
 from controllers.sets import tightened_bounds
 from controllers.tube.design import TubeDesign, TubeTuning
@@ -123,6 +123,11 @@ class Rempc(TubeCore):
     ):
         super().__init__(vehicle, tuning, model=model, design=design, cache_dir=cache_dir)
         self.obstacles = planar_obstacles(obstacles)
+        self._disc_table = (  # centres (L, 2), radii (L,), d_l^* (L,) of the discs, for `_switched_on`
+            np.array([ob.centre_xy for ob in self.obstacles]).reshape(-1, 2),
+            np.array([ob.radius for ob in self.obstacles], dtype=float),
+            np.array([ob.d_star for ob in self.obstacles], dtype=float),
+        )
         # the nominal B keeps the aircraft's bounding ball (its body points: B, the rotor centres with the
         # propellers) out of every disc; the load, hanging below B, stays within it up to a swing of that radius
         self.body_radius = vehicle.body.bounding_radius
@@ -257,7 +262,7 @@ class Rempc(TubeCore):
         b_term = self.design.Omega_b - tight.R_N.support_rows(self.design.Omega_H)
         if self.obstacles:
             ahead = outer_reference(reference, state.t, self.period_s, tu.c_scale * N + 1)[:, 0, :]
-            chi = obstacle_switch(ahead, self.obstacles).astype(float)
+            chi = self._switched_on(ahead)
         else:
             chi = np.zeros(1)
         # no-fly (4.80) for the nominal, tightened by the tube's planar extent; (4.81) for the goal
@@ -568,6 +573,13 @@ class Rempc(TubeCore):
         ok = bool(stats.get("success")) or stats.get("return_status") == "Solved_To_Acceptable_Level"
         detail = str(stats.get("return_status"))
         return np.asarray(sol["x"]).ravel(), ok, detail, int(stats.get("iter_count", 0)), solve_time
+
+    def _switched_on(self, ahead: np.ndarray) -> np.ndarray:
+        """chi_l (4.83) as floats: 1 for every disc within d_l^* of any reference point `ahead` (n, 2), the
+        distances of all discs in one batched call (the numbers of `potentials.obstacle_switch`)."""
+        centres, radii, d_star = self._disc_table
+        d = np.linalg.norm(ahead[None, :, :] - centres[:, None, :], axis=2) - radii[:, None]
+        return (np.min(d, axis=1) <= d_star).astype(float)
 
     def _shifted(self, w: np.ndarray) -> np.ndarray:
         """The warm start / fallback: the plan shifted by one step (last entries repeated)."""
