@@ -370,7 +370,15 @@ PEER_NAMES = (
     "ours-osqp",
 )
 PEER_BUDGET_S = 600.0  # wall time one peer gets for its build and steps of one (controller, mission) [s]
-PEER_MEMORY_BYTES = 6 * 2**30  # address space one peer's process may take [bytes]
+PEER_MEMORY_CAP_BYTES = 12 * 2**30  # address space one peer's process may take, at most half the machine [bytes]
+
+
+def peer_memory_bytes() -> int:
+    """The address space one peer's process may take: `PEER_MEMORY_CAP_BYTES` or half this machine's
+    memory, whichever is less [bytes] (do-mpc on the N_p = 100 problem took 9.1 GB, and an uncapped
+    run 23.8 GB, when the kernel killed it)."""
+    physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return int(min(PEER_MEMORY_CAP_BYTES, physical // 2))
 
 
 def make_peer(name: str, sp):
@@ -421,7 +429,7 @@ def _peer_process(conn, name: str, problems: list, memory_bytes: int) -> None:
 class PeerRun:
     """What one peer did on the problems of one (controller, mission): its step times [s], its first
     moves, the last failure, and whether it ran out of its wall budget (then `waited_s` is how long
-    its unfinished step had run) or its process died (memory: `PEER_MEMORY_BYTES`)."""
+    its unfinished step had run) or its process died (memory: `peer_memory_bytes`)."""
 
     times: list
     moves: list
@@ -431,14 +439,14 @@ class PeerRun:
     waited_s: float = 0.0
 
 
-def run_peer(
-    name: str, problems: list, budget_s: float = PEER_BUDGET_S, memory_bytes: int = PEER_MEMORY_BYTES
-) -> PeerRun:
+def run_peer(name: str, problems: list, budget_s: float = PEER_BUDGET_S, memory_bytes: int | None = None) -> PeerRun:
     """Run peer `name` on `problems` in a child process (fork) with a wall budget and a memory cap:
     a peer that takes minutes per step, or tens of gigabytes (a dense solver on the N_p = 100 sparse
-    problem), is reported with what it did in its budget instead of ending the run (or the machine)."""
+    problem), is reported with what it did in its budget instead of ending the run (or the machine).
+    memory_bytes: the cap (default `peer_memory_bytes()`)."""
     import multiprocessing
 
+    memory_bytes = peer_memory_bytes() if memory_bytes is None else memory_bytes
     ctx = multiprocessing.get_context("fork")
     receiver, sender = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_peer_process, args=(sender, name, problems, memory_bytes), daemon=True)
@@ -596,7 +604,7 @@ def bench_versus(
         "load": load_average(),
         "first_move_tolerance": FIRST_MOVE_TOL,
         "peer_budget_s": budget_s,
-        "peer_memory_bytes": PEER_MEMORY_BYTES,
+        "peer_memory_bytes": peer_memory_bytes(),
         "ours": ours_rows,
         "rows": rows,
         "floor": floors,
