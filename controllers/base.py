@@ -224,6 +224,8 @@ class Diagnostics:
         the exception of an error; "" when there is nothing to say).
     iterations: solver iterations of this step; step_time_s: wall-clock time of `update` [s];
     solve_time_s: time inside the QP/NLP solver this step [s] (None: the controller has no solver);
+    solve_cpu_s: this thread's CPU time (`time.thread_time`) over the same spans as solve_time_s [s]
+        (None: not measured); unlike the wall clock it leaves out other processes' time slices;
     active_constraints: rows of the controller's QP (or of the NLP's last QP) active at its solution
         this step, counted as the solver reports them (None: not known, or no solver this step);
         a soft constraint whose slack is positive counts as active. `bench` reports the share of
@@ -247,6 +249,7 @@ class Diagnostics:
     iterations: int = 0
     step_time_s: float = 0.0
     solve_time_s: float | None = None
+    solve_cpu_s: float | None = None
     active_constraints: int | None = None
     solver_failures: int = 0
     prediction: Prediction | None = None
@@ -268,10 +271,12 @@ class Diagnostics:
 @dataclasses.dataclass(frozen=True)
 class Preparation:
     """What `Controller.prepare` did: its wall time and, of that, the time inside the solver [s]
-    (e.g. the QP solver's factorisation of the next step's matrices)."""
+    (e.g. the QP solver's factorisation of the next step's matrices), and the thread CPU time of
+    that solver part (None: not measured)."""
 
     time_s: float
     solve_time_s: float = 0.0
+    solve_cpu_s: float | None = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -257,6 +257,7 @@ class CascadeController(Controller):
             iterations=inner_diag.iterations if outer_command is None else outer_command.diagnostics.iterations,
             step_time_s=time.perf_counter() - t0,
             solve_time_s=None if outer_command is None else outer_command.diagnostics.solve_time_s,
+            solve_cpu_s=None if outer_command is None else outer_command.diagnostics.solve_cpu_s,
             active_constraints=None if outer_command is None else outer_command.diagnostics.active_constraints,
             solver_failures=(inner_diag.solver_failures + outer_diag.solver_failures + self._outer_errors),
             loops=LoopTimes(inner_s=inner_time, inner_cpu_s=inner_cpu, outer_s=outer_time, outer_cpu_s=outer_cpu),

@@ -33,6 +33,8 @@ def test_bench_reports_solve_time_split_and_active_share():
     assert s["feedback_ms"]["p50"] > 0 and s["preparation_ms"]["p50"] > 0
     assert s["active_share"] == 0.0  # the thesis square: no constraint is ever active
     assert s["outside_solver_ratio"] > 0 and result["load"] is not None
+    # the same ratio in thread CPU time (the solver's CPU time reported by the QP back-end)
+    assert s["outside_solver_ratio_cpu"] > 0 and 0 < s["solve_cpu_ms"]["p50"] <= s["cpu_ms"]["p50"]
 
 
 @pytest.mark.parametrize("backend", ["daqp", "osqp"])
@@ -43,6 +45,7 @@ def test_active_rows_are_counted_where_the_bound_binds(backend):
     qp.setup(np.eye(4), np.eye(4), -np.ones(4), np.ones(4))
     result = qp.solve(-c, -np.ones(4), np.ones(4))
     assert result.ok and np.allclose(result.z, np.clip(c, -1, 1), atol=1e-4)
+    assert result.solve_cpu_s is not None and result.solve_cpu_s >= 0.0  # thread CPU time of the solve
     assert result.active == 2
 
 

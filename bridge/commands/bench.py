@@ -263,6 +263,11 @@ def _profile_phases(controller, measurements, reference) -> dict:
     return {k: v / total for k, v in phases.items()} if total > 0 else phases
 
 
+def _ratio(outside: np.ndarray, inside: np.ndarray) -> float | None:
+    """sum(outside) / sum(inside) (None without time inside)."""
+    return float(outside.sum() / inside.sum()) if inside.size and inside.sum() > 0 else None
+
+
 def bench_controllers(
     names: list[str], mission_name: str, steps: int, backend: str | None = None, profile: bool = False
 ) -> dict:
@@ -278,6 +283,7 @@ def bench_controllers(
         controller.reset(measurements[0], mission.reference)
         feedback, preparation, solve, cpu_times, active, failures = [], [], [], [], [], 0
         solved, solved_step = [], []  # steps with a solver call; their step (or outer-loop) time [s]
+        solve_cpu, solved_cpu = [], []  # the same in thread CPU time (steps whose solver CPU time is known)
         loops = {"inner": [], "outer": [], "outer_cpu": []}  # cascade controllers: the loops' own step times
         has_split = False
         for k, meas in enumerate(measurements):
@@ -299,6 +305,11 @@ def bench_controllers(
             # the step time the solve belongs to: a cascade's outer loop at its outer steps, else the step
             outer_s = d.loops.outer_s if d.loops is not None else None
             solved_step.append(outer_s if outer_s is not None else (t2 - t0))
+            prepared_cpu = 0.0 if prepared is None else prepared.solve_cpu_s
+            if d.solve_cpu_s is not None and prepared_cpu is not None:
+                outer_cpu = d.loops.outer_cpu_s if d.loops is not None else None
+                solve_cpu.append(d.solve_cpu_s + prepared_cpu)
+                solved_cpu.append(outer_cpu if outer_cpu is not None else (c2 - c0))
             active.append(d.active_constraints)
             if d.loops is not None:  # LoopTimes of a cascade, None otherwise
                 for loop, value in (
@@ -331,6 +342,10 @@ def bench_controllers(
             "outside_solver_ratio_p50": (
                 float(np.median(s_out) / np.median(s_in)) if s_in.size and np.median(s_in) > 0 else None
             ),
+            # the same ratio in this thread's CPU time (time.thread_time, the steps whose solver
+            # reports it): another process's time slice does not count as "outside" here
+            "outside_solver_ratio_cpu": _ratio(np.array(solved_cpu) - np.array(solve_cpu), np.array(solve_cpu)),
+            "solve_cpu_ms": timing(np.array(solve_cpu)) if solve_cpu else None,
             "solver_steps": int(mask.sum()),
             "active_share": float(np.mean(np.array(known) > 0)) if known else None,
         }
@@ -542,11 +557,12 @@ def run(args: argparse.Namespace) -> int:
         c = s["cpu_ms"]
         print(f"  {'':<14} CPU  p50 {c['p50']:.3f}  p99 {c['p99']:.3f}  max {c['max']:.3f} ms (this thread only)")
         v = s["solve_ms"]
-        ratio = s["outside_solver_ratio"]
+        ratio, ratio_cpu = s["outside_solver_ratio"], s.get("outside_solver_ratio_cpu")
         active = s["active_share"]
         print(
             f"  {'':<14} solver p50 {v['p50']:.3f}  p99 {v['p99']:.3f} ms; outside/solver "
-            f"{'-' if ratio is None else f'{ratio:.2f}'}; steps with active constraints "
+            f"{'-' if ratio is None else f'{ratio:.2f}'} (CPU time {'-' if ratio_cpu is None else f'{ratio_cpu:.2f}'})"
+            f"; steps with active constraints "
             f"{'-' if active is None else f'{100 * active:.1f} %'}"
         )
         if "feedback_ms" in s:

@@ -53,9 +53,11 @@ def finite_bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclasses.dataclass(frozen=True)
 class QPResult:
-    """Solution z (None when failed), status text, iterations, solve time [s] and the number of
-    constraint rows active at the solution (nonzero multiplier; None if the back-end does not say);
-    slack: the soft rows' slack sigma of `controllers.linear.soft` (None: no soft rows)."""
+    """Solution z (None when failed), status text, iterations, solve time [s] (wall clock) and the
+    number of constraint rows active at the solution (nonzero multiplier; None if the back-end does
+    not say); slack: the soft rows' slack sigma of `controllers.linear.soft` (None: no soft rows);
+    solve_cpu_s: this thread's CPU time (`time.thread_time`) over the same span as solve_time_s [s]
+    (None: not measured), the part of the solve that does not count other processes' time slices."""
 
     z: np.ndarray | None
     status: str
@@ -63,6 +65,7 @@ class QPResult:
     solve_time_s: float
     active: int | None = None
     slack: float | None = None
+    solve_cpu_s: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -122,7 +125,7 @@ class DaqpBackend:
         self._pending = {} if rc is None or rc >= 0 else kwargs
 
     def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()  # (the wall span without the CPU clock)
         try:
             # DAQP's update returns < 0 when it finds the problem infeasible before solving (its
             # presolve); `solve` would then solve the previous, stale problem: that is a failure
@@ -135,14 +138,14 @@ class DaqpBackend:
             if rc is not None and rc < 0:
                 self.last_multipliers = None
                 status = self._STATUS.get(int(rc), f"exitflag {rc}")
-                return QPResult(None, status, 0, time.perf_counter() - t0)
+                return QPResult(None, status, 0, time.perf_counter() - t0, solve_cpu_s=time.thread_time() - c0)
             self._pending = {}
             z, _, exitflag, info = self._model.solve()
         except Exception as exc:  # a solver error never stops a flight
             self.last_multipliers = None
-            return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
+            return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0, solve_cpu_s=time.thread_time() - c0)
         status = self._STATUS.get(int(exitflag), f"exitflag {exitflag}")
-        elapsed = time.perf_counter() - t0
+        elapsed, elapsed_cpu = time.perf_counter() - t0, time.thread_time() - c0
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         lam = info.get("lam") if isinstance(info, dict) else None
         self.last_multipliers = lam
@@ -158,7 +161,8 @@ class DaqpBackend:
             if violation > PRIMAL_TOLERANCE:  # the warm-started workspace's "optimal" on an infeasible QP
                 self.last_multipliers = None
                 z, status, active = None, f"infeasible (rows violated by {violation:.3g})", None
-        return QPResult(z, status if z is not None or status != "optimal" else "nan", iterations, elapsed, active)
+        status = status if z is not None or status != "optimal" else "nan"
+        return QPResult(z, status, iterations, elapsed, active, solve_cpu_s=elapsed_cpu)
 
 
 class OsqpBackend:
@@ -204,14 +208,14 @@ class OsqpBackend:
         self.setup(H, A, self._lower, self._upper)
 
     def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()  # (the wall span without the CPU clock)
         try:
             self._lower, self._upper = lower, upper
             self._solver.update(q=f, l=lower, u=upper)
             result = self._solver.solve(raise_error=False)
         except Exception as exc:
-            return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0)
-        elapsed = time.perf_counter() - t0
+            return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0, solve_cpu_s=time.thread_time() - c0)
+        elapsed, elapsed_cpu = time.perf_counter() - t0, time.thread_time() - c0
         status = str(result.info.status)
         ok = status.startswith("solved") and result.x is not None and np.all(np.isfinite(result.x))
         self.last_multipliers = None
@@ -224,6 +228,7 @@ class OsqpBackend:
             int(result.info.iter),
             elapsed,
             active,
+            solve_cpu_s=elapsed_cpu,
         )
 
 

@@ -61,7 +61,7 @@ class ExactPenaltyBackend:
     from `n_hard` on are soft; `scale` (one per soft row, > 0) is the size of one unit of sigma in
     each soft row's units (its bound), `groups` (one per soft row, 0..G-1) the slack it shares.
     The result's `slack` is max_g sigma_g (0.0 when the hard solution was exact), its `active` counts the active rows (a soft row at its relaxed bound counts, the
-    row sigma >= 0 does not), its `solve_time_s` both solves of the step. Which sides of a soft
+    row sigma >= 0 does not), its `solve_time_s` (and `solve_cpu_s`, thread CPU time) both solves of the step. Which sides of a soft
     row are bounded is taken from the bounds given to `setup` (a side infinite there stays free). `relaxed_steps` counts
     the solves that needed the relaxed QP.
     """
@@ -97,6 +97,7 @@ class ExactPenaltyBackend:
         self.relaxed_steps = 0
         self._relaxed_last = False  # the last solve needed the relaxed QP
         self.update_solver_time_s = 0.0  # time of the last `update_matrices` inside the solver [s]
+        self.update_solver_cpu_s = 0.0  # the same span's thread CPU time [s]
         self.last_multipliers = None
         self.last_slacks = None  # sigma_g of the last solve (zeros when the hard QP was exact)
 
@@ -163,18 +164,20 @@ class ExactPenaltyBackend:
         self._relaxed_stale = False
 
     def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         self.hard.update_matrices(H=H, A=A)
         self.update_solver_time_s = time.perf_counter() - t0
+        self.update_solver_cpu_s = time.thread_time() - c0
         self._H = self._H if H is None else H
         self._A = self._A if A is None else A
         self._relaxed_stale = True  # brought up to date when a step needs it ...
         if self._relaxed_last:  # ... or now, when the last step needed it (a binding row tends to bind on)
             H_aug, A_aug = self._hessian(self._H), self._matrix(self._A)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             self.relaxed.update_matrices(H=H_aug, A=A_aug)
             self._relaxed_stale = False
             self.update_solver_time_s += time.perf_counter() - t0
+            self.update_solver_cpu_s += time.thread_time() - c0
 
     def exact(self, result) -> bool:
         """The hard QP's solution solves the relaxed QP (sigma = 0): it is optimal and its soft rows'
@@ -198,24 +201,30 @@ class ExactPenaltyBackend:
         if not self._relaxed_last:
             self.last_multipliers = self.hard.last_multipliers
             self.last_slacks = np.zeros(self.n_slack)
-            return QPResult(first.z, first.status, first.iterations, first.solve_time_s, first.active, 0.0)
+            return QPResult(
+                first.z, first.status, first.iterations, first.solve_time_s, first.active, 0.0, first.solve_cpu_s
+            )
         self.relaxed_steps += 1
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         if not self._relaxed_ready:
             self.relaxed.setup(self._hessian(self._H), self._matrix(self._A), *self._bounds(lower, upper))
             self._relaxed_ready = True
         elif self._relaxed_stale:
             self.relaxed.update_matrices(H=self._hessian(self._H), A=self._matrix(self._A))
         self._relaxed_stale = False
-        update_time = time.perf_counter() - t0
+        update_time, update_cpu = time.perf_counter() - t0, time.thread_time() - c0
         f_aug = np.empty(self._k + self.n_slack)
         f_aug[: self._k] = f
         f_aug[self._k :] = self.rho_linear
         result = self.relaxed.solve(f_aug, *self._bounds(lower, upper))
         solve_time = first.solve_time_s + update_time + result.solve_time_s
+        solve_cpu = None
+        if first.solve_cpu_s is not None and result.solve_cpu_s is not None:
+            solve_cpu = first.solve_cpu_s + update_cpu + result.solve_cpu_s
         if result.z is None:
             self.last_multipliers = None
-            return QPResult(None, result.status, first.iterations + result.iterations, solve_time, result.active)
+            iterations = first.iterations + result.iterations
+            return QPResult(None, result.status, iterations, solve_time, result.active, solve_cpu_s=solve_cpu)
         self.last_slacks = np.maximum(result.z[self._k :], 0.0)
         lam = getattr(self.relaxed, "last_multipliers", None)
         active = result.active
@@ -234,4 +243,5 @@ class ExactPenaltyBackend:
             solve_time,
             active,
             slack=max(0.0, float(np.max(result.z[self._k :]))),
+            solve_cpu_s=solve_cpu,
         )

@@ -54,6 +54,7 @@ from controllers.base import (
 from controllers.linear.augmented import REGULATED, IncrementalLayout, incremental_model
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
 from controllers.linear.kernels import Kernels
+from controllers.linear.lti_kernels import LtiKernels
 from controllers.linear.qp import finite_bounds, make_backend
 from controllers.linear.riccati import cached_riccati_terminal
 from controllers.linear.sliding import SlidingCondensed
@@ -87,7 +88,9 @@ class _Prepared:
     psi_ref: float  # [rad]
     u_tr: np.ndarray  # feed-forward inputs over the control horizon (N_c x 4) (3.58)
     solve_time_s: float = 0.0  # time in the QP solver's matrix update while preparing [s]
-    bounds: tuple[np.ndarray, np.ndarray] | None = None  # LTI-MPC: constraint bounds less U u_tr
+    solve_cpu_s: float | None = 0.0  # its thread CPU time [s] (None: not measured)
+    x_tr: np.ndarray | None = None  # LTI-MPC: [q_tr, qd_tr] (3.57)
+    u_flat: np.ndarray | None = None  # LTI-MPC: u_tr stacked, the feed-forward part U u_tr of the bounds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,13 +226,16 @@ class Chapter3Mpc(Controller):
         relaxed = make_backend(self.tuning.backend)
         return ExactPenaltyBackend(backend, relaxed, n_hard, soft_scale, groups, self.tuning.soft_penalty)
 
-    def _prepare_model(self, t: float, l: float, reference) -> float:
-        """Move the prediction model to the step at t [s]; returns the time spent in the QP solver [s]."""
-        return 0.0
+    def _prepare_model(self, t: float, l: float, reference) -> tuple[float, float | None]:
+        """Move the prediction model to the step at t [s]; returns the time spent in the QP solver
+        [s], wall clock and thread CPU time."""
+        return 0.0, 0.0
 
     def _prepare_step(self, t: float, l: float, reference) -> _Prepared:
-        solve_time = self._prepare_model(t, l, reference)
-        return self._prepare_reference(t, l, reference, solve_time)
+        solve_time, solve_cpu = self._prepare_model(t, l, reference)
+        prepared = self._prepare_reference(t, l, reference, solve_time)
+        prepared.solve_cpu_s = solve_cpu
+        return prepared
 
     def _prepare_reference(self, t: float, l: float, reference, solve_time: float = 0.0) -> _Prepared:
         """The reference state at t and the feed-forward (3.58) over the control horizon. The samples
@@ -259,12 +265,27 @@ class Chapter3Mpc(Controller):
         t0 = time.perf_counter()
         t_last, l, reference = self._last
         self._prepared = self._prepare_step(t_last + self.period_s, l, reference)
-        return Preparation(time.perf_counter() - t0, self._prepared.solve_time_s)
+        return Preparation(time.perf_counter() - t0, self._prepared.solve_time_s, self._prepared.solve_cpu_s)
 
     # -------------------------------------------------------------- feedback
     def _solve(self, x_bar: np.ndarray, prepared: _Prepared):
         """(QPResult, free response x_bar part P x_bar (N_p n,) or None, P_u x_bar (N_p m,) or None)."""
         raise NotImplementedError
+
+    def _feedback(self, x_meas: np.ndarray, prepared: _Prepared):
+        """(x_bar, dx, QPResult, P x_bar or None, P_u x_bar) of the feedback phase: the incremental
+        state (3.8) and the QP's solve (`_solve`, which leaves (f, lower, upper) in `_qp_vectors`)."""
+        x_bar, dx = self._x_bar(x_meas, prepared.q_tr, prepared.qd_tr)
+        return x_bar, dx, *self._solve(x_bar, prepared)
+
+    def _advance(self, Pux: np.ndarray, prepared: _Prepared, dx: np.ndarray, hold: bool):
+        """(delta_u, du_k, u_k, integral_k) from the plan: delta_u = K x_bar + z_0 (3.19), du_k =
+        du_{k-1} + delta_u, u_k = u_tr_k + du_k, the integral advanced unless hold (slack rope)."""
+        delta_u = Pux[: self._m] + self._responses()[1][0] @ self._plan  # K x_bar + z_0, (3.19)
+        du = self._du_prev + delta_u
+        u = prepared.u_tr[0] + du
+        integral = self._integral if hold else self._integral + self.period_s * dx[self._regulated]
+        return delta_u, du, u, integral
 
     def _predicted(self, x_bar: np.ndarray, z: np.ndarray, Px: np.ndarray | None):
         """A zero-argument function giving the predicted x_bar_{k+1..k+N_p} (deviations from the
@@ -311,10 +332,10 @@ class Chapter3Mpc(Controller):
         t0 = time.perf_counter()
         l = float(measurement.rope_length)
         prepared = self._prepared
-        inline_solve = 0.0
+        inline_solve, inline_cpu = 0.0, 0.0
         if prepared is None or abs(prepared.t - t) > 1e-9 or prepared.reference is not reference:
             prepared = self._prepare_step(t, l, reference)  # nobody prepared this step: do it now
-            inline_solve = prepared.solve_time_s
+            inline_solve, inline_cpu = prepared.solve_time_s, prepared.solve_cpu_s
         elif abs(prepared.l - l) > 1e-12:
             prepared = self._prepare_reference(t, l, reference)  # the rope length moved since
         self._prepared = None
@@ -322,8 +343,7 @@ class Chapter3Mpc(Controller):
         slack = l < self.vehicle.l - 1e-6
         x_meas = self._virtual_load_state(measurement, l) if slack else np.asarray(measurement.x_load, dtype=float)
         self._psi_ref = prepared.psi_ref
-        x_bar, dx = self._x_bar(x_meas, prepared.q_tr, prepared.qd_tr)
-        result, Px, Pux = self._solve(x_bar, prepared)
+        x_bar, dx, result, Px, Pux = self._feedback(x_meas, prepared)
         if result.ok:
             self._plan = result.z
             status, detail = Status.OPTIMAL, ""
@@ -331,14 +351,9 @@ class Chapter3Mpc(Controller):
             self._failures += 1
             self._plan = np.concatenate([self._plan[self._m :], np.zeros(self._m)])
             status, detail = Status.FALLBACK, str(result.status)
-        m = self._m
-        delta_u = Pux[:m] + self._responses()[1][0] @ self._plan  # K x_bar + z_0, (3.19)
+        delta_u, self._du_prev, u, self._integral = self._advance(Pux, prepared, dx, slack)
         f, lower, upper = self._qp_vectors
         self._last_qp = (x_bar, f, lower, upper, prepared.u_tr, result.z, delta_u)
-        self._du_prev = self._du_prev + delta_u
-        u = prepared.u_tr[0] + self._du_prev
-        if not slack:
-            self._integral = self._integral + self.period_s * dx[self._regulated]
         predicted = self._predicted(x_bar, result.z, Px) if result.ok else None
         prediction = None if predicted is None else self._load_prediction(t, reference, predicted, l)
         diagnostics = Diagnostics(
@@ -347,6 +362,7 @@ class Chapter3Mpc(Controller):
             iterations=result.iterations,
             step_time_s=time.perf_counter() - t0,
             solve_time_s=result.solve_time_s + inline_solve,
+            solve_cpu_s=None if result.solve_cpu_s is None or inline_cpu is None else result.solve_cpu_s + inline_cpu,
             active_constraints=result.active if result.ok else None,
             solver_failures=self._failures,
             prediction=prediction,
@@ -441,10 +457,21 @@ class LtiMpc(Chapter3Mpc):
         self.constraints = condensed_constraints(self.prediction, spec)
         n = self.layout.n_bar
         self._P_flat = np.ascontiguousarray(self.prediction.P.reshape(-1, n))
-        self._P_u0 = np.ascontiguousarray(self.prediction.P_u[0])
-        self._G = np.ascontiguousarray(self.constraints.G)
         self._n_input_rows = tuning.N_c * self._m
-        self._kernels = Kernels(cache_dir)  # the feedback phase's bounds in one pass
+        # the feedback phase around the QP solve in two compiled calls (x_bar, f, bounds; the command)
+        self._kernels = LtiKernels(
+            self.F,
+            self.constraints.G,
+            self.prediction.P_u[0],
+            self.prediction.H_u[0],
+            self.constraints.lower0,
+            self.constraints.upper0,
+            LOAD.n_x,
+            self._i_psi,
+            self._regulated,
+            self._n_input_rows,
+            cache_dir,
+        )
         self._bounded = np.flatnonzero(np.isfinite(self.x_min) | np.isfinite(self.x_max))
 
     def terminal_constraint_box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -496,21 +523,25 @@ class LtiMpc(Chapter3Mpc):
 
     def _prepare_reference(self, t, l, reference, solve_time=0.0):
         prepared = super()._prepare_reference(t, l, reference, solve_time)
-        # the feed-forward part of the bounds, U u_tr (input rows only), formed before the measurement
-        c = self.constraints
-        lower, upper = c.lower0.copy(), c.upper0.copy()
-        u_flat = np.ravel(prepared.u_tr)
-        lower[: self._n_input_rows] -= u_flat
-        upper[: self._n_input_rows] -= u_flat
-        prepared.bounds = (lower, upper)
+        # what the compiled feedback takes: the reference state (3.57) and U u_tr (3.58), stacked
+        prepared.x_tr = np.concatenate([prepared.q_tr, prepared.qd_tr])
+        prepared.u_flat = np.ravel(prepared.u_tr)
         return prepared
 
-    def _solve(self, x_bar, prepared):
-        lower, upper = prepared.bounds
-        bounds = self._kernels.shifted_bounds(lower, upper, self._G @ x_bar)  # finite_bounds(lower - G x, ...)
-        self._qp_vectors = (self.F @ x_bar, *bounds)
-        result = self._backend.solve(*self._qp_vectors)
-        return result, None, self._P_u0 @ x_bar  # P x_bar: formed when the prediction is read
+    def _feedback(self, x_meas, prepared):
+        """x_bar (3.8), f, the bounds less U u_tr + G x_bar (3.30) and P_u0 x_bar in one compiled call
+        (`LtiKernels.feedback`), then the QP. P x_bar is formed when the prediction is read."""
+        x = np.ascontiguousarray(x_meas, dtype=float)
+        x_bar, dx, f, lower, upper, pux = self._kernels.feedback(
+            x, prepared.x_tr, self._integral, self._du_prev, prepared.u_flat
+        )
+        self._qp_vectors = (f, lower, upper)
+        result = self._backend.solve(f, lower, upper)
+        return x_bar, dx, result, None, pux
+
+    def _advance(self, Pux, prepared, dx, hold):
+        """`Chapter3Mpc._advance` in one compiled call (`LtiKernels.command`, after `_feedback`)."""
+        return self._kernels.command(self._plan, self.period_s, hold)
 
 
 class LtvMpc(Chapter3Mpc):
@@ -607,7 +638,7 @@ class LtvMpc(Chapter3Mpc):
         target = t + (self.tuning.N_p - 1) * self.period_s
         steps = int(round((target - self._fifo_t) / self.period_s))
         if steps <= 0:
-            return 0.0
+            return 0.0, 0.0
         N_p = self.tuning.N_p
         if steps >= N_p:  # a jump longer than the horizon: build the window anew
             Q, Qd, Qdd = self._reference(reference, t, N_p, l)
@@ -618,10 +649,12 @@ class LtvMpc(Chapter3Mpc):
             for q, qd, qdd in zip(Q, Qd, Qdd, strict=False):
                 self._window.slide(*self._closed_step_model(q, qd, qdd, l))
         self._fifo_t = target
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         self._backend.update_matrices(H=self._window.Lambda, A=self._window.A_rows)
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
         # the time inside the solver proper (the soft rows' augmentation is ours, not the solver's)
-        return getattr(self._backend, "update_solver_time_s", time.perf_counter() - t0)
+        b = self._backend
+        return getattr(b, "update_solver_time_s", wall), getattr(b, "update_solver_cpu_s", cpu)
 
     def _gain(self, l: float, psi: float):
         """The prestabilising gain for the rope length in use l [m] and yaw psi [rad] (None: open loop).
