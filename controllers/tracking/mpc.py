@@ -423,7 +423,12 @@ class Chapter3Mpc(Controller):
 
 
 class LtiMpc(Chapter3Mpc):
-    """LTI-MPC: one hover linearisation, Riccati terminal cost, optional terminal set (H_Omega, b)."""
+    """LTI-MPC: one hover linearisation, Riccati terminal cost, optional terminal set (H_Omega, b).
+
+    Its feedback phase around the QP solve is two compiled calls (`controllers.linear.lti_kernels`):
+    x_bar, f, the bounds and P_u0 x_bar before it (with numpy's G x_bar), the command, du and the
+    integral after it; the commands agree with the numpy expressions to round-off (docs/decisions.md).
+    """
 
     def __init__(
         self,
