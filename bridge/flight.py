@@ -43,6 +43,7 @@ from typing import Protocol
 import numpy as np
 
 from bridge.failures import FailureLog
+from bridge.heap import frozen_startup_objects
 from controllers.base import Controller, Diagnostics, Status
 from controllers.load_metrics import load_summary
 from controllers.metrics import DiagnosticsRecord, iadu, mse, timing
@@ -332,60 +333,64 @@ def _fly(
     record = DiagnosticsRecord(vehicle.limits.u_min, vehicle.limits.u_max)
     wall_start = time.perf_counter()
     outcome, detail = RunOutcome.COMPLETED, ""
-    while state.t < mission.duration - 1e-9:
-        meas = measure(state, noise, rng)
-        t0 = time.perf_counter()
-        try:
-            command = controller.update(state.t, meas, reference)
-            u_cmd, diagnostics = np.asarray(command.u, dtype=float), command.diagnostics
-            failures = diagnostics.solver_failures
-            if not np.all(np.isfinite(u_cmd)):
-                raise FloatingPointError("non-finite command")
-        except Exception as exc:  # noqa: BLE001 - a controller error never ends the flight
-            command = None
-            errors += 1
-            LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
-            u_cmd, diagnostics = u_prev, Diagnostics(status=Status.ERROR, detail=str(exc) or type(exc).__name__)
-        step_time = time.perf_counter() - t0
-        record.record(diagnostics, u_cmd, raised=command is None)
-        log.saturated.append(record.saturated[-1])
-        log.raw_limit_violation.append(record.raw[-1])
-        log.tube_check.append(diagnostics.tube_check)
-        t_prepared = time.perf_counter()
-        try:  # the next step's preparation (real-time iteration), after the command
-            controller.prepare()
-        except Exception as exc:  # noqa: BLE001 - update() prepares again if this failed
-            errors += 1
-            LOG.warning("t=%.3f controller %s preparation failed (%s)", state.t, name, exc)
-        preparation_time = time.perf_counter() - t_prepared
-        sample = reference.at(state.t)
-        log.t.append(state.t)
-        log.x_uav.append(state.x_uav)
-        log.x_load.append(state.x_load)
-        log.ref_p.append(np.asarray(sample.p_d[0], dtype=float))
-        log.ref_psi.append(float(sample.psi_d[0]))
-        log.rope_length.append(state.rope_length)
-        log.rope_tension.append(state.rope_tension)
-        log.mode.append(state.mode.value)
-        log.u_cmd.append(u_cmd)
-        log.step_time_s.append(step_time + preparation_time)
-        log.feedback_time_s.append(step_time)
-        log.status.append(diagnostics.status)
-        log.detail.append(diagnostics.detail)
-        guard.notify("control_step", state.t, state, command, u_cmd, diagnostics)
-        t1 = time.perf_counter()
-        state = simulator.step(u_cmd, until_t=min(state.t + controller.period_s, mission.duration))
-        log.plant_time_s.append(time.perf_counter() - t1)
-        log.u.append(state.u)
-        u_prev = u_cmd
-        guard.call("on_step", on_step, state, command)
-        guard.call("progress", progress, state.t, mission.duration)
-        if state.outcome is not None:
-            outcome, detail = state.outcome, state.detail
-            break
-        if wall_limit_s is not None and time.perf_counter() - wall_start > wall_limit_s:
-            outcome, detail = RunOutcome.TIMEOUT, f"wall-clock limit of {wall_limit_s} s reached at t = {state.t:.2f} s"
-            break
+    with frozen_startup_objects():  # no full GC walk of the start-up objects (bridge.heap)
+        while state.t < mission.duration - 1e-9:
+            meas = measure(state, noise, rng)
+            t0 = time.perf_counter()
+            try:
+                command = controller.update(state.t, meas, reference)
+                u_cmd, diagnostics = np.asarray(command.u, dtype=float), command.diagnostics
+                failures = diagnostics.solver_failures
+                if not np.all(np.isfinite(u_cmd)):
+                    raise FloatingPointError("non-finite command")
+            except Exception as exc:  # noqa: BLE001 - a controller error never ends the flight
+                command = None
+                errors += 1
+                LOG.warning("t=%.3f controller %s failed (%s); holding the previous command", state.t, name, exc)
+                u_cmd, diagnostics = u_prev, Diagnostics(status=Status.ERROR, detail=str(exc) or type(exc).__name__)
+            step_time = time.perf_counter() - t0
+            record.record(diagnostics, u_cmd, raised=command is None)
+            log.saturated.append(record.saturated[-1])
+            log.raw_limit_violation.append(record.raw[-1])
+            log.tube_check.append(diagnostics.tube_check)
+            t_prepared = time.perf_counter()
+            try:  # the next step's preparation (real-time iteration), after the command
+                controller.prepare()
+            except Exception as exc:  # noqa: BLE001 - update() prepares again if this failed
+                errors += 1
+                LOG.warning("t=%.3f controller %s preparation failed (%s)", state.t, name, exc)
+            preparation_time = time.perf_counter() - t_prepared
+            sample = reference.at(state.t)
+            log.t.append(state.t)
+            log.x_uav.append(state.x_uav)
+            log.x_load.append(state.x_load)
+            log.ref_p.append(np.asarray(sample.p_d[0], dtype=float))
+            log.ref_psi.append(float(sample.psi_d[0]))
+            log.rope_length.append(state.rope_length)
+            log.rope_tension.append(state.rope_tension)
+            log.mode.append(state.mode.value)
+            log.u_cmd.append(u_cmd)
+            log.step_time_s.append(step_time + preparation_time)
+            log.feedback_time_s.append(step_time)
+            log.status.append(diagnostics.status)
+            log.detail.append(diagnostics.detail)
+            guard.notify("control_step", state.t, state, command, u_cmd, diagnostics)
+            t1 = time.perf_counter()
+            state = simulator.step(u_cmd, until_t=min(state.t + controller.period_s, mission.duration))
+            log.plant_time_s.append(time.perf_counter() - t1)
+            log.u.append(state.u)
+            u_prev = u_cmd
+            guard.call("on_step", on_step, state, command)
+            guard.call("progress", progress, state.t, mission.duration)
+            if state.outcome is not None:
+                outcome, detail = state.outcome, state.detail
+                break
+            if wall_limit_s is not None and time.perf_counter() - wall_start > wall_limit_s:
+                outcome, detail = (
+                    RunOutcome.TIMEOUT,
+                    f"wall-clock limit of {wall_limit_s} s reached at t = {state.t:.2f} s",
+                )
+                break
     wall = time.perf_counter() - wall_start
     arrays = log.arrays()
     actual = np.array(

@@ -7,6 +7,10 @@ the EMPC those of `controllers.economic.tuning.EmpcTuning`); `obstacles` are the
 (`missions.obstacles`). Every registered factory has the one signature
 `factory(vehicle, overrides, obstacles)`; the controllers that do not avoid obstacles
 (`ControllerInfo.avoids_obstacles` False) ignore them.
+
+The factories import their controller's module when called, not when this module is imported:
+every command imports the registry (for the names), and importing every controller (the set
+computations bring scipy.optimize and scipy.stats) cost about 1 s of start-up per process.
 """
 
 from __future__ import annotations
@@ -17,13 +21,6 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from controllers.base import Controller
-from controllers.economic.empc import Empc
-from controllers.economic.tuning import EmpcTuning
-from controllers.inner.alone import InnerLoopAlone, inner_tuning_from
-from controllers.stabiliser import Stabiliser, StabiliserTuning
-from controllers.tracking.mpc import LtiMpc, LtvMpc
-from controllers.tracking.tuning import Chapter3Tuning
-from controllers.tube.design import TubeTuning
 from plant.vehicle import Vehicle
 
 
@@ -73,7 +70,9 @@ def _cascade(kind: str, vehicle: Vehicle, overrides: Mapping[str, Any], obstacle
     `InnerLoopTuning` overrides).
     """
     from controllers.cascade import CascadeController
+    from controllers.inner.alone import inner_tuning_from
     from controllers.inner.loop import InnerLoop
+    from controllers.tube.design import TubeTuning
     from controllers.tube.rempc import Rempc, RempcTuning
     from controllers.tube.rmpc import Rmpc
 
@@ -90,12 +89,36 @@ def _cascade(kind: str, vehicle: Vehicle, overrides: Mapping[str, Any], obstacle
     return CascadeController(inner, outer, vehicle, name=kind, **cascade)
 
 
-def _stabiliser_tuning(overrides: Mapping[str, Any]) -> StabiliserTuning:
+def _stabiliser(vehicle: Vehicle, overrides: Mapping[str, Any]) -> Controller:
+    from controllers.stabiliser import Stabiliser, StabiliserTuning
+
     fields = {f.name for f in dataclasses.fields(StabiliserTuning)}
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise ValueError(f"unknown controller override {unknown[0]!r}; known: {', '.join(sorted(fields))}")
-    return dataclasses.replace(StabiliserTuning(), **overrides)
+    return Stabiliser(vehicle, dataclasses.replace(StabiliserTuning(), **overrides))
+
+
+def _chapter3(kind: str, vehicle: Vehicle, overrides: Mapping[str, Any], name: str, **defaults) -> Controller:
+    """A chapter 3 MPC ("lti" or "ltv") with the thesis tuning, `defaults` and `overrides` on it."""
+    from controllers.tracking.mpc import LtiMpc, LtvMpc
+    from controllers.tracking.tuning import Chapter3Tuning
+
+    cls = LtiMpc if kind == "lti" else LtvMpc
+    return cls(vehicle, _tuning(Chapter3Tuning(**defaults), overrides), name=name)
+
+
+def _empc(vehicle: Vehicle, overrides: Mapping[str, Any], obstacles: Sequence) -> Controller:
+    from controllers.economic.empc import Empc
+    from controllers.economic.tuning import EmpcTuning
+
+    return Empc(vehicle, _tuning(EmpcTuning(), overrides), obstacles=obstacles)
+
+
+def _inner_loop(vehicle: Vehicle, overrides: Mapping[str, Any]) -> Controller:
+    from controllers.inner.alone import InnerLoopAlone, inner_tuning_from
+
+    return InnerLoopAlone(vehicle, inner_tuning_from(overrides))
 
 
 REGISTRY: dict[str, ControllerInfo] = {
@@ -104,31 +127,31 @@ REGISTRY: dict[str, ControllerInfo] = {
         ControllerInfo(
             "lti-mpc",
             "LTI-MPC of section 3.1 (N_p = 100, N_c = 10), load perspective",
-            lambda v, o, _obs: LtiMpc(v, _tuning(Chapter3Tuning(), o), name="lti-mpc"),
+            lambda v, o, _obs: _chapter3("lti", v, o, "lti-mpc"),
             yaw_range_rad=LTI_YAW_RANGE_RAD,
         ),
         ControllerInfo(
             "lti-mpc-short",
             "LTI-MPC with N_p = 2, N_c = 1 and terminal ingredients (scenario 3)",
-            lambda v, o, _obs: LtiMpc(v, _tuning(Chapter3Tuning(N_p=2, N_c=1), o), name="lti-mpc-short"),
+            lambda v, o, _obs: _chapter3("lti", v, o, "lti-mpc-short", N_p=2, N_c=1),
             yaw_range_rad=LTI_YAW_RANGE_RAD,
         ),
         ControllerInfo(
             "ltv-mpc",
             "LTV-MPC of section 3.2 (N_p = 100, N_c = 10), linearised along the reference",
-            lambda v, o, _obs: LtvMpc(v, _tuning(Chapter3Tuning(), o), name="ltv-mpc"),
+            lambda v, o, _obs: _chapter3("ltv", v, o, "ltv-mpc"),
         ),
         ControllerInfo(
             "empc",
             "whole-body economic MPC of section 4.1 (N_p = 10, N_c = 5), UAV perspective, "
             "potentials and 3-D no-fly zones",
-            lambda v, o, obs: Empc(v, _tuning(EmpcTuning(), o), obstacles=obs),
+            lambda v, o, obs: _empc(v, o, obs),
             avoids_obstacles=True,
         ),
         ControllerInfo(
             "inner-loop",
             "Appendix B inner loop alone (IOFL + mixed H2/H-inf): z, psi tracked, phi, theta held at trim, x, y drift",
-            lambda v, o, _obs: InnerLoopAlone(v, inner_tuning_from(o)),
+            lambda v, o, _obs: _inner_loop(v, o),
             tracks_position=False,
         ),
         ControllerInfo(
@@ -147,7 +170,7 @@ REGISTRY: dict[str, ControllerInfo] = {
         ControllerInfo(
             "stabiliser",
             "the autopilot's built-in LQR + integral about the hover trim, UAV perspective",
-            lambda v, o, _obs: Stabiliser(v, _stabiliser_tuning(o)),
+            lambda v, o, _obs: _stabiliser(v, o),
         ),
     )
 }

@@ -11,11 +11,18 @@ chapter 4). A profile is the sum (superposition) of pieces, each acting on one b
   hold = 0 it is a single smooth pulse. Continuous with a continuous first derivative.
 
 `DisturbanceProfile(t)` returns (6,), `.sample(t)` (n, 6); both are plain numpy, no state.
+
+Each piece also gives its `support` (t_on, t_off) [s]: its envelope is exactly 0 for t <= t_on and
+for t >= t_off, so `sample` leaves out the pieces whose support a batch of times misses. The plant
+samples d at every 1 ms sub-step, and the three gusts of a thesis mission act over half of it: this
+halves the plant's time outside the compiled integrator, with the same numbers bit for bit (an
+envelope that is exactly 0 adds nothing; a -0.0 product added to 0.0 gives 0.0).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from types import MappingProxyType
 from typing import Literal
@@ -38,6 +45,11 @@ class ConstantForce:
     def envelope(self, t: np.ndarray) -> np.ndarray:
         return ((t >= self.start) & (t < self.end)).astype(float)
 
+    @property
+    def support(self) -> tuple[float, float]:
+        """(t_on, t_off) [s]: the envelope is 0 for t < start and t >= end (t_on is just below start)."""
+        return math.nextafter(self.start, -math.inf), self.end
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class RampForce:
@@ -52,6 +64,11 @@ class RampForce:
     def envelope(self, t: np.ndarray) -> np.ndarray:
         rise = np.clip((t - self.start) / self.duration, 0.0, 1.0)
         return np.where(t < self.end, rise, 0.0)
+
+    @property
+    def support(self) -> tuple[float, float]:
+        """(t_on, t_off) [s]: the envelope is 0 for t <= start (t - start <= 0) and t >= end."""
+        return self.start, self.end
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -82,6 +99,13 @@ class GustForce:
         down = 0.5 * (1.0 + np.cos(math.pi * np.clip(s_down / self.fall_time, 0.0, 1.0)))
         return np.where(s_down <= 0.0, up, down)
 
+    @property
+    def support(self) -> tuple[float, float]:
+        """(t_on, t_off) [s]: the envelope is 0 for t <= start (1 - cos 0 = 0) and, once the fall has
+        ended, 0.5 (1 + cos pi) = 0. t_off is `end` plus a margin of 1e-9 (1 + |end|) s, far above
+        the round-off of s_down / fall, so that the clipped ratio is surely 1 there."""
+        return self.start, self.end + 1e-9 * (1.0 + abs(self.end))
+
 
 DisturbancePiece = ConstantForce | RampForce | GustForce
 
@@ -97,12 +121,23 @@ class DisturbanceProfile:
         return self.sample(np.array([float(t)]))[0]
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """d at the times t (n,) [s], shape (n, 6) [N]."""
+        """d at the times t (n,) [s], shape (n, 6) [N]; the pieces whose `support` the times miss
+        are left out (module docstring)."""
         t = np.asarray(t, dtype=float).reshape(-1)
         out = np.zeros((t.shape[0], 6))
-        for piece in self.pieces:
+        if t.shape[0] == 0:
+            return out
+        first, last = float(t.min()), float(t.max())
+        for piece, (t_on, t_off) in zip(self.pieces, self._supports, strict=True):
+            if last <= t_on or first >= t_off:
+                continue
             out[:, _COLUMNS[piece.body]] += piece.envelope(t)[:, None] * piece.force
         return out
+
+    @functools.cached_property
+    def _supports(self) -> tuple[tuple[float, float], ...]:
+        """The pieces' `support`s, computed once (the profile is immutable)."""
+        return tuple(piece.support for piece in self.pieces)
 
     @property
     def is_zero(self) -> bool:

@@ -41,7 +41,6 @@ import math
 
 import numpy as np
 from scipy.linalg import expm, schur, solve_continuous_lyapunov
-from scipy.signal import lfilter
 
 FOOT = 0.3048  # [m]
 KNOT = 1852.0 / 3600.0  # [m/s]
@@ -149,7 +148,10 @@ def _discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np
 def _state_sequence(Phi: np.ndarray, x0: np.ndarray, noise: np.ndarray) -> np.ndarray:
     """X (n, m) with X_0 = x0 and X_{k+1} = Phi X_k + noise_k, vectorised: in the real Schur basis of
     Phi (real eigenvalues: upper triangular) each coordinate is a scalar recursion, solved from the
-    last one up by `scipy.signal.lfilter`."""
+    last one up by `scipy.signal.lfilter` (imported here: scipy.signal costs about 1 s of start-up
+    for every command, and only a flight in wind needs it)."""
+    from scipy.signal import lfilter
+
     T, Z = schur(Phi, output="real")
     if not np.allclose(np.tril(T, -1), 0.0, atol=1e-12):
         raise ValueError("the shaping filter has complex poles")

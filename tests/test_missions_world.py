@@ -107,6 +107,35 @@ def test_ramp_and_constant_pieces_and_superposition():
     assert DisturbanceProfile().sample(np.arange(3.0)).shape == (3, 6) and DisturbanceProfile().is_zero
 
 
+def test_pieces_left_out_outside_their_support_change_no_bit():
+    """`sample` skips a piece whose `support` a batch of times misses: the numbers are those of every
+    piece evaluated, bit for bit, for batches of 1 ms sub-steps across each edge of every piece."""
+    pieces = (
+        GustForce("load", np.array([0.1, 0.0, 0.0]), start=8.0, rise=2.0, hold=8.0, fall=2.0),
+        GustForce("load", np.array([0.0, -0.1, 0.0]), start=24.0, rise=2.0, hold=0.0, fall=None),
+        RampForce("uav", np.array([0.0, 0.3, -0.2]), start=3.0, duration=1.5, end=6.0),
+        ConstantForce("uav", np.array([-0.4, 0.0, 0.1]), start=1.0, end=2.0),
+    )
+    profile = DisturbanceProfile(pieces)
+
+    def every_piece(t):
+        out = np.zeros((t.shape[0], 6))
+        for piece in pieces:
+            columns = slice(0, 3) if piece.body == "uav" else slice(3, 6)
+            out[:, columns] += piece.envelope(t)[:, None] * piece.force
+        return out
+
+    edges = [edge for piece in pieces for edge in (piece.start, piece.end)]
+    for edge in edges:
+        for offset in (-0.013, -0.012, -0.011, -0.001, 0.0, 0.001):
+            t = edge + offset + 0.001 * np.arange(12)
+            np.testing.assert_array_equal(profile.sample(t), every_piece(t))
+            assert np.array_equal(profile(t[0]), every_piece(t[:1])[0])
+    for piece in pieces:  # outside the support the envelope is exactly zero
+        t_on, t_off = piece.support
+        assert np.all(piece.envelope(np.array([t_on - 1.0, t_on, t_off, t_off + 1.0])) == 0.0)
+
+
 def test_noise_block_is_the_sensor_noise_with_the_thesis_3_sigma_values():
     """The mission file's `noise` block has exactly the fields of plant.sensors.SensorNoise, the
     thesis's 3-sigma bounds as defaults (3.3.1) and is off unless enabled."""

@@ -9,6 +9,7 @@ import signal
 import sys
 
 from bridge.errors import UserError
+from bridge.heap import freeze_startup_objects
 from bridge.stop_flag import StopFlag
 
 LOG = logging.getLogger(__name__)
@@ -166,6 +167,7 @@ def run(args: argparse.Namespace) -> int:
     if publisher is not None:
         autopilot.telemetry = sitl_telemetry.AutopilotTelemetry(publisher, home=autopilot.home)
     autopilot.open_links()
+    freeze_startup_objects()  # plant and links built: no full GC walk of them in the loop (bridge.heap)
     stop = StopFlag()  # set by the signal handler: no lock (bridge.stop_flag)
 
     def on_signal(signum, frame):
@@ -210,8 +212,21 @@ def run(args: argparse.Namespace) -> int:
         f"lockstep, {stats.lockstep_timeouts} lockstep time-outs, {bad} bad packets ({per_link} datagrams, "
         f"{stats.bad_setpoints} bad setpoints), {foreign} ignored from a "
         f"second companion, {stats.handler_errors} handler errors, {telemetry_errors} telemetry errors, "
-        f"{stats.realtime_late} of {stats.realtime_frames} real-time frames answered late",
+        f"{stats.realtime_late} of {stats.realtime_frames} real-time frames answered late{late_frames(stats)}",
         file=sys.stderr,
         flush=True,
     )
     return 0
+
+
+def late_frames(stats) -> str:
+    """Where the late real-time frames were (simulated time; `AutopilotStats.late_runs`), e.g.
+    ' (at t = 0.000-0.228 s (20 in a row), 13.452 s)'; '' when none was late."""
+    if not stats.late_runs:
+        return ""
+    shown = ", ".join(
+        f"{first:.3f} s" if count == 1 else f"{first:.3f}-{last:.3f} s ({count} in a row)"
+        for first, last, count in stats.late_runs
+    )
+    more = "" if sum(run[2] for run in stats.late_runs) == stats.realtime_late else ", ..."
+    return f" (at t = {shown}{more})"

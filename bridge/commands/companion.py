@@ -9,6 +9,7 @@ import signal
 import sys
 
 from bridge.errors import UserError
+from bridge.heap import freeze_startup_objects
 from bridge.stop_flag import StopFlag
 from controllers.registry import controller_names
 
@@ -92,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         companion.controller_name,
         companion.seed,
     )
+    freeze_startup_objects()  # the controller built: no full GC walk of it in the loop (bridge.heap)
     print(
         f"companion ready: {url}, controller {companion.controller_name}, seed {companion.seed}",
         file=sys.stderr,

@@ -9,7 +9,7 @@ One loop, one control period T_s = 12 ms of simulated time per iteration:
     -> STATUSTEXT / MISSION_ITEM_REACHED events -> telemetry due per link -> heartbeat -> pacing
 
 Stepping (`bridge.sitl.protocol` docstring has the contract):
-- lockstep with --autostart: the plant waits at t = 0 until the companion is connected (at most
+- --autostart (lockstep and realtime): the plant waits at t = 0 until the companion is connected (at most
   AUTOSTART_WAIT_S of wall time), so the whole mission is flown by it, as `tiltrotor fly` flies it.
 - lockstep: while a companion is connected (its HEARTBEAT, component 191, within
   COMPANION_TIMEOUT_S of wall time), each state frame waits for the setpoint with the same
@@ -19,6 +19,10 @@ Stepping (`bridge.sitl.protocol` docstring has the contract):
 - realtime: paced by the wall clock; each state frame gives the companion 3/4 of the period to
   answer it (so a fast companion's command is applied without a period of delay), else the latest
   setpoint is held. The same holds in lockstep after a time-out.
+- realtime with --autostart: the first state frame (the MISSION start, where the companion resets
+  its controller; the LTV-MPC builds its whole window: 140-240 ms measured on the loaded 2-core
+  machine) waits for its answer like a lockstep frame, and the pacing's wall clock starts when
+  that answer arrives. Before, the first 5-20 frames of every run were answered late.
 Deterministic for a seed in lockstep when nothing times out: the plant has no randomness of its own
 (the companion applies the measurement noise), the disturbance is a function of simulated time.
 
@@ -92,9 +96,10 @@ DEFAULT_HOME = (-19.8697, -43.9640, 800.0)  # UFMG campus, Belo Horizonte [deg, 
 NO_NOISE = SensorNoise(enabled=False)
 FTP_NAK = 129  # MAVLink FTP: 128 is ACK, 129 NAK (MAVProxy reads a 128 as success)
 FTP_ERROR_FILE_NOT_FOUND = 10
-AUTOSTART_WAIT_S = 120.0  # --autostart --lockstep: wait this long [wall s] at t = 0 for the companion
+AUTOSTART_WAIT_S = 120.0  # --autostart: wait this long [wall s] at t = 0 for the companion
 REALTIME_SLACK_S = 0.25  # real time: behind the wall clock by more than this [s], re-anchor instead of rushing
 REALTIME_ANSWER_FRACTION = 0.75  # real time: the share of a period the companion has to answer its frame
+LATE_RUNS_KEPT = 12  # real time: the runs of late frames whose simulated times the stop line names
 # what changes the autopilot's state is handled at a period boundary (`Autopilot.poll`, defer)
 DEFERRED = frozenset(
     {
@@ -169,6 +174,23 @@ class AutopilotStats:
     lockstep_timeouts: int = 0
     realtime_frames: int = 0  # real-time periods that sent the companion a state frame
     realtime_answered: int = 0  # real-time periods whose own frame was answered in time
+    late_runs: list = dataclasses.field(default_factory=list)  # [t_first, t_last, frames] of late frames in a row
+    _late_run_open: bool = dataclasses.field(default=False, repr=False)  # the last frame was late and kept
+
+    def count_realtime_frame(self, t: float, answered: bool) -> None:
+        """One real-time frame at simulated time t [s], answered within its share of the period or
+        late. Late frames in a row make one run [t_first, t_last, count]; the first LATE_RUNS_KEPT
+        runs are kept (where they fall tells a slow start from pauses or scheduling later)."""
+        self.realtime_frames += 1
+        self.realtime_answered += int(answered)
+        if answered:
+            self._late_run_open = False
+        elif self._late_run_open:
+            self.late_runs[-1][1] = t
+            self.late_runs[-1][2] += 1
+        elif len(self.late_runs) < LATE_RUNS_KEPT:
+            self.late_runs.append([t, t, 1])
+            self._late_run_open = True
 
     @property
     def realtime_late(self) -> int:
@@ -274,6 +296,8 @@ class Autopilot:
         self._source = Source.IDLE
         self._last_heartbeat_sim = -math.inf
         self._anchor: tuple[float, float] | None = None  # (wall, simulated) of the real-time pacing
+        # realtime --autostart: the first frame waits for its answer (module docstring)
+        self._start_frame_pending = self.config.autostart and not self.config.lockstep
         self._outcome_announced = False
         self._deferred = []
         for link in self.links:
@@ -715,12 +739,14 @@ class Autopilot:
         if not connected:
             self._degraded = False
             return self._held_setpoint_fresh()
+        if self._start_frame_pending:
+            self._start_frame_pending = False
+            return self._start_frame(t_usec) or self._held_setpoint_fresh()
         if not self.config.lockstep or self._degraded:
             # real-time pacing: give the companion part of this period to answer this frame (else the
             # setpoint of the previous frame would always be applied one period late), then hold
             answered = self._wait_setpoint(t_usec, REALTIME_ANSWER_FRACTION * CONTROL_PERIOD_S)
-            self.stats.realtime_frames += 1
-            self.stats.realtime_answered += int(answered)
+            self.stats.count_realtime_frame(self.state.t, answered)
             if answered and self._degraded:
                 self._degraded = False
                 LOG.info("lockstep resumed at t = %.3f s", self.state.t)
@@ -741,6 +767,16 @@ class Autopilot:
             self.poll(remaining, defer=True)
         self.stats.lockstep_steps += 1
         return True
+
+    def _start_frame(self, t_usec: int) -> bool:
+        """Realtime --autostart: the first frame waits for its answer up to the lockstep time-out
+        (the companion's controller reset), then the wall clock of the pacing starts at the answer."""
+        answered = self._wait_setpoint(t_usec, self.config.lockstep_timeout_s)
+        self.stats.count_realtime_frame(self.state.t, answered)
+        if answered:
+            self._anchor = (time.monotonic(), self.state.t)
+            LOG.info("real time starts at t = %.3f s, the companion having answered its first frame", self.state.t)
+        return answered
 
     def _wait_setpoint(self, t_usec: int, timeout_s: float) -> bool:
         """Handle messages until the setpoint answering the frame of t_usec arrived (or `timeout_s`)."""
@@ -840,8 +876,8 @@ class Autopilot:
             self.poll(remaining)
 
     def _await_companion(self, stop: threading.Event, timeout_s: float) -> bool:
-        """Hold the plant at t = 0 until a companion is connected (autostart in lockstep: the mission
-        is then flown by the companion from its first period, as `fly` flies it)."""
+        """Hold the plant at t = 0 until a companion is connected (autostart: the mission is then
+        flown by the companion from its first period, as `fly` flies it)."""
         deadline = time.monotonic() + timeout_s
         link = self.companion_link
         while not stop.is_set() and time.monotonic() < deadline:
@@ -861,8 +897,8 @@ class Autopilot:
             self.open_links()
         with threadpool_limits(limits=1):
             self._publish()
-            if self.config.autostart and self.config.lockstep:
-                self._await_companion(stop, AUTOSTART_WAIT_S)
+            if self.config.autostart and not self._await_companion(stop, AUTOSTART_WAIT_S):
+                self._start_frame_pending = False  # no companion at the start: real time as it comes
             while not stop.is_set() and (
                 until_t is None or (self.state.t < until_t - 1e-9 and self.state.outcome is None)
             ):
