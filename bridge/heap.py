@@ -4,8 +4,9 @@ A process of this project builds its controller and plant (CasADi functions, the
 matrices, scipy and pymavlink modules) before its loop starts: about 100,000 objects that live
 until the end. CPython's full (generation 2) collection walks every tracked object, and it runs
 whenever the objects that survived younger collections grow by a quarter: measured at 90-170 ms
-per full collection in the companion and the autopilot (2-core machine, load 3-6), i.e. 8-14
-real-time periods of 12 ms answered late by one pause.
+per full collection at the start-up of the companion and the autopilot (2-core machine, load 3-6),
+8-14 real-time periods of 12 ms if one came inside the loop. None came inside a 75 s run (the loop
+does not grow the heap that much): this is insurance for long sessions.
 
 `freeze_startup_objects()` collects once and then moves every surviving object into the permanent
 generation (`gc.freeze`), which no collection walks: a full collection in the loop then costs what
