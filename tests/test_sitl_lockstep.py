@@ -39,13 +39,14 @@ INSTANCE = FIRST_INSTANCE + 1
 class PymavlinkCompanion(threading.Thread):
     """Answers every state frame until `stop_answering` is set (then stays silent, like a killed process)."""
 
-    def __init__(self, port: int, vehicle, wobble: float = 0.0, delay_s: float = 0.0):
+    def __init__(self, port: int, vehicle, wobble: float = 0.0, delay_s: float = 0.0, first_delay_s: float = 0.0):
         super().__init__(daemon=True)
         self.client = Client("udpout", port, system_id=1, component_id=COMPANION_COMPONENT_ID)
         self.vehicle = vehicle
         self.stabiliser = Stabiliser(vehicle)
         self.wobble = wobble  # [N] deterministic thrust perturbation, so the trajectory is not trivial
         self.delay_s = delay_s  # [s] wall time before each answer (a slow controller)
+        self.first_delay_s = first_delay_s  # [s] wall time before the first answer (a controller's reset)
         self.stop_answering = threading.Event()
         self.done = threading.Event()
         self.answered = 0
@@ -90,6 +91,8 @@ class PymavlinkCompanion(threading.Thread):
             u[:2] += self.wobble * math.sin(7.0 * frame.t)
             if self.delay_s:
                 time.sleep(self.delay_s)
+            if self.first_delay_s and not self.answered:
+                time.sleep(self.first_delay_s)
             self.client.send(
                 encode_setpoint(self.client.mav, frame.time_usec, u, self.vehicle, self.client.target_system)
             )
@@ -109,13 +112,17 @@ def _start(config: AutopilotConfig):
     return autopilot, stop, thread
 
 
-def _run_hover_lockstep(until_t: float, lockstep: bool = True, delay_s: float = 0.0) -> tuple[np.ndarray, Autopilot]:
+def _run_hover_lockstep(
+    until_t: float, lockstep: bool = True, delay_s: float = 0.0, first_delay_s: float = 0.0
+) -> tuple[np.ndarray, Autopilot]:
     mission = load_mission(resolve_mission("hover"))
     autopilot = Autopilot(
         AutopilotConfig(mission=mission, lockstep=lockstep, instance=INSTANCE, **remotes(INSTANCE), autostart=True)
     )
     autopilot.open_links()
-    companion = PymavlinkCompanion(autopilot.ports.companion.port, autopilot.vehicle, wobble=0.3, delay_s=delay_s)
+    companion = PymavlinkCompanion(
+        autopilot.ports.companion.port, autopilot.vehicle, wobble=0.3, delay_s=delay_s, first_delay_s=first_delay_s
+    )
     companion.start()
     try:
         deadline = time.monotonic() + 10
@@ -163,6 +170,17 @@ def test_realtime_counts_the_late_answers_of_a_slow_companion():
     _, ap = _run_hover_lockstep(1.0, lockstep=False, delay_s=0.015)
     assert ap.stats.realtime_frames == ap.stats.steps
     assert ap.stats.realtime_late >= ap.stats.realtime_frames - 2
+
+
+def test_realtime_autostart_waits_for_the_answer_of_its_first_frame():
+    """--realtime --autostart: the first frame (the companion's controller reset, here 150 ms, more than
+    12 periods) waits for its answer as a lockstep frame would, and the wall clock of the pacing starts
+    then: that frame is answered and the next ones are not late because of it."""
+    _, ap = _run_hover_lockstep(0.6, lockstep=False, first_delay_s=0.15)
+    assert ap.stats.realtime_frames == ap.stats.steps == round(0.6 / CONTROL_PERIOD_S)
+    assert ap.stats.companion_steps == ap.stats.steps  # flown by the companion from the first period
+    assert not ap.stats.late_runs or ap.stats.late_runs[0][0] > 0.0  # the first frame was answered
+    assert ap.stats.realtime_late <= 3  # a loaded machine may still delay a frame; the reset made none late
 
 
 def test_offboard_loss_holds_then_lands():
