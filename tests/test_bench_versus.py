@@ -37,6 +37,15 @@ def test_bench_reports_solve_time_split_and_active_share():
     assert s["outside_solver_ratio_cpu"] > 0 and 0 < s["solve_cpu_ms"]["p50"] <= s["cpu_ms"]["p50"]
 
 
+@pytest.mark.parametrize("name", ["empc", "rmpc", "rempc"])
+def test_economic_and_tube_mpcs_report_their_solver_cpu_time(name):
+    """The EMPC (its DAQP solves) and the cascades' outer MPCs (DAQP's set-up and solves) report the
+    thread CPU time of the same spans as their wall solve time: the CPU ratio is theirs too."""
+    s = bench_controllers([name], "ch3_square", steps=30)["controllers"][name]
+    assert s["solve_cpu_ms"] is not None and 0 < s["solve_cpu_ms"]["p50"] <= s["cpu_ms"]["p50"]
+    assert s["outside_solver_ratio_cpu"] > 0
+
+
 @pytest.mark.parametrize("backend", ["daqp", "osqp"])
 def test_active_rows_are_counted_where_the_bound_binds(backend):
     """min 1/2 |z|^2 - c^T z on the box [-1, 1]^4: rows with |c_i| > 1 bind (z_i = sign c_i), the others not."""

@@ -465,6 +465,7 @@ class Empc(Controller):
         v_bar[L.eta_block] = eta_bar.ravel()
         result = None
         solve_time = 0.0  # [s] in DAQP over the step's QPs
+        solve_cpu = 0.0  # [s] this thread's CPU time over the same spans
         for _ in range(max(1, tun.sqp_iterations)):
             geometry = self._geometry(v_bar, Qr, R2, l, travel)
             if self.obstacles:
@@ -486,6 +487,7 @@ class Empc(Controller):
                 self._add_jacobians(geometry)
             result = self._solve_qp(v_bar, u_tr, xi_tr, geometry, R3, chi, avoid)
             solve_time += result.get("qp_time_s", 0.0)
+            solve_cpu += result.get("qp_cpu_s", 0.0)
             if result["ok"]:
                 v_bar = result["v"]
             else:
@@ -526,6 +528,7 @@ class Empc(Controller):
             iterations=int(result.get("iterations", 0)),
             step_time_s=time.perf_counter() - t0,
             solve_time_s=solve_time,
+            solve_cpu_s=solve_cpu,
             solver_failures=self._failures,
             prediction=Prediction(geometry["xi_B"], Point.AIRCRAFT, self.period_s),
             goal=xi_goal,
@@ -969,7 +972,7 @@ class Empc(Controller):
             v_check[D] = result["w"][: len(D)]  # the slacks are not in Omega's rows
             if np.max(self._omega_H @ (self.pred.T_e[L.N_p] @ v_check) - self._omega_b) > 1e-7:
                 omega_hi = self._omega_b - mode["O_F"] @ v_F
-                first = result["qp_time_s"]
+                first, first_cpu = result["qp_time_s"], result["qp_cpu_s"]
                 result = _daqp_solve(
                     H,
                     f,
@@ -981,6 +984,7 @@ class Empc(Controller):
                     limit,
                 )
                 result["qp_time_s"] += first
+                result["qp_cpu_s"] += first_cpu
                 result["terminal_rows"] = True
         if result["ok"]:
             v = v_bar.copy()
@@ -992,10 +996,11 @@ class Empc(Controller):
 
 
 def _daqp_solve(H, f, A, lo, hi, sense, start, iter_limit: int = 2000) -> dict:
-    """One DAQP solve from the primal start; {"ok", "w", "detail", "qp_time_s", "iterations"} or, failed,
-    {"ok": False, "status", "qp_time_s"[, "iterations"]}."""
+    """One DAQP solve from the primal start; {"ok", "w", "detail", "qp_time_s", "qp_cpu_s", "iterations"} or,
+    failed, {"ok": False, "status", "qp_time_s", "qp_cpu_s"[, "iterations"]} (wall and thread CPU time [s])."""
     import daqp
 
+    c0 = time.thread_time()  # read before the wall clock starts: the wall span does not include it
     t0 = time.perf_counter()
     try:
         w, _, exitflag, info = daqp.solve(
@@ -1009,15 +1014,28 @@ def _daqp_solve(H, f, A, lo, hi, sense, start, iter_limit: int = 2000) -> dict:
             primal_start=start,
         )
     except Exception as exc:  # noqa: BLE001 - a solver error never stops a flight
-        return {"ok": False, "status": f"error: {exc}", "qp_time_s": time.perf_counter() - t0}
+        return {
+            "ok": False,
+            "status": f"error: {exc}",
+            "qp_time_s": time.perf_counter() - t0,
+            "qp_cpu_s": time.thread_time() - c0,
+        }
     qp_time = time.perf_counter() - t0
+    qp_cpu = time.thread_time() - c0
     iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
     if int(exitflag) not in _DAQP_OK or not np.all(np.isfinite(w)):
-        return {"ok": False, "status": f"daqp exitflag {exitflag}", "qp_time_s": qp_time, "iterations": iterations}
+        return {
+            "ok": False,
+            "status": f"daqp exitflag {exitflag}",
+            "qp_time_s": qp_time,
+            "qp_cpu_s": qp_cpu,
+            "iterations": iterations,
+        }
     return {
         "ok": True,
         "w": np.asarray(w, dtype=float),
         "detail": _DAQP_OK[int(exitflag)],
         "qp_time_s": qp_time,
+        "qp_cpu_s": qp_cpu,
         "iterations": iterations,
     }

@@ -270,9 +270,11 @@ class Rempc(TubeCore):
         extent = np.linalg.norm(self.E.upper[POS] - tight.state_upper[:, POS], axis=1)  # |h_R_i| in x, y
         plan = self._affine_plan(x0, A[0], B[0], K[0])
         if tu.solver == "ipopt":
-            w, ok, detail, iterations, solve_time = self._solve_ipopt(x0, zeta, K[0], ref, chi, tight, b_term, extent)
+            w, ok, detail, iterations, solve_time, solve_cpu = self._solve_ipopt(
+                x0, zeta, K[0], ref, chi, tight, b_term, extent
+            )
         else:
-            w, ok, detail, iterations, solve_time = self._solve_sqp(plan, ref, chi, tight, b_term, extent)
+            w, ok, detail, iterations, solve_time, solve_cpu = self._solve_sqp(plan, ref, chi, tight, b_term, extent)
         if ok:
             status, detail = Status.OPTIMAL, ""
         else:
@@ -324,6 +326,7 @@ class Rempc(TubeCore):
             iterations=iterations,
             step_time_s=step_time,
             solve_time_s=solve_time,
+            solve_cpu_s=solve_cpu,
             solver_failures=self._failures,
             raw_limit_violation=clipped,
             in_tube=tube_check.in_reachable_set,
@@ -404,7 +407,7 @@ class Rempc(TubeCore):
         """Sequential QP on DAQP: quadratic cost exact, repulsive potentials by Gauss-Newton, no-fly
         zones by halfspaces outside each disc (see `_normals`; a convex inner approximation of the free
         space near the obstacle). Returns (w, ok, detail, QP iterations, time inside DAQP [s]: its
-        set-up (factorisation) and its solves).
+        set-up (factorisation) and its solves, this thread's CPU time over the same spans [s]).
 
         The forming is batched (issue 15): the convex cost is one product of the stacked maps with
         their weighted copies, H = 2 S^T W S and f = 2 S^T W a over the inputs g_i (R) and the states
@@ -441,7 +444,7 @@ class Rempc(TubeCore):
         )
         goal_S = self._goal_map()
         w_bar = self._shifted(self._w) if np.any(self._w) else np.zeros(nw)
-        ok_any, iterations, detail, w_best, solve_time = False, 0, "", w_bar, 0.0
+        ok_any, iterations, detail, w_best, solve_time, solve_cpu = False, 0, "", w_bar, 0.0, 0.0
         for _ in range(tu.sqp_iterations):
             xi_nom = xi_tr + plan.pos_a + plan.pos_S @ w_bar  # (N, 2)
             xi_goal = xi_tr + (goal_S @ w_bar)
@@ -488,12 +491,15 @@ class Rempc(TubeCore):
                 A_qp, lo, hi, H_qp = A_fixed, lo_fixed, hi_fixed, 0.5 * (H_k + H_k.T)
             qp = make_backend("daqp")
             lo, hi = finite_bounds(lo, hi)
+            c_setup = time.thread_time()
             t_setup = time.perf_counter()
             qp.setup(H_qp, A_qp, lo, hi)  # DAQP's factorisation and transform of the rows: solver time
             solve_time += time.perf_counter() - t_setup
+            solve_cpu += time.thread_time() - c_setup
             result = qp.solve(f_k, lo, hi)
             iterations += 1
             solve_time += result.solve_time_s
+            solve_cpu += result.solve_cpu_s or 0.0
             if not result.ok:
                 detail = result.status
                 break
@@ -502,7 +508,7 @@ class Rempc(TubeCore):
             w_bar, w_best, ok_any = z, z, True
             if not (nonlinear or extra_rows) or np.max(np.abs(step)) < 1e-4:
                 break  # a convex QP (nothing linearised) is solved exactly by one iteration
-        return w_best, ok_any, detail, iterations, solve_time
+        return w_best, ok_any, detail, iterations, solve_time, solve_cpu
 
     def _state_weights(self) -> np.ndarray:
         """(N_p, n, n): the weights Q of the predicted states, P of the last (formed once)."""
@@ -560,7 +566,7 @@ class Rempc(TubeCore):
 
     def _solve_ipopt(self, x0, zeta, K0, ref, chi, tight, b_term, extent):
         """IPOPT on the NLP built by `_build` (tuning.solver = "ipopt").
-        Returns (w, ok, detail, iterations, time in the NLP solver [s])."""
+        Returns (w, ok, detail, iterations, time in the NLP solver [s], its thread CPU time [s])."""
         N = self.tuning.N_p
         lbg = np.concatenate(
             [
@@ -578,13 +584,15 @@ class Rempc(TubeCore):
         p = np.concatenate(
             [x0, self._delta0, iota.ravel(order="F"), K0.ravel(order="F"), ref[:, 0, :].ravel(order="F"), chi]
         )
+        c_solve = time.thread_time()
         t_solve = time.perf_counter()
         sol = self._solver(x0=self._w, p=p, lbg=lbg, ubg=ubg)
         solve_time = time.perf_counter() - t_solve
+        solve_cpu = time.thread_time() - c_solve
         stats = self._solver.stats()
         ok = bool(stats.get("success")) or stats.get("return_status") == "Solved_To_Acceptable_Level"
         detail = str(stats.get("return_status"))
-        return np.asarray(sol["x"]).ravel(), ok, detail, int(stats.get("iter_count", 0)), solve_time
+        return np.asarray(sol["x"]).ravel(), ok, detail, int(stats.get("iter_count", 0)), solve_time, solve_cpu
 
     def _switched_on(self, ahead: np.ndarray) -> np.ndarray:
         """chi_l (4.83) as floats: 1 for every disc within d_l^* of any reference point `ahead` (n, 2), the

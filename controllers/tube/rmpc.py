@@ -198,6 +198,7 @@ class Rmpc(TubeCore):
         x0 = self._nominal
         Lambda, f, rows, lower, upper, pred, tight = self.nominal_qp(x0, A, B, K, K[0])
         lower, upper = finite_bounds(lower, upper)
+        c_setup = time.thread_time()
         t_setup = time.perf_counter()
         if self._shape != rows.shape:
             self._backend = make_backend(tu.backend)
@@ -206,6 +207,7 @@ class Rmpc(TubeCore):
         else:
             self._backend.update_matrices(Lambda, rows)
         setup_time = time.perf_counter() - t_setup  # the solver's factorisation: solver time
+        setup_cpu = time.thread_time() - c_setup
         result = self._backend.solve(f, lower, upper)
         if result.ok and tight.feasible:
             self._plan = result.z
@@ -242,6 +244,7 @@ class Rmpc(TubeCore):
             iterations=result.iterations,
             step_time_s=step_time,
             solve_time_s=setup_time + result.solve_time_s,
+            solve_cpu_s=None if result.solve_cpu_s is None else setup_cpu + result.solve_cpu_s,
             active_constraints=result.active if result.ok else None,
             solver_failures=self._failures,
             raw_limit_violation=clipped,
