@@ -42,7 +42,9 @@ def test_economic_and_tube_mpcs_report_their_solver_cpu_time(name):
     """The EMPC (its DAQP solves) and the cascades' outer MPCs (DAQP's set-up and solves) report the
     thread CPU time of the same spans as their wall solve time: the CPU ratio is theirs too."""
     s = bench_controllers([name], "ch3_square", steps=30)["controllers"][name]
-    assert s["solve_cpu_ms"] is not None and 0 < s["solve_cpu_ms"]["p50"] <= s["cpu_ms"]["p50"]
+    # a cascade solves on its outer steps only: compare with the CPU time of those
+    step_cpu = s["outer_cpu"] if "outer_cpu" in s else s["cpu_ms"]
+    assert s["solve_cpu_ms"] is not None and 0 < s["solve_cpu_ms"]["p50"] <= step_cpu["p50"]
     assert s["outside_solver_ratio_cpu"] > 0
 
 
