@@ -207,3 +207,67 @@ def test_ltv_prestabilising_gain_is_rotated_with_the_yaw(vehicle):
         if psi == np.pi:
             assert np.abs(np.linalg.eigvals(A + B @ mpc._gain(vehicle.l, 0.0))).max() > 1.0
     assert max(rho) < 1.0 and np.allclose(rho, rho[0], atol=1e-9)
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.95])
+def test_lti_qp_in_the_deviation_from_the_unconstrained_minimiser_is_the_printed_qp(vehicle, simulator, offset):
+    """The LTI-MPC solves its QP in z' = z - L x_bar (no linear term, `LtiMpc`): its plan is the
+    solution of the QP (3.12), (3.30) as printed (`step_problem`: 1/2 z^T H z + f^T z, lower <= A z
+    <= upper) solved with its linear term, at rest and with the position bound active (0.95 m away,
+    moving away at 0.2 m/s, hard rows)."""
+    import dataclasses
+
+    from controllers.linear.qp import DaqpBackend
+
+    state = simulator.reset_hover((0, 0, 2), 0.0, Perspective.LOAD)
+    ref = ConstantReference(state.xi_L + np.array([offset, 0.0, 0.0]), tracks="load")
+    mpc = LtiMpc(vehicle, Chapter3Tuning(soft_state_constraints=False))
+    meas = measure(state, SensorNoise(enabled=False), np.random.default_rng(0))
+    x = meas.x_load.copy()
+    x[LOAD.qdot("x_L")] = -0.2 if offset else 0.0
+    meas = dataclasses.replace(meas, x_load=x)
+    mpc.reset(meas, ref)
+    command = mpc.update(meas.t, meas, ref)
+    sp = mpc.step_problem()
+    printed = DaqpBackend()
+    printed.setup(sp.H, sp.A_rows, sp.lower, sp.upper)
+    result = printed.solve(sp.f, sp.lower, sp.upper)
+    assert result.ok and command.diagnostics.status is Status.OPTIMAL
+    assert command.diagnostics.active_constraints == result.active
+    assert (result.active > 0) == (offset > 0)
+    np.testing.assert_allclose(sp.z, result.z, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(result.z).max()))
+
+
+def test_lti_reference_states_sampled_in_blocks_are_the_per_step_samples(vehicle, lti):
+    """`LtiMpc.reference_block`: the reference states come from one window per 256 steps; the
+    prepared reference and feed-forward are those of one window per step (to round-off: the sample
+    times t_k + j T against t_{k+j}); while the rope length changes only the missing steps are sampled."""
+    ref = QuinticMove([0.0, 0.0, 1.0], [1.0, 0.5, 1.5], t_start=0.1, T=2.0)
+    calls = []
+    sample = lti._reference
+
+    def counted(reference, t, n, l):
+        calls.append(n)
+        return sample(reference, t, n, l)
+
+    lti._reference = counted
+    try:
+        T = lti.period_s
+        for l_step in (0.0, 1e-3):  # a constant rope length, then one that changes every step
+            lti._ff.clear()
+            lti._ff_reference, lti._states, calls[:] = None, None, []
+            for k in range(300):
+                l = vehicle.l - l_step * (300 - k)
+                blocked = lti._prepare_reference(k * T, l, ref)
+                Q, Qd, Qdd = sample(ref, k * T, lti.tuning.N_c, l)
+                u_tr = np.array([lti._feedforward(q, qd, qdd, l)[0] for q, qd, qdd in zip(Q, Qd, Qdd, strict=True)])
+                np.testing.assert_allclose(blocked.q_tr, Q[0], rtol=0, atol=1e-12)
+                np.testing.assert_allclose(blocked.qd_tr, Qd[0], rtol=0, atol=1e-12)
+                np.testing.assert_allclose(blocked.u_tr, u_tr, rtol=1e-12, atol=1e-12)
+            if l_step == 0.0:
+                # the first step (a new reference) its horizon 0..9, then 10..265 and 266..521
+                assert calls == [lti.tuning.N_c, 256, 256]
+            else:
+                assert len(calls) == 300 and set(calls) == {lti.tuning.N_c}  # the whole horizon, as before
+    finally:
+        lti._reference = sample

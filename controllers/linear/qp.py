@@ -3,7 +3,11 @@
     minimize 1/2 z^T H z + f^T z   subject to   lower <= A z <= upper
 
 `setup(H, A, lower, upper)` once, then `solve(f, lower, upper)` every step (and `update_matrices(H, A)`
-when the prediction model changes, as in the LTV-MPC). Back-ends:
+when the prediction model changes, as in the LTV-MPC). A problem whose linear term is always zero
+(the LTI-MPC's, posed in the deviation from its unconstrained minimiser) is set up with
+`linear=False` and solved with `solve(None, lower, upper)`: DAQP then updates only its bounds (O(rows)
+per step) instead of re-forming every row's offset M v from a new linear term (O(rows x variables)).
+Back-ends:
 
 - `daqp` (default): DAQP, a dual active-set solver for dense QPs, kept as a workspace
   (`daqp.Model`) so that every step starts from the previous active set. On the condensed chapter 3
@@ -28,6 +32,8 @@ import dataclasses
 import time
 
 import numpy as np
+
+from controllers.linear.row_check import RowCheck
 
 INFINITE_BOUND = 1e20
 """A bound this large stands for +-infinity: the back-ends get finite numbers (far beyond any
@@ -98,16 +104,18 @@ class DaqpBackend:
         self.last_multipliers = None  # the rows' multipliers of the last solve (None: failed)
         self._pending = {}  # matrices DAQP did not take yet (see update_matrices)
 
-    def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+    def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray, linear: bool = True) -> None:
+        """linear=False: the linear term is zero in every solve (`solve(None, ...)`, see module)."""
         self._H = np.ascontiguousarray(H, dtype=float)
         self._A = np.ascontiguousarray(A, dtype=float)
         self._model = self._daqp.Model()
-        f = np.zeros(self._H.shape[0])
+        f = np.zeros(self._H.shape[0]) if linear else None  # None: DAQP keeps no linear term
         self._model.setup(
             self._H, f, self._A, np.ascontiguousarray(upper, dtype=float), np.ascontiguousarray(lower, dtype=float)
         )
         self._model.settings = {"iter_limit": self._iter_limit}
         self._pending = {}
+        self._check = RowCheck(self._A)  # the rows' check, compiled (`controllers.linear.row_check`)
 
     def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
         """New H and/or A. DAQP refreshes its transformed problem with them at once; if that fails
@@ -118,23 +126,25 @@ class DaqpBackend:
             kwargs["H"] = self._H = np.ascontiguousarray(H, dtype=float)
         if A is not None:  # the rows the next solution is checked against (taken now or with it)
             kwargs["A"] = self._A = np.ascontiguousarray(A, dtype=float)
+            self._check = None  # (rows that change every step: the numpy check, no transposed copy)
         try:
             rc = self._model.update(**kwargs)
         except Exception:  # noqa: BLE001 - handed over again, and reported, by the next solve
             rc = -1
         self._pending = {} if rc is None or rc >= 0 else kwargs
 
-    def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+    def solve(self, f: np.ndarray | None, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+        """f None: a problem set up with linear=False (its linear term stays zero)."""
         c0, t0 = time.thread_time(), time.perf_counter()  # (the wall span without the CPU clock)
         try:
             # DAQP's update returns < 0 when it finds the problem infeasible before solving (its
             # presolve); `solve` would then solve the previous, stale problem: that is a failure
-            rc = self._model.update(
-                f=np.ascontiguousarray(f, dtype=float),
-                bupper=np.ascontiguousarray(upper, dtype=float),
-                blower=np.ascontiguousarray(lower, dtype=float),
-                **self._pending,
-            )
+            # (DAQP's update makes the vectors contiguous float64 itself)
+            if f is None and not self._pending:
+                rc = self._model.update(bupper=upper, blower=lower)
+            else:
+                linear = {} if f is None else {"f": f}
+                rc = self._model.update(bupper=upper, blower=lower, **linear, **self._pending)
             if rc is not None and rc < 0:
                 self.last_multipliers = None
                 status = self._STATUS.get(int(rc), f"exitflag {rc}")
@@ -144,23 +154,32 @@ class DaqpBackend:
         except Exception as exc:  # a solver error never stops a flight
             self.last_multipliers = None
             return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0, solve_cpu_s=time.thread_time() - c0)
-        status = self._STATUS.get(int(exitflag), f"exitflag {exitflag}")
         elapsed, elapsed_cpu = time.perf_counter() - t0, time.thread_time() - c0
+        status = self._STATUS.get(int(exitflag), f"exitflag {exitflag}")
         iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         lam = info.get("lam") if isinstance(info, dict) else None
         self.last_multipliers = lam
-        active = int(np.count_nonzero(lam)) if lam is not None else None
-        if status == "optimal":
-            z = np.asarray(z, dtype=float)
-            if not np.isfinite(z).all():  # (np.all: the same test through a Python-level wrapper)
-                z = None
-        else:
+        active = None
+        if status != "optimal":
             z = None
-        if z is not None:
-            violation = constraint_violation(self._A @ z, lower, upper)
-            if violation > PRIMAL_TOLERANCE:  # the warm-started workspace's "optimal" on an infeasible QP
-                self.last_multipliers = None
-                z, status, active = None, f"infeasible (rows violated by {violation:.3g})", None
+        else:
+            z = np.asarray(z, dtype=float)
+            check = self._check
+            if check is not None and lam is not None and lam.shape == (check.r,):
+                checked = check.check(z, lower, upper, lam)  # finite z, violation, active: one pass
+                if checked is None:
+                    z = None
+                else:
+                    violation, active = checked
+            elif not np.isfinite(z).all():  # (np.all: the same test through a Python-level wrapper)
+                z = None
+            else:
+                violation = constraint_violation(self._A @ z, lower, upper)
+        if active is None and lam is not None:
+            active = int(np.count_nonzero(lam))
+        if z is not None and violation > PRIMAL_TOLERANCE:  # the warm-started workspace's "optimal" on an infeasible QP
+            self.last_multipliers = None
+            z, status, active = None, f"infeasible (rows violated by {violation:.3g})", None
         status = status if z is not None or status != "optimal" else "nan"
         return QPResult(z, status, iterations, elapsed, active, solve_cpu_s=elapsed_cpu)
 
@@ -181,7 +200,8 @@ class OsqpBackend:
         self._solver = None
         self.last_multipliers = None  # the rows' multipliers of the last solve, below 10 eps set to 0
 
-    def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+    def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray, linear: bool = True) -> None:
+        """linear=False: the linear term is zero in every solve (`solve(None, ...)`)."""
         self._H_dense, self._A_dense = np.asarray(H, dtype=float), np.asarray(A, dtype=float)
         self._lower, self._upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
         self._H = self._sparse.csc_matrix(np.triu(H))
@@ -207,11 +227,15 @@ class OsqpBackend:
         A = self._A_dense if A is None else A
         self.setup(H, A, self._lower, self._upper)
 
-    def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+    def solve(self, f: np.ndarray | None, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+        """f None: the linear term zero (as set up)."""
         c0, t0 = time.thread_time(), time.perf_counter()  # (the wall span without the CPU clock)
         try:
             self._lower, self._upper = lower, upper
-            self._solver.update(q=f, l=lower, u=upper)
+            if f is None:
+                self._solver.update(l=lower, u=upper)
+            else:
+                self._solver.update(q=f, l=lower, u=upper)
             result = self._solver.solve(raise_error=False)
         except Exception as exc:
             return QPResult(None, f"error: {exc}", 0, time.perf_counter() - t0, solve_cpu_s=time.thread_time() - c0)

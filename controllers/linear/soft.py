@@ -153,10 +153,12 @@ class ExactPenaltyBackend:
         return self._lo, self._hi
 
     # ------------------------------------------------------------------ the back-end interface
-    def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+    def setup(self, H: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray, linear: bool = True) -> None:
+        """linear=False: the hard QP's linear term is zero in every solve (`solve(None, ...)`, see
+        `controllers.linear.qp`); the relaxed QP's is then (0, rho_1)."""
         self._k = H.shape[0]
         self._layout(lower, upper)
-        self.hard.setup(H, A, lower, upper)
+        self.hard.setup(H, A, lower, upper, linear=linear)
         self._H, self._A = H, A
         # the relaxed QP is set up now too (its first use then costs an update, not a setup)
         self.relaxed.setup(self._hessian(H), self._matrix(A), *self._bounds(lower, upper))
@@ -195,7 +197,8 @@ class ExactPenaltyBackend:
             return True
         return bool(np.all(np.bincount(self.groups, weights, self.n_slack) <= self.rho_linear))
 
-    def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+    def solve(self, f: np.ndarray | None, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+        """f None: a zero linear term (set up with linear=False)."""
         first = self.hard.solve(f, lower, upper)
         self._relaxed_last = not self.exact(first)
         if not self._relaxed_last:
@@ -214,7 +217,7 @@ class ExactPenaltyBackend:
         self._relaxed_stale = False
         update_time, update_cpu = time.perf_counter() - t0, time.thread_time() - c0
         f_aug = np.empty(self._k + self.n_slack)
-        f_aug[: self._k] = f
+        f_aug[: self._k] = 0.0 if f is None else f
         f_aug[self._k :] = self.rho_linear
         result = self.relaxed.solve(f_aug, *self._bounds(lower, upper))
         solve_time = first.solve_time_s + update_time + result.solve_time_s

@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 
 from controllers.base import (
     Command,
@@ -55,7 +56,7 @@ from controllers.linear.augmented import REGULATED, IncrementalLayout, increment
 from controllers.linear.condensed import ConstraintSpec, condensed_constraints, condensed_cost, prediction_matrices
 from controllers.linear.kernels import Kernels
 from controllers.linear.lti_kernels import LtiKernels
-from controllers.linear.qp import finite_bounds, make_backend
+from controllers.linear.qp import QPResult, finite_bounds, make_backend
 from controllers.linear.riccati import cached_riccati_terminal
 from controllers.linear.sliding import SlidingCondensed
 from controllers.linear.soft import ExactPenaltyBackend
@@ -172,13 +173,14 @@ class Chapter3Mpc(Controller):
         self._backend = None
         self._prepared: _Prepared | None = None
         self._ff: dict[int, tuple] = {}  # step index -> (q_tr, qd_tr, u_tr) (see _prepare_reference)
+        self._states = None  # (first step index, Q, Qd, Qdd) of the reference states sampled ahead
         self._ff_reference = None
         self._ff_l = None
         self._last: tuple[float, float, object] | None = None  # (t, l, reference) of the last step
         self._i_psi = LOAD.q("psi_L")
         self._regulated = np.array(self.layout.regulated_indices)  # the integrated entries of dx
         self._u_min, self._u_max = vehicle.limits.u_min, vehicle.limits.u_max  # (frozen limits)
-        self._last_qp = None  # (x_bar, f, lower, upper, u_tr, z, delta_u) of the last step
+        self._last_qp = None  # (x_bar, QP vectors (see _qp_form), u_tr, z, delta_u) of the last step
 
     # -------------------------------------------------------------- reference
     def _reference(self, reference, t: float, n: int, l: float):
@@ -209,6 +211,7 @@ class Chapter3Mpc(Controller):
         self._last = None
         self._prepared = None
         self._ff.clear()
+        self._states = None
         self._ff_reference = None
         self._prepare(measurement, reference)
         self._prepared = self._prepare_step(float(measurement.t), float(measurement.rope_length), reference)
@@ -237,21 +240,38 @@ class Chapter3Mpc(Controller):
         prepared.solve_cpu_s = solve_cpu
         return prepared
 
+    reference_block = 1
+    """Reference states sampled per call of the reference, ahead of need (`_prepare_reference`)."""
+
     def _prepare_reference(self, t: float, l: float, reference, solve_time: float = 0.0) -> _Prepared:
         """The reference state at t and the feed-forward (3.58) over the control horizon. The samples
         of the steps k..k + N_c - 1 slide too: each step forms only those it has not formed before
-        (one, when the reference and the rope length l are the same as at the step before)."""
+        (one, when the reference and the rope length l are the same as at the step before). The
+        reference states (3.57) come from one window of at least `reference_block` steps, sampled
+        when a step needs one past its end (a window's call costs about as much for 1 step as for 100,
+        and more than that when it was not called for a while: its code leaves the caches). Right
+        after the reference or the rope length changed (every step while the rope is paid out) only
+        the missing steps are sampled, as before."""
         N_c, T = self.tuning.N_c, self.period_s
         k0 = round(t / T)
+        block = self.reference_block
         if self._ff_reference is not reference or self._ff_l != l:
             self._ff.clear()
+            self._states = None
             self._ff_reference, self._ff_l = reference, l
+            block = 1
         ff = self._ff
         first_missing = next((j for j in range(N_c) if k0 + j not in ff), N_c)
         if first_missing < N_c:
-            Q, Qd, Qdd = self._reference(reference, t + first_missing * T, N_c - first_missing, l)
-            for j, (q, qd, qdd) in enumerate(zip(Q, Qd, Qdd, strict=True)):
-                ff[k0 + first_missing + j] = (q, qd, self._feedforward(q, qd, qdd, l)[0])
+            k1, k_end = k0 + first_missing, k0 + N_c  # the steps k1 .. k_end - 1 are missing
+            states = self._states
+            if states is None or not (states[0] <= k1 and k_end <= states[0] + len(states[1])):
+                n = max(block, k_end - k1)
+                states = self._states = (k1, *self._reference(reference, t + first_missing * T, n, l))
+            k_s, Q, Qd, Qdd = states
+            for k in range(k1, k_end):
+                i = k - k_s
+                ff[k] = (Q[i], Qd[i], self._feedforward(Q[i], Qd[i], Qdd[i], l)[0])
         for key in [key for key in ff if key < k0]:
             del ff[key]
         q0, qd0, _ = ff[k0]
@@ -274,7 +294,8 @@ class Chapter3Mpc(Controller):
 
     def _feedback(self, x_meas: np.ndarray, prepared: _Prepared):
         """(x_bar, dx, QPResult, P x_bar or None, P_u x_bar) of the feedback phase: the incremental
-        state (3.8) and the QP's solve (`_solve`, which leaves (f, lower, upper) in `_qp_vectors`)."""
+        state (3.8) and the QP's solve (`_solve`, which leaves its vectors in `_qp_vectors`, read by
+        `_qp_form`)."""
         x_bar, dx = self._x_bar(x_meas, prepared.q_tr, prepared.qd_tr)
         return x_bar, dx, *self._solve(x_bar, prepared)
 
@@ -352,8 +373,7 @@ class Chapter3Mpc(Controller):
             self._plan = np.concatenate([self._plan[self._m :], np.zeros(self._m)])
             status, detail = Status.FALLBACK, str(result.status)
         delta_u, self._du_prev, u, self._integral = self._advance(Pux, prepared, dx, slack)
-        f, lower, upper = self._qp_vectors
-        self._last_qp = (x_bar, f, lower, upper, prepared.u_tr, result.z, delta_u)
+        self._last_qp = (x_bar, self._qp_vectors, prepared.u_tr, result.z, delta_u)
         predicted = self._predicted(x_bar, result.z, Px) if result.ok else None
         prediction = None if predicted is None else self._load_prediction(t, reference, predicted, l)
         diagnostics = Diagnostics(
@@ -382,7 +402,8 @@ class Chapter3Mpc(Controller):
         """The problem of the last `update` (call it before `prepare`, which moves the LTV window)."""
         if self._last_qp is None:
             raise RuntimeError("step_problem() needs a step: call update() first")
-        x_bar, f, lower, upper, u_tr, z, delta_u = self._last_qp
+        x_bar, vectors, u_tr, z, delta_u = self._last_qp
+        f, lower, upper = self._qp_form(x_bar, vectors)
         A, B, K, Q_T, terminal, H, A_rows = self._horizon()
         return StepProblem(
             x_bar=x_bar.copy(),
@@ -411,6 +432,11 @@ class Chapter3Mpc(Controller):
             slack=None if getattr(self._backend, "last_slacks", None) is None else self._backend.last_slacks.copy(),
         )
 
+    def _qp_form(self, x_bar: np.ndarray, vectors) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f, lower, upper) of the condensed QP in z (3.12), (3.30) from the step's `_qp_vectors`
+        (here they are those vectors)."""
+        return vectors
+
     def _soft_layout(self) -> tuple | None:
         b = self._backend
         if not isinstance(b, ExactPenaltyBackend):
@@ -426,8 +452,17 @@ class LtiMpc(Chapter3Mpc):
     """LTI-MPC: one hover linearisation, Riccati terminal cost, optional terminal set (H_Omega, b).
 
     Its feedback phase around the QP solve is two compiled calls (`controllers.linear.lti_kernels`):
-    x_bar, f, the bounds and P_u0 x_bar before it (with numpy's G x_bar), the command, du and the
-    integral after it; the commands agree with the numpy expressions to round-off (docs/decisions.md).
+    x_bar, the shift z_u, the bounds and P_u0 x_bar before it (with numpy's G_u x_bar), the command,
+    du and the integral after it; the commands agree with the numpy expressions to round-off
+    (docs/decisions.md).
+
+    The QP is solved in the deviation z' = z - z_u from its unconstrained minimiser
+    z_u = -Lambda^{-1} F x_bar = L x_bar (3.12): 1/2 z'^T Lambda z' (no linear term) subject to
+    lower - A z_u <= A z' <= upper - A z_u. The same problem (the same active rows and multipliers,
+    z = z' + z_u); its bounds are lower0 - U u_tr - G_u x_bar with the constant G_u = G + A L, one
+    product of the size of G x_bar as before, and the solver then updates only its bounds each step
+    (`controllers.linear.qp`, linear=False) instead of re-forming every row's offset from a new linear
+    term (for N_p = 100: 2923 x 40 per step, most of DAQP's time).
     """
 
     def __init__(
@@ -463,10 +498,13 @@ class LtiMpc(Chapter3Mpc):
         n = self.layout.n_bar
         self._P_flat = np.ascontiguousarray(self.prediction.P.reshape(-1, n))
         self._n_input_rows = tuning.N_c * self._m
-        # the feedback phase around the QP solve in two compiled calls (x_bar, f, bounds; the command)
+        # the QP in z' = z - L x_bar (see the class docstring): L = -Lambda^{-1} F, G_u = G + A L
+        self._L = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(self.Lambda), self.F)
+        G_u = self.constraints.G + self.constraints.A @ self._L
+        # the feedback phase around the QP solve in two compiled calls (x_bar, z_u, bounds; the command)
         self._kernels = LtiKernels(
-            self.F,
-            self.constraints.G,
+            self._L,
+            G_u,
             self.prediction.P_u[0],
             self.prediction.H_u[0],
             self.constraints.lower0,
@@ -524,7 +562,9 @@ class LtiMpc(Chapter3Mpc):
             scale.append(np.maximum(np.abs(b), 1e-6))  # H_Omega x <= b (1 + sigma)
             groups.append(np.full(len(b), n_b))
         self._backend = self._make_backend(self._n_input_rows, np.concatenate(scale), np.concatenate(groups))
-        self._backend.setup(self.Lambda, c.A, *finite_bounds(c.lower0, c.upper0))
+        self._backend.setup(self.Lambda, c.A, *finite_bounds(c.lower0, c.upper0), linear=False)
+
+    reference_block = 256  # one window of the reference per 256 steps (3 s), not one per step
 
     def _prepare_reference(self, t, l, reference, solve_time=0.0):
         prepared = super()._prepare_reference(t, l, reference, solve_time)
@@ -534,15 +574,29 @@ class LtiMpc(Chapter3Mpc):
         return prepared
 
     def _feedback(self, x_meas, prepared):
-        """x_bar (3.8), f, the bounds less U u_tr + G x_bar (3.30) and P_u0 x_bar in one compiled call
-        (`LtiKernels.feedback`), then the QP. P x_bar is formed when the prediction is read."""
+        """x_bar (3.8), z_u = L x_bar, the bounds of z' (lower0 - U u_tr - G_u x_bar, (3.30)) and
+        P_u0 x_bar in one compiled call (`LtiKernels.feedback`), then the QP in z' (see the class
+        docstring); the result's z is z' + z_u. P x_bar is formed when the prediction is read."""
         x = np.ascontiguousarray(x_meas, dtype=float)
-        x_bar, dx, f, lower, upper, pux = self._kernels.feedback(
+        x_bar, dx, z_u, lower, upper, pux = self._kernels.feedback(
             x, prepared.x_tr, self._integral, self._du_prev, prepared.u_flat
         )
-        self._qp_vectors = (f, lower, upper)
-        result = self._backend.solve(f, lower, upper)
+        self._qp_vectors = prepared.u_flat
+        result = self._backend.solve(None, lower, upper)
+        if result.z is not None:
+            r = result
+            result = QPResult(r.z + z_u, r.status, r.iterations, r.solve_time_s, r.active, r.slack, r.solve_cpu_s)
         return x_bar, dx, result, None, pux
+
+    def _qp_form(self, x_bar, u_flat):
+        """(f, lower, upper) of the QP in z (3.12), (3.30): F x_bar and
+        finite_bounds(lower0 - U u_tr - G x_bar, upper0 - U u_tr - G x_bar) (for `step_problem`)."""
+        c, n_u = self.constraints, self._n_input_rows
+        lower, upper = c.lower0.copy(), c.upper0.copy()
+        lower[:n_u] -= u_flat
+        upper[:n_u] -= u_flat
+        shift = c.G @ x_bar
+        return self.F @ x_bar, *finite_bounds(lower - shift, upper - shift)
 
     def _advance(self, Pux, prepared, dx, hold):
         """`Chapter3Mpc._advance` in one compiled call (`LtiKernels.command`, after `_feedback`)."""
