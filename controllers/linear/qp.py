@@ -115,7 +115,9 @@ class DaqpBackend:
         )
         self._model.settings = {"iter_limit": self._iter_limit}
         self._pending = {}
-        self._check = RowCheck(self._A)  # the rows' check, compiled (`controllers.linear.row_check`)
+        # the rows' check, compiled (`controllers.linear.row_check`), built at the second solve with the
+        # same rows (not for a problem set up for one solve, or rows that change every step)
+        self._check, self._solves_with_rows = None, 0
 
     def update_matrices(self, H: np.ndarray | None = None, A: np.ndarray | None = None) -> None:
         """New H and/or A. DAQP refreshes its transformed problem with them at once; if that fails
@@ -126,7 +128,7 @@ class DaqpBackend:
             kwargs["H"] = self._H = np.ascontiguousarray(H, dtype=float)
         if A is not None:  # the rows the next solution is checked against (taken now or with it)
             kwargs["A"] = self._A = np.ascontiguousarray(A, dtype=float)
-            self._check = None  # (rows that change every step: the numpy check, no transposed copy)
+            self._check, self._solves_with_rows = None, 0
         try:
             rc = self._model.update(**kwargs)
         except Exception:  # noqa: BLE001 - handed over again, and reported, by the next solve
@@ -165,6 +167,10 @@ class DaqpBackend:
         else:
             z = np.asarray(z, dtype=float)
             check = self._check
+            if check is None:
+                self._solves_with_rows += 1
+                if self._solves_with_rows >= 2:
+                    check = self._check = RowCheck(self._A)
             if check is not None and lam is not None and lam.shape == (check.r,):
                 checked = check.check(z, lower, upper, lam)  # finite z, violation, active: one pass
                 if checked is None:
