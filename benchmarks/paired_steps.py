@@ -30,17 +30,41 @@ WARM_UP = 20
 
 
 def _controllers_of(path: str | None):
-    """`make_controller` of the `controllers` package under `path` (None: this tree's)."""
-    for name in [k for k in sys.modules if k == "controllers" or k.startswith("controllers.")]:
-        del sys.modules[name]
+    """`make_controller` of the `controllers` package under `path` (None: this tree's).
+
+    The registry imports each controller's module when its factory is called, so the version's
+    `controllers.*` modules are kept (a snapshot of `sys.modules`) and put back in place around
+    every call of the returned factory: each version builds its controllers from its own modules."""
+
+    def drop() -> None:
+        for name in [k for k in sys.modules if k == "controllers" or k.startswith("controllers.")]:
+            del sys.modules[name]
+
+    drop()
     if path is not None:
         sys.path.insert(0, path)
     try:
         import controllers.registry as registry
+
+        for module in ("controllers.economic.empc", "controllers.tube.rempc", "controllers.tube.rmpc"):
+            __import__(module)
+        modules = {k: m for k, m in sys.modules.items() if k == "controllers" or k.startswith("controllers.")}
     finally:
         if path is not None:
             sys.path.remove(path)
-    return registry.make_controller
+
+    def make(*args, **kwargs):
+        drop()
+        sys.modules.update(modules)
+        if path is not None:
+            sys.path.insert(0, path)
+        try:
+            return registry.make_controller(*args, **kwargs)
+        finally:
+            if path is not None:
+                sys.path.remove(path)
+
+    return make
 
 
 def _summary(wall: np.ndarray, cpu: np.ndarray, solve: np.ndarray) -> dict:

@@ -94,6 +94,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -101,7 +102,16 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from controllers.base import Command, Controller, Diagnostics, Point, Prediction, Status, outside, saturation
+from controllers.base import (
+    Command,
+    Controller,
+    Diagnostics,
+    LazyExtra,
+    Point,
+    Prediction,
+    Status,
+    saturation,
+)
 from controllers.economic import halfspaces
 from controllers.economic.potentials import distance_gradient, residual_from_distance, signed_distance
 from controllers.economic.tuning import EmpcTuning
@@ -121,7 +131,9 @@ LOG = logging.getLogger(__name__)
 
 HARD, SOFT = 0, 8  # DAQP constraint senses
 ROPE_POINTS = (0.25, 0.5, 0.75, 1.0)  # points of the rope below B, as fractions of l (1.0: the load) [-]
-_DAQP_OK = {1: "", 2: "soft constraints relaxed"}  # DAQP's success exit flags -> the detail of Status.OPTIMAL
+_DAQP_OK = {1: "", 2: "soft constraints relaxed"}
+_NONE_ACTIVE = np.zeros(0, dtype=np.intp)  # `active_obstacles` without obstacles (np.flatnonzero of none)
+_NONE_ACTIVE.flags.writeable = False  # DAQP's success exit flags -> the detail of Status.OPTIMAL
 
 
 def _unbounded_above(obstacle) -> bool:
@@ -306,7 +318,31 @@ class Empc(Controller):
         load_point = ca.Function("empc_load_point", [q, l], [xi_L, ca.jacobian(xi_L, q)])
         self._load_point = compile_function(load_point.map(N_p), cache_dir)
         self._gamma_eq = self.trim.q[UAV.qs("gamma_1", "gamma_2")]
+        self._build_step_indices()
         self._state_reset()
+
+    def _build_step_indices(self) -> None:
+        """Index arrays and constants every step uses, formed once (issue 15: each `UAV.q` lookup, fancy
+        index list and `np.eye` of a step is a microsecond of Python)."""
+        self._i_psi = UAV.q("psi")
+        self._i_gamma = np.array(UAV.qs("gamma_1", "gamma_2"))
+        self._i_gamma_dot = np.array(UAV.qdots("gamma_1", "gamma_2"))
+        self._i_zdot_q = UAV.q("z")  # the z column of Q_dot (n_q columns)
+        # the horizontal pairs of Delta x_hat rotated into the heading frame (`_to_model`)
+        self._pairs = np.array([[UAV.q("x"), UAV.q("y")], [UAV.qdot("x"), UAV.qdot("y")], list(self.i_int[:2])])
+        # the x, y columns of the predicted coordinates (`_geometry`) and of the state (`_predicted_states`)
+        self._i_xy = [UAV.q("x"), UAV.q("y")]
+        self._i_xy_dot = [UAV.qdot("x"), UAV.qdot("y")]
+        self._u_min = np.asarray(self.vehicle.limits.u_min, dtype=float)
+        self._u_max = np.asarray(self.vehicle.limits.u_max, dtype=float)
+        self._u_min_list, self._u_max_list = self._u_min.tolist(), self._u_max.tolist()
+        # the goal decay rho^i (i = 1..N_p) of the goal offsets while no obstacle acts
+        rho = np.exp(-self.period_s / self.tuning.goal_decay_s)
+        self._decay = rho ** np.arange(1, self.L.N_p + 1)[:, None]
+        # the lazy terminal set's sufficient test (`_inside_terminal_set`): sum_j c_j |x_j| <= 1 with
+        # c_j = max_i |H_ij| / b_i puts x in Omega when every b_i > 0 (H_i x <= sum_j |H_ij| |x_j| <= b_i)
+        b = self._omega_b
+        self._omega_l1 = np.max(np.abs(self._omega_H) / b[:, None], axis=0) if len(b) and np.all(b > 0.0) else None
 
     # ------------------------------------------------------------------ offline
     def _terminal_set(self, cache_dir):
@@ -414,7 +450,7 @@ class Empc(Controller):
     def _to_model(self, dx_hat: np.ndarray, psi: float) -> np.ndarray:
         """Rotate the horizontal pairs of Delta x_hat (world) into the heading frame."""
         out = dx_hat.copy()
-        pairs = np.array([[UAV.q("x"), UAV.q("y")], [UAV.qdot("x"), UAV.qdot("y")], list(self.i_int[:2])])
+        pairs = self._pairs
         out[pairs] = dx_hat[pairs] @ self._rot(psi)  # each pair (a, b) -> R^T (a, b)
         return out
 
@@ -431,18 +467,23 @@ class Empc(Controller):
         else:
             x = self._filtered(x)
         if slack:  # virtual load hanging plumb (see module docstring)
-            x[UAV.qs("gamma_1", "gamma_2")] = self._gamma_eq
-            x[UAV.qdots("gamma_1", "gamma_2")] = 0.0
+            x[self._i_gamma] = self._gamma_eq
+            x[self._i_gamma_dot] = 0.0
         window = reference.window(t, self.period_s, L.N_p + 1)
         Qr, Qdr, Qddr = uav_reference_states(window, self.trim.q, reference.tracks, l)
         u_tr = np.asarray(self._feedforward(Qr[:-1].T, Qdr[:-1].T, Qddr[:-1].T, l)[0]).reshape(4, L.N_p).T
-        psi_tr = float(Qr[0, UAV.q("psi")])
+        i_psi = self._i_psi
+        psi_tr = float(Qr[0, i_psi])
         R2 = self._rot(psi_tr)
         xi_tr = Qr[:, self.i_pos]  # (N_p + 1, 3)
-        self._zdot_tr = Qdr[:, UAV.q("z")]
-        dx = x - np.concatenate([Qr[0], Qdr[0]])
-        dx[UAV.q("psi")] = wrap_angle(dx[UAV.q("psi")])
-        x0 = self._to_model(np.concatenate([dx, self._integral]), psi_tr)
+        self._zdot_tr = Qdr[:, self._i_zdot_q]
+        n_q = UAV.n_q
+        dx = np.empty(L.n)  # [x - x^tr, integrals] (world frame), then rotated into the heading frame
+        np.subtract(x[:n_q], Qr[0], out=dx[:n_q])
+        np.subtract(x[n_q:], Qdr[0], out=dx[n_q : UAV.n_x])
+        dx[UAV.n_x :] = self._integral
+        dx_psi = dx[i_psi] = wrap_angle(float(dx[i_psi]))
+        x0 = self._to_model(dx, psi_tr)
 
         # chi_l (4.10) and the goal's mode
         R3 = np.eye(3)
@@ -451,23 +492,28 @@ class Empc(Controller):
         v_bar[L.x0] = x0
         eta_bar = v_bar[L.eta_block].reshape(L.N_p + 1, 3)  # a view: the goal offsets, model frame
         eta_bar[0] = self._eta0 @ R3
-        eta_guess = np.vstack([self._eta_plan[1:], self._eta_plan[-1:]]) @ R3
-        v_bar[L.z_block] = np.vstack([self._z_plan[1:], np.zeros((1, 4))]).ravel()
+        # the previous plan shifted by one step (its last entry held, z's last entry zero)
+        eta_shifted = np.empty((L.N_p, 3))
+        eta_shifted[:-1] = self._eta_plan[1:]
+        eta_shifted[-1] = self._eta_plan[-1]
+        eta_guess = eta_shifted @ R3
+        z_bar = v_bar[L.z_block].reshape(L.N_c, 4)  # a view
+        z_bar[:-1] = self._z_plan[1:]
         # chi_l: the aircraft's ball about a reference point ahead within d_l^* of obstacle l
         chi = self._switched_on(t, reference, l)
-        travel = halfspaces.horizontal_direction(Qdr[1, self.i_pos])  # the reference's direction of travel
-        avoid = bool(np.any(chi))
-        rho = np.exp(-self.period_s / tun.goal_decay_s)
+        # the reference's direction of travel (only the no-fly rows use it)
+        travel = halfspaces.horizontal_direction(Qdr[1, self.i_pos]) if self.obstacles else None
+        avoid = bool(chi.any())
         if avoid:
             eta_bar[1:] = eta_guess
         else:
-            eta_bar[1:] = rho ** np.arange(1, L.N_p + 1)[:, None] * eta_bar[0]
-        v_bar[L.eta_block] = eta_bar.ravel()
+            eta_bar[1:] = self._decay * eta_bar[0]
         result = None
         solve_time = 0.0  # [s] in DAQP over the step's QPs
         solve_cpu = 0.0  # [s] this thread's CPU time over the same spans
         for _ in range(max(1, tun.sqp_iterations)):
-            geometry = self._geometry(v_bar, Qr, R2, l, travel)
+            # without obstacles the QP has no row or term along the prediction: no geometry before it
+            geometry = self._geometry(v_bar, Qr, R2, l, travel) if self.obstacles else {"travel": None, "dist": {}}
             if self.obstacles:
                 # predicted positions along the guess also switch obstacles on (see module docstring)
                 dist = geometry["dist"]
@@ -500,9 +546,12 @@ class Empc(Controller):
             v = v_bar  # the shifted previous plan
             status, detail = Status.FALLBACK, result["status"]
         u = u_tr[0] + pred.T_u[0] @ v
-        limits = self.vehicle.limits
-        u_sat = np.clip(u, limits.u_min, limits.u_max)
-        clipped = outside(u, limits.u_min, limits.u_max)
+        u_min, u_max = self._u_min, self._u_max
+        u_sat = np.minimum(np.maximum(u, u_min), u_max)  # np.clip's numbers, without its dispatch
+        # `controllers.base.outside` in Python floats (four entries: cheaper than four numpy calls)
+        clipped = any(
+            a < lo or a > hi for a, lo, hi in zip(u.tolist(), self._u_min_list, self._u_max_list, strict=True)
+        )
         if clipped:
             self._clipped += 1
         # store the plan (world frame) and advance the goal (Algorithm 4.1, step 11)
@@ -510,18 +559,14 @@ class Empc(Controller):
         xi_goal = xi_tr + eta_world
         if not slack:
             self._integral[:3] += self.period_s * (x[self.i_pos] - xi_goal[0])
-            self._integral[3] += self.period_s * dx[UAV.q("psi")]
+            self._integral[3] += self.period_s * dx_psi
         self._eta_plan = eta_world[1:]
         self._z_plan = v[L.z_block].reshape(L.N_c, 4).copy()
         eta_next = eta_world[1]
-        self._eta0 = eta_next if np.linalg.norm(eta_next) > 1e-6 else np.zeros(3)
-        predicted = self._predicted_states(v, Qr, Qdr, R2)
-        geometry = self._geometry(v, Qr, R2, l)
-        clearance = (
-            min((min(d.min() for d in geometry["dist"][key]) for key in ("xi_B", "xi_L")), default=float("inf"))
-            if self.obstacles
-            else float("inf")
-        )
+        self._eta0 = eta_next if math.sqrt(float(eta_next @ eta_next)) > 1e-6 else np.zeros(3)
+        # the plan's predicted states, positions and clearances are diagnostics only (telemetry, tests):
+        # formed when first read, after the command (`_plan_diagnostics`)
+        plan = self._plan_diagnostics(v, Qr, Qdr, R2, l)
         diagnostics = Diagnostics(
             status=status,
             detail=detail,
@@ -530,24 +575,49 @@ class Empc(Controller):
             solve_time_s=solve_time,
             solve_cpu_s=solve_cpu,
             solver_failures=self._failures,
-            prediction=Prediction(geometry["xi_B"], Point.AIRCRAFT, self.period_s),
+            prediction=Prediction(lambda: plan()["xi_B"], Point.AIRCRAFT, self.period_s),
             goal=xi_goal,
-            saturated=saturation(u_sat, limits.u_min, limits.u_max),
+            saturated=saturation(u_sat, u_min, u_max),
             raw_limit_violation=clipped,
-            extra={
-                "x_predicted": predicted,
-                "xi_tr": xi_tr,
-                "avoiding": avoid,
-                "active_obstacles": np.flatnonzero(chi),
-                "clipped_commands": self._clipped,
-                "no_fly_slack_m": result.get("no_fly_slack_m", 0.0),
-                "predicted_load": geometry["xi_L"],
-                "predicted_clearance_m": clearance,
-            },
+            extra=LazyExtra(
+                {
+                    "xi_tr": xi_tr,
+                    "avoiding": avoid,
+                    "active_obstacles": np.flatnonzero(chi) if len(chi) else _NONE_ACTIVE,
+                    "clipped_commands": self._clipped,
+                    "no_fly_slack_m": result.get("no_fly_slack_m", 0.0),
+                },
+                lazy={
+                    "x_predicted": lambda: plan()["x_predicted"],
+                    "predicted_load": lambda: plan()["xi_L"],
+                    "predicted_clearance_m": lambda: plan()["clearance"],
+                },
+            ),
         )
         return Command(u=u_sat, diagnostics=diagnostics)
 
     # ------------------------------------------------------------------ pieces
+    def _plan_diagnostics(self, v: np.ndarray, Qr, Qdr, R2, l: float):
+        """A zero-argument callable giving, on its first call (then the same dict), the plan v's
+        predicted states x_{k+1..k+N_p} (world, N_p x 20), the positions of B and the load (N_p x 3) and
+        the smallest clearance of either to any obstacle [m] (inf without obstacles). v, Qr, Qdr, R2 are
+        this step's arrays, not modified afterwards; the compiled load point has its own buffers."""
+        cache = {}
+
+        def plan() -> dict:
+            if not cache:
+                predicted = self._predicted_states(v, Qr, Qdr, R2)
+                geometry = self._geometry(v, Qr, R2, l, q_pred=predicted[:, : UAV.n_q])
+                clearance = (
+                    min((min(d.min() for d in geometry["dist"][key]) for key in ("xi_B", "xi_L")), default=math.inf)
+                    if self.obstacles
+                    else math.inf
+                )
+                cache.update(x_predicted=predicted, xi_B=geometry["xi_B"], xi_L=geometry["xi_L"], clearance=clearance)
+            return cache
+
+        return plan
+
     def _goal_jacobian(self, R3: np.ndarray) -> np.ndarray:
         """d xi^goal_{k+i} / d v (N_p, 3, n_v), i = 1..N_p: R3 (heading frame -> world) on eta_i's columns."""
         L = self.L
@@ -646,22 +716,34 @@ class Empc(Controller):
     def _predicted_states(self, v: np.ndarray, Qr, Qdr, R2) -> np.ndarray:
         """Predicted UAV states x_{k+1..k+N_p} (world frame), N_p x 20."""
         X = (self._T_state @ v).reshape(self.L.N_p, UAV.n_x)
-        for i, j in ((UAV.q("x"), UAV.q("y")), (UAV.qdot("x"), UAV.qdot("y"))):
-            X[:, [i, j]] = X[:, [i, j]] @ R2.T
-        return X + np.hstack([Qr[1:], Qdr[1:]])
+        n_q = UAV.n_q
+        for pair in (self._i_xy, self._i_xy_dot):
+            X[:, pair] = X[:, pair] @ R2.T
+        X[:, :n_q] += Qr[1:]
+        X[:, n_q:] += Qdr[1:]
+        return X
 
     def _geometry(
-        self, v: np.ndarray, Qr, R2, l: float, travel: np.ndarray | None = None, jacobians: bool = False
+        self,
+        v: np.ndarray,
+        Qr,
+        R2,
+        l: float,
+        travel: np.ndarray | None = None,
+        jacobians: bool = False,
+        q_pred: np.ndarray | None = None,
     ) -> dict:
         """Predicted positions of B and the load (world) along v (steps 1..N_p), their clearances, and
         with `jacobians` d xi / d v of each (`_add_jacobians`: only the no-fly rows and the repulsive
-        terms need them); "travel": the reference's horizontal direction of travel (None at rest)."""
+        terms need them); "travel": the reference's horizontal direction of travel (None at rest).
+        q_pred: the predicted coordinates (N_p, n_q) along v if known (`_predicted_states`' first n_q
+        columns: the same products), else formed here."""
         L = self.L
-        n_q = UAV.n_q
-        ix, iy = UAV.q("x"), UAV.q("y")
-        q_pred = (self._T_q @ v).reshape(L.N_p, n_q)  # model frame: x, y rotated to the world frame
-        q_pred[:, [ix, iy]] = q_pred[:, [ix, iy]] @ R2.T
-        q_pred += Qr[1:]
+        if q_pred is None:
+            q_pred = (self._T_q @ v).reshape(L.N_p, UAV.n_q)  # model frame: x, y rotated to the world frame
+            xy = self._i_xy
+            q_pred[:, xy] = q_pred[:, xy] @ R2.T
+            q_pred += Qr[1:]
         xi_B = q_pred[:, self.i_pos]
         xi_L, J_L = self._load_point(q_pred.T, l)
         xi_L = np.asarray(xi_L).reshape(3, L.N_p).T
@@ -735,13 +817,20 @@ class Empc(Controller):
             "lo": lo,
             "hi": hi,
             "sense": sense,
-            "has_u": u_index >= 0,
-            "u_index": np.maximum(u_index, 0),
+            "u_padded_index": np.where(u_index >= 0, u_index, L.m * L.N_p),  # -1 -> the appended zero
             "O_D": np.ascontiguousarray(self._omega_rows[:, D]),
             "O_F": np.ascontiguousarray(self._omega_rows[:, F]),
         }
         self._modes[avoid] = mode
         return mode
+
+    def _inside_terminal_set(self, x_N: np.ndarray) -> bool:
+        """Whether Delta x_tilde_{N_p} = x_N (24,) satisfies Omega's rows H x <= b to 1e-7 (4.18). First the
+        sufficient test sum_j c_j |x_j| <= 1 (`_build_step_indices`; 24 products where the rows are
+        ~2000 x 24, and it decides 100 % of ch3_square's steps, 70 % of ch4_obstacles'), then the rows."""
+        if self._omega_l1 is not None and float(np.abs(x_N) @ self._omega_l1) <= 1.0:
+            return True
+        return bool(np.max(self._omega_H @ x_N - self._omega_b) <= 1e-7)
 
     def _bodies(self, obstacle) -> list[tuple[str, str]]:
         """The points kept out of this obstacle: B, and the load or rope points (not at obstacles without
@@ -827,11 +916,12 @@ class Empc(Controller):
         mode = self._mode(avoid)
         D, F = mode["D"], mode["F"]
         v_F = v_bar[F]
-        H = mode["H0"].copy()
+        H = mode["H0"]  # copied before the first term is added to it (`H += ...` below)
         f = mode["WF"] @ v_F
         rows, lo = [], []
-        eta_bar = v_bar[L.eta_block].reshape(L.N_p + 1, 3)
-        goal = xi_tr[1:] + eta_bar[1:] @ R3.T
+        if avoid:
+            eta_bar = v_bar[L.eta_block].reshape(L.N_p + 1, 3)
+            goal = xi_tr[1:] + eta_bar[1:] @ R3.T
         if avoid and tun.repel == "goal":
             # the repulsion acts on the goal and on the load hanging plumb below it (see EmpcTuning.repel)
             dgoal = self._goal_jacobian(R3)
@@ -842,6 +932,7 @@ class Empc(Controller):
             geometry["dist"]["xi_GL"] = self._clearance(goal_load, "xi_GL")
         # Gauss-Newton repulsive terms (4.9) on the predicted positions of B and the load (or of the goal)
         if avoid:
+            H = H.copy()
             for l, (ob, on) in enumerate(zip(self.obstacles, chi, strict=False)):
                 if not on:
                     continue
@@ -919,8 +1010,12 @@ class Empc(Controller):
                 zdot_tr = self._zdot_tr[1:]
                 rows += [row, -row]
                 lo += [-tun.climb_rate_max - zdot_tr, -tun.climb_rate_max + zdot_tr]
-        shift = np.where(mode["has_u"], u_tr.reshape(-1)[mode["u_index"]], 0.0) + mode["C_F"] @ v_F
-        H = 0.5 * (H + H.T)
+        # U u_tr on the input rows (zero elsewhere: the index of the zero appended to u_tr)
+        u_padded = np.zeros(u_tr.size + 1)
+        u_padded[:-1] = u_tr.reshape(-1)
+        shift = u_padded[mode["u_padded_index"]] + mode["C_F"] @ v_F
+        if avoid:  # (H0 alone is symmetric: W is, entry for entry)
+            H = 0.5 * (H + H.T)
         start = np.ascontiguousarray(v_bar[D])
         O_D = mode["O_D"]
         n_s = len(slack_groups)
@@ -970,7 +1065,7 @@ class Empc(Controller):
             # on the rows' (n_v columns) split into D and F: a third of the products (issue 15)
             v_check = v_bar.copy()
             v_check[D] = result["w"][: len(D)]  # the slacks are not in Omega's rows
-            if np.max(self._omega_H @ (self.pred.T_e[L.N_p] @ v_check) - self._omega_b) > 1e-7:
+            if not self._inside_terminal_set(self.pred.T_e[L.N_p] @ v_check):
                 omega_hi = self._omega_b - mode["O_F"] @ v_F
                 first, first_cpu = result["qp_time_s"], result["qp_cpu_s"]
                 result = _daqp_solve(
@@ -1023,7 +1118,7 @@ def _daqp_solve(H, f, A, lo, hi, sense, start, iter_limit: int = 2000) -> dict:
     qp_time = time.perf_counter() - t0
     qp_cpu = time.thread_time() - c0
     iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
-    if int(exitflag) not in _DAQP_OK or not np.all(np.isfinite(w)):
+    if int(exitflag) not in _DAQP_OK or not np.isfinite(w).all():
         return {
             "ok": False,
             "status": f"daqp exitflag {exitflag}",
