@@ -113,6 +113,7 @@ from controllers.base import (
     saturation,
 )
 from controllers.economic import halfspaces
+from controllers.economic.kernels import EmpcKernels
 from controllers.economic.potentials import distance_gradient, residual_from_distance, signed_distance
 from controllers.economic.tuning import EmpcTuning
 from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
@@ -123,7 +124,6 @@ from plant.codegen import compile_function
 from plant.coordinates import UAV, Perspective
 from plant.linearize import linearize, zoh
 from plant.model import Model
-from plant.rotations import wrap_angle
 from plant.trim import feedforward_function, hover_trim
 from plant.vehicle import Vehicle
 
@@ -319,6 +319,21 @@ class Empc(Controller):
         self._load_point = compile_function(load_point.map(N_p), cache_dir)
         self._gamma_eq = self.trim.q[UAV.qs("gamma_1", "gamma_2")]
         self._build_step_indices()
+        # the forming around the QP solve, compiled (numpy without a C compiler: `kernels`)
+        self._kernels = EmpcKernels(
+            self.L,
+            UAV.n_x,
+            UAV.n_q,
+            self._i_psi,
+            self._pairs,
+            self._decay,
+            self.pred.T_e[self.L.N_p],
+            self.pred.T_u[0],
+            self._omega_l1,
+            self._u_min,
+            self._u_max,
+            cache_dir,
+        )
         self._state_reset()
 
     def _build_step_indices(self) -> None:
@@ -328,14 +343,13 @@ class Empc(Controller):
         self._i_gamma = np.array(UAV.qs("gamma_1", "gamma_2"))
         self._i_gamma_dot = np.array(UAV.qdots("gamma_1", "gamma_2"))
         self._i_zdot_q = UAV.q("z")  # the z column of Q_dot (n_q columns)
-        # the horizontal pairs of Delta x_hat rotated into the heading frame (`_to_model`)
+        # the horizontal pairs of Delta x_hat rotated into the heading frame (`EmpcKernels.start`)
         self._pairs = np.array([[UAV.q("x"), UAV.q("y")], [UAV.qdot("x"), UAV.qdot("y")], list(self.i_int[:2])])
         # the x, y columns of the predicted coordinates (`_geometry`) and of the state (`_predicted_states`)
         self._i_xy = [UAV.q("x"), UAV.q("y")]
         self._i_xy_dot = [UAV.qdot("x"), UAV.qdot("y")]
         self._u_min = np.asarray(self.vehicle.limits.u_min, dtype=float)
         self._u_max = np.asarray(self.vehicle.limits.u_max, dtype=float)
-        self._u_min_list, self._u_max_list = self._u_min.tolist(), self._u_max.tolist()
         # the goal decay rho^i (i = 1..N_p) of the goal offsets while no obstacle acts
         rho = np.exp(-self.period_s / self.tuning.goal_decay_s)
         self._decay = rho ** np.arange(1, self.L.N_p + 1)[:, None]
@@ -447,17 +461,10 @@ class Empc(Controller):
         c, s = np.cos(psi), np.sin(psi)
         return np.array([[c, -s], [s, c]])  # model (heading) frame -> world
 
-    def _to_model(self, dx_hat: np.ndarray, psi: float) -> np.ndarray:
-        """Rotate the horizontal pairs of Delta x_hat (world) into the heading frame."""
-        out = dx_hat.copy()
-        pairs = self._pairs
-        out[pairs] = dx_hat[pairs] @ self._rot(psi)  # each pair (a, b) -> R^T (a, b)
-        return out
-
     # ------------------------------------------------------------------ one step
     def update(self, t: float, measurement, reference) -> Command:
         t0 = time.perf_counter()
-        tun, L, pred = self.tuning, self.L, self.pred
+        tun, L = self.tuning, self.L
         l_use = float(measurement.rope_length)
         slack = l_use < self.vehicle.l - 1e-6
         l = self.vehicle.l
@@ -475,30 +482,21 @@ class Empc(Controller):
         i_psi = self._i_psi
         psi_tr = float(Qr[0, i_psi])
         R2 = self._rot(psi_tr)
+        c, s = float(R2[0, 0]), float(R2[1, 0])
         xi_tr = Qr[:, self.i_pos]  # (N_p + 1, 3)
         self._zdot_tr = Qdr[:, self._i_zdot_q]
-        n_q = UAV.n_q
-        dx = np.empty(L.n)  # [x - x^tr, integrals] (world frame), then rotated into the heading frame
-        np.subtract(x[:n_q], Qr[0], out=dx[:n_q])
-        np.subtract(x[n_q:], Qdr[0], out=dx[n_q : UAV.n_x])
-        dx[UAV.n_x :] = self._integral
-        dx_psi = dx[i_psi] = wrap_angle(float(dx[i_psi]))
-        x0 = self._to_model(dx, psi_tr)
+        # Delta x_hat (the yaw error wrapped) in the heading frame, the guess v_bar with the goal decaying
+        # (eta_i = rho^i eta_0), z the previous plan shifted, and the previous goal plan shifted
+        # (eta_guess, heading frame): `EmpcKernels.start`
+        v_bar, eta_guess, dx = self._kernels.start(
+            x, Qr[0], Qdr[0], self._integral, self._eta0, self._eta_plan, self._z_plan, c, s
+        )
+        dx_psi = float(dx[i_psi])
 
         # chi_l (4.10) and the goal's mode
         R3 = np.eye(3)
         R3[:2, :2] = R2  # heading frame -> world, 3-D
-        v_bar = np.zeros(L.n_v)
-        v_bar[L.x0] = x0
         eta_bar = v_bar[L.eta_block].reshape(L.N_p + 1, 3)  # a view: the goal offsets, model frame
-        eta_bar[0] = self._eta0 @ R3
-        # the previous plan shifted by one step (its last entry held, z's last entry zero)
-        eta_shifted = np.empty((L.N_p, 3))
-        eta_shifted[:-1] = self._eta_plan[1:]
-        eta_shifted[-1] = self._eta_plan[-1]
-        eta_guess = eta_shifted @ R3
-        z_bar = v_bar[L.z_block].reshape(L.N_c, 4)  # a view
-        z_bar[:-1] = self._z_plan[1:]
         # chi_l: the aircraft's ball about a reference point ahead within d_l^* of obstacle l
         chi = self._switched_on(t, reference, l)
         # the reference's direction of travel (only the no-fly rows use it)
@@ -506,8 +504,6 @@ class Empc(Controller):
         avoid = bool(chi.any())
         if avoid:
             eta_bar[1:] = eta_guess
-        else:
-            eta_bar[1:] = self._decay * eta_bar[0]
         result = None
         solve_time = 0.0  # [s] in DAQP over the step's QPs
         solve_cpu = 0.0  # [s] this thread's CPU time over the same spans
@@ -545,17 +541,13 @@ class Empc(Controller):
             self._failures += 1
             v = v_bar  # the shifted previous plan
             status, detail = Status.FALLBACK, result["status"]
-        u = u_tr[0] + pred.T_u[0] @ v
+        # u = u^tr_0 + T_u[0] v clipped (np.clip's numbers), whether it was (`controllers.base.outside`),
+        # and the plan's goal offsets in the world frame: `EmpcKernels.finish`
         u_min, u_max = self._u_min, self._u_max
-        u_sat = np.minimum(np.maximum(u, u_min), u_max)  # np.clip's numbers, without its dispatch
-        # `controllers.base.outside` in Python floats (four entries: cheaper than four numpy calls)
-        clipped = any(
-            a < lo or a > hi for a, lo, hi in zip(u.tolist(), self._u_min_list, self._u_max_list, strict=True)
-        )
+        u_sat, clipped, eta_world = self._kernels.finish(v, u_tr[0], c, s)
         if clipped:
             self._clipped += 1
         # store the plan (world frame) and advance the goal (Algorithm 4.1, step 11)
-        eta_world = v[L.eta_block].reshape(L.N_p + 1, 3) @ R3.T
         xi_goal = xi_tr + eta_world
         if not slack:
             self._integral[:3] += self.period_s * (x[self.i_pos] - xi_goal[0])
@@ -824,11 +816,12 @@ class Empc(Controller):
         self._modes[avoid] = mode
         return mode
 
-    def _inside_terminal_set(self, x_N: np.ndarray) -> bool:
+    def _inside_terminal_set(self, x_N: np.ndarray, l1: float | None) -> bool:
         """Whether Delta x_tilde_{N_p} = x_N (24,) satisfies Omega's rows H x <= b to 1e-7 (4.18). First the
-        sufficient test sum_j c_j |x_j| <= 1 (`_build_step_indices`; 24 products where the rows are
-        ~2000 x 24, and it decides 100 % of ch3_square's steps, 70 % of ch4_obstacles'), then the rows."""
-        if self._omega_l1 is not None and float(np.abs(x_N) @ self._omega_l1) <= 1.0:
+        sufficient test l1 = sum_j c_j |x_j| <= 1 (`_build_step_indices`, `EmpcKernels.candidate`; 24
+        products where the rows are ~2000 x 24, and it decides 100 % of ch3_square's steps, 70 % of
+        ch4_obstacles'), then the rows."""
+        if l1 is not None and l1 <= 1.0:
             return True
         return bool(np.max(self._omega_H @ x_N - self._omega_b) <= 1e-7)
 
@@ -917,7 +910,8 @@ class Empc(Controller):
         D, F = mode["D"], mode["F"]
         v_F = v_bar[F]
         H = mode["H0"]  # copied before the first term is added to it (`H += ...` below)
-        f = mode["WF"] @ v_F
+        # f = W_DF v_F and the constant rows' bounds less U u_tr + C_F v_F (`EmpcKernels.vectors`)
+        f, lo_c, hi_c = self._kernels.vectors(v_bar, u_tr.reshape(-1), mode)
         rows, lo = [], []
         if avoid:
             eta_bar = v_bar[L.eta_block].reshape(L.N_p + 1, 3)
@@ -1010,10 +1004,6 @@ class Empc(Controller):
                 zdot_tr = self._zdot_tr[1:]
                 rows += [row, -row]
                 lo += [-tun.climb_rate_max - zdot_tr, -tun.climb_rate_max + zdot_tr]
-        # U u_tr on the input rows (zero elsewhere: the index of the zero appended to u_tr)
-        u_padded = np.zeros(u_tr.size + 1)
-        u_padded[:-1] = u_tr.reshape(-1)
-        shift = u_padded[mode["u_padded_index"]] + mode["C_F"] @ v_F
         if avoid:  # (H0 alone is symmetric: W is, entry for entry)
             H = 0.5 * (H + H.T)
         start = np.ascontiguousarray(v_bar[D])
@@ -1029,11 +1019,11 @@ class Empc(Controller):
             A_D[:n_c, :n_d] = mode["C_D"]
             A_D[n_c : n_c + n_dyn, :n_d] = dyn[:, D]
             lo_all = np.empty(n_row)
-            lo_all[:n_c] = mode["lo"] - shift
+            lo_all[:n_c] = lo_c
             lo_all[n_c : n_c + n_dyn] = np.concatenate(lo) - dyn[:, F] @ v_F
             lo_all[n_c + n_dyn :] = 0.0
             hi_all = np.full(n_row, INFINITE_BOUND)
-            hi_all[:n_c] = mode["hi"] - shift
+            hi_all[:n_c] = hi_c
             sense_all = np.full(n_row, SOFT, dtype=np.int32)
             sense_all[:n_c] = mode["sense"]
             if slack_groups:
@@ -1054,7 +1044,7 @@ class Empc(Controller):
                 f = np.concatenate([f, np.full(n_s, tun.slack_linear_weight)])
                 start = np.concatenate([start, np.zeros(n_s)])
         else:
-            A_D, lo_all, hi_all, sense_all = mode["C_D"], mode["lo"] - shift, mode["hi"] - shift, mode["sense"]
+            A_D, lo_all, hi_all, sense_all = mode["C_D"], lo_c, hi_c, mode["sense"]
         self._last_qp = {"A_D": A_D, "lo": lo_all, "hi": hi_all, "sense": sense_all, "D": D, "n_const": len(mode["lo"])}
         limit = tun.qp_iteration_limit
         result = _daqp_solve(H, f, A_D, lo_all, hi_all, sense_all, start, limit)
@@ -1063,9 +1053,10 @@ class Empc(Controller):
             # them it is the solution, otherwise solve once more with all of them
             # checked on the 24 entries of Delta x_tilde_{N_p} = T_e[N_p] v (H_Omega: 24 columns) rather than
             # on the rows' (n_v columns) split into D and F: a third of the products (issue 15)
-            v_check = v_bar.copy()
-            v_check[D] = result["w"][: len(D)]  # the slacks are not in Omega's rows
-            if not self._inside_terminal_set(self.pred.T_e[L.N_p] @ v_check):
+            # v_check = v_bar with v_D from the solution (the slacks are not in Omega's rows), its
+            # Delta x_tilde_{N_p} and the sufficient test's sum (`EmpcKernels.candidate`)
+            v_check, x_N, l1 = self._kernels.candidate(result["w"], v_bar, D)
+            if not self._inside_terminal_set(x_N, l1):
                 omega_hi = self._omega_b - mode["O_F"] @ v_F
                 first, first_cpu = result["qp_time_s"], result["qp_cpu_s"]
                 result = _daqp_solve(
@@ -1082,8 +1073,11 @@ class Empc(Controller):
                 result["qp_cpu_s"] += first_cpu
                 result["terminal_rows"] = True
         if result["ok"]:
-            v = v_bar.copy()
-            v[D] = result["w"][: len(D)]
+            if len(self._omega_b) and not result.get("terminal_rows"):
+                v = v_check  # the candidate checked above: the solution
+            else:
+                v = v_bar.copy()
+                v[D] = result["w"][: len(D)]
             result["v"] = v
             # the vehicle's slack (the first group; the goal's alone when the vehicle has no rows: then 0)
             result["no_fly_slack_m"] = float(result["w"][len(D)]) if body_rows else 0.0
