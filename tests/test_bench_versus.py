@@ -26,6 +26,17 @@ def test_peers_find_our_first_move_on_the_short_lti_mpc():
     assert floor["kkt_matches_solution"]
 
 
+@pytest.mark.parametrize("controller", ["lti-mpc-short", "ltv-mpc"])
+def test_hpipm_through_opti_solves_the_stage_ordered_qp(controller):
+    """CasADi's HPIPM interface needs the QP in stage order (`OptiHpipmPeer`); so written, with the
+    soft rows' slacks carried as states, it reaches our first move (the row used to fail in the
+    interface's structure check)."""
+    result = bench_versus([controller], ["ch3_square"], steps=25, peer_steps=2, only=["casadi-opti-hpipm"])
+    assert not result["errors"], result["errors"]
+    (row,) = result["rows"]
+    assert row["steps"] == 2 and row["first_move_equal"] and "failed_steps_note" not in row
+
+
 def test_bench_reports_solve_time_split_and_active_share():
     result = bench_controllers(["lti-mpc-short"], "ch3_square", steps=30)
     s = result["controllers"]["lti-mpc-short"]

@@ -12,6 +12,7 @@ state-error and terminal rows:
 - `cvxpy-osqp`, `cvxpy-clarabel`: cvxpy, the problem built anew every step (the usual cvxpy loop);
 - `casadi-opti-<plugin>`: CasADi `Opti('conic')` built once with parameters (the step models, the
   state, the feed-forward), re-solved each step by a bundled QP solver (qpOASES, OSQP, HPIPM, ...);
+  for HPIPM the same QP in the stage order its interface needs (`OptiHpipmPeer`);
 - `do-mpc`: do-mpc's discrete model and MPC templates (time-varying parameters for the step
   models, IPOPT as do-mpc uses it), built once; with soft state rows, do-mpc's own soft constraints
   (its slacks, linear penalty rho_1), which are not our one-slack-per-coordinate penalty: where
@@ -202,6 +203,102 @@ class OptiPeer:
         return np.asarray(solution.value(self.V[:, 0])).ravel()
 
 
+HPIPM_INF = 1e4  # what CasADi's HPIPM interface puts for an infinite bound (its default 1e8: see OptiHpipmPeer)
+
+
+class OptiHpipmPeer:
+    """CasADi Opti('conic') with HPIPM, the same QP written in the stage order HPIPM's interface needs.
+
+    CasADi's HPIPM interface takes the QP as an optimal control problem: the variables stage by stage
+    (x_0, u_0, x_1, u_1, ..., x_N), the rows of each stage after its dynamics rows x_{k+1} = A x_k +
+    B u_k, and a Hessian without coupling between stages; `OptiPeer`'s formulation (all states, then
+    all increments, one slack vector for the whole horizon) fails its structure check ("specified
+    structure of A does not correspond to what the interface can handle"). Here: stage 0 has no state
+    (x_bar is a parameter) and the input [v_0; sigma]; the slacks sigma are carried as states of every
+    later stage (sigma_{k+1} = sigma_k); past the control horizon the tail policy v_i = K_i x_i is
+    substituted (dynamics A_i + B_i K_i, cost x_i^T K_i^T R K_i x_i), so those stages have no input.
+    The interface also bounds every variable, an infinite bound becoming its `inf` option: with the
+    default 1e8 the complementarity residual of those bounds stays above HPIPM's tolerance and most
+    steps end at its iteration limit (return status 1) with the solution reached; `HPIPM_INF` (1e4,
+    three orders above any state, increment or slack of these problems) lets it converge (status 0).
+    A step that does not converge is reported as failed with HPIPM's return status.
+    """
+
+    name = "casadi-opti-hpipm"
+
+    def __init__(self, sp):
+        import casadi as ca
+
+        N, n, m = sp.B.shape
+        opti = ca.Opti("conic")
+        self.x0 = opti.parameter(n)
+        self.A = [opti.parameter(n, n) for _ in range(N)]
+        self.B = [opti.parameter(n, m) for _ in range(N)]
+        self.K = [opti.parameter(m, n) for _ in range(N)]
+        self.u_tr = opti.parameter(m, sp.N_c)
+        b = _bounded(sp)
+        du = list(range(n))[sp.du_slice]
+        soft = _soft(sp)
+        n_s = 0 if soft is None else len(b) + (sp.terminal is not None)
+        u0 = opti.variable(m + n_s)  # stage 0: [v_0; sigma]
+        V, s_prev, z_prev = [u0[:m]], u0[m:], self.x0
+        cost, stage_rows = 0, []
+        if soft is not None:
+            scale, terminal_scale, rho_1, rho_2 = soft
+            cost += rho_1 * ca.sum1(s_prev) + 0.5 * rho_2 * ca.sumsqr(s_prev)
+            stage_rows.append(s_prev >= 0)
+        for i in range(N):  # the dynamics rows of stage i -> i + 1, then the rows of stage i
+            x_next = opti.variable(n + n_s)  # x_{i+1} = [z_{i+1}; sigma]
+            z, s_next = x_next[:n], x_next[n:]
+            if i < sp.N_c:
+                z_pred = self.A[i] @ z_prev + self.B[i] @ V[i]
+                cost += V[i].T @ sp.R @ V[i]
+            else:
+                z_pred = (self.A[i] + self.B[i] @ self.K[i]) @ z_prev
+                cost += z_prev.T @ self.K[i].T @ sp.R @ self.K[i] @ z_prev
+            opti.subject_to(x_next == ca.vertcat(z_pred, s_prev))
+            for row in stage_rows:
+                opti.subject_to(row)
+            if i + 1 < min(N, sp.N_c):
+                V.append(opti.variable(m))  # the input of stage i + 1
+            W = sp.Q_terminal if i == N - 1 else sp.Q
+            cost += z.T @ W @ z
+            if soft is None:
+                stage_rows = [opti.bounded(sp.x_min[b], z[b], sp.x_max[b])]
+            else:
+                relax = scale * s_next[: len(b)]
+                stage_rows = [z[b] <= sp.x_max[b] + relax, z[b] >= sp.x_min[b] - relax]
+            if i < sp.N_c:
+                stage_rows.append(opti.bounded(sp.u_min, self.u_tr[:, i] + z[du], sp.u_max))
+            if i == N - 1 and sp.terminal is not None:
+                bound = sp.terminal[1] if soft is None else sp.terminal[1] + terminal_scale * s_next[len(b)]
+                stage_rows.append(sp.terminal[0] @ z <= bound)
+            z_prev, s_prev = z, s_next
+        for row in stage_rows:  # the last stage's rows
+            opti.subject_to(row)
+        opti.minimize(cost)
+        opti.solver("hpipm", {"error_on_fail": False, "inf": HPIPM_INF, "hpipm": {"iter_max": 100}}, {})
+        self.opti, self.V = opti, V
+
+    def solve(self, sp) -> np.ndarray:
+        opti = self.opti
+        opti.set_value(self.x0, sp.x_bar)
+        for i in range(sp.B.shape[0]):
+            opti.set_value(self.A[i], sp.A[i])
+            opti.set_value(self.B[i], sp.B[i])
+            opti.set_value(self.K[i], sp.K[i])
+        opti.set_value(self.u_tr, sp.u_tr.T)
+        try:
+            solution = opti.solve()
+        except RuntimeError:
+            stats = opti.stats()
+            raise RuntimeError(
+                f"HPIPM return status {stats.get('return_status')} after {stats.get('iter_count')} iterations"
+            ) from None
+        v0 = np.asarray(solution.value(self.V[0])).ravel()
+        return v0
+
+
 class DoMpcPeer:
     """do-mpc: its discrete model and MPC templates, the step models as time-varying parameters."""
 
@@ -387,6 +484,8 @@ def make_peer(name: str, sp):
         return CvxpyPeer("OSQP")
     if name == "cvxpy-clarabel":
         return CvxpyPeer("CLARABEL")
+    if name == OptiHpipmPeer.name:
+        return OptiHpipmPeer(sp)
     if name.startswith("casadi-opti-") and name.removeprefix("casadi-opti-") in CASADI_CONIC:
         return OptiPeer(name.removeprefix("casadi-opti-"), sp)
     if name == "do-mpc":
