@@ -255,10 +255,12 @@ def rest_points(reference, step_s: float = 0.05) -> np.ndarray:
 def refusal(controller: Controller, mission) -> str | None:
     """Why `controller` cannot possibly fly `mission` (one line), or None. So far: the REMPC cascade
     (planar avoidance) asked to rest over or under an obstacle (`Rempc.rest_problem`)."""
+    if not mission.obstacles:  # before the imports: the cascade and tube modules cost 0.2 s of start-up
+        return None
     from controllers.cascade import CascadeController
     from controllers.tube.rempc import Rempc
 
-    if mission.obstacles and isinstance(controller, CascadeController) and isinstance(controller.outer, Rempc):
+    if isinstance(controller, CascadeController) and isinstance(controller.outer, Rempc):
         return controller.outer.rest_problem(rest_points(mission.reference))
     return None
 

@@ -40,7 +40,6 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.linalg import expm, schur, solve_continuous_lyapunov
 
 FOOT = 0.3048  # [m]
 KNOT = 1852.0 / 3600.0  # [m/s]
@@ -116,6 +115,8 @@ class Turbulence:
 
     def realise(self, rng: np.random.Generator, duration_s: float) -> WindSeries:
         """One realisation over [0, duration_s] drawn from `rng` (its stream decides the wind)."""
+        from scipy.linalg import solve_continuous_lyapunov  # here: only a flight in wind needs scipy.linalg
+
         dt = self.sample_period_s
         n = int(math.ceil(max(duration_s, 0.0) / dt)) + 2
         turbulence = np.zeros((n, 3))
@@ -134,6 +135,8 @@ class Turbulence:
 
 def _discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Phi = e^{A dt} and Q = int_0^dt e^{A s} B B^T e^{A^T s} ds (Van Loan's method)."""
+    from scipy.linalg import expm
+
     n = A.shape[0]
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = -A
@@ -150,6 +153,7 @@ def _state_sequence(Phi: np.ndarray, x0: np.ndarray, noise: np.ndarray) -> np.nd
     Phi (real eigenvalues: upper triangular) each coordinate is a scalar recursion, solved from the
     last one up by `scipy.signal.lfilter` (imported here: scipy.signal costs about 1 s of start-up
     for every command, and only a flight in wind needs it)."""
+    from scipy.linalg import schur
     from scipy.signal import lfilter
 
     T, Z = schur(Phi, output="real")

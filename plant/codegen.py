@@ -13,23 +13,32 @@ CasADi's own Python call converts every numpy argument to a DM (~50 us each), wh
 than the integration itself. Without a C compiler the CasADi function is wrapped in
 `InterpretedFunction` with the same call signature and a warning is logged: everything still works,
 only slower.
+
+Generating the source to find its key costs start-up time (CasADi's common-subexpression pass and
+code generation: about 0.4 s for the LTV-MPC's Jacobian, 0.5 s for the plant's three integrators).
+`compile_memoised` skips it: a small memo file, keyed by what the caller says the function depends
+on and by the text of the Python sources that build it, names the library and its signature, so a
+flight with an unchanged model loads the library without building the symbolic function at all.
 """
 
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import hashlib
+import json
 import logging
 import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from plant.cachefiles import copy_atomically, entry_lock
+from plant.cachefiles import copy_atomically, entry_lock, write_atomically
 
 LOG = logging.getLogger(__name__)
 CFLAGS = ("-O1", "-fPIC", "-shared")
@@ -78,15 +87,43 @@ def _dense_buffer(shape: tuple[int, int]) -> np.ndarray:
     return np.zeros((rows, cols), order="F")
 
 
+@dataclasses.dataclass(frozen=True)
+class Signature:
+    """What calling a compiled function needs besides its library: its name and the (rows, cols) of
+    each dense input and output."""
+
+    name: str
+    inputs: tuple[tuple[int, int], ...]
+    outputs: tuple[tuple[int, int], ...]
+
+    @classmethod
+    def of(cls, function: ca.Function) -> Signature:
+        """The signature of a function with dense inputs and outputs (ValueError otherwise)."""
+        name = function.name()
+        for i in range(function.n_in()):
+            if not function.sparsity_in(i).is_dense():
+                raise ValueError(f"{name}: input {i} is not dense")
+        for i in range(function.n_out()):
+            if not function.sparsity_out(i).is_dense():
+                raise ValueError(f"{name}: output {i} is not dense")
+        return cls(
+            name,
+            tuple(tuple(function.size_in(i)) for i in range(function.n_in())),
+            tuple(tuple(function.size_out(i)) for i in range(function.n_out())),
+        )
+
+
 class NativeFunction:
     """A compiled CasADi function called through ctypes with preallocated dense buffers.
 
     Arguments may be numpy arrays or floats of the function's input shapes; outputs are fresh
     dense numpy arrays of the output shapes. Not thread-safe (one set of buffers per instance).
+    `function`: the CasADi function the library was generated from, or its `Signature`.
     """
 
-    def __init__(self, library: Path, function: ca.Function):
-        self.name = function.name()
+    def __init__(self, library: Path, function: ca.Function | Signature):
+        signature = function if isinstance(function, Signature) else Signature.of(function)
+        self.name, self.signature, self.library = signature.name, signature, Path(library)
         self._lib = ctypes.CDLL(str(library))
         self._eval = getattr(self._lib, self.name)
         self._eval.restype = ctypes.c_int
@@ -97,14 +134,8 @@ class NativeFunction:
         if work(*[ctypes.byref(s) for s in sizes]) != 0:
             raise RuntimeError(f"{self.name}: work-size query failed")
         sz_arg, sz_res, sz_iw, sz_w = (s.value for s in sizes)
-        for i in range(function.n_in()):
-            if not function.sparsity_in(i).is_dense():
-                raise ValueError(f"{self.name}: input {i} is not dense")
-        for i in range(function.n_out()):
-            if not function.sparsity_out(i).is_dense():
-                raise ValueError(f"{self.name}: output {i} is not dense")
-        self._inputs = [_dense_buffer(function.size_in(i)) for i in range(function.n_in())]
-        self._outputs = [_dense_buffer(function.size_out(i)) for i in range(function.n_out())]
+        self._inputs = [_dense_buffer(shape) for shape in signature.inputs]
+        self._outputs = [_dense_buffer(shape) for shape in signature.outputs]
         self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
         self._w = np.zeros(max(sz_w, 1))
         self._arg = (ctypes.c_void_p * max(sz_arg, 1))(*[a.ctypes.data for a in self._inputs])
@@ -160,6 +191,65 @@ def compile_function(function: ca.Function, cache_dir: Path | None = None) -> Na
                 if not target.exists() and not _compile(cc, source, target, Path(tmp)):
                     return InterpretedFunction(function)
     return NativeFunction(target, function)
+
+
+def plant_sources() -> list[Path]:
+    """The Python sources of the `plant` package (the models every compiled function is built from)."""
+    return sorted(Path(__file__).parent.glob("*.py"))
+
+
+def memo_key(name: str, key: str, sources: Iterable[Path]) -> str:
+    """The memo's key: SHA-256 of the function's name, the caller's `key`, the text of `sources`, the
+    compiler flags and the CasADi version (the parts that decide the generated code)."""
+    digest = hashlib.sha256()
+    for part in (name, key, " ".join(CFLAGS), ca.__version__):
+        digest.update(part.encode() + b"\0")
+    for path in sorted({Path(p).resolve() for p in sources}):
+        digest.update(str(path.name).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:20]
+
+
+def compile_memoised(
+    name: str,
+    key: str,
+    build: Callable[[], ca.Function],
+    sources: Iterable[Path] = (),
+    cache_dir: Path | None = None,
+) -> NativeFunction | InterpretedFunction:
+    """`compile_function(build())`, without calling `build` when an earlier call with the same key
+    left a memo: the library and signature are read from `<name>-memo-<key>.json` in the cache.
+
+    key: text of everything the function depends on besides code (e.g. `Vehicle.fingerprint()`);
+    sources: the Python files whose code builds it, besides the `plant` package's own (always
+    included): a changed source, vehicle, CasADi or flag gives a new memo. `build()` must return a
+    function named `name`. Without a C compiler: `build()` interpreted, as `compile_function`.
+    """
+    if compiler() is None:
+        return compile_function(build(), cache_dir)
+    cache_dir = cache_dir or default_cache_dir()
+    memo = cache_dir / f"{name}-memo-{memo_key(name, key, [*plant_sources(), *sources])}.json"
+    known = _read_memo(memo)
+    if known is not None:
+        return NativeFunction(*known)
+    compiled = compile_function(build(), cache_dir)
+    if isinstance(compiled, NativeFunction):
+        entry = {"library": compiled.library.name, "signature": dataclasses.asdict(compiled.signature)}
+        write_atomically(memo, lambda handle: handle.write(json.dumps(entry).encode()))
+    return compiled
+
+
+def _read_memo(memo: Path) -> tuple[Path, Signature] | None:
+    """(library, signature) of a memo whose library is in the cache, else None."""
+    try:
+        entry = json.loads(memo.read_text())
+        library = memo.parent / entry["library"]
+        raw = entry["signature"]
+        signature = Signature(
+            raw["name"], tuple(tuple(s) for s in raw["inputs"]), tuple(tuple(s) for s in raw["outputs"])
+        )
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return (library, signature) if library.exists() else None
 
 
 def _compile(cc: str, source: Path, target: Path, workdir: Path) -> bool:

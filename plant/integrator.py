@@ -33,7 +33,7 @@ from pathlib import Path
 import casadi as ca
 
 from plant.aerodynamics import N_AERO, N_WIND
-from plant.codegen import compile_function
+from plant.codegen import compile_function, compile_memoised
 from plant.coordinates import FREE_UAV, LOAD, N_U, UAV
 from plant.lagrangian import spd_solve
 from plant.model import N_DIST, N_MASS_SCALES, Model
@@ -165,13 +165,45 @@ def build_integrators(
         raise ValueError("build_integrators needs the UAV-coordinate, load-coordinate and free-aircraft models")
     if not (uav_model.plant and load_model.plant and free_model.plant):
         raise ValueError("build_integrators needs plant models (Model(..., plant=True))")
-    parts = {
-        "carried": (carried_rhs(uav_model), UAV.n_x),
-        "tethered": (tethered_rhs(load_model), LOAD.n_x),
-        "free": (free_rhs(free_model), FREE_UAV.n_x),
-    }
+    models = {"carried": uav_model, "tethered": load_model, "free": free_model}
     functions = {}
-    for name, (rhs, n_x) in parts.items():
-        f = _multi_step(f"tiltrotor_{name}_{substeps}", _rk4_step(f"{name}_rk4", rhs, n_x), n_x, substeps)
+    for name, model in models.items():
+        f = integrator_function(name, model, substeps)
         functions[name] = compile_function(f, cache_dir) if compiled else f
+    return Integrators(substeps=substeps, **functions)
+
+
+INTEGRATOR_PARTS = ("carried", "tethered", "free")  # the three sets of dynamics of the plant
+
+
+def integrator_name(part: str, substeps: int) -> str:
+    """The name of the compiled N-step integrator of `part` (one of `INTEGRATOR_PARTS`)."""
+    return f"tiltrotor_{part}_{substeps}"
+
+
+def integrator_function(part: str, model: Model, substeps: int) -> ca.Function:
+    """The `substeps`-step RK4 integrator of `part` ("carried": UAV coordinates, "tethered": load
+    coordinates, "free": the aircraft alone) from its plant model."""
+    rhs, n_x = {
+        "carried": (carried_rhs, UAV.n_x),
+        "tethered": (tethered_rhs, LOAD.n_x),
+        "free": (free_rhs, FREE_UAV.n_x),
+    }[part]
+    return _multi_step(integrator_name(part, substeps), _rk4_step(f"{part}_rk4", rhs(model), n_x), n_x, substeps)
+
+
+def memoised_integrators(
+    vehicle, coordinates: dict, key: str, substeps: int, cache_dir: Path | None = None
+) -> Integrators:
+    """The compiled integrators of `vehicle` through the memo of `plant.codegen.compile_memoised`:
+    a plant model (`Model(vehicle, coordinates[part], plant=True)`) is built only for a part whose
+    library is not known for `key` (what the code depends on: `PlantCode.key_of`) and these sources."""
+
+    def build(part):
+        return lambda: integrator_function(part, Model(vehicle, coordinates[part], plant=True), substeps)
+
+    functions = {
+        part: compile_memoised(integrator_name(part, substeps), key, build(part), cache_dir=cache_dir)
+        for part in INTEGRATOR_PARTS
+    }
     return Integrators(substeps=substeps, **functions)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.linalg import expm
 
 from plant.coordinates import Coordinates
 from plant.model import N_DIST, Model
@@ -46,6 +45,8 @@ def linearize(model: Model, x0, u0, d0=None, l: float | None = None) -> LinearMo
 
 def zoh(A: np.ndarray, B: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """(A_d, B_d) = (e^(A T_s), int_0^T_s e^(A s) ds B), T_s = period_s [s], by one matrix exponential (Van Loan)."""
+    from scipy.linalg import expm  # here: the LTV-MPC's flight uses `zoh_taylor` and needs no scipy (0.2 s import)
+
     n, m = B.shape
     block = np.zeros((n + m, n + m))
     block[:n, :n] = A

@@ -59,7 +59,7 @@ from plant.aerodynamics import N_AERO, N_WIND, drag_forces, load_drag
 from plant.codegen import InterpretedFunction, compile_function
 from plant.collision import Contact, ContactChecker, Solid, rope_rotations, rotations_zyx
 from plant.coordinates import FREE_UAV, LOAD, N_U, UAV, Perspective
-from plant.integrator import Integrators, build_integrators
+from plant.integrator import Integrators, build_integrators, memoised_integrators
 from plant.model import N_DIST, Model
 from plant.outcome import RunOutcome
 from plant.perspectives import PerspectiveMap
@@ -129,7 +129,8 @@ class PlantCode:
     are runtime inputs), the number of sub-steps and the step, never on a flight: the functions keep
     no state between calls, so one `PlantCode` serves any number of simulators of that vehicle in
     one thread, one after the other (a campaign worker builds it once; `Simulator(code=...)`).
-    Building it generates the C code of every function (about 1 s) even when the libraries are cached.
+    Building it generates the C code of every function (about 1 s) unless the codegen memo knows the
+    libraries (`plant.codegen.compile_memoised`: the integrators of an unchanged vehicle and model).
     """
 
     key: str
@@ -147,15 +148,21 @@ class PlantCode:
     def build(
         cls, vehicle: Vehicle, substeps: int, dt: float, compiled: bool = True, cache_dir: Path | None = None
     ) -> PlantCode:
-        """Generate (and compile once, cached on disk) the plant of `vehicle`."""
-        integrators = build_integrators(
-            Model(vehicle, Perspective.UAV, plant=True),
-            Model(vehicle, Perspective.LOAD, plant=True),
-            Model(vehicle, FREE_UAV, plant=True),
-            substeps,
-            compiled,
-            cache_dir,
-        )
+        """Generate (and compile once, cached on disk) the plant of `vehicle`; compiled, the integrators
+        come through the codegen memo (no symbolic model built when their libraries are known)."""
+        key = cls.key_of(vehicle, substeps, dt, compiled)
+        if compiled:
+            coordinates = {"carried": Perspective.UAV, "tethered": Perspective.LOAD, "free": FREE_UAV}
+            integrators = memoised_integrators(vehicle, coordinates, key, substeps, cache_dir)
+        else:
+            integrators = build_integrators(
+                Model(vehicle, Perspective.UAV, plant=True),
+                Model(vehicle, Perspective.LOAD, plant=True),
+                Model(vehicle, FREE_UAV, plant=True),
+                substeps,
+                compiled,
+                cache_dir,
+            )
         maps = PerspectiveMap()
         if compiled:
             to_uav, to_load = (
@@ -164,7 +171,7 @@ class PlantCode:
             )
         else:
             to_uav, to_load = InterpretedFunction(maps.load_to_uav), InterpretedFunction(maps.uav_to_load)
-        return cls(cls.key_of(vehicle, substeps, dt, compiled), integrators, to_uav, to_load)
+        return cls(key, integrators, to_uav, to_load)
 
 
 class Simulator:

@@ -9,13 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from controllers.offline import cached_arrays
 
 
 def riccati_terminal(A_bar: np.ndarray, B_bar: np.ndarray, Q: np.ndarray, R: np.ndarray):
     """(P, K): the discrete Riccati solution and the LQR gain with delta_u = K x_bar (3.14)-(3.17)."""
+    from scipy.linalg import solve_discrete_are  # here: a cached flight never needs scipy.linalg (0.2 s import)
+
     P = solve_discrete_are(A_bar, B_bar, Q, R)
     K = -np.linalg.solve(R + B_bar.T @ P @ B_bar, B_bar.T @ P @ A_bar)
     return 0.5 * (P + P.T), K

@@ -61,7 +61,7 @@ from controllers.linear.sliding import SlidingCondensed
 from controllers.linear.soft import ExactPenaltyBackend
 from controllers.reference import load_reference_states
 from controllers.tracking.tuning import Chapter3Tuning
-from plant.codegen import compile_function
+from plant.codegen import compile_function, compile_memoised
 from plant.coordinates import LOAD, UAV, Perspective
 from plant.linearize import linearize
 from plant.model import N_DIST, Model
@@ -567,12 +567,10 @@ class LtvMpc(Chapter3Mpc):
     ):
         super().__init__(vehicle, tuning, cache_dir)
         self.name = name
-        import casadi as ca
-
-        AB = ca.horzcat(ca.jacobian(self.model.phi_expr, self.model.x), ca.jacobian(self.model.phi_expr, self.model.u))
-        self._jacobian = compile_function(
-            ca.Function("ltv_load_jacobian", [self.model.x, self.model.u, self.model.d, self.model.l], [ca.cse(AB)]),
-            cache_dir,
+        # the Jacobian's library is found by a memo of the vehicle and the sources (plant.codegen):
+        # its symbolic build and code generation (0.4 s) run only when they change
+        self._jacobian = compile_memoised(
+            "ltv_load_jacobian", vehicle.fingerprint(), self._jacobian_function, [Path(__file__)], cache_dir
         )
         self.spec = ConstraintSpec(
             u_min=vehicle.limits.u_min,
@@ -594,6 +592,14 @@ class LtvMpc(Chapter3Mpc):
             tuning.N_p, tuning.N_c, self.Q, self.R, self.Q, self.spec, kernels=Kernels(cache_dir)
         )
         self._fifo_t = 0.0  # time of the newest model in the window [s]
+
+    def _jacobian_function(self):
+        """[d phi / d x, d phi / d u] of the load-coordinate model, a CasADi function of (x, u, d, l) (the step models' linearisation)."""
+        import casadi as ca
+
+        m = self.model
+        AB = ca.horzcat(ca.jacobian(m.phi_expr, m.x), ca.jacobian(m.phi_expr, m.u))
+        return ca.Function("ltv_load_jacobian", [m.x, m.u, m.d, m.l], [ca.cse(AB)])
 
     @property
     def prediction(self):
