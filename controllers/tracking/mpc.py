@@ -39,7 +39,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 
 from controllers.base import (
     Command,
@@ -499,6 +498,8 @@ class LtiMpc(Chapter3Mpc):
         self._P_flat = np.ascontiguousarray(self.prediction.P.reshape(-1, n))
         self._n_input_rows = tuning.N_c * self._m
         # the QP in z' = z - L x_bar (see the class docstring): L = -Lambda^{-1} F, G_u = G + A L
+        import scipy.linalg  # here: the LTV-MPC's flight needs no scipy.linalg (0.2 s import)
+
         self._L = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(self.Lambda), self.F)
         G_u = self.constraints.G + self.constraints.A @ self._L
         # the feedback phase around the QP solve in two compiled calls (x_bar, z_u, bounds; the command)
