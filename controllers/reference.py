@@ -76,3 +76,47 @@ def uav_reference_states(window: WindowLike, q_eq: np.ndarray, tracks: str, l: f
     window, the other coordinates at their hover values. A load reference is lifted by l."""
     offset = np.array([0.0, 0.0, l]) if tracks == "load" else np.zeros(3)
     return _reference_states(window, q_eq, UAV, ("x", "y", "z"), "psi", offset)
+
+
+class ReferenceBlock:
+    """Reference states (Q, Q_dot, Q_ddot) of the steps ahead, sampled `block` steps at a time.
+
+    A controller that needs the reference at t, t + T_s, ..., t + (n - 1) T_s every step (the EMPC's
+    window (4.92)) calls the reference's window once per `block` steps instead of once per step: a
+    window costs about as much for 1 point as for 100. `states(reference, t, n, l)` returns read-only
+    views of the rows of the steps t .. t + (n - 1) T_s out of the block sampled at t_b, t_b + T_s, ...;
+    their times are t_b + j T_s (the same instants as t + i T_s to round-off, 1e-15 s). A new block is
+    sampled at t when the reference object or the rope length l [m] changed, when t is not on the
+    block's grid (within `grid_tolerance_s`), or when the rows would run past the block's end.
+
+    states_of: (reference, window, l) -> (Q, Q_dot, Q_ddot), e.g. `uav_reference_states` with its q_eq
+    and the reference's `tracks`.
+    """
+
+    def __init__(self, states_of, period_s: float, block: int = 256, grid_tolerance_s: float = 1e-9):
+        self._states_of = states_of
+        self.period_s = float(period_s)  # T_s [s]
+        self.block = int(block)  # steps sampled per window call
+        self.grid_tolerance_s = float(grid_tolerance_s)  # [s]
+        self._key = None  # (reference, l) of the block
+        self._t_b = 0.0  # time of the block's first row [s]
+        self._rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def clear(self) -> None:
+        """Forget the block (the next call samples a new one)."""
+        self._key, self._rows = None, None
+
+    def states(self, reference, t: float, n: int, l: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Q, Q_dot, Q_ddot), each (n x n_q), of the reference at t + i T_s, i = 0 .. n - 1."""
+        rows = self._rows
+        if rows is not None and self._key[0] is reference and self._key[1] == l:
+            j = round((t - self._t_b) / self.period_s)
+            on_grid = abs(t - (self._t_b + j * self.period_s)) <= self.grid_tolerance_s
+            if on_grid and 0 <= j and j + n <= rows[0].shape[0]:
+                return rows[0][j : j + n], rows[1][j : j + n], rows[2][j : j + n]
+        window = reference.window(t, self.period_s, max(self.block, n))
+        sampled = tuple(np.ascontiguousarray(a) for a in self._states_of(reference, window, l))
+        for a in sampled:
+            a.flags.writeable = False
+        self._rows, self._key, self._t_b = sampled, (reference, l), float(t)
+        return sampled[0][:n], sampled[1][:n], sampled[2][:n]

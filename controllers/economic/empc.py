@@ -119,7 +119,7 @@ from controllers.economic.tuning import EmpcTuning
 from controllers.linear.augmented import REGULATED, IncrementalLayout, integral_augmentation
 from controllers.linear.qp import INFINITE_BOUND
 from controllers.linear.riccati import cached_riccati_terminal
-from controllers.reference import uav_reference_states
+from controllers.reference import ReferenceBlock, uav_reference_states
 from plant.codegen import compile_function
 from plant.coordinates import UAV, Perspective
 from plant.linearize import linearize, zoh
@@ -433,6 +433,12 @@ class Empc(Controller):
         self._q_hat = None  # filtered coordinates (complementary filter)
         self._qdot_prev = np.zeros(UAV.n_q)
         self._detours: dict[int, str] = {}  # obstacle index -> its detour ("left", "right", "up") while near
+        # the reference states of the window (4.92), sampled 256 steps ahead at a time (ReferenceBlock)
+        self._reference_block = ReferenceBlock(self._uav_states, self.period_s)
+
+    def _uav_states(self, reference, window, l: float):
+        """(Q, Q_dot, Q_ddot) of the UAV-perspective reference (4.92) along `window` (rope length l [m])."""
+        return uav_reference_states(window, self.trim.q, reference.tracks, l)
 
     def reset(self, measurement, reference) -> None:
         """Algorithm 4.1, step 3: start with x^goal = x^tr (4.13), integrals zero."""
@@ -476,8 +482,7 @@ class Empc(Controller):
         if slack:  # virtual load hanging plumb (see module docstring)
             x[self._i_gamma] = self._gamma_eq
             x[self._i_gamma_dot] = 0.0
-        window = reference.window(t, self.period_s, L.N_p + 1)
-        Qr, Qdr, Qddr = uav_reference_states(window, self.trim.q, reference.tracks, l)
+        Qr, Qdr, Qddr = self._reference_block.states(reference, t, L.N_p + 1, l)  # (4.92), read-only
         u_tr = np.asarray(self._feedforward(Qr[:-1].T, Qdr[:-1].T, Qddr[:-1].T, l)[0]).reshape(4, L.N_p).T
         i_psi = self._i_psi
         psi_tr = float(Qr[0, i_psi])
