@@ -131,6 +131,18 @@ class CvxpyPeer:
         return np.asarray(V.value[0])
 
 
+def _set_step_values(peer, sp) -> None:
+    """The step's parameters of an Opti peer (`OptiPeer`, `OptiHpipmPeer`): x_bar, the step models
+    (A_i, B_i, K_i) and the feed-forward u_tr."""
+    opti = peer.opti
+    opti.set_value(peer.x0, sp.x_bar)
+    for i in range(sp.B.shape[0]):
+        opti.set_value(peer.A[i], sp.A[i])
+        opti.set_value(peer.B[i], sp.B[i])
+        opti.set_value(peer.K[i], sp.K[i])
+    opti.set_value(peer.u_tr, sp.u_tr.T)
+
+
 class OptiPeer:
     """CasADi Opti('conic') built once with parameters, re-solved each step by a bundled QP solver."""
 
@@ -193,12 +205,7 @@ class OptiPeer:
 
     def solve(self, sp) -> np.ndarray:
         opti = self.opti
-        opti.set_value(self.x0, sp.x_bar)
-        for i in range(sp.B.shape[0]):
-            opti.set_value(self.A[i], sp.A[i])
-            opti.set_value(self.B[i], sp.B[i])
-            opti.set_value(self.K[i], sp.K[i])
-        opti.set_value(self.u_tr, sp.u_tr.T)
+        _set_step_values(self, sp)
         solution = opti.solve()
         return np.asarray(solution.value(self.V[:, 0])).ravel()
 
@@ -282,12 +289,7 @@ class OptiHpipmPeer:
 
     def solve(self, sp) -> np.ndarray:
         opti = self.opti
-        opti.set_value(self.x0, sp.x_bar)
-        for i in range(sp.B.shape[0]):
-            opti.set_value(self.A[i], sp.A[i])
-            opti.set_value(self.B[i], sp.B[i])
-            opti.set_value(self.K[i], sp.K[i])
-        opti.set_value(self.u_tr, sp.u_tr.T)
+        _set_step_values(self, sp)
         try:
             solution = opti.solve()
         except RuntimeError:

@@ -39,13 +39,16 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.linear.lti_kernels import WRAP_C
 from plant.codegen import compile_c_library
 from plant.rotations import wrap_angle
 
 _VOID_P, _INT, _DOUBLE = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
 
-SOURCE = r"""
-#include <math.h>
+SOURCE = (
+    "\n#include <math.h>\n"
+    + WRAP_C
+    + r"""
 
 /* y = M v, M (rows, n) row-major: each entry a plain sum over s = 0..n-1 */
 static void matvec(const double *M, const double *v, double *y, int rows, int n) {
@@ -57,12 +60,6 @@ static void matvec(const double *M, const double *v, double *y, int rows, int n)
     }
 }
 
-/* (angle + pi) mod 2 pi - pi with Python's / numpy's floor-mod (fmod moved to the divisor's sign) */
-static double wrap(double a, double pi, double two_pi) {
-    double m = fmod(a + pi, two_pi);
-    if (m != 0.0) { if (m < 0.0) m += two_pi; } else m = 0.0;
-    return m - pi;
-}
 
 /* in = [x (n_x), q_tr (n_q), qdot_tr (n_q), integral (n - n_x), eta0 (3), eta_plan (N_p 3), z_plan (N_c 4)];
    out = [v_bar (n_v), eta_guess (N_p 3), dx (n)]; pairs (6): the horizontal pairs (a, b) of dx rotated
@@ -124,6 +121,7 @@ void empc_finish(const double *v, const double *u0, double *out, const double *T
     }
 }
 """
+)
 
 
 class EmpcKernels:

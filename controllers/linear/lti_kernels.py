@@ -46,8 +46,20 @@ from plant.rotations import wrap_angle
 
 _VOID_P, _INT, _DOUBLE = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
 
-SOURCE = r"""
-#include <math.h>
+WRAP_C = r"""
+/* (angle + pi) mod 2 pi - pi with Python's / numpy's floor-mod (fmod moved to the divisor's sign) */
+static double wrap(double a, double pi, double two_pi) {
+    double m = fmod(a + pi, two_pi);
+    if (m != 0.0) { if (m < 0.0) m += two_pi; } else m = 0.0;
+    return m - pi;
+}
+"""
+"""The yaw wrap of `plant.rotations.wrap_angle` in C (shared by the compiled controller steps)."""
+
+SOURCE = (
+    "\n#include <math.h>\n"
+    + WRAP_C
+    + r"""
 
 /* y = M v, M (rows, n) row-major: each entry a plain sum over s = 0..n-1, four rows at a time */
 static void matvec(const double *M, const double *v, double *y, int rows, int n) {
@@ -69,12 +81,6 @@ static void matvec(const double *M, const double *v, double *y, int rows, int n)
     }
 }
 
-/* (angle + pi) mod 2 pi - pi with Python's / numpy's floor-mod (fmod moved to the divisor's sign) */
-static double wrap(double a, double pi, double two_pi) {
-    double m = fmod(a + pi, two_pi);
-    if (m != 0.0) { if (m < 0.0) m += two_pi; } else m = 0.0;
-    return m - pi;
-}
 
 /* in = [x (n_x), x_tr (n_x), integral (n_i), du_prev (m), u_flat (n_u)];
    out = [x_bar (n), dx (n_x), f (k), pux (m), lower (r), upper (r)] (x_bar and dx here) */
@@ -121,6 +127,7 @@ void lti_command(const double *in, const double *out, const double *plan, double
     for (int i = 0; i < n_i; ++i) new_integral[i] = hold ? integral[i] : integral[i] + T * dx[regulated[i]];
 }
 """
+)
 
 
 class LtiKernels:
